@@ -1,0 +1,158 @@
+"""Build a system from a scene: grain sizes, the glued rough base and a loose layer.
+
+All random draws come from one ``numpy.random.Generator`` seeded by
+``scene.seed``, in a fixed order, so a scene always gives the same grains.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .model import Model, State, make_model, make_state
+
+
+def draw_diameters(rng: np.random.Generator, n: int, *, d: float, sigma: float, lo: float, hi: float) -> np.ndarray:
+    """n diameters [m] from a Gaussian of mean d and std sigma*d, truncated to [lo*d, hi*d] by resampling.
+
+    The paper (Sec. III): mean and standard deviation both equal to d, cut to 0.8d-1.2d.
+    """
+    if sigma == 0.0:
+        return np.full(n, d)
+    out = np.empty(0)
+    while out.size < n:
+        x = rng.normal(1.0, sigma, size=max(2 * (n - out.size), 16))
+        out = np.concatenate([out, x[(x >= lo) & (x <= hi)]])
+    return out[:n] * d
+
+
+def _draw(rng, n, scene):
+    g = scene.grains
+    return draw_diameters(rng, n, d=g.diameter, sigma=g.size_sigma, lo=g.size_min, hi=g.size_max)
+
+
+def make_base(rng: np.random.Generator, scene) -> tuple[np.ndarray, np.ndarray]:
+    """Glued base grains (positions [m], radii [m]) covering the periodic box at y >= 0.
+
+    Each layer is a row (2D) or a square lattice (3D) of grains of the scene's size
+    distribution, centre spacing ``base.spacing`` mean diameters (adjusted to tile the
+    periodic length exactly), lifted by a random offset of up to ``base.jitter`` d.
+    Successive layers are shifted by half a spacing and stacked one spacing apart.
+    """
+    b, d = scene.base, scene.grains.diameter
+    L = scene.box.length * d
+    a = b.spacing * d
+    nx = max(1, int(round(L / a)))
+    dx = L / nx
+    if scene.dim == 2:
+        pos, rad = [], []
+        for layer in range(b.layers):
+            diam = _draw(rng, nx, scene)
+            x = (np.arange(nx) + 0.5 * (layer % 2)) * dx
+            y = 0.5 * d + layer * a * math.sqrt(0.75) + rng.uniform(0.0, b.jitter * d, nx)
+            pos.append(np.stack([x, y], 1))
+            rad.append(0.5 * diam)
+        return np.concatenate(pos), np.concatenate(rad)
+    W = scene.box.width * d
+    nz = max(1, int(round(W / a)))
+    dz = W / nz
+    pos, rad = [], []
+    for layer in range(b.layers):
+        diam = _draw(rng, nx * nz, scene)
+        ix, iz = np.meshgrid(np.arange(nx), np.arange(nz), indexing="ij")
+        x = (ix.ravel() + 0.5 * (layer % 2)) * dx
+        z = (iz.ravel() + 0.5 * (layer % 2)) * dz
+        y = 0.5 * d + layer * a * math.sqrt(0.5) + rng.uniform(0.0, b.jitter * d, nx * nz)
+        pos.append(np.stack([x, y, z], 1))
+        rad.append(0.5 * diam)
+    return np.concatenate(pos), np.concatenate(rad)
+
+
+def mobile_count(scene) -> int:
+    """Mobile grains for a layer of thickness packing.height at solid fraction packing.fraction."""
+    p, g = scene.packing, scene.grains
+    if p.count > 0:
+        return p.count
+    d = g.diameter
+    mean_d2, mean_d3 = _moments(scene)
+    if scene.dim == 2:
+        area = scene.box.length * p.height * d * d
+        return int(round(p.fraction * area / (math.pi / 4.0 * mean_d2)))
+    vol = scene.box.length * scene.box.width * p.height * d**3
+    return int(round(p.fraction * vol / (math.pi / 6.0 * mean_d3)))
+
+
+def _moments(scene):
+    """<D^2>, <D^3> of the truncated Gaussian (numerically)."""
+    g = scene.grains
+    x = np.linspace(g.size_min, g.size_max, 2001)
+    w = np.exp(-0.5 * ((x - 1.0) / g.size_sigma) ** 2) if g.size_sigma > 0 else None
+    if w is None:
+        return g.diameter**2, g.diameter**3
+    w /= w.sum()
+    return float((w * x**2).sum()) * g.diameter**2, float((w * x**3).sum()) * g.diameter**3
+
+
+def make_loose_layer(rng: np.random.Generator, scene, n: int, y0: float) -> tuple[np.ndarray, np.ndarray]:
+    """n grains on a loose lattice (spacing packing.loose_spacing d) starting at height y0, with a
+    small random jitter so that they pack randomly when they sediment."""
+    p, d = scene.packing, scene.grains.diameter
+    a = p.loose_spacing * d
+    L = scene.box.length * d
+    nx = max(1, int(L // a))
+    ax = L / nx
+    diam = _draw(rng, n, scene)
+    slack = 0.5 * (min(ax, a) - diam.max())
+    if scene.dim == 2:
+        per_layer = nx
+        i = np.arange(n)
+        x = (i % nx + 0.5) * ax
+        y = y0 + (i // per_layer + 0.5) * a
+        pos = np.stack([x, y], 1)
+    else:
+        W = scene.box.width * d
+        nz = max(1, int(W // a))
+        az = W / nz
+        slack = 0.5 * (min(ax, az, a) - diam.max())
+        per_layer = nx * nz
+        i = np.arange(n)
+        x = (i % nx + 0.5) * ax
+        z = ((i // nx) % nz + 0.5) * az
+        y = y0 + (i // per_layer + 0.5) * a
+        pos = np.stack([x, y, z], 1)
+    pos = pos + rng.uniform(-1.0, 1.0, pos.shape) * max(slack, 0.0)
+    return pos, 0.5 * diam
+
+
+def build(scene, *, device: str = "cpu") -> tuple[Model, State]:
+    """Model and State of a scene: base (if enabled) then a loose layer of mobile grains."""
+    rng = np.random.default_rng(scene.scene.seed)
+    d = scene.grains.diameter
+    parts_pos, parts_rad, parts_fix = [], [], []
+    top = 0.0
+    if scene.base.enabled:
+        bp, br = make_base(rng, scene)
+        parts_pos.append(bp)
+        parts_rad.append(br)
+        parts_fix.append(np.ones(len(br), bool))
+        top = float((bp[:, 1] + br).max())
+    n = mobile_count(scene)
+    if n > 0:
+        mp, mr = make_loose_layer(rng, scene, n, top + 0.05 * d)
+        parts_pos.append(mp)
+        parts_rad.append(mr)
+        parts_fix.append(np.zeros(n, bool))
+    if not parts_rad:
+        raise ValueError("the scene has no grains: enable the base or give packing.height/count > 0")
+    return from_grains(scene, position=np.concatenate(parts_pos), radius=np.concatenate(parts_rad),
+                       fixed=np.concatenate(parts_fix), device=device)
+
+
+def from_grains(scene, *, position, radius, fixed=None, velocity=None, angular_velocity=None, device: str = "cpu"):
+    """Model and State from explicit grains (positions [m], radii [m], glued flags, velocities [m/s], [rad/s])."""
+    radius = np.asarray(radius, dtype=np.float64)
+    fixed = np.zeros(len(radius), bool) if fixed is None else np.asarray(fixed, bool)
+    model = make_model(scene, radius=radius, fixed=fixed, device=device)
+    state = make_state(model, position=position, velocity=velocity, angular_velocity=angular_velocity)
+    return model, state

@@ -1,0 +1,145 @@
+"""Command line: ``warpgran run | verify | theory | scene-doc | bench``.
+
+Exit status: 0 success, 2 invalid input (scene, arguments, existing output),
+3 the simulation failed (blow-up, neighbour overflow), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _err(msg: str, code: int = 2) -> int:
+    print(f"warpgran: {msg}", file=sys.stderr)
+    return code
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        self.exit(2, f"warpgran: {message}\n")
+
+
+def cmd_run(args) -> int:
+    from . import scene as sc
+
+    try:
+        scene = sc.load(args.scene)
+    except sc.SceneError as e:
+        return _err(str(e))
+    if args.steps is not None and args.time is not None:
+        return _err("give --steps or --time, not both")
+    if args.steps is not None and args.steps < 0:
+        return _err(f"--steps = {args.steps}: a number >= 0")
+    if args.time is not None and not (args.time >= 0):
+        return _err(f"--time = {args.time}: a number >= 0 [s]")
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and not args.force:
+        return _err(f"output file {out} exists (use --force to overwrite)")
+    steps = args.steps if args.steps is not None else (
+        int(round(args.time / scene.dt)) if args.time is not None else scene.time.steps)
+
+    import warp as wp
+
+    wp.config.quiet = True
+    from .io import H5Writer
+    from .simulation import Simulation, SimulationError
+
+    try:
+        wp.get_device(args.device)
+    except Exception:
+        return _err(f"--device = {args.device!r}: not available here (devices: "
+                    + ", ".join(str(d) for d in wp.get_devices()) + ")")
+    sim = Simulation(scene, device=args.device)
+    writer = None
+    if out is not None:
+        writer = H5Writer(out, sim, force=args.force)
+        sim.writers.append(writer)
+        writer.write(sim)
+    print(f"warpgran: {scene.scene.name}: {sim.model.n} grains ({sim.model.n_fixed} glued), dim {scene.dim}, "
+          f"dt {scene.dt:.4g} s, {steps} steps ({steps * scene.dt:.4g} s) on {args.device}", file=sys.stderr)
+    try:
+        sim.run(steps, progress=not args.quiet)
+    except SimulationError as e:
+        if writer:
+            writer.close("failed")
+        return _err(f"run failed: {e}" + (f"; frames so far and the last good state are in {out} and "
+                                          f"{out.with_suffix('.lastgood.h5')}" if out else ""), 3)
+    except KeyboardInterrupt:
+        if writer:
+            writer.close("interrupted")
+        return _err("interrupted", 130)
+    if writer:
+        writer.close("complete")
+    ke = sim.kinetic_energy()
+    print(f"warpgran: done: t = {sim.time:.6g} s, kinetic energy {ke:.6g} J" + (f", wrote {out}" if out else ""),
+          file=sys.stderr)
+    return 0
+
+
+def cmd_verify(args) -> int:
+    import warp as wp
+
+    wp.config.quiet = True
+    from .verify import run_all
+
+    rows = run_all(device=args.device, only=args.only)
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        w = max(len(r["case"]) for r in rows)
+        print(f"{'case':<{w}}  {'simulated':>13}  {'analytic':>13}  {'rel.err':>9}  {'tol':>7}  ok")
+        for r in rows:
+            print(f"{r['case']:<{w}}  {r['simulated']:>13.6g}  {r['analytic']:>13.6g}  {r['rel_error']:>9.2e}  "
+                  f"{r['tolerance']:>7.1e}  {'yes' if r['passed'] else 'NO'}")
+    return 0 if all(r["passed"] for r in rows) else 1
+
+
+def cmd_scene_doc(args) -> int:
+    from .scene import schema_markdown
+
+    print(schema_markdown())
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="warpgran", description="Granular-flow DEM in NVIDIA Warp (Parez et al. 2016 chute flows)")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    r = sub.add_parser("run", help="run a scene")
+    r.add_argument("scene", help="scene TOML file")
+    r.add_argument("--device", default="cpu", help="cpu or cuda:0")
+    r.add_argument("--steps", type=int, help="steps to run (default: time.steps of the scene)")
+    r.add_argument("--time", type=float, help="simulated time to run [s]")
+    r.add_argument("--out", help="HDF5 output file")
+    r.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+    v = sub.add_parser("verify", help="run the verification cases against analytic results")
+    v.add_argument("--json", action="store_true")
+    v.add_argument("--device", default="cpu")
+    v.add_argument("--only", help="substring of the case names to run")
+    v.set_defaults(func=cmd_verify)
+
+    d = sub.add_parser("scene-doc", help="print the scene reference (every key, default, unit, range)")
+    d.set_defaults(func=cmd_scene_doc)
+
+    try:
+        from .theory import cli as theory_cli
+
+        theory_cli.register(sub)
+    except ImportError:
+        pass
+    return p
+
+
+def main(argv=None) -> int:
+    args = make_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

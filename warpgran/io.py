@@ -1,0 +1,151 @@
+"""HDF5 run files.
+
+Layout (format ``warpgran-run/1``; every dataset carries a ``unit`` attribute)::
+
+    /                      attrs: format, code_version, scene (resolved scene, JSON), dim, dt [s],
+                                  thickness_2d [m]
+    /status                (1,) bytes: "running" | "complete" | "failed" | "interrupted" (a dataset,
+                           so that it can change under SWMR)
+    /message               (1,) bytes: the failure message, if any
+    /grains/radius         (N,)            m
+    /grains/fixed          (N,)            bool, glued base grains
+    /grains/mass           (N,)            kg (inf for glued grains)
+    /frames/step           (T,)            int64
+    /frames/time           (T,)            s
+    /frames/position       (T, N, dim)     m
+    /frames/velocity       (T, N, dim)     m/s
+    /frames/angular_velocity (T, N) in 2D (about z) or (T, N, 3)   rad/s
+    /frames/contact_pressure (T, N)        Pa, per-grain contact stress (see kernels.contact_stress)
+    /frames/coordination   (T, N)          contacts per grain
+    /last_good/...         on a failed run: the last state that passed the checks (same fields, no T axis)
+
+Frames are appended and flushed one by one in SWMR mode, so a reader
+(``h5py.File(path, "r", swmr=True)``) sees every complete frame while the run
+goes on, and a killed run leaves a file holding every frame flushed before.
+A frame with a non-finite value is never written: the run stops first.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from . import __version__
+
+FORMAT = "warpgran-run/1"
+
+
+class OutputExistsError(FileExistsError):
+    pass
+
+
+class H5Writer:
+    """Append frames of a Simulation to an HDF5 file (see module docstring for the layout)."""
+
+    def __init__(self, path: str | Path, sim, *, force: bool = False):
+        path = Path(path)
+        if path.exists() and not force:
+            raise OutputExistsError(f"output file {path} exists (use --force to overwrite)")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if not os.access(path.parent, os.W_OK):
+            raise PermissionError(f"output directory {path.parent} is not writable")
+        self.path = path
+        md = sim.model
+        n, dim = md.n, md.dim
+        self.f = h5py.File(path, "w", libver="latest")
+        f = self.f
+        f.attrs.update(format=FORMAT, code_version=__version__, scene=sim.scene.to_json(), dim=dim, dt=md.dt,
+                       thickness_2d=md.thickness_2d)
+        f.create_dataset("status", data=np.array([b"running"], dtype="S32"))
+        f.create_dataset("message", data=np.array([b""], dtype="S4096"))
+        g = f.create_group("grains")
+        self._ds(g, "radius", data=md.radius_np, unit="m")
+        self._ds(g, "fixed", data=md.fixed_np, unit="1")
+        self._ds(g, "mass", data=md.mass_np, unit="kg")
+        fr = f.create_group("frames")
+        fdt = np.float32 if md.features.precision == "float32" else np.float64
+        ang = (n,) if dim == 2 else (n, 3)
+        self.fields = {
+            "step": ((), np.int64, "1"),
+            "time": ((), np.float64, "s"),
+            "position": ((n, dim), fdt, "m"),
+            "velocity": ((n, dim), fdt, "m/s"),
+            "angular_velocity": (ang, fdt, "rad/s"),
+            "contact_pressure": ((n,), fdt, "Pa"),
+            "coordination": ((n,), np.int32, "1"),
+        }
+        for name, (shape, dtype, unit) in self.fields.items():
+            chunk = (1,) + shape if shape else (1024,)
+            ds = fr.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype, chunks=chunk)
+            ds.attrs["unit"] = unit
+        f.swmr_mode = True
+        f.flush()
+        self.frames = 0
+
+    @staticmethod
+    def _ds(group, name, *, data, unit):
+        ds = group.create_dataset(name, data=data)
+        ds.attrs["unit"] = unit
+        return ds
+
+    def _frame(self, sim, state) -> dict:
+        s = state.numpy()
+        p, c = sim.contact_pressure(state)
+        s.update(contact_pressure=p, coordination=c)
+        return s
+
+    def write(self, sim) -> None:
+        data = self._frame(sim, sim.state)
+        for k in ("position", "velocity", "angular_velocity"):
+            if not np.all(np.isfinite(data[k])):
+                raise FloatingPointError(f"non-finite {k} at step {sim.step_count}: frame not written")
+        data.update(step=sim.step_count, time=sim.time)
+        fr = self.f["frames"]
+        for name in self.fields:
+            ds = fr[name]
+            ds.resize(self.frames + 1, axis=0)
+            ds[self.frames] = data[name]
+            ds.flush()
+        self.frames += 1
+
+    def failure(self, sim, message: str) -> None:
+        """Record the failure and, in SWMR-compatible form, nothing else: the last good state goes to a sidecar."""
+        self._set_status("failed", message)
+        if sim.last_good is not None:
+            side = self.path.with_suffix(".lastgood.h5")
+            with h5py.File(side, "w") as g:
+                g.attrs.update(format=FORMAT + "/last-good", scene=sim.scene.to_json(), step=sim.last_good_step,
+                               time=sim.last_good_step * sim.model.dt, message=message)
+                for k, v in self._frame(sim, sim.last_good).items():
+                    g.create_dataset(k, data=v)
+
+    def _set_status(self, status: str, message: str | None = None) -> None:
+        self.f["status"][0] = status.encode()
+        self.f["status"].flush()
+        if message is not None:
+            self.f["message"][0] = message.encode()[:4096]
+            self.f["message"].flush()
+
+    def close(self, status: str = "complete") -> None:
+        if self.f:
+            if self.f["status"][0] == b"running":
+                self._set_status(status)
+            self.f.flush()
+            self.f.close()
+            self.f = None
+
+
+def read_frames(path: str | Path) -> dict:
+    """All frames of a run file as numpy arrays, plus 'radius', 'fixed' and the scene dict."""
+    with h5py.File(path, "r", swmr=True) as f:
+        out = {k: f["frames"][k][()] for k in f["frames"]}
+        out["radius"] = f["grains/radius"][()]
+        out["fixed"] = f["grains/fixed"][()]
+        out["scene"] = json.loads(f.attrs["scene"])
+        out["status"] = f["status"][0].decode()
+        out["message"] = f["message"][0].decode()
+        return out

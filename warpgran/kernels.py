@@ -1,0 +1,528 @@
+"""Warp kernels of one time step, specialised at compile time for a scene's features.
+
+``build_kernels(features)`` returns a namespace of kernels generated for one
+combination of (dimension, precision, contact law, tangential model, rotation,
+fixed grains). Choices are made in Python before code generation (closures and
+``wp.static``), so a feature that is off costs nothing at run time. Kernels are
+cached per combination.
+
+Layout: grain arrays are structure-of-arrays of length N; per-contact arrays
+(neighbour index, tangential history) are 2D ``[slot, grain]`` so that a warp
+of consecutive grains reads consecutive addresses.
+
+A step (velocity Verlet, Sec. III of the paper) is two kernels:
+
+1. ``drift``:  v_h = v + dt/2 a,  x <- x + dt v_h  (wrapped into the periodic box),
+   and a flag when a grain moved more than skin/2 since the last neighbour build.
+2. ``force_kick``: per grain, gather the contact forces of its listed
+   neighbours (each pair evaluated identically from both sides, so
+   F_ij = -F_ji bit for bit and the sum order is fixed: deterministic, no
+   atomics), update the tangential history of its own slots, then
+   v = v_h + dt/2 a.
+"""
+
+
+import functools
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import warp as wp
+
+# overlap-check and error codes written to the ``status`` array
+STATUS_OK = 0
+STATUS_NAN = 1
+STATUS_OVERLAP = 2
+STATUS_NEIGHBOR_OVERFLOW = 3
+
+
+@dataclass(frozen=True)
+class Features:
+    """What the kernels model. Everything here is a compile-time constant."""
+
+    dim: int = 2
+    precision: str = "float32"
+    law: str = "hertz_mindlin"  # or "linear"
+    tangential: str = "history"  # "history" | "viscous" | "none"
+    rotation: bool = True
+    fixed: bool = True  # some grains are glued (infinite mass)
+
+    @classmethod
+    def from_scene(cls, scene) -> "Features":
+        c = scene.contact
+        tangential = c.tangential if scene.material.friction > 0.0 else "none"
+        return cls(
+            dim=scene.dim,
+            precision=scene.scene.precision,
+            law=c.law,
+            tangential=tangential,
+            rotation=bool(c.rotation) and tangential != "none",
+            fixed=bool(scene.base.enabled),
+        )
+
+
+def types_for(features: Features):
+    """(scalar, vector, angular, history) Warp types for the features."""
+    F = wp.float32 if features.precision == "float32" else wp.float64
+    vec = wp.types.vector(length=features.dim, dtype=F)
+    vec3 = wp.types.vector(length=3, dtype=F)
+    ang = F if features.dim == 2 else vec3  # angular velocity / torque: scalar about z in 2D
+    hist = F if features.dim == 2 else vec3  # shear displacement: along the tangent in 2D
+    return F, vec, vec3, ang, hist
+
+
+@functools.lru_cache(maxsize=None)
+def build_kernels(features: Features) -> SimpleNamespace:
+    F, vec, vec3, ang, hist = types_for(features)
+    DIM = features.dim
+    HERTZ = features.law == "hertz_mindlin"
+    TANGENTIAL = features.tangential
+    ROTATION = features.rotation
+    FIXED = features.fixed
+
+    # ---------------------------------------------------------------- geometry
+
+    @wp.func
+    def min_image(dx: vec, box: vec):
+        """Minimum-image separation: periodic along x (and z in 3D); box[1] is unused (open in y)."""
+        r = dx
+        r[0] = dx[0] - box[0] * wp.round(dx[0] / box[0])
+        if wp.static(DIM == 3):
+            r[2] = dx[2] - box[2] * wp.round(dx[2] / box[2])
+        return r
+
+    @wp.func
+    def wrap(x: vec, box: vec):
+        r = x
+        r[0] = x[0] - box[0] * wp.floor(x[0] / box[0])
+        if wp.static(DIM == 3):
+            r[2] = x[2] - box[2] * wp.floor(x[2] / box[2])
+        return r
+
+    @wp.func
+    def to_grid_point(x: vec, z_scale: F):
+        """Grid coordinates: z is rescaled so that the grid's cubic cells tile the periodic width exactly."""
+        if wp.static(DIM == 2):
+            return vec3(x[0], x[1], F(0.0))
+        else:
+            return vec3(x[0], x[1], x[2] * z_scale)
+
+    # 2D: angular quantities are scalars about z; 3D: vectors.
+    if DIM == 2:
+
+        @wp.func
+        def w_cross_n(w: F, n: vec):  # omega x n
+            return vec(-w * n[1], w * n[0])
+
+        @wp.func
+        def n_cross_f(n: vec, f: vec):  # (n x f) . z
+            return n[0] * f[1] - n[1] * f[0]
+
+    else:
+
+        @wp.func
+        def w_cross_n(w: vec3, n: vec):
+            return wp.cross(w, n)
+
+        @wp.func
+        def n_cross_f(n: vec, f: vec):
+            return wp.cross(n, f)
+
+    # ------------------------------------------------------- tangential force
+
+    if DIM == 2:
+
+        @wp.func
+        def tangent_spring(s: F, n: vec, vt: vec, dt: F, kt: F, fmax: F):
+            """Shear spring on the scalar displacement along t = z x n; capped at mu F_n (sliding)."""
+            t = vec(-n[1], n[0])
+            s_new = s + wp.dot(vt, t) * dt
+            ft = -kt * s_new
+            if wp.abs(ft) > fmax:
+                ft = wp.sign(ft) * fmax
+                s_new = -ft / kt
+            return ft * t, s_new
+
+    else:
+
+        @wp.func
+        def tangent_spring(s: vec3, n: vec, vt: vec, dt: F, kt: F, fmax: F):
+            """Shear spring on the displacement vector, kept in the current tangent plane
+            (projected, with its length preserved, as the contact rotates); capped at mu F_n."""
+            s_old = wp.length(s)
+            s_t = s - wp.dot(s, n) * n
+            s_tl = wp.length(s_t)
+            if s_tl > F(0.0):
+                s_t = s_t * (s_old / s_tl)
+            s_new = s_t + vt * dt
+            ft = -kt * s_new
+            fl = wp.length(ft)
+            if fl > fmax:
+                ft = ft * (fmax / fl)
+                s_new = ft * (F(-1.0) / kt)
+            return ft, s_new
+
+    @wp.func
+    def hist_zero():
+        if wp.static(DIM == 2):
+            return F(0.0)
+        else:
+            return vec3(F(0.0), F(0.0), F(0.0))
+
+    @wp.func
+    def ang_zero():
+        if wp.static(DIM == 2):
+            return F(0.0)
+        else:
+            return vec3(F(0.0), F(0.0), F(0.0))
+
+    # ------------------------------------------------------------- pair force
+
+    @wp.func
+    def pair_force(
+        dx: vec,  # x_a - x_b (minimum image)
+        dv: vec,  # v_a - v_b
+        wa: ang,
+        wb: ang,
+        ra: F,
+        rb: F,
+        m_eff: F,
+        s: hist,
+        dt: F,
+        kn: F,
+        kt: F,
+        cn: F,
+        mu: F,
+        ct: F,
+    ):
+        """Force on a, torques on a and b, new shear history, F_n and overlap for the pair (a, b).
+
+        Eq. 16 (see contact.py for the reading): F_n = k_n sqrt(R xi) xi + c_n sqrt(R xi) dxi/dt,
+        clamped >= 0; F_t = shear spring capped at mu F_n. Contact point at the middle of the
+        overlap (lever arms r - xi/2, which sum to the centre distance: angular momentum is conserved).
+        """
+        dist2 = wp.dot(dx, dx)
+        rsum = ra + rb
+        if dist2 >= rsum * rsum:
+            return vec(), ang_zero(), ang_zero(), hist_zero(), F(0.0), F(0.0)
+        dist = wp.sqrt(dist2)
+        n = dx / dist  # from b to a
+        xi = rsum - dist
+        la = ra - F(0.5) * xi
+        lb = rb - F(0.5) * xi
+        vc = dv
+        if wp.static(ROTATION):
+            vc = dv - w_cross_n(la * wa + lb * wb, n)
+        vn = wp.dot(vc, n)  # = -dxi/dt
+        if wp.static(HERTZ):
+            a = wp.sqrt(F(2.0) * ra * rb / rsum * xi)  # sqrt(R_ij xi), R_ij harmonic mean
+            fn = a * (kn * xi - cn * vn)
+            kt_eff = kt * a
+        else:
+            fn = kn * xi - cn * vn
+            kt_eff = kt
+        fn = wp.max(fn, F(0.0))
+        force = fn * n
+        ta = ang_zero()
+        tb = ang_zero()
+        s_new = hist_zero()
+        if wp.static(TANGENTIAL != "none"):
+            vt = vc - vn * n
+            if wp.static(TANGENTIAL == "history"):
+                ft, s_new = tangent_spring(s, n, vt, dt, kt_eff, mu * fn)
+            else:
+                # viscous Coulomb: F_t = -min(mu F_n, c_t |v_t|) v_t/|v_t|; c_t <= 0: critical damping of k_t
+                c = ct
+                if c <= F(0.0):
+                    c = F(2.0) * wp.sqrt(kt_eff * m_eff)
+                vtl = wp.length(vt)
+                ft = vec()
+                if vtl > F(0.0):
+                    ft = vt * (-wp.min(mu * fn, c * vtl) / vtl)
+            force = force + ft
+            if wp.static(ROTATION):
+                nf = n_cross_f(n, ft)
+                ta = -la * nf
+                tb = -lb * nf
+        return force, ta, tb, s_new, fn, xi
+
+    # --------------------------------------------------------------- kernels
+
+    @wp.kernel
+    def drift(
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        f: wp.array(dtype=vec),
+        w: wp.array(dtype=ang),
+        tq: wp.array(dtype=ang),
+        inv_mass: wp.array(dtype=F),
+        inv_inertia: wp.array(dtype=F),
+        gravity: wp.array(dtype=vec),
+        box: vec,
+        dt: F,
+        x_build: wp.array(dtype=vec),
+        half_skin2: F,
+        v_half: wp.array(dtype=vec),
+        w_half: wp.array(dtype=ang),
+        rebuild: wp.array(dtype=wp.int32),
+        status: wp.array(dtype=wp.int32),
+        step: wp.array(dtype=wp.int64),
+    ):
+        i = wp.tid()
+        if i == 0:
+            step[0] = step[0] + wp.int64(1)
+        im = inv_mass[i]
+        if wp.static(FIXED):
+            if im == F(0.0):
+                return
+        h = F(0.5) * dt
+        vh = v[i] + h * (f[i] * im + gravity[0])
+        xn = wrap(x[i] + dt * vh, box)
+        x[i] = xn
+        v_half[i] = vh
+        if wp.static(ROTATION):
+            w_half[i] = w[i] + h * inv_inertia[i] * tq[i]
+        disp = min_image(xn - x_build[i], box)
+        d2 = wp.dot(disp, disp)
+        if d2 > half_skin2:
+            rebuild[0] = 1
+        if not (d2 < F(1.0e30)):  # NaN or inf
+            status[0] = STATUS_NAN
+            status[1] = i
+
+    @wp.kernel
+    def force_kick(
+        x: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vec),
+        w_half: wp.array(dtype=ang),
+        radius: wp.array(dtype=F),
+        inv_mass: wp.array(dtype=F),
+        inv_inertia: wp.array(dtype=F),
+        nbr_count: wp.array(dtype=wp.int32),
+        nbr_index: wp.array2d(dtype=wp.int32),
+        nbr_hist: wp.array2d(dtype=hist),
+        gravity: wp.array(dtype=vec),
+        box: vec,
+        dt: F,
+        kn: F,
+        kt: F,
+        cn: F,
+        mu: F,
+        ct: F,
+        max_overlap: F,
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=ang),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=ang),
+        status: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        im = inv_mass[i]
+        if wp.static(FIXED):
+            if im == F(0.0):
+                return
+        xi_ = x[i]
+        vi = v_half[i]
+        ri = radius[i]
+        wi = ang_zero()
+        if wp.static(ROTATION):
+            wi = w_half[i]
+        fsum = vec()
+        tsum = ang_zero()
+        for k in range(nbr_count[i]):
+            j = nbr_index[k, i]
+            rj = radius[j]
+            wj = ang_zero()
+            if wp.static(ROTATION):
+                wj = w_half[j]
+            imj = inv_mass[j]
+            m_eff = F(1.0) / (im + imj)
+            # evaluate the pair in a canonical order (lower index first): bitwise antisymmetric
+            if i < j:
+                fo, ta, tb, s_new, fn, xi = pair_force(
+                    min_image(xi_ - x[j], box), vi - v_half[j], wi, wj, ri, rj, m_eff,
+                    nbr_hist[k, i], dt, kn, kt, cn, mu, ct)
+                fsum = fsum + fo
+                tsum = tsum + ta
+            else:
+                fo, ta, tb, s_new, fn, xi = pair_force(
+                    min_image(x[j] - xi_, box), v_half[j] - vi, wj, wi, rj, ri, m_eff,
+                    nbr_hist[k, i], dt, kn, kt, cn, mu, ct)
+                fsum = fsum - fo
+                tsum = tsum + tb
+            if wp.static(TANGENTIAL == "history"):
+                nbr_hist[k, i] = s_new
+            if xi > max_overlap * wp.min(ri, rj):
+                status[0] = STATUS_OVERLAP
+                status[1] = i
+                status[2] = j
+        f[i] = fsum
+        h = F(0.5) * dt
+        v[i] = vi + h * (fsum * im + gravity[0])
+        if wp.static(ROTATION):
+            tq[i] = tsum
+            w[i] = wi + h * inv_inertia[i] * tsum
+
+    # ------------------------------------------------------------ neighbours
+
+    @wp.kernel
+    def grid_points(x: wp.array(dtype=vec), z_scale: F, points: wp.array(dtype=vec3), x_build: wp.array(dtype=vec),
+                    rebuild_count: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        if i == 0:
+            rebuild_count[0] = rebuild_count[0] + 1
+        points[i] = to_grid_point(x[i], z_scale)
+        x_build[i] = x[i]
+
+    @wp.kernel
+    def build_neighbors(
+        grid: wp.uint64,
+        x: wp.array(dtype=vec),
+        radius: wp.array(dtype=F),
+        inv_mass: wp.array(dtype=F),
+        r_max: F,
+        skin: F,
+        z_scale: F,
+        box: vec,
+        old_count: wp.array(dtype=wp.int32),
+        old_index: wp.array2d(dtype=wp.int32),
+        old_hist: wp.array2d(dtype=hist),
+        new_count: wp.array(dtype=wp.int32),
+        new_index: wp.array2d(dtype=wp.int32),
+        new_hist: wp.array2d(dtype=hist),
+        status: wp.array(dtype=wp.int32),
+    ):
+        """List j with |x_i - x_j| < r_i + r_j + skin (minimum image), sorted by j; carry the
+        shear history of pairs that were already listed. Glued grains get no list."""
+        i = wp.tid()
+        max_n = new_index.shape[0]
+        if wp.static(FIXED):
+            if inv_mass[i] == F(0.0):
+                new_count[i] = 0
+                return
+        xi_ = x[i]
+        ri = radius[i]
+        n = int(0)
+        overflow = int(0)
+        # a sphere of radius R in space spans R * z_scale in grid z: enlarge the query when z_scale > 1
+        query = wp.hash_grid_query(grid, to_grid_point(xi_, z_scale), (ri + r_max + skin) * wp.max(z_scale, F(1.0)))
+        j = int(0)
+        while wp.hash_grid_query_next(query, j):
+            if j == i:
+                continue
+            if wp.static(FIXED):
+                if inv_mass[i] == F(0.0) and inv_mass[j] == F(0.0):
+                    continue
+            d = min_image(xi_ - x[j], box)
+            cut = ri + radius[j] + skin
+            if wp.dot(d, d) < cut * cut:
+                if n < max_n:
+                    # insertion into the sorted row
+                    k = n
+                    while k > 0 and new_index[k - 1, i] > j:
+                        new_index[k, i] = new_index[k - 1, i]
+                        k -= 1
+                    new_index[k, i] = j
+                    n += 1
+                else:
+                    overflow = 1
+        new_count[i] = n
+        if overflow == 1:
+            status[0] = STATUS_NEIGHBOR_OVERFLOW
+            status[1] = i
+        # history transfer: both rows are sorted by j (merge walk)
+        m = int(0)
+        m_end = old_count[i]
+        for k in range(n):
+            jk = new_index[k, i]
+            while m < m_end and old_index[m, i] < jk:
+                m += 1
+            s = hist_zero()
+            if m < m_end:
+                if old_index[m, i] == jk:
+                    s = old_hist[m, i]
+            new_hist[k, i] = s
+
+    @wp.kernel
+    def copy_neighbors(
+        src_count: wp.array(dtype=wp.int32),
+        src_index: wp.array2d(dtype=wp.int32),
+        src_hist: wp.array2d(dtype=hist),
+        dst_count: wp.array(dtype=wp.int32),
+        dst_index: wp.array2d(dtype=wp.int32),
+        dst_hist: wp.array2d(dtype=hist),
+    ):
+        i = wp.tid()
+        n = src_count[i]
+        dst_count[i] = n
+        for k in range(n):
+            dst_index[k, i] = src_index[k, i]
+            dst_hist[k, i] = src_hist[k, i]
+
+    # ----------------------------------------------------------- measurements
+
+    @wp.kernel
+    def contact_stress(
+        x: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vec),
+        w_half: wp.array(dtype=ang),
+        radius: wp.array(dtype=F),
+        inv_mass: wp.array(dtype=F),
+        volume: wp.array(dtype=F),
+        nbr_count: wp.array(dtype=wp.int32),
+        nbr_index: wp.array2d(dtype=wp.int32),
+        nbr_hist: wp.array2d(dtype=hist),
+        box: vec,
+        kn: F,
+        kt: F,
+        cn: F,
+        mu: F,
+        ct: F,
+        pressure: wp.array(dtype=F),
+        coordination: wp.array(dtype=wp.int32),
+    ):
+        """Per-grain contact pressure p_i = sum_c l_c (F_c . n_c) / (dim V_i) [Pa]
+        (minus the trace of the grain's mean stress over dim; positive in compression),
+        from the forces of the last step (history not advanced), and the contact count."""
+        i = wp.tid()
+        if wp.static(FIXED):
+            if inv_mass[i] == F(0.0):
+                pressure[i] = F(0.0)
+                coordination[i] = 0
+                return
+        xi_ = x[i]
+        ri = radius[i]
+        wi = ang_zero()
+        if wp.static(ROTATION):
+            wi = w_half[i]
+        p = F(0.0)
+        nc = int(0)
+        for k in range(nbr_count[i]):
+            j = nbr_index[k, i]
+            wj = ang_zero()
+            if wp.static(ROTATION):
+                wj = w_half[j]
+            m_eff = F(1.0) / (inv_mass[i] + inv_mass[j])
+            d = min_image(xi_ - x[j], box)
+            # same canonical order as force_kick (history is stored in (lower, higher) orientation)
+            if i < j:
+                fo, ta, tb, s_new, fn, xi = pair_force(
+                    d, v_half[i] - v_half[j], wi, wj, ri, radius[j], m_eff,
+                    nbr_hist[k, i], F(0.0), kn, kt, cn, mu, ct)
+            else:
+                fo, ta, tb, s_new, fn, xi = pair_force(
+                    min_image(x[j] - xi_, box), v_half[j] - v_half[i], wj, wi, radius[j], ri, m_eff,
+                    nbr_hist[k, i], F(0.0), kn, kt, cn, mu, ct)
+                fo = -fo
+            if xi > F(0.0):
+                dist = wp.length(d)
+                p = p + (ri - F(0.5) * xi) * wp.dot(fo, d) / dist
+                nc += 1
+        pressure[i] = p / (F(float(DIM)) * volume[i])
+        coordination[i] = nc
+
+    return SimpleNamespace(
+        F=F, vec=vec, vec3=vec3, ang=ang, hist=hist,
+        drift=drift, force_kick=force_kick, grid_points=grid_points,
+        build_neighbors=build_neighbors, copy_neighbors=copy_neighbors,
+        contact_stress=contact_stress, pair_force=pair_force,
+    )

@@ -1,0 +1,202 @@
+"""Model (static: grains' sizes and masses, box, contact coefficients), State
+(time-varying device arrays) and Control (what the user drives: gravity).
+
+Following Newton's split: a ``Model`` never changes during a run, a ``State``
+holds everything that does (including the neighbour list and the per-contact
+shear history, which are part of the dynamics), and a ``Control`` holds the
+inputs a schedule changes between steps.
+
+Conventions
+-----------
+* Axes: x along the flow (periodic), y normal to the base (up, open top),
+  z across the flow (3D only, periodic).
+* 2D grains are balls confined to the x-y plane: sphere mass and inertia by
+  default, or (``grains.inertia = "disk"``) cylinders of length d. Solid
+  fraction in 2D is the area fraction sum(pi r^2)/area. Stresses in 2D are a
+  force per unit length divided by the effective thickness
+  ``thickness_2d = sum(m) / (rho sum(pi r^2))`` (2/3 of the diameter for
+  spheres, d for disks), which makes the lithostatic stress exactly
+  s rho g cos(theta) y with s the area fraction, as in the paper.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from .contact import contact_coefficients, grain_mass
+from .kernels import Features, build_kernels
+
+
+def gravity_vector(g: float, theta_deg: float, dim: int) -> np.ndarray:
+    """Gravity [m/s^2] at angle theta to the base normal: (g sin(theta), -g cos(theta)[, 0])."""
+    t = math.radians(theta_deg)
+    out = np.zeros(dim)
+    out[0], out[1] = g * math.sin(t), -g * math.cos(t)
+    return out
+
+
+@dataclass
+class Model:
+    """Static description of a system on one device. Arrays are Warp arrays of length ``n``."""
+
+    scene: object
+    features: Features
+    device: str
+    n: int
+    n_fixed: int
+    radius: wp.array
+    inv_mass: wp.array
+    inv_inertia: wp.array
+    volume: wp.array
+    box: np.ndarray  # (dim,) periodic lengths [m]; box[1] is unused (open top)
+    dt: float
+    skin: float
+    r_max: float
+    max_neighbors: int
+    max_overlap: float
+    kn: float
+    kt: float
+    cn: float
+    mu: float
+    ct: float
+    thickness_2d: float
+    # host copies, for measures and writers
+    radius_np: np.ndarray = field(repr=False)
+    mass_np: np.ndarray = field(repr=False)
+    fixed_np: np.ndarray = field(repr=False)
+
+    @property
+    def dim(self) -> int:
+        return self.features.dim
+
+    @property
+    def kernels(self):
+        return build_kernels(self.features)
+
+    @property
+    def box_vec(self):
+        return self.kernels.vec(*[float(b) for b in self.box])
+
+
+@dataclass
+class State:
+    """Time-varying device arrays. ``step`` lives on the device (a one-element int64 array)."""
+
+    position: wp.array
+    velocity: wp.array
+    angular_velocity: wp.array
+    force: wp.array
+    torque: wp.array
+    velocity_half: wp.array
+    angular_velocity_half: wp.array
+    x_build: wp.array
+    nbr_count: wp.array
+    nbr_index: wp.array  # [slot, grain]
+    nbr_hist: wp.array  # [slot, grain]
+    step: wp.array
+
+    def numpy(self) -> dict:
+        """Host copies of the grain arrays (one synchronisation)."""
+        return {
+            "position": self.position.numpy(),
+            "velocity": self.velocity.numpy(),
+            "angular_velocity": self.angular_velocity.numpy(),
+        }
+
+    def clone(self) -> "State":
+        return State(**{k: wp.clone(v) for k, v in self.__dict__.items()})
+
+    def assign(self, other: "State") -> None:
+        """Copy every array of ``other`` into this state (same shapes)."""
+        for k, v in self.__dict__.items():
+            wp.copy(v, getattr(other, k))
+
+
+@dataclass
+class Control:
+    """Inputs changed between steps: the gravity vector (one element, on the device)."""
+
+    gravity: wp.array
+
+    def set_gravity(self, g: float, theta_deg: float, dim: int) -> None:
+        self.gravity.assign(gravity_vector(g, theta_deg, dim)[None, :])
+
+
+def make_model(scene, *, radius, fixed, device: str = "cpu") -> Model:
+    """A Model from a scene and per-grain radii [m] and glued flags."""
+    features = Features.from_scene(scene)
+    if not features.fixed and np.any(fixed):
+        features = Features(**{**features.__dict__, "fixed": True})
+    k = build_kernels(features)
+    F = np.float32 if features.precision == "float32" else np.float64
+    radius = np.asarray(radius, dtype=np.float64)
+    fixed = np.asarray(fixed, dtype=bool)
+    g = scene.grains
+    mass, inertia = grain_mass(radius, g.density, dim=scene.dim, inertia=g.inertia, thickness=g.diameter)
+    inv_mass = np.where(fixed, 0.0, 1.0 / mass)
+    inv_inertia = np.where(fixed, 0.0, 1.0 / inertia)
+    finite = np.isfinite(radius)
+    kn, kt, cn, mu = contact_coefficients(scene)
+    box = np.zeros(scene.dim)
+    box[0] = scene.box.length * g.diameter
+    box[1] = 1.0
+    if scene.dim == 3:
+        box[2] = scene.box.width * g.diameter
+    mobile = ~fixed
+    area = math.pi * np.sum(radius[mobile] ** 2) if mobile.any() else 1.0
+    thickness = float(np.sum(mass[mobile]) / (g.density * area)) if mobile.any() else g.diameter
+    return Model(
+        scene=scene, features=features, device=device, n=len(radius), n_fixed=int(fixed.sum()),
+        radius=wp.array(radius.astype(F), dtype=k.F, device=device),
+        inv_mass=wp.array(inv_mass.astype(F), dtype=k.F, device=device),
+        inv_inertia=wp.array(inv_inertia.astype(F), dtype=k.F, device=device),
+        volume=wp.array((mass / g.density).astype(F), dtype=k.F, device=device),
+        box=box, dt=scene.dt, skin=scene.neighbors.skin * g.diameter,
+        r_max=float(radius[finite].max()) if finite.any() else 0.0,
+        max_neighbors=scene.max_neighbors, max_overlap=scene.safety.max_overlap,
+        kn=kn, kt=kt, cn=cn, mu=mu, ct=scene.contact.viscous_friction,
+        thickness_2d=thickness,
+        radius_np=radius, mass_np=np.where(fixed, np.inf, mass), fixed_np=fixed,
+    )
+
+
+def make_state(model: Model, *, position, velocity=None, angular_velocity=None) -> State:
+    k = model.kernels
+    F = np.float32 if model.features.precision == "float32" else np.float64
+    n, dim, dev = model.n, model.dim, model.device
+    pos = np.asarray(position, dtype=np.float64).reshape(n, dim)
+    vel = np.zeros((n, dim)) if velocity is None else np.asarray(velocity, dtype=np.float64).reshape(n, dim)
+    vel[model.fixed_np] = 0.0
+    ang_shape = (n,) if dim == 2 else (n, 3)
+    ang = np.zeros(ang_shape) if angular_velocity is None else np.asarray(angular_velocity, dtype=np.float64).reshape(ang_shape)
+    ang[model.fixed_np] = 0.0
+    pos = pos.copy()
+    pos[:, 0] = np.mod(pos[:, 0], model.box[0])
+    if dim == 3:
+        pos[:, 2] = np.mod(pos[:, 2], model.box[2])
+
+    def arr(a, dtype):
+        return wp.array(np.ascontiguousarray(a, dtype=F), dtype=dtype, device=dev)
+
+    m = model.max_neighbors
+    return State(
+        position=arr(pos, k.vec), velocity=arr(vel, k.vec), angular_velocity=arr(ang, k.ang),
+        force=wp.zeros(n, dtype=k.vec, device=dev), torque=wp.zeros(n, dtype=k.ang, device=dev),
+        velocity_half=arr(vel, k.vec), angular_velocity_half=arr(ang, k.ang),
+        x_build=arr(pos, k.vec),
+        nbr_count=wp.zeros(n, dtype=wp.int32, device=dev),
+        nbr_index=wp.zeros((m, n), dtype=wp.int32, device=dev),
+        nbr_hist=wp.zeros((m, n), dtype=k.hist, device=dev),
+        step=wp.zeros(1, dtype=wp.int64, device=dev),
+    )
+
+
+def make_control(model: Model) -> Control:
+    c = Control(gravity=wp.zeros(1, dtype=model.kernels.vec, device=model.device))
+    g = model.scene.gravity
+    c.set_gravity(g.g, g.theta, model.dim)
+    return c

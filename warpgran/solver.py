@@ -1,0 +1,182 @@
+"""The time stepper: neighbour lists on a ``wp.HashGrid`` with a Verlet skin, and
+velocity Verlet steps, captured as a CUDA graph on GPUs.
+
+``Solver.step(state, control, steps)`` advances a state in place. No host
+synchronisation happens inside it: the neighbour rebuild is a conditional node
+of the graph (``wp.capture_if`` on a device flag raised by the drift kernel),
+and failures are flagged in a device ``status`` array that the caller reads
+when it wants (``Solver.check``).
+
+Periodicity with the hash grid: ``wp.HashGrid`` wraps cell indices with a
+modulo, so it is periodic along an axis only if (cells x cell width) equals
+the box length exactly. The cell width is chosen as L_x / floor(L_x / cutoff);
+in 3D the z coordinate handed to the grid is rescaled by (cell width)/(L_z/n_z)
+so that z tiles exactly too (queries use a radius enlarged by that factor).
+Distances are always minimum-image distances in physical space.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from .kernels import STATUS_NAN, STATUS_NEIGHBOR_OVERFLOW, STATUS_OK, STATUS_OVERLAP
+from .model import Control, Model, State
+
+
+class SimulationError(RuntimeError):
+    """A run stopped on a failure (blow-up, neighbour overflow); the message says when, where and why."""
+
+
+class Solver:
+    """Neighbour lists and velocity Verlet for one Model on its device."""
+
+    def __init__(self, model: Model, *, height_hint: float | None = None):
+        self.model = model
+        k = model.kernels
+        self.k = k
+        dev = model.device
+        n, m = model.n, model.max_neighbors
+        self.cutoff = 2.0 * model.r_max + model.skin
+        Lx = model.box[0]
+        nx = max(1, int(Lx // self.cutoff))
+        self.cell = Lx / nx
+        nz, self.z_scale = 1, 1.0
+        if model.dim == 3:
+            Lz = model.box[2]
+            nz = max(1, int(Lz // self.cutoff))
+            self.z_scale = self.cell / (Lz / nz)
+        height = height_hint if height_hint is not None else 1.5 * Lx
+        ny = max(1, min(int(math.ceil(height / self.cell)), max(1, 2**26 // (nx * nz))))
+        self.grid = wp.HashGrid(nx, ny, nz, device=dev, dtype=k.F)
+        self.grid.reserve(n)
+        self.grid_dims = (nx, ny, nz)
+        self.points = wp.zeros(n, dtype=k.vec3, device=dev)
+        self.new_count = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.new_index = wp.zeros((m, n), dtype=wp.int32, device=dev)
+        self.new_hist = wp.zeros((m, n), dtype=k.hist, device=dev)
+        self.rebuild_flag = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.status = wp.zeros(4, dtype=wp.int32, device=dev)
+        self.rebuild_count = wp.zeros(1, dtype=wp.int32, device=dev)
+        self._graphs: dict = {}
+        self.use_graph = wp.get_device(dev).is_cuda
+        F = k.F
+        self._dt = F(model.dt)
+        self._half_skin2 = F((0.5 * model.skin) ** 2)
+        self._box = model.box_vec
+        self._coef = (F(model.kn), F(model.kt), F(model.cn), F(model.mu), F(model.ct))
+
+    # ------------------------------------------------------------ neighbours
+
+    def rebuild(self, state: State) -> None:
+        """Rebuild the neighbour list from the current positions, keeping the shear history of listed pairs."""
+        k, md = self.k, self.model
+        n = md.n
+        wp.launch(k.grid_points, n, inputs=[state.position, k.F(self.z_scale), self.points, state.x_build,
+                                            self.rebuild_count], device=md.device)
+        self.grid.build(self.points, self.cell)
+        wp.launch(
+            k.build_neighbors, n,
+            inputs=[self.grid.id, state.position, md.radius, md.inv_mass, k.F(md.r_max), k.F(md.skin),
+                    k.F(self.z_scale), self._box, state.nbr_count, state.nbr_index, state.nbr_hist,
+                    self.new_count, self.new_index, self.new_hist, self.status],
+            device=md.device,
+        )
+        wp.launch(k.copy_neighbors, n, inputs=[self.new_count, self.new_index, self.new_hist,
+                                               state.nbr_count, state.nbr_index, state.nbr_hist], device=md.device)
+        self.rebuild_flag.zero_()
+
+    def _rebuild_cb(self, state: State):
+        self.rebuild(state)
+
+    # ------------------------------------------------------------------ step
+
+    def initialize(self, state: State, control: Control) -> None:
+        """Build the neighbour list and compute the forces of the initial positions (no motion)."""
+        wp.copy(state.velocity_half, state.velocity)
+        wp.copy(state.angular_velocity_half, state.angular_velocity)
+        self.rebuild(state)
+        self._force_kick(state, control, self.k.F(0.0))
+
+    def _force_kick(self, state: State, control: Control, dt) -> None:
+        k, md = self.k, self.model
+        wp.launch(
+            k.force_kick, md.n,
+            inputs=[state.position, state.velocity_half, state.angular_velocity_half, md.radius, md.inv_mass,
+                    md.inv_inertia, state.nbr_count, state.nbr_index, state.nbr_hist, control.gravity, self._box, dt,
+                    *self._coef, k.F(md.max_overlap), state.force, state.torque, state.velocity,
+                    state.angular_velocity, self.status],
+            device=md.device,
+        )
+
+    def _step_once(self, state: State, control: Control) -> None:
+        k, md = self.k, self.model
+        wp.launch(
+            k.drift, md.n,
+            inputs=[state.position, state.velocity, state.force, state.angular_velocity, state.torque, md.inv_mass,
+                    md.inv_inertia, control.gravity, self._box, self._dt, state.x_build, self._half_skin2,
+                    state.velocity_half, state.angular_velocity_half, self.rebuild_flag, self.status, state.step],
+            device=md.device,
+        )
+        wp.capture_if(self.rebuild_flag, on_true=self._rebuild_cb, state=state)
+        self._force_kick(state, control, self._dt)
+
+    def step(self, state: State, control: Control, steps: int = 1) -> None:
+        """Advance ``state`` by ``steps`` time steps in place (one CUDA graph launch on GPUs)."""
+        if steps <= 0:
+            return
+        if not self.use_graph:
+            for _ in range(steps):
+                self._step_once(state, control)
+            return
+        key = (id(state), id(control), steps)
+        graph = self._graphs.get(key)
+        if graph is None:
+            with wp.ScopedCapture(device=self.model.device) as cap:
+                for _ in range(steps):
+                    self._step_once(state, control)
+            graph = cap.graph
+            self._graphs[key] = (graph, state, control)  # keep the arrays alive with the graph
+        else:
+            graph = graph[0]
+        wp.capture_launch(graph)
+
+    # ---------------------------------------------------------------- checks
+
+    def check(self, state: State) -> None:
+        """Read the device status (one synchronisation) and raise SimulationError on a failure."""
+        s = self.status.numpy()
+        if s[0] == STATUS_OK:
+            return
+        step = int(state.step.numpy()[0])
+        t = step * self.model.dt
+        x = state.position.numpy()
+        i = int(s[1])
+        where = f"grain {i} at x = {np.array2string(x[i], precision=4)} m" if 0 <= i < len(x) else f"grain {i}"
+        if s[0] == STATUS_NAN:
+            msg = (f"non-finite position at or before step {step} (t = {t:.6g} s), {where}: "
+                   f"the time step ({self.model.dt:.3g} s) is probably too large for the contact stiffness")
+        elif s[0] == STATUS_OVERLAP:
+            msg = (f"overlap above {self.model.max_overlap:g} of the radius at or before step {step} (t = {t:.6g} s), "
+                   f"{where} with grain {int(s[2])}: the time step ({self.model.dt:.3g} s) is too large or the "
+                   f"contacts too soft for the load (raise material.youngs_modulus or lower time.dt_factor)")
+        elif s[0] == STATUS_NEIGHBOR_OVERFLOW:
+            msg = (f"more than {self.model.max_neighbors} neighbours for {where} at step {step}: "
+                   f"raise neighbors.max_neighbors or lower neighbors.skin")
+        else:
+            msg = f"unknown failure code {int(s[0])} at step {step}"
+        raise SimulationError(msg)
+
+    def neighbor_pairs(self, state: State) -> set[tuple[int, int]]:
+        """The listed pairs (i, j), i < j, as a host set (for tests and diagnostics)."""
+        cnt = state.nbr_count.numpy()
+        idx = state.nbr_index.numpy()
+        out = set()
+        for i in np.nonzero(cnt)[0]:
+            for j in idx[: cnt[i], i]:
+                out.add((min(i, int(j)), max(i, int(j))))
+        return out
+
+
