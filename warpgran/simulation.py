@@ -15,7 +15,6 @@ writers receive the last good state (kept on the device, copied at each check).
 
 from __future__ import annotations
 
-import math
 import sys
 import time as _time
 
@@ -59,7 +58,8 @@ class Simulation:
 
     # ------------------------------------------------------------------ run
     def run(self, steps: int, *, output_every: int | None = None, progress: bool = False, callback=None) -> None:
-        """Advance ``steps`` steps. Writers and ``callback(sim)`` are called every ``output_every`` steps."""
+        """Advance ``steps`` steps. Writers are called every ``output_every`` steps and at the end;
+        ``callback(sim)`` every ``output_every`` steps."""
         every = output_every if output_every is not None else (self.scene.time.output_every or max(1, steps // 20))
         check = self.scene.time.check_every
         end = self._step + steps
@@ -93,6 +93,8 @@ class Simulation:
                     sys.stderr.write(f"\r[{bar:<30}] {self._step - s0}/{steps} steps  {rate:,.0f} steps/s  "
                                      f"{rate * self.model.n:.3g} grain-steps/s  ETA {eta:,.1f} s ")
                     sys.stderr.flush()
+        if steps > 0 and self._step % every != 0:
+            self.output()  # the final state is always a frame
         if progress:
             sys.stderr.write("\n")
 
@@ -152,4 +154,3 @@ def grain_steps_per_second(sim: Simulation, steps: int) -> float:
 
 
 __all__ = ["Simulation", "SimulationError", "grain_steps_per_second"]
-_ = math

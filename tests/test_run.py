@@ -1,0 +1,82 @@
+"""Runs, output files and failures."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from warpgran import scene as sc
+from warpgran import verify
+from warpgran.build import from_grains
+from warpgran.io import H5Writer, read_frames
+from warpgran.simulation import Simulation
+from warpgran.solver import SimulationError
+
+DEMO = Path(__file__).resolve().parents[1] / "warpgran" / "scenes" / "demo.toml"
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "warpgran.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def test_run_writes_documented_hdf5_layout_and_refuses_to_overwrite(tmp_path):
+    out = tmp_path / "run.h5"
+    r = _cli("run", DEMO, "--steps", "300", "--out", out, "--quiet")
+    assert r.returncode == 0, r.stderr
+    d = read_frames(out)
+    assert d["status"] == "complete"
+    n = len(d["radius"])
+    assert d["position"].shape[1:] == (n, 2) and d["angular_velocity"].shape[1:] == (n,)
+    assert d["time"][-1] == pytest.approx(300 * sc.load(DEMO).dt)
+    assert np.all(np.isfinite(d["position"])) and np.all(np.isfinite(d["contact_pressure"]))
+    with h5py.File(out) as f:
+        assert f["frames/position"].attrs["unit"] == "m"
+        assert sc.from_dict(__import__("json").loads(f.attrs["scene"])) == sc.load(DEMO)
+    r = _cli("run", DEMO, "--steps", "10", "--out", out)
+    assert r.returncode == 2 and "exists" in r.stderr
+    r = _cli("run", DEMO, "--steps", "10", "--out", out, "--force", "--quiet")
+    assert r.returncode == 0, r.stderr
+
+
+def test_blow_up_stops_within_check_interval_and_keeps_last_good_state(tmp_path):
+    R = 0.01
+    scene = verify.impact_scene(verify.GLASS, radius=R, dt=1e-7, precision="float32").replace(
+        time={"check_every": 50})
+    # two grains meeting at 2 km/s: the overlap passes the safety limit within one collision
+    model, state = from_grains(scene, position=[[0, 0, 0], [2 * R + 1e-3, 0, 0]], radius=[R, R],
+                               velocity=[[1000.0, 0, 0], [-1000.0, 0, 0]])
+    sim = Simulation(scene, model=model, state=state)
+    w = H5Writer(tmp_path / "blow.h5", sim)
+    sim.writers.append(w)
+    with pytest.raises(SimulationError) as e:
+        sim.run(100000, output_every=50)
+    w.close("failed")
+    msg = str(e.value)
+    assert "overlap" in msg and "step" in msg and "time step" in msg
+    # stopped within one check interval of the first bad step (contact at ~5 steps, limit soon after)
+    assert sim.step_count <= 200
+    d = read_frames(tmp_path / "blow.h5")
+    assert d["status"] == "failed" and "overlap" in d["message"]
+    assert np.all(np.isfinite(d["position"]))
+    with h5py.File(tmp_path / "blow.lastgood.h5") as f:
+        assert np.all(np.isfinite(f["position"][()]))
+
+
+def test_neighbor_overflow_fails_loudly():
+    scene = sc.from_dict({"grains": {"diameter": 1.0}, "material": {"youngs_modulus": 1e7},
+                          "base": {"enabled": False}, "packing": {"height": 0.0}, "gravity": {"g": 0.0},
+                          "neighbors": {"max_neighbors": 2}, "box": {"length": 10.0}})
+    x = np.array([[5.0, 5.0], [5.9, 5.0], [4.1, 5.0], [5.0, 5.9], [5.0, 4.1]])
+    model, state = from_grains(scene, position=x, radius=np.full(5, 0.5))
+    with pytest.raises(SimulationError, match="max_neighbors"):
+        Simulation(scene, model=model, state=state)
+
+
+def test_run_by_simulated_time_and_device_errors(tmp_path):
+    r = _cli("run", DEMO, "--time", "0.001", "--quiet")
+    assert r.returncode == 0, r.stderr
+    r = _cli("run", DEMO, "--device", "cuda:7", "--steps", "1")
+    assert r.returncode == 2 and "cuda:7" in r.stderr

@@ -1,0 +1,408 @@
+"""Verification cases: each runs the engine and compares with an analytic or exact value.
+
+Every case returns rows ``{"case", "simulated", "analytic", "rel_error", "tolerance", "passed", "unit", "note"}``.
+``warpgran verify [--json]`` prints them; ``tests/test_verification.py`` asserts them.
+
+Particle-impact benchmarks follow Chung & Ooi (2011, Granular Matter 13:643),
+tests 1-4, with their materials; the analytic values are Hertz theory
+(Johnson 1985) for the simulated material pair and the rigid-body impulse
+result. A "wall" is a glued grain of radius 1e4 R (a flat of the same
+material: Hertz's E* = E / (2 (1 - nu^2)) for that pair).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from . import contact as ct
+from . import scene as sc
+from .build import from_grains
+from .model import make_control
+from .solver import Solver
+
+GLASS = dict(youngs_modulus=4.8e10, poisson_ratio=0.20, density=2800.0)  # Chung & Ooi test 1
+LIMESTONE = dict(youngs_modulus=2.0e10, poisson_ratio=0.25, density=2500.0)
+ALUMINIUM = dict(youngs_modulus=7.0e10, poisson_ratio=0.33, density=2700.0)  # test 2
+MAGNESIUM = dict(youngs_modulus=4.0e10, poisson_ratio=0.35, density=1800.0)
+ALUMINA = dict(youngs_modulus=3.8e11, poisson_ratio=0.23, density=4000.0)  # test 4
+WALL = 1.0e4  # wall radius in grain radii
+
+
+def _row(case, simulated, analytic, tol, unit="", note="", *, absolute=False):
+    err = abs(simulated - analytic) if absolute else abs(simulated - analytic) / max(abs(analytic), 1e-300)
+    return {"case": case, "simulated": float(simulated), "analytic": float(analytic), "rel_error": float(err),
+            "tolerance": float(tol), "passed": bool(err <= tol), "unit": unit, "note": note}
+
+
+def impact_scene(mat: dict, *, radius: float, dim: int = 3, dt: float, friction: float = 0.0, damping: float = 0.0,
+                 law: str = "hertz_mindlin", tangential: str = "history", precision: str = "float64", **contact):
+    """A scene for few-body tests: no gravity, no base, a long periodic box, explicit dt [s]."""
+    d = 2.0 * radius
+    return sc.from_dict({
+        "scene": {"dim": dim, "precision": precision},
+        "grains": {"diameter": d, "density": mat["density"], "size_sigma": 0.0},
+        "material": {"youngs_modulus": mat["youngs_modulus"], "poisson_ratio": mat["poisson_ratio"],
+                     "friction": friction, "damping": damping},
+        "contact": {"law": law, "tangential": tangential, **contact},
+        "box": {"length": 1000.0, "width": 1000.0},
+        "base": {"enabled": False},
+        "packing": {"height": 0.0},
+        "gravity": {"g": 0.0},
+        "time": {"dt": dt},
+    })
+
+
+def run_pair(scene, *, position, radius, velocity, fixed=None, angular_velocity=None, steps: int, device="cpu"):
+    """Integrate a few grains, recording per step: overlap of grains 0-1, |F| on grain 0, state of grain 0.
+
+    Returns dict of arrays (one entry per step) and the final host state."""
+    model, state = from_grains(scene, position=position, radius=radius, velocity=velocity, fixed=fixed,
+                               angular_velocity=angular_velocity, device=device)
+    control = make_control(model)
+    solver = Solver(model, height_hint=4.0 * float(np.max(radius)))
+    solver.initialize(state, control)
+    rec = {"overlap": [], "force": [], "v0": [], "w0": [], "x": [], "v": [], "w": []}
+    r = np.asarray(radius, float)
+    for _ in range(steps):
+        solver.step(state, control, 1)
+        x = state.position.numpy().astype(np.float64)
+        dx = x[0] - x[1]
+        rec["overlap"].append(r[0] + r[1] - np.linalg.norm(dx))
+        rec["force"].append(np.linalg.norm(state.force.numpy()[0]))
+    solver.check(state)
+    out = {k: np.asarray(v) for k, v in rec.items() if v}
+    out.update(model=model, state=state, solver=solver, control=control)
+    return out
+
+
+def hertz_pair_cases(device="cpu"):
+    """Chung & Ooi tests 1-2: elastic normal impact, sphere-sphere and sphere-flat; duration, max overlap, max force."""
+    rows = []
+    setups = [
+        ("test1 sphere-sphere glass", GLASS, 0.010, 10.0, False),
+        ("test1 sphere-sphere limestone", LIMESTONE, 0.010, 10.0, False),
+        ("test2 sphere-wall aluminium", ALUMINIUM, 0.10, 0.2, True),
+        ("test2 sphere-wall magnesium", MAGNESIUM, 0.10, 0.2, True),
+    ]
+    for name, mat, R, v, wall in setups:
+        m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
+        estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
+        if wall:
+            Rw = WALL * R
+            ref = ct.hertz_impact(m_eff=m, r_eff=R * Rw / (R + Rw), e_eff=estar, v=v)
+            pos = [[0.0, 0.0, 0.0], [0.0, -(R + Rw) - 1e-3 * R, 0.0]]
+            rad, vel, fixed = [R, Rw], [[0.0, -v, 0.0], [0.0, 0.0, 0.0]], [False, True]
+        else:
+            ref = ct.hertz_impact(m_eff=m / 2.0, r_eff=R / 2.0, e_eff=estar, v=2.0 * v)
+            pos = [[0.0, 0.0, 0.0], [2.0 * R + 1e-3 * R, 0.0, 0.0]]
+            rad, vel, fixed = [R, R], [[v, 0.0, 0.0], [-v, 0.0, 0.0]], None
+        dt = ref["duration"] / 2000.0
+        gap_steps = int(1e-3 * R / (v if wall else 2 * v) / dt) + 1
+        scene = impact_scene(mat, radius=R, dt=dt)
+        res = run_pair(scene, position=pos, radius=rad, velocity=vel, fixed=fixed, steps=2000 + 2 * gap_steps + 200,
+                       device=device)
+        ov = res["overlap"]
+        duration = np.count_nonzero(ov > 0.0) * dt
+        v_after = res["state"].velocity.numpy()[0]
+        v_in = v if wall else v
+        rows += [
+            _row(f"{name}: contact duration", duration, ref["duration"], 0.01, "s"),
+            _row(f"{name}: max overlap", ov.max(), ref["max_overlap"], 0.01, "m"),
+            _row(f"{name}: max force", res["force"].max(), ref["max_force"], 0.01, "N"),
+            _row(f"{name}: restitution (elastic)", np.linalg.norm(v_after) / v_in, 1.0, 1e-3, "1"),
+        ]
+    return rows
+
+
+def restitution_cases(device="cpu"):
+    """Chung & Ooi test 3 (restitution sweep) on the linear spring-dashpot, where e is analytic;
+    and the speed dependence of the paper's Hertz damping (reported, checked monotone -> 1)."""
+    rows = []
+    mat, R = GLASS, 0.010
+    m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
+    k = 1.0e7
+    m_eff = m / 2.0
+    t_c = math.pi * math.sqrt(m_eff / k)
+    for e in (0.3, 0.5, 0.7, 0.9):  # a clamped dashpot cannot go below e ~ 0.21
+        c = ct.linear_dashpot_damping(k=k, m_eff=m_eff, restitution=e)
+        e_ref = ct.linear_dashpot_restitution(k=k, c=c, m_eff=m_eff)
+        dt = t_c / 2000.0
+        scene = impact_scene(mat, radius=R, dt=dt, law="linear", linear_stiffness=k, linear_damping=c)
+        v = 1.0
+        res = run_pair(scene, position=[[0, 0, 0], [2 * R + 1e-6, 0, 0]], radius=[R, R],
+                       velocity=[[v, 0, 0], [-v, 0, 0]], steps=2300, device=device)
+        vel = res["state"].velocity.numpy()
+        e_sim = (vel[1, 0] - vel[0, 0]) / (2 * v)
+        rows.append(_row(f"test3 restitution linear e={e}", e_sim, e_ref, 0.01, "1"))
+    return rows
+
+
+def hertz_restitution_curve(speeds=(0.01, 0.1, 1.0, 10.0), *, mat=None, radius=0.05, damping=0.8, device="cpu"):
+    """Normal restitution of the paper's damped Hertz contact (Eq. 16, gamma in units of d sqrt(rho E))
+    for head-on impacts of two equal grains at relative speed ``speeds`` [m/s]. Returns a list of e."""
+    mat = mat or dict(youngs_modulus=1.31e10, poisson_ratio=0.235, density=2500.0)
+    out = []
+    m = 4.0 / 3.0 * math.pi * radius**3 * mat["density"]
+    estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
+    for v in speeds:
+        ref = ct.hertz_impact(m_eff=m / 2.0, r_eff=radius / 2.0, e_eff=estar, v=v)
+        dt = ref["duration"] / 1000.0
+        scene = impact_scene(mat, radius=radius, dt=dt, damping=damping)
+        res = run_pair(scene, position=[[0, 0, 0], [2 * radius + 1e-9, 0, 0]], radius=[radius, radius],
+                       velocity=[[v / 2, 0, 0], [-v / 2, 0, 0]], steps=1600, device=device)
+        vel = res["state"].velocity.numpy()
+        out.append(float((vel[1, 0] - vel[0, 0]) / v))
+    return out
+
+
+def paper_damping_cases(device="cpu"):
+    speeds = (1e-6, 1e-5, 1e-3, 0.1, 1.0, 10.0)
+    e = hertz_restitution_curve(speeds, device=device)
+    rows = [_row(f"paper damping: restitution at {v:g} m/s (reported)", ei, ei, 0.0, "1",
+                 note="Eq. 16 with gamma = 0.8 d sqrt(rho E), d = 0.1 m quartz") for v, ei in zip(speeds, e)]
+    rows.append(_row("paper damping: restitution decreases with speed", float(np.all(np.diff(e) < 0)), 1.0, 0.0))
+    # Kuwabara-Kono damping: 1 - e ~ v^(1/5) at small speed; e -> 1 as v -> 0
+    slope = math.log((1 - e[1]) / (1 - e[0])) / math.log(speeds[1] / speeds[0])
+    rows.append(_row("paper damping: 1-e ~ v^(1/5) at low speed (exponent)", slope, 0.2, 0.05, "1"))
+    return rows
+
+
+def oblique_cases(device="cpu"):
+    """Chung & Ooi test 4: oblique impact of an alumina sphere on a flat, mu = 0.092, elastic normal contact.
+    Gross sliding (tan(alpha) > 3.5 mu (1+e)): rigid-body v_t' = v_t - mu (1+e) v_n, omega' R = 5/2 mu (1+e) v_n.
+    Sticking (smaller angles): the tangential impulse stays below mu times the normal impulse."""
+    rows = []
+    mat, R, v, mu = ALUMINA, 0.0025, 3.9, 0.092
+    m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
+    estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
+    Rw = WALL * R
+    ref = ct.hertz_impact(m_eff=m, r_eff=R * Rw / (R + Rw), e_eff=estar, v=v)
+    dt = ref["duration"] / 1500.0
+    scene = impact_scene(mat, radius=R, dt=dt, friction=mu)
+    for alpha in (5.0, 15.0, 45.0, 60.0, 80.0):
+        a = math.radians(alpha)
+        vn, vt = v * math.cos(a), v * math.sin(a)
+        pos = [[0.0, 0.0, 0.0], [0.0, -(R + Rw) - 1e-4 * R, 0.0]]
+        steps = int(1e-4 * R / vn / dt) + 1700
+        res = run_pair(scene, position=pos, radius=[R, Rw], velocity=[[vt, -vn, 0.0], [0.0, 0.0, 0.0]],
+                       fixed=[False, True], steps=steps, device=device)
+        s = res["state"]
+        v1 = s.velocity.numpy()[0]
+        w1 = s.angular_velocity.numpy()[0]
+        e_n = v1[1] / vn
+        jt = (vt - v1[0]) / (mu * (vn + v1[1]))  # tangential impulse / (mu * normal impulse)
+        if math.tan(a) > 3.5 * mu * (1.0 + e_n):
+            vt_ref = vt - mu * (1.0 + e_n) * vn
+            wr_ref = 2.5 * mu * (1.0 + e_n) * vn
+            rows.append(_row(f"test4 alpha={alpha:g} deg gross sliding: v_t'/v_t", v1[0] / vt, vt_ref / vt, 0.02, "1"))
+            rows.append(_row(f"test4 alpha={alpha:g} deg gross sliding: omega' R / v", abs(w1[2]) * R / v, wr_ref / v,
+                             0.02, "1"))
+        else:
+            rows.append(_row(f"test4 alpha={alpha:g} deg sticking: J_t/(mu J_n) < 1", float(jt < 0.999), 1.0, 0.0, "1",
+                             note=f"J_t/(mu J_n) = {jt:.3f}"))
+    return rows
+
+
+def _hertz_energy(scene, x, r, box_x):
+    """Elastic energy of Hertz contacts [J]: U = 2/5 k sqrt(R) xi^(5/2) per pair (brute force, host)."""
+    kn = ct.hertz_normal_coefficient(scene.material.youngs_modulus, scene.material.poisson_ratio)
+    dx = x[:, None, :] - x[None, :, :]
+    dx[..., 0] -= box_x * np.round(dx[..., 0] / box_x)
+    dist = np.linalg.norm(dx, axis=-1)
+    rs = r[:, None] + r[None, :]
+    xi = np.clip(rs - dist, 0.0, None)
+    np.fill_diagonal(xi, 0.0)
+    R = 2.0 * r[:, None] * r[None, :] / rs
+    return 0.5 * float(np.sum(0.4 * kn * np.sqrt(R) * xi**2.5))
+
+
+def conservation_cases(device="cpu"):
+    """Energy (undamped frictionless packing under gravity on a glued base), linear momentum
+    (periodic box, no external force), angular momentum (frictional oblique collision with spin)."""
+    rows = []
+    rng = np.random.default_rng(3)
+    # --- energy: an undamped, frictionless dense 2D packing settling on a glued base
+    base = {"scene": {"dim": 2, "precision": "float64", "seed": 4}, "material": {"damping": 0.0, "friction": 0.0,
+            "youngs_modulus": 1e8}, "contact": {"tangential": "none"}, "box": {"length": 16.0},
+            "packing": {"height": 8.0, "loose_spacing": 1.2}, "time": {"dt_factor": 0.05}}
+    scene = sc.from_dict(base)
+    from .simulation import Simulation
+
+    sim = Simulation(scene, device=device, keep_last_good=False)
+    md = sim.model
+    mob = ~md.fixed_np
+    g = scene.gravity.g
+
+    def total_energy():
+        x = sim.state.position.numpy().astype(np.float64)
+        return sim.kinetic_energy() + _hertz_energy(scene, x, md.radius_np, md.box[0]) + g * float(
+            np.sum(md.mass_np[mob] * x[mob, 1]))
+
+    sim.run(400, output_every=400)  # let the loose layer start falling
+    e0 = total_energy()
+    energies = []
+    for _ in range(5):
+        sim.run(800, output_every=800)
+        energies.append(total_energy())
+    ke_scale = max(sim.kinetic_energy(), 1e-300)
+    drift = max(abs(e - e0) for e in energies)
+    rows.append(_row("energy: undamped frictionless packing, max |dE| / KE", drift / ke_scale, 0.0, 1e-2, "1",
+                     note=f"{md.n - md.n_fixed} grains, 4000 steps at dt = 0.05 d sqrt(rho/E)", absolute=True))
+    # --- linear momentum: periodic box (x), no gravity, no base, random velocities, friction on
+    for dim in (2, 3):
+        sc_m = sc.from_dict({"scene": {"dim": dim, "precision": "float64", "seed": 5},
+                             "material": {"youngs_modulus": 1e7}, "box": {"length": 12.0, "width": 6.0},
+                             "base": {"enabled": False}, "packing": {"height": 6.0, "fraction": 0.7,
+                                                                      "loose_spacing": 1.21},
+                             "gravity": {"g": 0.0}, "time": {"dt_factor": 0.05}})
+        sim = Simulation(sc_m, device=device, keep_last_good=False)
+        n = sim.model.n
+        vel = rng.normal(0.0, 1.0, (n, dim))
+        sim.state.velocity.assign(vel)
+        sim.solver.initialize(sim.state, sim.control)
+        m = sim.model.mass_np[:, None]
+        p0 = np.sum(m * sim.numpy()["velocity"], axis=0)
+        sim.run(2000, output_every=2000)
+        p1 = np.sum(m * sim.numpy()["velocity"], axis=0)
+        scale = float(np.sum(m * np.abs(vel)))
+        rows.append(_row(f"momentum: periodic {dim}D box, |dP| / sum(m|v|)", float(np.linalg.norm(p1 - p0)) / scale, 0.0,
+                         1e-12, "1", note=f"{n} grains, friction and damping on", absolute=True))
+    # --- angular momentum: oblique frictional collision of two spinning spheres (3D), away from walls
+    mat, R = GLASS, 0.01
+    m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
+    ref = ct.hertz_impact(m_eff=m / 2, r_eff=R / 2, e_eff=mat["youngs_modulus"] / (2 * (1 - 0.04)), v=2.0)
+    scene = impact_scene(mat, radius=R, dt=ref["duration"] / 500, friction=0.3, damping=0.8)
+    pos = np.array([[0.0, 0.0, 0.0], [2 * R + 1e-5, 0.8 * R, 0.3 * R]])
+    vel = np.array([[1.0, 0.2, 0.0], [-1.0, 0.0, 0.1]])
+    w = np.array([[0.0, 50.0, 100.0], [20.0, 0.0, -80.0]])
+    res = run_pair(scene, position=pos + 1.0, radius=[R, R], velocity=vel, angular_velocity=w, steps=800,
+                   device=device)
+    inertia = 0.4 * m * R**2
+
+    def ang_mom(x, v, om):
+        return np.sum(m * np.cross(x, v) + inertia * om, axis=0)
+
+    L0 = ang_mom(pos + 1.0, vel, w)
+    s = res["state"]
+    L1 = ang_mom(s.position.numpy(), s.velocity.numpy(), s.angular_velocity.numpy())
+    scale = float(np.linalg.norm(m * np.cross(pos + 1.0, vel)).sum() + inertia * np.abs(w).sum())
+    rows.append(_row("angular momentum: frictional oblique collision, |dL| / L", float(np.linalg.norm(L1 - L0)) / scale,
+                     0.0, 1e-10, "1", absolute=True))
+    return rows
+
+
+def neighbor_cases(device="cpu"):
+    """The hash-grid neighbour set equals the brute-force all-pairs set (minimum image), 2D and 3D."""
+    rows = []
+    for dim, n, L in ((2, 300, 10.0), (2, 2000, 40.0), (3, 400, 6.0), (3, 1500, 9.0)):
+        rng = np.random.default_rng(n + dim)
+        scene = sc.from_dict({"scene": {"dim": dim, "precision": "float64"}, "grains": {"diameter": 1.0},
+                              "material": {"youngs_modulus": 1e7},
+                              "box": {"length": L, "width": L * 0.7}, "base": {"enabled": False},
+                              "packing": {"height": 0.0}, "gravity": {"g": 0.0}, "neighbors": {"max_neighbors": 64}})
+        box = np.array([L, 1.0, 0.7 * L][:dim])
+        x = rng.uniform(0.0, 1.0, (n, dim)) * np.array([L, L, 0.7 * L][:dim])
+        x[:10, 0] = rng.uniform(-0.3, 0.3, 10) % L  # straddling the periodic boundary
+        from .build import draw_diameters
+
+        r = 0.5 * draw_diameters(rng, n, d=1.0, sigma=1.0, lo=0.8, hi=1.2)
+        # thin the density so no grain has too many neighbours
+        model, state = from_grains(scene, position=x, radius=r, device=device)
+        solver = Solver(model, height_hint=L)
+        solver.rebuild(state)
+        solver.check(state)
+        got = solver.neighbor_pairs(state)
+        xs = state.position.numpy().astype(np.float64)
+        dx = xs[:, None, :] - xs[None, :, :]
+        for ax in [0] + ([2] if dim == 3 else []):
+            dx[..., ax] -= box[ax] * np.round(dx[..., ax] / box[ax])
+        dist = np.linalg.norm(dx, axis=-1)
+        cut = r[:, None] + r[None, :] + model.skin
+        ii, jj = np.nonzero(np.triu(dist < cut, 1))
+        ref = set(zip(ii.tolist(), jj.tolist()))
+        rows.append(_row(f"neighbours {dim}D N={n}: pairs found vs brute force", len(got), len(ref), 0.0, "pairs"))
+        rows.append(_row(f"neighbours {dim}D N={n}: mismatched pairs", len(got ^ ref), 0.0, 0.0, "pairs",
+                         absolute=True))
+    return rows
+
+
+def precision_cases(device="cpu"):
+    """float32 vs float64 on a short run of a settling pile; two runs with the same seed are bit-identical."""
+    from .simulation import Simulation
+
+    rows = []
+    out = {}
+    base = {"scene": {"dim": 2, "seed": 11}, "material": {"youngs_modulus": 1e7}, "box": {"length": 24.0},
+            "packing": {"height": 6.0}}
+    for prec in ("float32", "float64", "float32-again"):
+        scene = sc.from_dict({**base, "scene": {**base["scene"], "precision": prec.split("-")[0]}})
+        sim = Simulation(scene, device=device, keep_last_good=False)
+        sim.run(600, output_every=600)
+        out[prec] = sim.numpy()
+    d = scene.diameter
+    dx = np.abs(out["float32"]["position"].astype(np.float64) - out["float64"]["position"]).max() / d
+    rows.append(_row("precision: float32 vs float64 positions after 600 steps, max |dx|/d", dx, 0.0, 1e-4, "1",
+                     absolute=True))
+    same = all(np.array_equal(out["float32"][k], out["float32-again"][k]) for k in out["float32"])
+    rows.append(_row("determinism: same seed, same device, bit-identical", float(same), 1.0, 0.0, "1"))
+    return rows
+
+
+def settle_cases(device="cpu"):
+    """A 2D pile of a few hundred grains on the rough base settles to rest (paper damping and friction)."""
+    from .simulation import Simulation
+
+    scene = sc.from_dict({"scene": {"dim": 2, "seed": 2}, "material": {"youngs_modulus": 1e7},
+                          "box": {"length": 24.0}, "packing": {"height": 10.0}})
+    sim = Simulation(scene, device=device, keep_last_good=False)
+    md = sim.model
+    mob = ~md.fixed_np
+    m_tot = float(md.mass_np[mob].sum())
+    d = scene.diameter
+    # kinetic energy per unit mass compared with g d (the energy of a fall through one diameter)
+    ke = float("inf")
+    steps = 0
+    while steps < 60000:
+        sim.run(2000, output_every=2000)
+        steps += 2000
+        ke = sim.kinetic_energy() / (m_tot * scene.gravity.g * d)
+        if ke < 1e-6:
+            break
+    x = sim.numpy()["position"].astype(np.float64)
+    r = md.radius_np
+    dx = x[:, None, :] - x[None, :, :]
+    dx[..., 0] -= md.box[0] * np.round(dx[..., 0] / md.box[0])
+    xi = np.clip(r[:, None] + r[None, :] - np.linalg.norm(dx, axis=-1), 0, None)
+    np.fill_diagonal(xi, 0)
+    xi[np.ix_(md.fixed_np, md.fixed_np)] = 0.0  # glued base grains may overlap each other
+    return [
+        _row(f"settling: {int(mob.sum())}-grain 2D pile, KE/(M g d) after {steps} steps", ke, 0.0, 1e-6, "1",
+             absolute=True),
+        _row("settling: max overlap / d (reported)", xi.max() / d, xi.max() / d, 0.0, "1",
+             note="E = 1e7 Pa; overlap scales as (rho g h / E)^(2/3)"),
+    ]
+
+
+CASES = {
+    "hertz": hertz_pair_cases,
+    "restitution": restitution_cases,
+    "paper-damping": paper_damping_cases,
+    "oblique": oblique_cases,
+    "conservation": conservation_cases,
+    "neighbours": neighbor_cases,
+    "precision": precision_cases,
+    "settling": settle_cases,
+}
+
+
+def run_all(device="cpu", only: str | None = None) -> list[dict]:
+    wp.config.quiet = True
+    rows = []
+    for name, fn in CASES.items():
+        if only and only not in name:
+            continue
+        rows += fn(device=device)
+    return rows
