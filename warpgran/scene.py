@@ -108,7 +108,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "gravity": {
         "g": Key(_NUM, 9.81, "m/s^2", "gravitational acceleration", lo=0.0),
-        "theta": Key(_NUM, 0.0, "deg", "slope: angle between gravity and the base normal", lo=0.0, hi=89.0),
+        "theta": Key(_NUM, 0.0, "deg", "slope: angle between gravity and the base normal (at t = 0)", lo=0.0, hi=89.0),
+        "schedule": Key(str, "constant", "", "slope schedule: constant theta; step to theta_end at t_switch; ramp from theta at ramp_rate until theta_end", choices=("constant", "step", "ramp")),
+        "theta_end": Key(_NUM, 0.0, "deg", "slope after the step, or where the ramp stops", lo=0.0, hi=89.0),
+        "t_switch": Key(_NUM, 0.0, "s", "time of the step (schedule = step), or when the ramp starts (ramp)", lo=0.0),
+        "ramp_rate": Key(_NUM, 0.1, "deg/s", "ramp speed (schedule = ramp); the sign is taken from theta_end - theta", lo=0.0, lo_open=True),
     },
     "time": {
         "dt": Key(_NUM, None, "s", "time step; unset: dt_factor * d * sqrt(rho/E)", lo=0.0, lo_open=True, optional=True),
@@ -182,6 +186,17 @@ class Scene:
     @property
     def max_neighbors(self) -> int:
         return self.neighbors.max_neighbors or (16 if self.dim == 2 else 48)
+
+    def slope_at(self, t: float) -> float:
+        """Slope theta(t) [deg] of the gravity schedule at time t [s]."""
+        g = self.gravity
+        if g.schedule == "constant":
+            return float(g.theta)
+        if g.schedule == "step":
+            return float(g.theta if t < g.t_switch else g.theta_end)
+        sign = 1.0 if g.theta_end >= g.theta else -1.0
+        theta = g.theta + sign * g.ramp_rate * max(0.0, t - g.t_switch)
+        return float(min(theta, g.theta_end) if sign > 0 else max(theta, g.theta_end))
 
     def to_dict(self) -> dict:
         return {name: dataclasses.asdict(getattr(self, name)) for name in SCHEMA}

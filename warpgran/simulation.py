@@ -36,6 +36,8 @@ class Simulation:
             model, state = build(scene, device=device)
         self.model, self.state = model, state
         self.control: Control = make_control(model)
+        self.slope = float(scene.gravity.theta)
+        self.slope_override: float | None = None
         top = float(np.max(state.position.numpy()[:, 1] + model.radius_np)) if model.n else 1.0
         self.solver = Solver(model, height_hint=1.2 * top + 4.0 * model.r_max)
         self.solver.initialize(state, self.control)
@@ -68,6 +70,7 @@ class Simulation:
         while self._step < end:
             to_output = every - (self._step % every)
             n = min(check, to_output, end - self._step)
+            self._apply_schedule()
             self.solver.step(self.state, self.control, n)
             try:
                 self.solver.check(self.state)
@@ -97,6 +100,14 @@ class Simulation:
             self.output()  # the final state is always a frame
         if progress:
             sys.stderr.write("\n")
+
+    def _apply_schedule(self) -> None:
+        """Set gravity from the scene's slope schedule at the current time (between chunks: the slope
+        is piecewise constant over ``time.check_every`` steps), unless ``set_slope`` overrode it."""
+        if self.slope_override is None:
+            theta = self.scene.slope_at(self.time)
+            if theta != self.slope:
+                self.set_slope(theta, override=False)
 
     def _fail(self, err: Exception) -> None:
         for w in self.writers:
@@ -138,9 +149,16 @@ class Simulation:
             ke += 0.5 * float(np.sum(inertia * w2))
         return ke
 
-    def set_slope(self, theta_deg: float) -> None:
-        """Tilt gravity to theta [deg] from the base normal (takes effect at the next step)."""
+    def set_slope(self, theta_deg: float, *, override: bool = True) -> None:
+        """Tilt gravity to theta [deg] from the base normal (takes effect at the next step).
+        A user call overrides the scene's schedule from then on (``clear_slope_override`` to return to it)."""
         self.control.set_gravity(self.scene.gravity.g, theta_deg, self.model.dim)
+        self.slope = float(theta_deg)
+        if override:
+            self.slope_override = float(theta_deg)
+
+    def clear_slope_override(self) -> None:
+        self.slope_override = None
 
 
 def grain_steps_per_second(sim: Simulation, steps: int) -> float:
