@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
+import signal
 import sys
 from pathlib import Path
 
@@ -20,6 +23,14 @@ def _err(msg: str, code: int = 2) -> int:
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2
         self.exit(2, f"warpgran: {message}\n")
+
+
+def _estimate_output_bytes(scene, steps: int, n: int) -> int:
+    every = scene.time.output_every or max(1, steps // 20)
+    frames = steps // every + 2
+    fb = 4 if scene.scene.precision == "float32" else 8
+    per_grain = fb * (2 * scene.dim + (1 if scene.dim == 2 else 3) + 1) + 4
+    return frames * n * per_grain
 
 
 def cmd_run(args) -> int:
@@ -35,48 +46,96 @@ def cmd_run(args) -> int:
         return _err(f"--steps = {args.steps}: a number >= 0")
     if args.time is not None and not (args.time >= 0):
         return _err(f"--time = {args.time}: a number >= 0 [s]")
+    if args.checkpoint_every is not None and args.checkpoint_every <= 0:
+        return _err(f"--checkpoint-every = {args.checkpoint_every}: a number of steps > 0")
     out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not args.force:
-        return _err(f"output file {out} exists (use --force to overwrite)")
-    steps = args.steps if args.steps is not None else (
+    ckpt = Path(args.checkpoint) if args.checkpoint else (out.with_suffix(".ckpt.h5") if out else None)
+    if args.resume:
+        if ckpt is None or not ckpt.exists():
+            return _err(f"--resume: no checkpoint {ckpt or '(give --out or --checkpoint)'}")
+    elif out is not None and out.exists() and not args.force:
+        return _err(f"output file {out} exists (use --force to overwrite, --resume to continue)")
+    total = args.steps if args.steps is not None else (
         int(round(args.time / scene.dt)) if args.time is not None else scene.time.steps)
+    for p in [x for x in (out, ckpt) if x is not None]:
+        parent = p.resolve().parent
+        if not parent.exists() or not os.access(parent, os.W_OK):
+            return _err(f"output directory {parent} does not exist or is not writable")
+    if args.dry_run:
+        from .build import mobile_count
+
+        print(f"warpgran: {args.scene}: valid; about {mobile_count(scene)} mobile grains, {total} steps, "
+              f"dt {scene.dt:.4g} s")
+        return 0
 
     import warp as wp
 
     wp.config.quiet = True
     from .io import H5Writer
-    from .simulation import Simulation, SimulationError
+    from .simulation import Interrupted, Simulation, SimulationError
 
     try:
         wp.get_device(args.device)
     except Exception:
         return _err(f"--device = {args.device!r}: not available here (devices: "
                     + ", ".join(str(d) for d in wp.get_devices()) + ")")
-    sim = Simulation(scene, device=args.device)
+    if args.resume:
+        from .checkpoint import read_checkpoint, resume
+
+        if read_checkpoint(ckpt)["scene"] != scene:
+            return _err(f"--resume: checkpoint {ckpt} was written for a different scene")
+        sim = resume(ckpt, device=args.device, scene=scene)
+    else:
+        sim = Simulation(scene, device=args.device)
+    if out is not None:
+        need = _estimate_output_bytes(scene, total, sim.model.n)
+        free = shutil.disk_usage(out.resolve().parent).free
+        if need > free:
+            return _err(f"output needs about {need / 1e9:.3g} GB, {free / 1e9:.3g} GB free on {out.resolve().parent}")
+    steps = max(0, total - sim.step_count)
     writer = None
     if out is not None:
-        writer = H5Writer(out, sim, force=args.force)
+        writer = H5Writer(out, sim, force=args.force, append=args.resume)
         sim.writers.append(writer)
-        writer.write(sim)
+        if not args.resume:
+            writer.write(sim)
+    if args.rrd:
+        from viz.cli import attach_rerun  # optional: needs rerun-sdk
+
+        attach_rerun(sim, args.rrd, every=args.rrd_every)
+    if ckpt is not None and args.checkpoint_every:
+        sim.checkpoint_path, sim.checkpoint_every = ckpt, args.checkpoint_every
     print(f"warpgran: {scene.scene.name}: {sim.model.n} grains ({sim.model.n_fixed} glued), dim {scene.dim}, "
-          f"dt {scene.dt:.4g} s, {steps} steps ({steps * scene.dt:.4g} s) on {args.device}", file=sys.stderr)
+          f"dt {scene.dt:.4g} s, steps {sim.step_count} -> {total} ({total * scene.dt:.4g} s) on {args.device}",
+          file=sys.stderr)
+
+    def on_signal(signum, frame):
+        sim.stop_requested = signal.Signals(signum).name
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         sim.run(steps, progress=not args.quiet)
     except SimulationError as e:
-        if writer:
-            writer.close("failed")
-        return _err(f"run failed: {e}" + (f"; frames so far and the last good state are in {out} and "
+        _close(sim, "failed")
+        return _err(f"run failed: {e}" + (f"; frames so far are in {out}, the last good state in "
                                           f"{out.with_suffix('.lastgood.h5')}" if out else ""), 3)
-    except KeyboardInterrupt:
-        if writer:
-            writer.close("interrupted")
-        return _err("interrupted", 130)
-    if writer:
-        writer.close("complete")
+    except Interrupted as e:
+        _close(sim, "interrupted")
+        return _err(f"interrupted: {e}; continue with --resume", 130 if "SIGINT" in str(e) else 143)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    _close(sim, "complete")
     ke = sim.kinetic_energy()
     print(f"warpgran: done: t = {sim.time:.6g} s, kinetic energy {ke:.6g} J" + (f", wrote {out}" if out else ""),
           file=sys.stderr)
     return 0
+
+
+def _close(sim, status: str) -> None:
+    for w in sim.writers:
+        if hasattr(w, "close"):
+            w.close(status)
 
 
 def cmd_verify(args) -> int:
@@ -116,6 +175,12 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="HDF5 output file")
     r.add_argument("--force", action="store_true", help="overwrite an existing output file")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--checkpoint", help="checkpoint file (default: OUT with suffix .ckpt.h5)")
+    r.add_argument("--checkpoint-every", type=int, help="steps between checkpoints")
+    r.add_argument("--resume", action="store_true", help="continue from the checkpoint, appending to --out")
+    r.add_argument("--dry-run", action="store_true", help="validate the scene and the paths, run nothing")
+    r.add_argument("--rrd", help="also write a Rerun recording (needs the viz extra)")
+    r.add_argument("--rrd-every", type=int, default=100, help="steps between Rerun frames")
     r.set_defaults(func=cmd_run)
 
     v = sub.add_parser("verify", help="run the verification cases against analytic results")

@@ -46,8 +46,11 @@ class OutputExistsError(FileExistsError):
 class H5Writer:
     """Append frames of a Simulation to an HDF5 file (see module docstring for the layout)."""
 
-    def __init__(self, path: str | Path, sim, *, force: bool = False):
+    def __init__(self, path: str | Path, sim, *, force: bool = False, append: bool = False):
         path = Path(path)
+        if append and path.exists():
+            self._reopen(path, sim)
+            return
         if path.exists() and not force:
             raise OutputExistsError(f"output file {path} exists (use --force to overwrite)")
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -85,6 +88,28 @@ class H5Writer:
         f.swmr_mode = True
         f.flush()
         self.frames = 0
+
+    def _reopen(self, path: Path, sim) -> None:
+        """Continue a file after a restart: drop frames later than the checkpoint's step.
+
+        A file left by a killed SWMR writer keeps its "open for writing" flag and can then only be
+        opened for reading (``swmr=True``); it is then copied, frame by frame, into a fresh file."""
+        self.path = path
+        try:
+            self.f = h5py.File(path, "r+", libver="latest")
+        except OSError:
+            _recover(path)
+            self.f = h5py.File(path, "r+", libver="latest")
+        fr = self.f["frames"]
+        steps = fr["step"][()]
+        keep = int(np.searchsorted(steps, sim.step_count, side="right"))
+        self.fields = {name: (fr[name].shape[1:], fr[name].dtype, fr[name].attrs["unit"]) for name in fr}
+        for name in fr:
+            fr[name].resize(keep, axis=0)
+        self.frames = keep
+        self.f["status"][0] = b"running"
+        self.f.swmr_mode = True
+        self.f.flush()
 
     @staticmethod
     def _ds(group, name, *, data, unit):
@@ -137,6 +162,27 @@ class H5Writer:
             self.f.flush()
             self.f.close()
             self.f = None
+            write_xdmf(self.path)
+
+
+def _recover(path: Path) -> None:
+    """Rewrite a run file whose writer was killed (readable with swmr=True only) as a closed file."""
+    tmp = path.with_name(path.name + ".recover")
+    with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+        for name in src:
+            obj = src[name]
+            if isinstance(obj, h5py.Group):
+                g = dst.create_group(name)
+                for k in obj:
+                    ds = obj[k]
+                    maxshape = ds.maxshape
+                    g.create_dataset(k, data=ds[()], maxshape=maxshape, chunks=ds.chunks)
+                    g[k].attrs.update(dict(ds.attrs))
+            else:
+                dst.create_dataset(name, data=obj[()])
+    os.replace(tmp, path)
 
 
 def read_frames(path: str | Path) -> dict:
@@ -149,3 +195,46 @@ def read_frames(path: str | Path) -> dict:
         out["status"] = f["status"][0].decode()
         out["message"] = f["message"][0].decode()
         return out
+
+
+def write_xdmf(path: str | Path) -> Path:
+    """An XDMF sidecar (``<run>.xdmf``) so that ParaView opens the grains of a run file directly
+    (File > Open, "XDMF Reader"): one Polyvertex grid per frame with radius, velocity, contact pressure."""
+    path = Path(path)
+    with h5py.File(path, "r", swmr=True) as f:
+        fr = f["frames"]
+        T, N, dim = fr["position"].shape
+        times = fr["time"][()]
+        ang3 = fr["angular_velocity"].ndim == 3
+        prec = fr["position"].dtype.itemsize
+    name = path.name
+
+    def slab(ds, t, cols):
+        shape = f"1 {N} {cols}" if cols else f"1 {N}"
+        start, stride, count = (f"{t} 0 0", "1 1 1", f"1 {N} {cols}") if cols else (f"{t} 0", "1 1", f"1 {N}")
+        rank = 3 if cols else 2
+        dims = f"{T} {N} {cols}" if cols else f"{T} {N}"
+        return (f'<DataItem ItemType="HyperSlab" Dimensions="{shape}">'
+                f'<DataItem Dimensions="3 {rank}" Format="XML">{start} {stride} {count}</DataItem>'
+                f'<DataItem Dimensions="{dims}" NumberType="Float" Precision="{prec}" Format="HDF">{name}:/frames/{ds}</DataItem>'
+                f'</DataItem>')
+
+    grids = []
+    for t in range(T):
+        geom = "XY" if dim == 2 else "XYZ"
+        grids.append(
+            f'<Grid Name="frame{t}" GridType="Uniform"><Time Value="{times[t]:.9g}"/>'
+            f'<Topology TopologyType="Polyvertex" NumberOfElements="{N}"/>'
+            f'<Geometry GeometryType="{geom}">{slab("position", t, dim)}</Geometry>'
+            f'<Attribute Name="radius" Center="Node"><DataItem Dimensions="{N}" NumberType="Float" Precision="8" '
+            f'Format="HDF">{name}:/grains/radius</DataItem></Attribute>'
+            f'<Attribute Name="velocity" AttributeType="Vector" Center="Node">{slab("velocity", t, dim)}</Attribute>'
+            f'<Attribute Name="contact_pressure" Center="Node">{slab("contact_pressure", t, 0)}</Attribute>'
+            + (f'<Attribute Name="angular_velocity" Center="Node">{slab("angular_velocity", t, 0)}</Attribute>'
+               if not ang3 else "")
+            + "</Grid>")
+    xml = ('<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain><Grid Name="grains" GridType="Collection" '
+           'CollectionType="Temporal">' + "".join(grids) + "</Grid></Domain></Xdmf>\n")
+    out = path.with_suffix(".xdmf")
+    out.write_text(xml)
+    return out

@@ -26,11 +26,17 @@ from .model import Control, Model, State, make_control
 from .solver import SimulationError, Solver
 
 
+class Interrupted(RuntimeError):
+    """The run stopped on request (SIGINT/SIGTERM); a checkpoint and the outputs were written."""
+
+
 class Simulation:
     """A scene on a device: ``run(steps)`` advances it; writers see frames every ``output_every`` steps."""
 
     def __init__(self, scene, *, device: str = "cpu", model: Model | None = None, state: State | None = None,
-                 keep_last_good: bool = True):
+                 keep_last_good: bool = True, initialize: bool = True):
+        """``initialize=False`` takes ``state`` as complete (forces, half-step velocities and neighbour
+        list included), as a checkpoint restores it; otherwise neighbours and forces are computed."""
         self.scene = scene
         if model is None:
             model, state = build(scene, device=device)
@@ -40,12 +46,16 @@ class Simulation:
         self.slope_override: float | None = None
         top = float(np.max(state.position.numpy()[:, 1] + model.radius_np)) if model.n else 1.0
         self.solver = Solver(model, height_hint=1.2 * top + 4.0 * model.r_max)
-        self.solver.initialize(state, self.control)
+        if initialize:
+            self.solver.initialize(state, self.control)
         self.solver.check(state)
         self.writers: list = []
+        self.checkpoint_path = None
+        self.checkpoint_every = 0
+        self.stop_requested: str | None = None  # set (e.g. by a signal handler) to stop between chunks
         self.last_good: State | None = state.clone() if keep_last_good else None
-        self.last_good_step = 0
         self._step = int(state.step.numpy()[0])
+        self.last_good_step = self._step
 
     # ---------------------------------------------------------------- clock
     @property
@@ -61,15 +71,21 @@ class Simulation:
     # ------------------------------------------------------------------ run
     def run(self, steps: int, *, output_every: int | None = None, progress: bool = False, callback=None) -> None:
         """Advance ``steps`` steps. Writers are called every ``output_every`` steps and at the end;
-        ``callback(sim)`` every ``output_every`` steps."""
+        ``callback(sim)`` every ``output_every`` steps; a checkpoint is written every
+        ``checkpoint_every`` steps when ``checkpoint_path`` is set.
+
+        Raises SimulationError on a failure (writers get ``failure``), and Interrupted when
+        ``stop_requested`` is set (after writing a checkpoint and the current frame)."""
         every = output_every if output_every is not None else (self.scene.time.output_every or max(1, steps // 20))
+        ck = self.checkpoint_every if self.checkpoint_path else 0
         check = self.scene.time.check_every
         end = self._step + steps
         t0, s0 = _time.perf_counter(), self._step
         last_print = t0
         while self._step < end:
-            to_output = every - (self._step % every)
-            n = min(check, to_output, end - self._step)
+            n = min(check, every - (self._step % every), end - self._step)
+            if ck:
+                n = min(n, ck - (self._step % ck))
             self._apply_schedule()
             self.solver.step(self.state, self.control, n)
             try:
@@ -85,6 +101,15 @@ class Simulation:
                 self.output()
                 if callback is not None:
                     callback(self)
+            if ck and self._step % ck == 0:
+                self.write_checkpoint()
+            if self.stop_requested:
+                if self._step % every != 0:
+                    self.output()
+                if self.checkpoint_path:
+                    self.write_checkpoint()
+                raise Interrupted(f"{self.stop_requested} at step {self._step} (t = {self.time:.6g} s)"
+                                  + (f"; checkpoint {self.checkpoint_path}" if self.checkpoint_path else ""))
             if progress:
                 now = _time.perf_counter()
                 if now - last_print > 0.5 or self._step >= end:
@@ -100,6 +125,11 @@ class Simulation:
             self.output()  # the final state is always a frame
         if progress:
             sys.stderr.write("\n")
+
+    def write_checkpoint(self) -> None:
+        from .checkpoint import write_checkpoint
+
+        write_checkpoint(self.checkpoint_path, self)
 
     def _apply_schedule(self) -> None:
         """Set gravity from the scene's slope schedule at the current time (between chunks: the slope
@@ -171,4 +201,4 @@ def grain_steps_per_second(sim: Simulation, steps: int) -> float:
     return sim.model.n * steps / (_time.perf_counter() - t0)
 
 
-__all__ = ["Simulation", "SimulationError", "grain_steps_per_second"]
+__all__ = ["Interrupted", "Simulation", "SimulationError", "grain_steps_per_second"]

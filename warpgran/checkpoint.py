@@ -1,0 +1,104 @@
+"""Checkpoints: the complete state of a run, written atomically; bit-identical restart.
+
+A checkpoint (HDF5) holds every array of :class:`~warpgran.model.State` — positions,
+velocities (full and half step), angular velocities, forces and torques of the last
+step, the neighbour list with the per-contact shear history and the positions of the
+last neighbour build — plus the model's radii and glued flags, the step counter,
+the time, the resolved scene (JSON), the code version and the seed (the run itself
+draws no random numbers after the build).
+
+Restart does not recompute anything: the arrays are loaded as they were and
+stepping continues with the same kernels in the same order, so an interrupted and
+resumed run is bit-identical to an uninterrupted one on the same device.
+
+Atomicity: the file is written to ``<path>.tmp``, flushed and fsync'ed, then renamed
+over ``<path>`` (``os.replace``): the previous checkpoint stays complete until the
+new one is.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+import warp as wp
+
+from . import __version__
+from . import scene as sc
+from .model import make_model
+
+FORMAT = "warpgran-checkpoint/1"
+STATE_FIELDS = ("position", "velocity", "angular_velocity", "force", "torque", "velocity_half",
+                "angular_velocity_half", "x_build", "nbr_count", "nbr_index", "nbr_hist", "step")
+
+
+def write_checkpoint(path: str | Path, sim) -> Path:
+    """Write the complete state of ``sim`` to ``path`` atomically. Returns the path."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs.update(format=FORMAT, code_version=__version__, scene=sim.scene.to_json(),
+                           step=sim.step_count, time=sim.time, seed=sim.scene.scene.seed,
+                           device=str(sim.model.device), slope=sim.slope,
+                           slope_override=np.nan if sim.slope_override is None else sim.slope_override)
+            g = f.create_group("state")
+            for name in STATE_FIELDS:
+                g.create_dataset(name, data=getattr(sim.state, name).numpy())
+            m = f.create_group("model")
+            m.create_dataset("radius", data=sim.model.radius_np)
+            m.create_dataset("fixed", data=sim.model.fixed_np)
+            f.flush()
+            os.fsync(f.id.get_vfd_handle())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """The checkpoint's arrays and attributes as a dict (host)."""
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("format") != FORMAT:
+            raise ValueError(f"{path} is not a warpgran checkpoint")
+        out = {"attrs": dict(f.attrs), "state": {k: f["state"][k][()] for k in f["state"]},
+               "radius": f["model/radius"][()], "fixed": f["model/fixed"][()]}
+    out["scene"] = sc.from_dict(json.loads(out["attrs"]["scene"]))
+    return out
+
+
+def resume(path: str | Path, *, device: str = "cpu", scene=None):
+    """A Simulation continuing exactly from the checkpoint at ``path``.
+
+    ``scene`` defaults to the checkpoint's own; a different scene must describe the same grains."""
+    from .simulation import Simulation
+
+    ck = read_checkpoint(path)
+    scene = scene or ck["scene"]
+    model = make_model(scene, radius=ck["radius"], fixed=ck["fixed"], device=device)
+    from .model import make_state
+
+    state = make_state(model, position=ck["state"]["position"])
+    for name in STATE_FIELDS:
+        arr = getattr(state, name)
+        data = ck["state"][name]
+        if tuple(arr.shape) != tuple(data.shape[: arr.ndim]):
+            raise ValueError(f"checkpoint array {name} has shape {data.shape}, the scene needs {arr.shape}")
+        arr.assign(data)
+    sim = Simulation(scene, device=device, model=model, state=state, initialize=False)
+    a = ck["attrs"]
+    sim.set_slope(float(a["slope"]), override=False)
+    if not np.isnan(a["slope_override"]):
+        sim.slope_override = float(a["slope_override"])
+    return sim
+
+
+def latest_checkpoint(path: str | Path) -> Path | None:
+    p = Path(path)
+    return p if p.exists() else None
+
+
