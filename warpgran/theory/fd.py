@@ -23,6 +23,10 @@ Locking (theta <= theta_r by default): a node whose velocity reaches v <= 0 at t
 step is clamped to v = 0 and held there for the rest of the run (treated as a Dirichlet node).
 This is the simplest rule consistent with a static friction threshold: a layer at rest on a
 slope below the angle of repose has no net driving to set it moving again.
+
+With no slip at the base this differs from the paper's construction (Eq. 11b clipped at zero,
+whose base moves at -a t before clipping) near the base; see the caveat in
+:mod:`warpgran.theory.solution`.  ``base_velocity`` lets one reproduce the unclipped Eq. (11b).
 """
 
 from __future__ import annotations
@@ -55,7 +59,7 @@ class FDResult:
 
 
 def solve_fd(params: FlowParams, v0=None, *, t_eval, n_cells: int = 400, dt: float | None = None,
-             lock: bool | None = None) -> FDResult:
+             lock: bool | None = None, base_velocity=None) -> FDResult:
     """Integrate Eq. (1) + Eq. (5) from v(y, 0) = v0(y).
 
     params: FlowParams.  v0: None (rest) or a vectorised callable v0(y) [m/s].
@@ -63,6 +67,9 @@ def solve_fd(params: FlowParams, v0=None, *, t_eval, n_cells: int = 400, dt: flo
     dt: maximum time step [s]; default min(t_D, max(t_eval))/4000 where
         t_D = h^1.5 sqrt(s) / (beta d sqrt(g cos(theta))) is the diffusion time of Eq. (6).
     lock: clamp layers that reach v <= 0 (default: theta <= theta_r).
+    base_velocity: callable t -> v(h, t) [m/s] replacing the no-slip condition v(h, t) = 0 of
+        Eq. (7b) (default None = no slip).  Only used to check the series formula (11b), which
+        satisfies v(h, t) = -g cos(theta)(tan(theta_r) - tan(theta)) t rather than (7b).
     """
     p = params
     t_eval = np.atleast_1d(np.asarray(t_eval, dtype=float))
@@ -94,8 +101,16 @@ def solve_fd(params: FlowParams, v0=None, *, t_eval, n_cells: int = 400, dt: flo
     k_right = eta / dy / mass  # coupling to j+1 through face j+1/2
     k_left = np.r_[0.0, eta[:-1]] / dy / mass  # coupling to j-1 through face j-1/2
 
+    def forcing(t):
+        """F plus the Dirichlet base contribution k_right[n-1] v(h, t)."""
+        if base_velocity is None:
+            return F
+        f = F.copy()
+        f[-1] += k_right[-1] * float(base_velocity(t))
+        return f
+
     def L_apply(v):
-        vr = np.r_[v[1:], 0.0]  # v_n = 0 (Eq. 7b)
+        vr = np.r_[v[1:], 0.0]  # v_n = 0 (Eq. 7b); a prescribed base velocity enters forcing()
         vl = np.r_[0.0, v[:-1]]  # unused for j = 0 (k_left[0] = 0)
         return k_right * (vr - v) - k_left * (v - vl)
 
@@ -137,18 +152,18 @@ def solve_fd(params: FlowParams, v0=None, *, t_eval, n_cells: int = 400, dt: flo
     w_old = (1.0 - gam) ** 2 / (gam * (2.0 - gam))
     cache = {}
 
-    def step(v, tau_step, locked):
+    def step(v, t, tau_step, locked):
         key = (tau_step, locked.tobytes())
         if key not in cache:
             cache.clear()
             cache[key] = (banded(0.5 * gam * tau_step, locked), banded(c2 * tau_step, locked))
         A1, A2 = cache[key]
         # stage 1 (trapezoid to t + gam dt)
-        rhs = v + 0.5 * gam * tau_step * L_apply(v) + gam * tau_step * F
+        rhs = (v + 0.5 * gam * tau_step * (L_apply(v) + forcing(t) + forcing(t + gam * tau_step)))
         rhs[locked] = 0.0
         vs = solve_banded((1, 1), A1, rhs)
         # stage 2 (BDF2 on t, t + gam dt, t + dt)
-        rhs = w_star * vs - w_old * v + c2 * tau_step * F
+        rhs = w_star * vs - w_old * v + c2 * tau_step * forcing(t + tau_step)
         rhs[locked] = 0.0
         vn = solve_banded((1, 1), A2, rhs)
         vn[locked] = 0.0
@@ -162,7 +177,7 @@ def solve_fd(params: FlowParams, v0=None, *, t_eval, n_cells: int = 400, dt: flo
             m = max(1, int(math.ceil(span / dt - 1e-9)))
             hstep = span / m
             for _ in range(m):
-                v = step(v, hstep, locked)
+                v = step(v, t_now, hstep, locked)
                 t_now += hstep
                 if lock:
                     newly = (v <= 0.0) & ~locked
@@ -172,4 +187,5 @@ def solve_fd(params: FlowParams, v0=None, *, t_eval, n_cells: int = 400, dt: flo
                         lock_time[:-1][newly] = t_now
             t_now = te
         out[i, :-1] = v
+        out[i, -1] = 0.0 if base_velocity is None else float(base_velocity(te))
     return FDResult(y=y, t=t_eval, v=out, lock_time=lock_time)

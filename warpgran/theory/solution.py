@@ -72,6 +72,20 @@ v = -a t + series with a = g cos(theta) (tan(theta_r) - tan(theta)) >= 0, valid 
 layer locks (v = 0 for ever after) at the first time its velocity reaches zero.  At
 theta == theta_r exactly b* = 0 and a = 0, both formulae coincide, and branch (b) (with locking)
 is used; no division by (theta - theta_r) occurs anywhere.
+
+Caveat on Eq. (11b) + locking (checked against :mod:`warpgran.theory.fd`).  Every series term
+vanishes at y = h but the -a t term does not: Eq. (11b) as printed solves Eqs. (1), (5) with the
+base moving at v(h, t) = -a t, not with the no-slip condition (7b) (the finite-volume solver with
+that base motion reproduces it to 3e-5).  The paper restores v = 0 by clipping wherever (11b) is
+negative.  The clipped profile has a kink at the lock front (the locked layer must carry
+tau = tan(theta_r) N + rho beta d sqrt(s g cos(theta) y) gdot_f, more than the dynamic threshold) and
+its front leaves the base at t = 0+.  Integrating Eqs. (1), (5) with no slip and the rule "a layer
+whose velocity reaches 0 stays at rest" gives a different, grid-converged answer: a diffusive
+boundary layer first forms at the base, the deep layers stop later and run faster meanwhile (for
+the 9.6 m chute of Fig. 4b decelerating on theta = 0: by up to 6.2% of the initial surface speed,
+near y = 7.4 m at t = 2.6 s; lock time at y = 8.64 m 2.77 s instead of 1.20 s), while the upper
+layers and the stopping time of the surface (7.64 s vs 7.60 s) agree.  This module implements
+the paper's rule; :func:`warpgran.theory.fd.solve_fd` gives the no-slip one.
 """
 
 from __future__ import annotations
@@ -454,6 +468,7 @@ class Solution:
         self.deceleration = deceleration(params)
         self.tol, self.t_min, self.v_ref, self.tail_bound = tol, t_min, v_ref, tail_bound
         self._v0 = v0
+        self._lock_cache = None
         # velocity-mode amplitudes: v_n = c_n P(z_n) e^{-t/T_n}, c_n = (4/3) h^1.5 b_n kappa^-4/3
         self._c = (4.0 / 3.0) * params.h ** 1.5 * self.b * self.kappa ** (-4.0 / 3.0)
 
@@ -498,6 +513,9 @@ class Solution:
         if self.accelerating or y.size == 0:
             return out.reshape(shape)
         yu, iy = np.unique(y, return_inverse=True)
+        key = yu.tobytes()
+        if self._lock_cache is not None and self._lock_cache[0] == key:
+            return self._lock_cache[1][iy].reshape(shape)
         S = _P(self._z(yu)) * self._c[None, :]
         a = self.deceleration
 
@@ -507,6 +525,8 @@ class Solution:
         t_lo = min(self.T[-1] / 20.0, t_end / 10.0)
         tg = np.r_[0.0, np.geomspace(t_lo, t_end, int(np.log(t_end / t_lo) / 0.02) + 2)]
         V = -a * tg[:, None] + np.exp(-tg[:, None] / self.T[None, :]) @ S.T  # (n_t, n_y)
+        # a layer at rest at t = 0 (v0 = 0 up to round-off, e.g. the base) is locked from t = 0
+        V[0] = np.where(V[0] <= 1e-12 * max(self.v_ref, 1e-300), 0.0, V[0])
         neg = V <= 0.0
         has = neg.any(axis=0)
         k = np.argmax(neg, axis=0)
@@ -523,6 +543,7 @@ class Solution:
                 lo = np.where(pos, mid, lo)
                 hi = np.where(pos, hi, mid)
             tl[todo] = hi
+        self._lock_cache = (key, tl)  # velocity(), shear_rate() at other t reuse it
         out = tl[iy]
         return out.reshape(shape)
 
@@ -537,6 +558,15 @@ class Solution:
             v = np.where(tf < self.lock_time(yf), v, 0.0)
             v = np.maximum(v, 0.0)  # guards round-off at the lock instant
         return v.reshape(shape)
+
+    def velocity_unlocked(self, y, t) -> np.ndarray:
+        """Eq. (11) as printed, without the locking rule [m/s].
+
+        For theta <= theta_r this is negative below the lock front (and equals -a t at y = h, so
+        it does not satisfy the no-slip condition (7b) there); it is what the locking rule clips.
+        """
+        y, t = _as_yt(self.params, y, t)
+        return self._series_v(y.ravel(), t.ravel()).reshape(y.shape)
 
     def shear_rate(self, y, t) -> np.ndarray:
         """gdot(y, t) = -dv/dy [1/s], Eq. (9); zero in locked layers."""
@@ -621,9 +651,8 @@ def solve(params: FlowParams, v0=None, *, tol: float = 1e-4, t_min: float = 0.0,
         if n < 1:
             raise ValueError(f"n_modes must satisfy n_modes >= 1; got n_modes={n_modes!r}")
         b = _project(p.h, kappa(n), v0s, bs)
-        m2 = max(2 * n, 32)
-        A = amplitudes(_project(p.h, kappa(m2), v0s, bs), m2)
-        tail = float(A[n:].sum() + A[m2 // 2:].sum())
+        A = amplitudes(b, n)
+        tail = float(A[n // 2:].sum())  # same estimate of the neglected tail as below
         return Solution(p, v0, n_modes=n, b=b, tol=tol, t_min=t_min, v_ref=v_ref,
                         tail_bound=tail, t1_override=t1)
 

@@ -1,0 +1,251 @@
+"""Inverse problem: measure T1 (and beta, theta_r) from velocity data v(y, t).
+
+Two estimators:
+
+* :func:`fit_t1` fits the full series solution Eqs. (9)-(14) (or the first-order form, Eq. 15)
+  to v(y, t) with ``scipy.optimize.least_squares``.
+* :func:`fit_exponential_t1` fits v(t) - v_inf ~ A exp(-t/T1), as done for Fig. 6 of the paper.
+
+Uncertainties are standard errors from the least-squares Jacobian J at the optimum:
+cov = (J^T J)^-1 * chi2/(m - p) (scaled by the residual variance, as scipy's curve_fit does with
+absolute_sigma=False), or (J^T J)^-1 when ``absolute_sigma=True`` and ``sigma`` is the true noise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .solution import FlowParams, solve, t1 as _t1_of, velocity_first_order
+
+__all__ = ["T1Fit", "ExponentialFit", "fit_t1", "fit_exponential_t1"]
+
+
+@dataclasses.dataclass(frozen=True)
+class T1Fit:
+    """Result of :func:`fit_t1`.
+
+    t1, t1_err: fitted T1 and its standard uncertainty [s].
+    beta, beta_err / theta_r, theta_r_err [rad]: fitted values and uncertainties, or None when
+    not fitted.  params: params_guess with the fitted beta/theta_r.  names, covariance: the
+    fitted parameter vector (in order) and its covariance, in the units above.
+    residual_rms [m/s] (unweighted), dof, success, message, nfev, model, n_modes (series terms).
+    """
+
+    t1: float
+    t1_err: float
+    beta: float | None
+    beta_err: float | None
+    theta_r: float | None
+    theta_r_err: float | None
+    params: FlowParams
+    names: tuple
+    covariance: np.ndarray
+    residual_rms: float
+    dof: int
+    success: bool
+    message: str
+    nfev: int
+    model: str
+    n_modes: int | None
+
+
+@dataclasses.dataclass(frozen=True)
+class ExponentialFit:
+    """Result of :func:`fit_exponential_t1`: t1, t1_err [s]; amplitude(_err) [m/s] (one per
+    column of v); residual_rms [m/s]; dof; covariance of (t1, amplitudes...)."""
+
+    t1: float
+    t1_err: float
+    amplitude: np.ndarray
+    amplitude_err: np.ndarray
+    residual_rms: float
+    dof: int
+    covariance: np.ndarray
+    success: bool
+
+
+def _covariance(res, dof: int, absolute_sigma: bool) -> np.ndarray:
+    J = res.jac
+    cov = np.linalg.pinv(J.T @ J)
+    if not absolute_sigma:
+        cov = cov * (2.0 * res.cost / max(dof, 1))
+    return cov
+
+
+def _data(y, t, v, sigma):
+    """Flatten the data; drop non-finite samples; returns y, t, v, weights 1/sigma."""
+    y = np.asarray(y, dtype=float)
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(v, dtype=float)
+    if y.ndim == 1 and t.ndim == 1 and v.ndim == 2 and v.shape == (t.size, y.size):
+        y, t = y[None, :], t[:, None]  # grid given as y (ny,), t (nt,), v (nt, ny)
+    sig = np.ones(()) if sigma is None else np.asarray(sigma, dtype=float)
+    y, t, v, sig = (a.ravel() for a in np.broadcast_arrays(y, t, v, sig))
+    good = np.isfinite(y) & np.isfinite(t) & np.isfinite(v)
+    if np.any(~(sig[good] > 0)):
+        raise ValueError("sigma must be > 0")
+    return y[good], t[good], v[good], 1.0 / sig[good]
+
+
+def fit_t1(y, t, v, *, params_guess: FlowParams, fit_beta: bool = False,
+           fit_theta_r: bool = False, v0=None, model: str = "series", t1_guess: float | None = None,
+           sigma=None, absolute_sigma: bool = False, tol: float = 1e-4,
+           n_modes: int | None = None) -> T1Fit:
+    """Fit the unsteady solution to measured velocities v [m/s] at depths y [m] and times t [s].
+
+    y, t, v: broadcastable arrays, or a grid y (ny,), t (nt,), v (nt, ny).
+    params_guess: FlowParams with the known h, d, theta, s, rho, g and first guesses of beta and
+        theta_r.  v0: the initial profile (None = from rest), as for :func:`solve`.
+    Free parameters:
+      * fit_beta=False: T1 itself (T_n = T1 kappa_1^2/kappa_n^2, i.e. the universal ratios of
+        Eq. 13 are kept but not the absolute value), plus theta_r if fit_theta_r.  beta enters only
+        through b* (Eq. 12).  This measures T1 independently of Eq. (13), as in Fig. 6.
+      * fit_beta=True: beta (T1 then follows from Eq. 13, T1 ~ 1/beta, and t1_err = T1 beta_err/beta),
+        plus theta_r if fit_theta_r.  Accelerating from rest, v is proportional to b*, so beta and
+        theta_r are separately identifiable only through this tie of T1 to beta.
+      theta_r is kept on the side of theta it starts on (the branch of Eq. 11 does not change).
+    model: "series" (Eqs. 9-14 with n_modes chosen once from tol at the initial guess for
+        t >= min(t), then fixed) or "first_order" (Eq. 15).
+    sigma: measurement standard deviation(s) [m/s] (scalar or broadcastable to v) for weighting.
+    """
+    if model not in ("series", "first_order"):
+        raise ValueError(f"model must be 'series' or 'first_order'; got model={model!r}")
+    yd, td, vd, w = _data(y, t, v, sigma)
+    if vd.size < 2:
+        raise ValueError("need at least 2 finite data points")
+    p0 = params_guess
+    T1_0 = float(t1_guess) if t1_guess is not None else _t1_of(p0)
+
+    names = ["beta" if fit_beta else "t1"] + (["theta_r"] if fit_theta_r else [])
+    scale = [p0.beta if fit_beta else T1_0] + ([1.0] if fit_theta_r else [])
+    x0 = np.array([1.0] + ([p0.theta_r] if fit_theta_r else []))
+    lo = [1e-6] + ([1e-9 if p0.accelerating else p0.theta] if fit_theta_r else [])
+    hi = [np.inf] + ([p0.theta if p0.accelerating else math.pi / 2 - 1e-9] if fit_theta_r else [])
+    if fit_theta_r:  # strict inequality for the accelerating side
+        if p0.accelerating:
+            hi[1] = math.nextafter(p0.theta, 0.0)
+        x0[1] = min(max(x0[1], lo[1]), hi[1])
+
+    n_fixed = n_modes
+    if model == "series" and n_fixed is None:
+        n_fixed = solve(p0, v0, tol=tol, t_min=float(td.min()) if td.size else 0.0,
+                        t1=None if fit_beta else T1_0).n_modes
+
+    def unpack(x):
+        kw = {}
+        if fit_beta:
+            kw["beta"] = x[0] * scale[0]
+        if fit_theta_r:
+            kw["theta_r"] = x[1]
+        p = dataclasses.replace(p0, **kw) if kw else p0
+        T1 = _t1_of(p) if fit_beta else x[0] * scale[0]
+        return p, T1
+
+    def predict(x):
+        p, T1 = unpack(x)
+        if model == "series":
+            sol = solve(p, v0, n_modes=n_fixed, t1=None if fit_beta else T1)
+            return sol.velocity(yd, td)
+        return velocity_first_order(p, yd, td, v0, t1=T1)
+
+    def resid(x):
+        return (predict(x) - vd) * w
+
+    res = least_squares(resid, x0, bounds=(lo, hi), x_scale="jac", method="trf",
+                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+    dof = vd.size - res.x.size
+    cov_x = _covariance(res, dof, absolute_sigma)
+    # back to physical units
+    S = np.diag(scale)
+    cov = S @ cov_x @ S
+    err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    p_fit, T1 = unpack(res.x)
+    if fit_beta:
+        beta, beta_err = p_fit.beta, float(err[0])
+        t1_err = T1 * beta_err / beta  # Eq. (13): T1 ~ 1/beta
+    else:
+        beta = beta_err = None
+        t1_err = float(err[0])
+    theta_r = theta_r_err = None
+    if fit_theta_r:
+        theta_r, theta_r_err = p_fit.theta_r, float(err[1])
+    rms = float(np.sqrt(np.mean((predict(res.x) - vd) ** 2))) if vd.size else float("nan")
+    return T1Fit(t1=float(T1), t1_err=float(t1_err), beta=beta, beta_err=beta_err,
+                 theta_r=theta_r, theta_r_err=theta_r_err, params=p_fit, names=tuple(names),
+                 covariance=cov, residual_rms=rms, dof=int(dof), success=bool(res.success),
+                 message=str(res.message), nfev=int(res.nfev), model=model,
+                 n_modes=n_fixed if model == "series" else None)
+
+
+def fit_exponential_t1(t, v, v_inf, *, t_min: float = 0.0, t1_guess: float | None = None
+                       ) -> ExponentialFit:
+    """Fit v(t) - v_inf = A exp(-t/T1) (one T1 shared by all columns) and return T1 [s].
+
+    t: times [s] (nt,).  v: velocities [m/s], (nt,) or (nt, m) for m depths.  v_inf: the final
+    (steady) velocity, scalar or (m,).  Only t >= t_min is used (skip the early stage where the
+    faster modes n > 1 matter).  Uncertainties from the Jacobian scaled by the residual variance.
+    """
+    t = np.asarray(t, dtype=float).ravel()
+    v = np.asarray(v, dtype=float)
+    one_d = v.ndim == 1
+    v = v.reshape(t.size, -1)
+    dv = v - np.broadcast_to(np.asarray(v_inf, dtype=float), (v.shape[1],))[None, :]
+    keep = t >= t_min
+    t, dv = t[keep], dv[keep]
+    m = dv.shape[1]
+    if t.size < 3:
+        raise ValueError("need at least 3 samples with t >= t_min")
+    if t1_guess is None:  # log-linear regression on the strongest column
+        j = int(np.argmax(np.abs(dv).max(axis=0)))
+        good = np.abs(dv[:, j]) > 1e-3 * np.abs(dv[:, j]).max()
+        if good.sum() >= 2:
+            slope = np.polyfit(t[good], np.log(np.abs(dv[good, j])), 1)[0]
+            t1_guess = -1.0 / slope if slope < 0 else (t.max() - t.min())
+        else:
+            t1_guess = t.max() - t.min()
+    t1_guess = float(t1_guess) if t1_guess > 0 else 1.0
+    tref = t.min()
+    a_guess = dv[np.argmin(t)] if t.size else np.ones(m)
+
+    def model(x):
+        T1, A = x[0] * t1_guess, x[1:]
+        return A[None, :] * np.exp(-(t[:, None] - tref) / T1)
+
+    def resid(x):
+        return (model(x) - dv).ravel()
+
+    def jac(x):
+        T1, A = x[0] * t1_guess, x[1:]
+        e = np.broadcast_to(np.exp(-(t[:, None] - tref) / T1), (t.size, m))
+        J = np.zeros((t.size, m, 1 + m))
+        J[:, :, 0] = A[None, :] * e * (t[:, None] - tref) / T1 ** 2 * t1_guess
+        for k in range(m):
+            J[:, k, 1 + k] = e[:, k]
+        return J.reshape(t.size * m, 1 + m)
+
+    x0 = np.r_[1.0, a_guess]
+    res = least_squares(resid, x0, jac=jac, x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    dof = dv.size - res.x.size
+    cov_x = _covariance(res, dof, absolute_sigma=False)
+    T1 = res.x[0] * t1_guess
+    # amplitudes refer to t = tref; convert to t = 0: A0 = A exp(tref/T1)
+    fac = np.exp(tref / T1)
+    A0 = res.x[1:] * fac
+    # d A0 / d x0 = A * fac * (-tref / T1^2) * t1_guess ; d A0/ d A = fac
+    G = np.zeros((1 + m, 1 + m))
+    G[0, 0] = t1_guess
+    G[1:, 0] = -res.x[1:] * fac * tref / T1 ** 2 * t1_guess
+    G[1:, 1:] = np.eye(m) * fac
+    cov = G @ cov_x @ G.T
+    err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    rms = float(np.sqrt(np.mean(res.fun ** 2)))
+    amp, amp_err = A0, err[1:]
+    if one_d:
+        amp, amp_err = amp.reshape(()), amp_err.reshape(())
+    return ExponentialFit(t1=float(T1), t1_err=float(err[0]), amplitude=np.asarray(amp),
+                          amplitude_err=np.asarray(amp_err), residual_rms=rms, dof=int(dof),
+                          covariance=cov, success=bool(res.success))
