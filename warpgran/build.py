@@ -125,8 +125,18 @@ def make_loose_layer(rng: np.random.Generator, scene, n: int, y0: float) -> tupl
     return pos, 0.5 * diam
 
 
+def check_buildable(scene) -> None:
+    """Refuse (SceneError) a scene file that would build no grains."""
+    from .scene import SceneError
+
+    if not scene.base.enabled and mobile_count(scene) == 0:
+        raise SceneError("packing.height", scene.packing.height,
+                         "> 0 (or packing.count > 0, or base.enabled = true): the scene builds no grains")
+
+
 def build(scene, *, device: str = "cpu") -> tuple[Model, State]:
     """Model and State of a scene: base (if enabled) then a loose layer of mobile grains."""
+    check_buildable(scene)
     rng = np.random.default_rng(scene.scene.seed)
     d = scene.grains.diameter
     parts_pos, parts_rad, parts_fix = [], [], []
@@ -143,8 +153,6 @@ def build(scene, *, device: str = "cpu") -> tuple[Model, State]:
         parts_pos.append(mp)
         parts_rad.append(mr)
         parts_fix.append(np.zeros(n, bool))
-    if not parts_rad:
-        raise ValueError("the scene has no grains: enable the base or give packing.height/count > 0")
     return from_grains(scene, position=np.concatenate(parts_pos), radius=np.concatenate(parts_rad),
                        fixed=np.concatenate(parts_fix), device=device)
 

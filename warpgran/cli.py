@@ -36,8 +36,11 @@ def _estimate_output_bytes(scene, steps: int, n: int) -> int:
 def cmd_run(args) -> int:
     from . import scene as sc
 
+    from .build import check_buildable
+
     try:
         scene = sc.load(args.scene)
+        check_buildable(scene)
     except sc.SceneError as e:
         return _err(str(e))
     if args.steps is not None and args.time is not None:
