@@ -33,7 +33,7 @@ class SimulationError(RuntimeError):
 class Solver:
     """Neighbour lists and velocity Verlet for one Model on its device."""
 
-    def __init__(self, model: Model, *, height_hint: float | None = None):
+    def __init__(self, model: Model, *, height_hint: float | None = None, use_graph: bool = True):
         self.model = model
         k = model.kernels
         self.k = k
@@ -61,7 +61,9 @@ class Solver:
         self.status = wp.zeros(4, dtype=wp.int32, device=dev)
         self.rebuild_count = wp.zeros(1, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
-        self.use_graph = wp.get_device(dev).is_cuda
+        # the step loop is captured as a graph on every device (CUDA graphs; Warp's CPU graphs cut the
+        # per-launch Python overhead); set False to launch kernels one by one (debugging)
+        self.use_graph = use_graph
         F = k.F
         self._dt = F(model.dt)
         self._half_skin2 = F((0.5 * model.skin) ** 2)
