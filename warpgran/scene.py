@@ -264,7 +264,7 @@ def _check_consistency(scene: Scene) -> None:
     g = scene.grains
     if g.size_min > g.size_max:
         raise SceneError("grains.size_min", g.size_min, f"<= grains.size_max ({g.size_max:g})")
-    if scene.packing.loose_spacing < g.size_max:
+    if scene.packing.loose_spacing < (g.size_max if g.size_sigma > 0 else 1.0):
         raise SceneError("packing.loose_spacing", scene.packing.loose_spacing, f">= grains.size_max ({g.size_max:g})")
     if scene.dim == 3 and g.inertia != "sphere":
         raise SceneError("grains.inertia", g.inertia, "'sphere' in 3D ('disk' is a 2D option)")
