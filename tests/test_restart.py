@@ -13,6 +13,8 @@ import pytest
 
 DEMO = Path(__file__).resolve().parents[1] / "warpgran" / "scenes" / "demo.toml"
 STEPS = 16000
+# the GPU machine runs this file with WARPGRAN_TEST_DEVICE=cuda:0 (same comparison on the card)
+DEVICE = os.environ.get("WARPGRAN_TEST_DEVICE", "cpu")
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +27,7 @@ def scene_file(tmp_path_factory):
 
 def _start(scene, out, *extra):
     return subprocess.Popen([sys.executable, "-m", "warpgran.cli", "run", str(scene), "--steps", str(STEPS),
-                             "--out", str(out), "--quiet", *map(str, extra)],
+                             "--out", str(out), "--quiet", "--device", DEVICE, *map(str, extra)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -73,7 +75,7 @@ def test_sigkill_then_resume_is_bit_identical_to_uninterrupted_run(scene_file, r
     with h5py.File(out, "r", swmr=True) as f:
         assert f["frames/step"].shape[0] >= 1 and np.all(np.isfinite(f["frames/position"][()]))
     r = subprocess.run([sys.executable, "-m", "warpgran.cli", "run", str(scene_file), "--steps", str(STEPS),
-                        "--out", str(out), "--checkpoint-every", "2000", "--resume", "--quiet"],
+                        "--out", str(out), "--checkpoint-every", "2000", "--resume", "--quiet", "--device", DEVICE],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     final, ck_ref = reference
@@ -104,7 +106,8 @@ def test_sigint_writes_checkpoint_and_readable_outputs_then_resumes(scene_file, 
         assert int(f.attrs["step"]) == last  # checkpoint of the very state of the last frame
     assert out.with_suffix(".xdmf").exists()
     r = subprocess.run([sys.executable, "-m", "warpgran.cli", "run", str(scene_file), "--steps", str(STEPS),
-                        "--out", str(out), "--resume", "--quiet"], capture_output=True, text=True)
+                        "--out", str(out), "--resume", "--quiet", "--device", DEVICE],
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     final, _ = reference
     got = _final(out)
