@@ -102,10 +102,14 @@ def cmd_run(args) -> int:
         sim.writers.append(writer)
         if not args.resume:
             writer.write(sim)
-    if args.rrd:
-        from viz.cli import attach_rerun  # optional: needs rerun-sdk
+    if getattr(args, "rrd", None):
+        from viz import cli as viz_cli  # the Rerun writer needs the viz extra (rerun-sdk)
 
-        attach_rerun(sim, args.rrd, every=args.rrd_every)
+        try:
+            viz_cli.attach_rrd(sim, args, force=args.force)
+        except viz_cli.VizError as e:
+            _close(sim, "failed")
+            return _err(str(e))
     if ckpt is not None and args.checkpoint_every:
         sim.checkpoint_path, sim.checkpoint_every = ckpt, args.checkpoint_every
     print(f"warpgran: {scene.scene.name}: {sim.model.n} grains ({sim.model.n_fixed} glued), dim {scene.dim}, "
@@ -182,8 +186,12 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--checkpoint-every", type=int, help="steps between checkpoints")
     r.add_argument("--resume", action="store_true", help="continue from the checkpoint, appending to --out")
     r.add_argument("--dry-run", action="store_true", help="validate the scene and the paths, run nothing")
-    r.add_argument("--rrd", help="also write a Rerun recording (needs the viz extra)")
-    r.add_argument("--rrd-every", type=int, default=100, help="steps between Rerun frames")
+    try:
+        from viz import cli as viz_cli  # light: imports neither rerun nor matplotlib
+
+        viz_cli.add_rrd_arguments(r)
+    except ImportError:
+        viz_cli = None
     r.set_defaults(func=cmd_run)
 
     v = sub.add_parser("verify", help="run the verification cases against analytic results")
@@ -195,12 +203,11 @@ def make_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("scene-doc", help="print the scene reference (every key, default, unit, range)")
     d.set_defaults(func=cmd_scene_doc)
 
-    try:
-        from .theory import cli as theory_cli
+    from .theory import cli as theory_cli
 
-        theory_cli.register(sub)
-    except ImportError:
-        pass
+    theory_cli.register(sub)
+    if viz_cli is not None:
+        viz_cli.register(sub)
     return p
 
 
