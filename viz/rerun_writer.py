@@ -486,8 +486,8 @@ class RerunWriter:
         self.log_seconds += time.perf_counter() - t0
 
     def _log_frame(self, sim) -> None:
-        s = sim.numpy()
-        p, _ = sim.contact_pressure()
+        s = sim.frame() if hasattr(sim, "frame") else sim.numpy()
+        p = s["contact_pressure"] if "contact_pressure" in s else sim.contact_pressure()[0]
         self.readbacks += 1
         mob = self._rec.mob
         v = s["velocity"][mob].astype(np.float64)

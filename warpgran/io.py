@@ -124,7 +124,7 @@ class H5Writer:
         return s
 
     def write(self, sim) -> None:
-        data = self._frame(sim, sim.state)
+        data = dict(sim.frame())
         for k in ("position", "velocity", "angular_velocity"):
             if not np.all(np.isfinite(data[k])):
                 raise FloatingPointError(f"non-finite {k} at step {sim.step_count}: frame not written")

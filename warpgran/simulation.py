@@ -56,6 +56,7 @@ class Simulation:
         self.last_good: State | None = state.clone() if keep_last_good else None
         self._step = int(state.step.numpy()[0])
         self.last_good_step = self._step
+        self._frame_cache = None
 
     # ---------------------------------------------------------------- clock
     @property
@@ -152,6 +153,15 @@ class Simulation:
     def numpy(self) -> dict:
         """Host copies: position, velocity, angular_velocity (one synchronisation)."""
         return self.state.numpy()
+
+    def frame(self) -> dict:
+        """Host arrays of the current state (position, velocity, angular_velocity, contact_pressure,
+        coordination), read back once per step however many writers ask for them."""
+        if self._frame_cache is None or self._frame_cache[0] != self._step:
+            f = self.numpy()
+            f["contact_pressure"], f["coordination"] = self.contact_pressure()
+            self._frame_cache = (self._step, f)
+        return self._frame_cache[1]
 
     def contact_pressure(self, state: State | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Per-grain contact pressure [Pa] and contact count, computed on the device."""
