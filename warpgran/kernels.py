@@ -336,19 +336,17 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 wj = w_half[j]
             imj = inv_mass[j]
             m_eff = F(1.0) / (im + imj)
-            # evaluate the pair in a canonical order (lower index first): bitwise antisymmetric
-            if i < j:
-                fo, ta, tb, s_new, fn, xi = pair_force(
-                    min_image(xi_ - x[j], box), vi - v_half[j], wi, wj, ri, rj, m_eff,
-                    nbr_hist[k, i], dt, kn, kt, cn, mu, ct)
-                fsum = fsum + fo
-                tsum = tsum + ta
-            else:
-                fo, ta, tb, s_new, fn, xi = pair_force(
-                    min_image(x[j] - xi_, box), v_half[j] - vi, wj, wi, rj, ri, m_eff,
-                    nbr_hist[k, i], dt, kn, kt, cn, mu, ct)
-                fsum = fsum - fo
-                tsum = tsum + tb
+            # evaluate the pair in a canonical order (lower index = a): both grains compute bitwise the
+            # same pair, so F_ij = -F_ji exactly; operands are selected, not branched (no warp divergence)
+            swap = j < i
+            dx = min_image(xi_ - x[j], box)
+            dv = vi - v_half[j]
+            sgn = wp.where(swap, F(-1.0), F(1.0))
+            fo, ta, tb, s_new, fn, xi = pair_force(
+                sgn * dx, sgn * dv, wp.where(swap, wj, wi), wp.where(swap, wi, wj), wp.where(swap, rj, ri),
+                wp.where(swap, ri, rj), m_eff, nbr_hist[k, i], dt, kn, kt, cn, mu, ct)
+            fsum = fsum + sgn * fo
+            tsum = tsum + wp.where(swap, tb, ta)
             if wp.static(TANGENTIAL == "history"):
                 nbr_hist[k, i] = s_new
             if xi > max_overlap * wp.min(ri, rj):
@@ -503,16 +501,14 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 wj = w_half[j]
             m_eff = F(1.0) / (inv_mass[i] + inv_mass[j])
             d = min_image(xi_ - x[j], box)
+            rj = radius[j]
             # same canonical order as force_kick (history is stored in (lower, higher) orientation)
-            if i < j:
-                fo, ta, tb, s_new, fn, xi = pair_force(
-                    d, v_half[i] - v_half[j], wi, wj, ri, radius[j], m_eff,
-                    nbr_hist[k, i], F(0.0), kn, kt, cn, mu, ct)
-            else:
-                fo, ta, tb, s_new, fn, xi = pair_force(
-                    min_image(x[j] - xi_, box), v_half[j] - v_half[i], wj, wi, radius[j], ri, m_eff,
-                    nbr_hist[k, i], F(0.0), kn, kt, cn, mu, ct)
-                fo = -fo
+            swap = j < i
+            sgn = wp.where(swap, F(-1.0), F(1.0))
+            fo, ta, tb, s_new, fn, xi = pair_force(
+                sgn * d, sgn * (v_half[i] - v_half[j]), wp.where(swap, wj, wi), wp.where(swap, wi, wj),
+                wp.where(swap, rj, ri), wp.where(swap, ri, rj), m_eff, nbr_hist[k, i], F(0.0), kn, kt, cn, mu, ct)
+            fo = sgn * fo
             if xi > F(0.0):
                 dist = wp.length(d)
                 p = p + (ri - F(0.5) * xi) * wp.dot(fo, d) / dist
