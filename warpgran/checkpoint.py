@@ -31,7 +31,7 @@ from . import scene as sc
 from .model import make_model
 
 FORMAT = "warpgran-checkpoint/1"
-STATE_FIELDS = ("position", "velocity", "angular_velocity", "force", "torque", "velocity_half",
+STATE_FIELDS = ("position", "position_lo", "velocity", "angular_velocity", "force", "torque", "velocity_half",
                 "angular_velocity_half", "x_build", "nbr_count", "nbr_index", "nbr_hist", "step")
 
 

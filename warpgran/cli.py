@@ -28,7 +28,7 @@ class _Parser(argparse.ArgumentParser):
 def _estimate_output_bytes(scene, steps: int, n: int) -> int:
     every = scene.time.output_every or max(1, steps // 20)
     frames = steps // every + 2
-    fb = 4 if scene.scene.precision == "float32" else 8
+    fb = 4 if scene.scene.precision == "float32" else 8  # mixed writes float64
     per_grain = fb * (2 * scene.dim + (1 if scene.dim == 2 else 3) + 1) + 4
     return frames * n * per_grain
 

@@ -70,7 +70,7 @@ class H5Writer:
         self._ds(g, "fixed", data=md.fixed_np, unit="1")
         self._ds(g, "mass", data=md.mass_np, unit="kg")
         fr = f.create_group("frames")
-        fdt = np.float32 if md.features.precision == "float32" else np.float64
+        fdt = np.float32 if md.features.precision == "float32" else np.float64  # mixed: positions hi+lo
         ang = (n,) if dim == 2 else (n, 3)
         self.fields = {
             "step": ((), np.int64, "1"),

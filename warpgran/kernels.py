@@ -40,7 +40,7 @@ class Features:
     """What the kernels model. Everything here is a compile-time constant."""
 
     dim: int = 2
-    precision: str = "float32"
+    precision: str = "float32"  # "float32" | "float64" | "mixed" (float32 with compensated positions)
     law: str = "hertz_mindlin"  # or "linear"
     tangential: str = "history"  # "history" | "viscous" | "none"
     rotation: bool = True
@@ -62,7 +62,7 @@ class Features:
 
 def types_for(features: Features):
     """(scalar, vector, angular, history) Warp types for the features."""
-    F = wp.float32 if features.precision == "float32" else wp.float64
+    F = wp.float64 if features.precision == "float64" else wp.float32
     vec = wp.types.vector(length=features.dim, dtype=F)
     vec3 = wp.types.vector(length=3, dtype=F)
     ang = F if features.dim == 2 else vec3  # angular velocity / torque: scalar about z in 2D
@@ -78,6 +78,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
     TANGENTIAL = features.tangential
     ROTATION = features.rotation
     FIXED = features.fixed
+    # "mixed": positions are carried as float32 pairs hi + lo (compensated summation), so that a
+    # position of 10 m keeps ~1e-12 m resolution and float32 overlaps of 1e-4 d stay exact
+    COMP = features.precision == "mixed"
 
     # ---------------------------------------------------------------- geometry
 
@@ -89,6 +92,28 @@ def build_kernels(features: Features) -> SimpleNamespace:
         if wp.static(DIM == 3):
             r[2] = dx[2] - box[2] * wp.round(dx[2] / box[2])
         return r
+
+    @wp.func
+    def separation(xa: vec, xb: vec, la: vec, lb: vec, box: vec):
+        """x_a - x_b, minimum image; with compensated positions the image shift is applied to x_b first
+        (exact by Sterbenz's lemma) and the low parts are added: resolution set by the separation, not by |x|."""
+        if wp.static(COMP):
+            d = xa - xb
+            img = xb
+            img[0] = xb[0] + box[0] * wp.round(d[0] / box[0])
+            if wp.static(DIM == 3):
+                img[2] = xb[2] + box[2] * wp.round(d[2] / box[2])
+            return (xa - img) + (la - lb)
+        else:
+            return min_image(xa - xb, box)
+
+    @wp.func
+    def two_sum(a: F, b: F):
+        """s + e = a + b exactly (Knuth's TwoSum)."""
+        s = a + b
+        bb = s - a
+        e = (a - (s - bb)) + (b - bb)
+        return s, e
 
     @wp.func
     def wrap(x: vec, box: vec):
@@ -250,6 +275,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     @wp.kernel
     def drift(
         x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
         v: wp.array(dtype=vec),
         f: wp.array(dtype=vec),
         w: wp.array(dtype=ang),
@@ -276,7 +302,21 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 return
         h = F(0.5) * dt
         vh = v[i] + h * (f[i] * im + gravity[0])
-        xn = wrap(x[i] + dt * vh, box)
+        if wp.static(COMP):
+            xo = x[i]
+            lo = x_lo[i]
+            inc = dt * vh + lo
+            xn = wrap(xo + inc, box)
+            for ax in range(DIM):
+                # hi + lo = xo + inc exactly; the periodic shift (a multiple of L) is exact in hi
+                s_hi, e1 = two_sum(xo[ax], inc[ax])
+                shift = xn[ax] - s_hi
+                s2, e2 = two_sum(s_hi, shift)
+                xn[ax] = s2
+                lo[ax] = e1 + e2
+            x_lo[i] = lo
+        else:
+            xn = wrap(x[i] + dt * vh, box)
         x[i] = xn
         v_half[i] = vh
         if wp.static(ROTATION):
@@ -292,6 +332,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     @wp.kernel
     def force_kick(
         x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
         v_half: wp.array(dtype=vec),
         w_half: wp.array(dtype=ang),
         radius: wp.array(dtype=F),
@@ -339,11 +380,18 @@ def build_kernels(features: Features) -> SimpleNamespace:
             # evaluate the pair in a canonical order (lower index = a): both grains compute bitwise the
             # same pair, so F_ij = -F_ji exactly; operands are selected, not branched (no warp divergence)
             swap = j < i
-            dx = min_image(xi_ - x[j], box)
+            xj = x[j]
+            loi = vec()
+            loj = vec()
+            if wp.static(COMP):
+                loi = x_lo[i]
+                loj = x_lo[j]
+            dx = separation(wp.where(swap, xj, xi_), wp.where(swap, xi_, xj), wp.where(swap, loj, loi),
+                            wp.where(swap, loi, loj), box)
             dv = vi - v_half[j]
             sgn = wp.where(swap, F(-1.0), F(1.0))
             fo, ta, tb, s_new, fn, xi = pair_force(
-                sgn * dx, sgn * dv, wp.where(swap, wj, wi), wp.where(swap, wi, wj), wp.where(swap, rj, ri),
+                dx, sgn * dv, wp.where(swap, wj, wi), wp.where(swap, wi, wj), wp.where(swap, rj, ri),
                 wp.where(swap, ri, rj), m_eff, nbr_hist[k, i], dt, kn, kt, cn, mu, ct)
             fsum = fsum + sgn * fo
             tsum = tsum + wp.where(swap, tb, ta)
@@ -461,6 +509,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     @wp.kernel
     def contact_stress(
         x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
         v_half: wp.array(dtype=vec),
         w_half: wp.array(dtype=ang),
         radius: wp.array(dtype=F),
@@ -500,11 +549,18 @@ def build_kernels(features: Features) -> SimpleNamespace:
             if wp.static(ROTATION):
                 wj = w_half[j]
             m_eff = F(1.0) / (inv_mass[i] + inv_mass[j])
-            d = min_image(xi_ - x[j], box)
             rj = radius[j]
             # same canonical order as force_kick (history is stored in (lower, higher) orientation)
             swap = j < i
+            xj = x[j]
+            loi = vec()
+            loj = vec()
+            if wp.static(COMP):
+                loi = x_lo[i]
+                loj = x_lo[j]
             sgn = wp.where(swap, F(-1.0), F(1.0))
+            d = sgn * separation(wp.where(swap, xj, xi_), wp.where(swap, xi_, xj), wp.where(swap, loj, loi),
+                                 wp.where(swap, loi, loj), box)
             fo, ta, tb, s_new, fn, xi = pair_force(
                 sgn * d, sgn * (v_half[i] - v_half[j]), wp.where(swap, wj, wi), wp.where(swap, wi, wj),
                 wp.where(swap, rj, ri), wp.where(swap, ri, rj), m_eff, nbr_hist[k, i], F(0.0), kn, kt, cn, mu, ct)

@@ -86,7 +86,8 @@ class Model:
 class State:
     """Time-varying device arrays. ``step`` lives on the device (a one-element int64 array)."""
 
-    position: wp.array
+    position: wp.array  # (the high part, with "mixed" precision)
+    position_lo: wp.array  # low part of compensated positions ("mixed"), zeros otherwise
     velocity: wp.array
     angular_velocity: wp.array
     force: wp.array
@@ -101,8 +102,12 @@ class State:
 
     def numpy(self) -> dict:
         """Host copies of the grain arrays (one synchronisation)."""
+        pos = self.position.numpy()
+        lo = self.position_lo.numpy()
+        if lo.dtype == np.float32 and np.any(lo):
+            pos = pos.astype(np.float64) + lo  # compensated positions: hi + lo in float64
         return {
-            "position": self.position.numpy(),
+            "position": pos,
             "velocity": self.velocity.numpy(),
             "angular_velocity": self.angular_velocity.numpy(),
         }
@@ -132,7 +137,7 @@ def make_model(scene, *, radius, fixed, device: str = "cpu") -> Model:
     if not features.fixed and np.any(fixed):
         features = Features(**{**features.__dict__, "fixed": True})
     k = build_kernels(features)
-    F = np.float32 if features.precision == "float32" else np.float64
+    F = np.float64 if features.precision == "float64" else np.float32
     radius = np.asarray(radius, dtype=np.float64)
     fixed = np.asarray(fixed, dtype=bool)
     g = scene.grains
@@ -166,7 +171,7 @@ def make_model(scene, *, radius, fixed, device: str = "cpu") -> Model:
 
 def make_state(model: Model, *, position, velocity=None, angular_velocity=None) -> State:
     k = model.kernels
-    F = np.float32 if model.features.precision == "float32" else np.float64
+    F = np.float64 if model.features.precision == "float64" else np.float32
     n, dim, dev = model.n, model.dim, model.device
     pos = np.asarray(position, dtype=np.float64).reshape(n, dim)
     vel = np.zeros((n, dim)) if velocity is None else np.asarray(velocity, dtype=np.float64).reshape(n, dim)
@@ -183,8 +188,10 @@ def make_state(model: Model, *, position, velocity=None, angular_velocity=None) 
         return wp.array(np.ascontiguousarray(a, dtype=F), dtype=dtype, device=dev)
 
     m = model.max_neighbors
+    hi = pos.astype(F)
+    lo = (pos - hi.astype(np.float64)).astype(F) if model.features.precision == "mixed" else np.zeros_like(hi)
     return State(
-        position=arr(pos, k.vec), velocity=arr(vel, k.vec), angular_velocity=arr(ang, k.ang),
+        position=arr(hi, k.vec), position_lo=arr(lo, k.vec), velocity=arr(vel, k.vec), angular_velocity=arr(ang, k.ang),
         force=wp.zeros(n, dtype=k.vec, device=dev), torque=wp.zeros(n, dtype=k.ang, device=dev),
         velocity_half=arr(vel, k.vec), angular_velocity_half=arr(ang, k.ang),
         x_build=arr(pos, k.vec),

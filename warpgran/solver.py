@@ -106,8 +106,8 @@ class Solver:
         k, md = self.k, self.model
         wp.launch(
             k.force_kick, md.n,
-            inputs=[state.position, state.velocity_half, state.angular_velocity_half, md.radius, md.inv_mass,
-                    md.inv_inertia, state.nbr_count, state.nbr_index, state.nbr_hist, control.gravity, self._box, dt,
+            inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half, md.radius,
+                    md.inv_mass, md.inv_inertia, state.nbr_count, state.nbr_index, state.nbr_hist, control.gravity, self._box, dt,
                     *self._coef, k.F(md.max_overlap), state.force, state.torque, state.velocity,
                     state.angular_velocity, self.status],
             device=md.device,
@@ -117,7 +117,7 @@ class Solver:
         k, md = self.k, self.model
         wp.launch(
             k.drift, md.n,
-            inputs=[state.position, state.velocity, state.force, state.angular_velocity, state.torque, md.inv_mass,
+            inputs=[state.position, state.position_lo, state.velocity, state.force, state.angular_velocity, state.torque, md.inv_mass,
                     md.inv_inertia, control.gravity, self._box, self._dt, state.x_build, self._half_skin2,
                     state.velocity_half, state.angular_velocity_half, self.rebuild_flag, self.status, state.step],
             device=md.device,

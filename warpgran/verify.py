@@ -337,7 +337,7 @@ def precision_cases(device="cpu"):
     out = {}
     base = {"scene": {"dim": 2, "seed": 11}, "material": {"youngs_modulus": 1e7}, "box": {"length": 24.0},
             "packing": {"height": 6.0}}
-    for prec in ("float32", "float64", "float32-again"):
+    for prec in ("float32", "mixed", "float64", "float32-again"):
         scene = sc.from_dict({**base, "scene": {**base["scene"], "precision": prec.split("-")[0]}})
         sim = Simulation(scene, device=device, keep_last_good=False)
         sim.run(600, output_every=600)
@@ -345,6 +345,9 @@ def precision_cases(device="cpu"):
     d = scene.diameter
     dx = np.abs(out["float32"]["position"].astype(np.float64) - out["float64"]["position"]).max() / d
     rows.append(_row("precision: float32 vs float64 positions after 600 steps, max |dx|/d", dx, 0.0, 1e-4, "1",
+                     absolute=True))
+    dxm = np.abs(out["mixed"]["position"].astype(np.float64) - out["float64"]["position"]).max() / d
+    rows.append(_row("precision: mixed (compensated float32) vs float64 positions, max |dx|/d", dxm, 0.0, 1e-4, "1",
                      absolute=True))
     same = all(np.array_equal(out["float32"][k], out["float32-again"][k]) for k in out["float32"])
     rows.append(_row("determinism: same seed, same device, bit-identical", float(same), 1.0, 0.0, "1"))
