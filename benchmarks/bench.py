@@ -24,7 +24,7 @@ import numpy as np
 import warp as wp
 
 
-def bed_scene(*, dim: int, n_target: int, precision: str = "float32", **over):
+def bed_scene(*, dim: int, n_target: int, precision: str = "mixed", **over):
     from warpgran import scene as sc
 
     # a bed of aspect ~ length : height = 4 : 1 (2D) or a square slab 1 : 1 : 0.25 (3D)
@@ -68,7 +68,7 @@ def min_bytes_per_grain(sim) -> float:
     """Lower bound of the bytes one step moves per grain: read x, v, f, w, tau, 1/m, 1/I, r once, write x, v_h,
     w_h, f, v, w, tau once, read the grain's neighbour list (index + history) once and write the history."""
     md = sim.model
-    fb = 4 if md.features.precision == "float32" else 8
+    fb = 8 if md.features.precision == "float64" else 4
     d = md.dim
     a = 1 if d == 2 else 3
     per = fb * (d * 3 + a * 2 + 3) + fb * (d * 3 + a * 3)
@@ -82,7 +82,7 @@ def main(argv=None):
     p.add_argument("--device", default="cpu")
     p.add_argument("--sizes", default="2000,10000")
     p.add_argument("--dims", default="2,3")
-    p.add_argument("--precision", default="float32")
+    p.add_argument("--precision", default="mixed", help="comma-separated: float32, mixed, float64")
     p.add_argument("--settle", type=int, default=4000, help="settling steps before timing")
     p.add_argument("--chunk", type=int, default=100)
     p.add_argument("--repeat", type=int, default=5)

@@ -24,6 +24,6 @@ part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 100
 part bench3d 100 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 100000,1000000 --settle 2000 --chunk 200 --repeat 5 --json "$OUT/bench3d.json"
 part vs_warp 120 python benchmarks/vs_warp_example.py --device cuda:0 --sizes 32x64x32,72x128x64 --frames 20 --steps 5000 --settle 2000 --json "$OUT/vs_warp.json"
 part restart_cuda 150 env WARPGRAN_TEST_DEVICE=cuda:0 python -m pytest -q -x -p no:cacheprovider tests/test_restart.py -k sig
-part bench_prec 100 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --precision float32,float64 --settle 2000 --chunk 200 --repeat 5 --json "$OUT/bench_prec.json"
+part bench_prec 100 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --precision float32,mixed,float64 --settle 2000 --chunk 200 --repeat 5 --json "$OUT/bench_prec.json"
 part tests_cuda 200 python -m pytest -q -x -p no:cacheprovider tests/test_verification.py -k cuda
 echo; cat "$OUT/summary.txt"
