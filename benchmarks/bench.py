@@ -74,6 +74,8 @@ def min_bytes_per_grain(sim) -> float:
     per = fb * (d * 3 + a * 2 + 3) + fb * (d * 3 + a * 3)
     nb = float(sim.state.nbr_count.numpy().mean())
     per += nb * (4 + 2 * fb * (1 if d == 2 else 3))
+    if md.features.precision == "mixed":  # low parts of positions: read + write once, read per neighbour
+        per += 2 * fb * d + nb * fb * d
     return per
 
 
