@@ -29,6 +29,9 @@ def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--json")
+    p.add_argument("--devices", default="cpu,cuda:0", help="run on these; the GPU machine has no CPU compiler")
+    p.add_argument("--save", help="npz of the final positions per (scene, precision, device)")
+    p.add_argument("--compare", help="npz written by --save on another machine, compared with this run")
     a = p.parse_args(argv)
     wp.config.quiet = True
     from warpgran import scene as sc
@@ -37,12 +40,23 @@ def main(argv=None):
     scenes = {"2D demo": demo,
               "3D slab": demo.replace(scene={"dim": 3}, box={"length": 16.0, "width": 8.0}, packing={"height": 6.0})}
     rows = []
+    saved = {}
+    other = dict(np.load(a.compare)) if a.compare else {}
+    devices = a.devices.split(",")
     for name, s in scenes.items():
         res = {}
         for prec in ("float32", "float64"):
             sp = s.replace(scene={"precision": prec})
-            for dev in ("cpu", "cuda:0"):
+            for dev in devices:
                 res[prec, dev] = positions(sp, dev, a.steps)
+                saved[f"{name}|{prec}|{dev}"] = res[prec, dev][0]
+            for key, val in other.items():
+                n2, p2, d2 = key.split("|")
+                if n2 == name and p2 == prec:
+                    res[prec, d2] = (val, -1)
+        if not all(k in res for k in [("float32", "cpu"), ("float32", "cuda:0"), ("float64", "cpu"),
+                                      ("float64", "cuda:0")]):
+            continue
         d = s.diameter
         row = {"scene": name, "steps": a.steps,
                "cpu_vs_cuda_f32": float(np.abs(res["float32", "cpu"][0] - res["float32", "cuda:0"][0]).max() / d),
@@ -51,6 +65,8 @@ def main(argv=None):
                "rebuilds_cpu_cuda": [int(res["float32", "cpu"][1]), int(res["float32", "cuda:0"][1])]}
         rows.append(row)
         print(json.dumps(row), flush=True)
+    if a.save:
+        np.savez(a.save, **saved)
     print(f"\n{'scene':<10} {'steps':>6} {'cpu-cuda f32':>13} {'cpu-cuda f64':>13} {'f32-f64 cpu':>12}  (max |dx|/d)")
     for r in rows:
         print(f"{r['scene']:<10} {r['steps']:>6} {r['cpu_vs_cuda_f32']:>13.2e} {r['cpu_vs_cuda_f64']:>13.2e} "

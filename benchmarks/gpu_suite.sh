@@ -19,7 +19,17 @@ part() {  # part NAME MAX_SECONDS command...
 }
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$OUT/summary.txt"
 date -u +%FT%TZ >> "$OUT/summary.txt"
-part gpu_check 150 python benchmarks/gpu_check.py --steps 400 --json "$OUT/gpu_check.json"
+part graph_probe 40 python benchmarks/graph_probe.py
+if grep -q "FAIL" "$OUT/graph_probe.txt"; then
+  echo "== conditional graph nodes fail for some body: checking a graph of the full step" | tee -a "$OUT/summary.txt"
+fi
+part graph_try 60 python -c "
+import warp as wp; wp.config.quiet=True
+from warpgran import scene as sc; from warpgran.simulation import Simulation
+sim = Simulation(sc.load('warpgran/scenes/demo.toml'), device='cuda:0'); sim.run(400); print('graph step ok')"
+grep -q "graph step ok" "$OUT/graph_try.txt" || export WARPGRAN_GRAPH=0
+echo "WARPGRAN_GRAPH=${WARPGRAN_GRAPH:-1}" | tee -a "$OUT/summary.txt"
+part gpu_check 150 python benchmarks/gpu_check.py --devices cuda:0 --steps 400 --save "$OUT/gpu_pos.npz"
 part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,100000,1000000 --settle 3000 --chunk 200 --repeat 5 --json "$OUT/bench2d.json"
 part bench3d 100 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 100000,1000000 --settle 2000 --chunk 200 --repeat 5 --json "$OUT/bench3d.json"
 part vs_warp 120 python benchmarks/vs_warp_example.py --device cuda:0 --sizes 32x64x32,72x128x64 --frames 20 --steps 5000 --settle 2000 --json "$OUT/vs_warp.json"

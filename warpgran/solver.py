@@ -18,6 +18,7 @@ Distances are always minimum-image distances in physical space.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import warp as wp
@@ -63,7 +64,7 @@ class Solver:
         self._graphs: dict = {}
         # the step loop is captured as a graph on every device (CUDA graphs; Warp's CPU graphs cut the
         # per-launch Python overhead); set False to launch kernels one by one (debugging)
-        self.use_graph = use_graph
+        self.use_graph = use_graph and os.environ.get("WARPGRAN_GRAPH", "1") != "0"
         F = k.F
         self._dt = F(model.dt)
         self._half_skin2 = F((0.5 * model.skin) ** 2)
@@ -88,7 +89,7 @@ class Solver:
         )
         wp.launch(k.copy_neighbors, n, inputs=[self.new_count, self.new_index, self.new_hist,
                                                state.nbr_count, state.nbr_index, state.nbr_hist], device=md.device)
-        self.rebuild_flag.zero_()
+        wp.launch(_clear_flag, 1, inputs=[self.rebuild_flag], device=md.device)  # a kernel node, not a memset
 
     def _rebuild_cb(self, state: State):
         self.rebuild(state)
@@ -182,3 +183,8 @@ class Solver:
         return out
 
 
+
+
+@wp.kernel
+def _clear_flag(flag: wp.array(dtype=wp.int32)):
+    flag[0] = 0
