@@ -80,3 +80,22 @@ def test_run_by_simulated_time_and_device_errors(tmp_path):
     assert r.returncode == 0, r.stderr
     r = _cli("run", DEMO, "--device", "cuda:7", "--steps", "1")
     assert r.returncode == 2 and "cuda:7" in r.stderr
+
+
+def test_chunked_neighbour_updates_never_miss_a_contact_and_change_no_bit():
+    """Two grains closing from beyond the list cutoff within one chunk still collide, and the trajectory
+    equals the step-by-step one (rebuilt whenever needed) bit for bit."""
+    R = 0.01
+    scene = verify.impact_scene(verify.GLASS, radius=R, dt=2e-7).replace(time={"check_every": 5000})
+    out = []
+    for chunk in (2000, 1):
+        model, state = from_grains(scene, position=[[0, 0, 0], [2 * R + 0.5 * R, 0, 0]], radius=[R, R],
+                                   velocity=[[5.0, 0, 0], [-5.0, 0, 0]])
+        sim = Simulation(scene, model=model, state=state, keep_last_good=False)
+        sim.solver.chunk = chunk
+        sim.run(4000, output_every=4000)
+        v = sim.numpy()["velocity"]
+        assert v[0, 0] < 0 < v[1, 0], "the grains must have bounced"
+        out.append((sim.numpy()["position"], v, sim.solver.redone_chunks))
+    assert out[0][2] >= 1  # the big chunk was undone and redone
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])

@@ -13,7 +13,8 @@ of consecutive grains reads consecutive addresses.
 A step (velocity Verlet, Sec. III of the paper) is two kernels:
 
 1. ``drift``:  v_h = v + dt/2 a,  x <- x + dt v_h  (wrapped into the periodic box),
-   and a flag when a grain moved more than skin/2 since the last neighbour build.
+   and flags when a grain moved more than skin/4 (rebuild soon) or skin/2 (the list may
+   miss a contact) since the last neighbour build.
 2. ``force_kick``: per grain, gather the contact forces of its listed
    neighbours (each pair evaluated identically from both sides, so
    F_ij = -F_ji bit for bit and the sum order is fixed: deterministic, no
@@ -286,6 +287,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         box: vec,
         dt: F,
         x_build: wp.array(dtype=vec),
+        trigger2: F,
         half_skin2: F,
         v_half: wp.array(dtype=vec),
         w_half: wp.array(dtype=ang),
@@ -323,8 +325,10 @@ def build_kernels(features: Features) -> SimpleNamespace:
             w_half[i] = w[i] + h * inv_inertia[i] * tq[i]
         disp = min_image(xn - x_build[i], box)
         d2 = wp.dot(disp, disp)
-        if d2 > half_skin2:
-            rebuild[0] = 1
+        if d2 > trigger2:
+            rebuild[0] = 1  # rebuild before the next chunk
+            if d2 > half_skin2:
+                rebuild[1] = 1  # a pair may have come into contact unlisted: redo the chunk
         if not (d2 < F(1.0e30)):  # NaN or inf
             status[0] = STATUS_NAN
             status[1] = i

@@ -1,11 +1,11 @@
 """The time stepper: neighbour lists on a ``wp.HashGrid`` with a Verlet skin, and
 velocity Verlet steps, captured as a CUDA graph on GPUs.
 
-``Solver.step(state, control, steps)`` advances a state in place. No host
-synchronisation happens inside it: the neighbour rebuild is a conditional node
-of the graph (``wp.capture_if`` on a device flag raised by the drift kernel),
-and failures are flagged in a device ``status`` array that the caller reads
-when it wants (``Solver.check``).
+``Solver.step(state, control, steps)`` advances a state in place, in chunks of
+at most ``Solver.chunk`` steps, each one graph launch of plain kernels; between
+chunks one two-integer flag is read back to decide on a neighbour rebuild (see
+``step``). Failures are flagged in a device ``status`` array that the caller
+reads when it wants (``Solver.check``).
 
 Periodicity with the hash grid: ``wp.HashGrid`` wraps cell indices with a
 modulo, so it is periodic along an axis only if (cells x cell width) equals
@@ -58,7 +58,11 @@ class Solver:
         self.new_count = wp.zeros(n, dtype=wp.int32, device=dev)
         self.new_index = wp.zeros((m, n), dtype=wp.int32, device=dev)
         self.new_hist = wp.zeros((m, n), dtype=k.hist, device=dev)
-        self.rebuild_flag = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.rebuild_flag = wp.zeros(2, dtype=wp.int32, device=dev)  # [moved > skin/4, moved > skin/2]
+        self.chunk = 200  # most steps per graph launch between neighbour checks
+        self.redone_chunks = 0
+        self._backup = None
+        self._backup_of = None
         self.status = wp.zeros(4, dtype=wp.int32, device=dev)
         self.rebuild_count = wp.zeros(1, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
@@ -68,6 +72,7 @@ class Solver:
         F = k.F
         self._dt = F(model.dt)
         self._half_skin2 = F((0.5 * model.skin) ** 2)
+        self._trigger2 = F((0.25 * model.skin) ** 2)
         self._box = model.box_vec
         self._coef = (F(model.kn), F(model.kt), F(model.cn), F(model.mu), F(model.ct))
 
@@ -91,9 +96,6 @@ class Solver:
                                                state.nbr_count, state.nbr_index, state.nbr_hist], device=md.device)
         wp.launch(_clear_flag, 1, inputs=[self.rebuild_flag], device=md.device)  # a kernel node, not a memset
 
-    def _rebuild_cb(self, state: State):
-        self.rebuild(state)
-
     # ------------------------------------------------------------------ step
 
     def initialize(self, state: State, control: Control) -> None:
@@ -108,8 +110,8 @@ class Solver:
         wp.launch(
             k.force_kick, md.n,
             inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half, md.radius,
-                    md.inv_mass, md.inv_inertia, state.nbr_count, state.nbr_index, state.nbr_hist, control.gravity, self._box, dt,
-                    *self._coef, k.F(md.max_overlap), state.force, state.torque, state.velocity,
+                    md.inv_mass, md.inv_inertia, state.nbr_count, state.nbr_index, state.nbr_hist, control.gravity,
+                    self._box, dt, *self._coef, k.F(md.max_overlap), state.force, state.torque, state.velocity,
                     state.angular_velocity, self.status],
             device=md.device,
         )
@@ -118,33 +120,68 @@ class Solver:
         k, md = self.k, self.model
         wp.launch(
             k.drift, md.n,
-            inputs=[state.position, state.position_lo, state.velocity, state.force, state.angular_velocity, state.torque, md.inv_mass,
-                    md.inv_inertia, control.gravity, self._box, self._dt, state.x_build, self._half_skin2,
-                    state.velocity_half, state.angular_velocity_half, self.rebuild_flag, self.status, state.step],
+            inputs=[state.position, state.position_lo, state.velocity, state.force, state.angular_velocity,
+                    state.torque, md.inv_mass, md.inv_inertia, control.gravity, self._box, self._dt, state.x_build,
+                    self._trigger2, self._half_skin2, state.velocity_half, state.angular_velocity_half,
+                    self.rebuild_flag, self.status, state.step],
             device=md.device,
         )
-        wp.capture_if(self.rebuild_flag, on_true=self._rebuild_cb, state=state)
         self._force_kick(state, control, self._dt)
 
-    def step(self, state: State, control: Control, steps: int = 1) -> None:
-        """Advance ``state`` by ``steps`` time steps in place (one CUDA graph launch on GPUs)."""
-        if steps <= 0:
-            return
+    def _launch(self, state: State, control: Control, steps: int) -> None:
+        """``steps`` steps without neighbour rebuilds: one graph launch (captured once per length)."""
         if not self.use_graph:
             for _ in range(steps):
                 self._step_once(state, control)
             return
         key = (id(state), id(control), steps)
-        graph = self._graphs.get(key)
-        if graph is None:
+        entry = self._graphs.get(key)
+        if entry is None:
             with wp.ScopedCapture(device=self.model.device) as cap:
                 for _ in range(steps):
                     self._step_once(state, control)
-            graph = cap.graph
-            self._graphs[key] = (graph, state, control)  # keep the arrays alive with the graph
-        else:
-            graph = graph[0]
-        wp.capture_launch(graph)
+            entry = (cap.graph, state, control)  # keep the arrays alive with the graph
+            self._graphs[key] = entry
+        wp.capture_launch(entry[0])
+
+    def step(self, state: State, control: Control, steps: int = 1) -> None:
+        """Advance ``state`` by ``steps`` time steps in place.
+
+        Neighbour lists are rebuilt between chunks of at most ``chunk`` steps (one graph launch
+        each, plain kernels only: CUDA graphs with a hash-grid build inside a conditional node do
+        not instantiate on current drivers). The drift kernel flags a grain that moved more than
+        skin/4 since the last build (rebuild before the next chunk) and one that moved more than
+        skin/2 (a contact may have been missed): then the chunk is undone from a device copy and
+        redone step by step with rebuilds as needed. Results do not depend on when lists are
+        rebuilt (unlisted pairs are out of contact; sums run in the sorted list order), so chunking
+        changes no bit of the trajectory.
+        """
+        done = 0
+        while done < steps:
+            n = min(steps - done, self.chunk)
+            flags = self.rebuild_flag.numpy()
+            if flags[0] or flags[1]:
+                self.rebuild(state)
+            if self._backup is None or self._backup_of is not state:
+                self._backup, self._backup_of = state.clone(), state  # device copy to undo a chunk
+            else:
+                self._backup.assign(state)
+            self._launch(state, control, n)
+            if self.rebuild_flag.numpy()[1]:
+                state.assign(self._backup)
+                self.rebuild(state)
+                self.redone_chunks += 1
+                for _ in range(n):
+                    self._step_once(state, control)
+                    f = self.rebuild_flag.numpy()
+                    if f[1]:
+                        raise SimulationError(
+                            f"a grain moved more than half the Verlet skin ({0.5 * self.model.skin:.3g} m) in one "
+                            f"step after step {int(state.step.numpy()[0]) - 1}: the time step is too large for the "
+                            f"velocities (or raise neighbors.skin)")
+                    if f[0]:
+                        self.rebuild(state)
+            done += n
 
     # ---------------------------------------------------------------- checks
 
@@ -188,3 +225,4 @@ class Solver:
 @wp.kernel
 def _clear_flag(flag: wp.array(dtype=wp.int32)):
     flag[0] = 0
+    flag[1] = 0
