@@ -59,7 +59,8 @@ class Solver:
         self.new_index = wp.zeros((m, n), dtype=wp.int32, device=dev)
         self.new_hist = wp.zeros((m, n), dtype=k.hist, device=dev)
         self.rebuild_flag = wp.zeros(2, dtype=wp.int32, device=dev)  # [moved > skin/4, moved > skin/2]
-        self.chunk = 200  # most steps per graph launch between neighbour checks
+        self.max_chunk = 256  # most steps per graph launch between neighbour checks
+        self.chunk = self.max_chunk  # adapted: quartered when a chunk must be redone, doubled when quiet
         self.redone_chunks = 0
         self._backup = None
         self._backup_of = None
@@ -152,7 +153,8 @@ class Solver:
         not instantiate on current drivers). The drift kernel flags a grain that moved more than
         skin/4 since the last build (rebuild before the next chunk) and one that moved more than
         skin/2 (a contact may have been missed): then the chunk is undone from a device copy and
-        redone step by step with rebuilds as needed. Results do not depend on when lists are
+        retried four times shorter; chunks double again (up to ``max_chunk``) while no grain
+        reaches skin/4 within one. Results do not depend on when lists are
         rebuilt (unlisted pairs are out of contact; sums run in the sorted list order), so chunking
         changes no bit of the trajectory.
         """
@@ -167,21 +169,23 @@ class Solver:
             else:
                 self._backup.assign(state)
             self._launch(state, control, n)
-            if self.rebuild_flag.numpy()[1]:
+            flags = self.rebuild_flag.numpy()
+            if flags[1]:
+                # a grain moved past skin/2 within the chunk: undo it and retry with shorter chunks
                 state.assign(self._backup)
                 self.rebuild(state)
                 self.redone_chunks += 1
-                for _ in range(n):
-                    self._step_once(state, control)
-                    f = self.rebuild_flag.numpy()
-                    if f[1]:
-                        raise SimulationError(
-                            f"a grain moved more than half the Verlet skin ({0.5 * self.model.skin:.3g} m) in one "
-                            f"step after step {int(state.step.numpy()[0]) - 1}: the time step is too large for the "
-                            f"velocities (or raise neighbors.skin)")
-                    if f[0]:
-                        self.rebuild(state)
+                if n == 1:
+                    raise SimulationError(
+                        f"a grain moved more than half the Verlet skin ({0.5 * self.model.skin:.3g} m) in one "
+                        f"step after step {int(state.step.numpy()[0])}: the time step is too large for the "
+                        f"velocities (or raise neighbors.skin)")
+                self.chunk = max(1, n // 4)
+                continue
             done += n
+            # lengthen the chunks again while grains stay well inside the skin
+            if not flags[0] and n == self.chunk:
+                self.chunk = min(self.chunk * 2, self.max_chunk)
 
     # ---------------------------------------------------------------- checks
 
