@@ -1,0 +1,477 @@
+"""Targets of issue 4 on the DEM: Parez, Aharonov & Toussaint (PRE 93, 042902, 2016), h = 96 d, theta = 17 deg.
+
+Each sub-command runs one part and updates ``OUT/results.json`` and ``OUT/results.md`` (a table of
+measured value, paper target, tolerance, pass); state passes between parts through files in OUT
+(``prepared_s<seed>.npz``, ``steady_s<seed>.npz``, ``accel_s<seed>.h5``), so that each part fits in
+one 10-minute GPU call::
+
+    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT prepare
+    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT rest
+    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT accel
+    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT decel
+    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT repose
+    python studies/chute_targets.py --small all           # CPU smoke check (all but base), < 1 min
+    python studies/chute_targets.py --small base          # base roughness sweep (slip), ~40 s CPU
+
+Parts: ``prepare`` (sediment, npz), ``rest`` (N vs lithostatic at rest, solid fraction),
+``accel`` (from rest at theta until steady: steady I and mu, base slip, mu(I) fit of the transient
+(Fig. 3b), Bagnold profile, N vs lithostatic in flow, solid fraction in time), ``decel`` (from the
+steady state on a flat plane: per-depth stop times, bottom-up), ``repose`` (tilt protocol: theta_sr,
+theta_r), ``base`` (slip for several base settings), ``all`` (prepare to repose), ``report``
+(rewrite results.md).
+
+Speed for accuracy: the paper's quartz (E = 1.31e10 Pa) needs dt = 0.1 d sqrt(rho/E) = 4.4e-6 s,
+i.e. 3.7e7 steps for 160 s of flow. ``--youngs-modulus`` softens the grains (dt grows as E^-1/2:
+E = 1e8 Pa is 11x fewer steps, overlaps ~ (N/E)^(2/3) ~ 0.7% of d at the base of a 9.6 m layer);
+the results record E and dt. ``--small`` runs scenes/chute_small.toml (h = 12 d, E = 1e7 Pa,
+22 deg) with short durations: a smoke check of the pipeline, whose numbers are not the paper's
+targets (thin layers have larger angles of repose) and are marked so in the table.
+"""
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+SCENES = ROOT / "warpgran" / "scenes"
+
+
+# ----------------------------------------------------------------------------- setup
+
+
+def log(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def make_scene(args, name: str | None = None):
+    from warpgran import scene as sc
+
+    name = name or ("chute_small" if args.small else "paper_fig4_accel")
+    s = sc.load(SCENES / f"{name}.toml")
+    over = {"scene": {"seed": args.seed}}
+    if args.youngs_modulus is not None:
+        over["material"] = {"youngs_modulus": float(args.youngs_modulus)}
+    if args.theta is not None:
+        over["gravity"] = {"theta": float(args.theta)}
+    if args.precision is not None:
+        over["scene"]["precision"] = args.precision
+    if args.height is not None:
+        over["packing"] = {"height": float(args.height)}
+    if args.length is not None:
+        over["box"] = {"length": float(args.length)}
+    return s.replace(**over)
+
+
+def defaults(args, scene) -> dict:
+    """Durations and sampling: paper size from T1 (Eq. 13, paper rheology), small fixed."""
+    from warpgran import chute
+
+    theta = scene.gravity.theta
+    T1 = chute.t1_estimate(scene, theta)
+    if args.small:
+        return dict(T1=T1, window=3.0, tol=0.03, every=0.1, max_time=20.0, dy=1.0, smooth=5, decel_every=0.02,
+                    decel_max=3.0, repose_rate=2.0, repose_start=16.0, repose_hold=1.0, base_time=4.0)
+    return dict(T1=T1, window=T1, tol=0.02, every=T1 / 40.0, max_time=6.0 * T1, dy=2.0, smooth=4, decel_every=0.1,
+                decel_max=15.0, repose_rate=0.05, repose_start=14.0, repose_hold=5.0, base_time=2.0 * T1)
+
+
+def paths(args):
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    s = args.seed
+    return dict(out=out, prepared=out / f"prepared_s{s}.npz", steady=out / f"steady_s{s}.npz",
+                accel=out / f"accel_s{s}.h5", decel=out / f"decel_s{s}.h5", results=out / "results.json",
+                md=out / "results.md")
+
+
+# ----------------------------------------------------------------------------- results table
+
+
+def load_results(p) -> dict:
+    if p["results"].exists():
+        return json.loads(p["results"].read_text())
+    return {"config": {}, "targets": {}, "details": {}}
+
+
+def save_results(p, res) -> None:
+    p["results"].write_text(json.dumps(res, indent=1, default=float))
+    p["md"].write_text(markdown(res))
+
+
+def row(res, key, *, measured, paper, tol=None, unit="", err=None, passed=None, note="", small=False):
+    """One target: ``passed`` is |measured - paper| <= tol unless given."""
+    if passed is None and tol is not None and paper is not None and measured is not None and np.isfinite(measured):
+        passed = bool(abs(measured - paper) <= tol)
+    res["targets"][key] = dict(measured=measured, err=err, paper=paper, tol=tol, unit=unit, passed=passed,
+                               note=note, applies=not small)
+
+
+def _fmt(x, nd=4):
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return str(x)
+    if isinstance(x, (int, float, np.floating)):
+        return "nan" if not np.isfinite(x) else f"{x:.{nd}g}"
+    return str(x)
+
+
+def markdown(res) -> str:
+    c = res.get("config", {})
+    lines = ["# Chute-flow targets (issue 4; Parez et al. 2016, h = 96 d, theta = 17 deg)", ""]
+    lines.append(", ".join(f"{k} = {_fmt(v)}" for k, v in c.items()))
+    lines += ["", "| target | measured | +/- | paper | tol | unit | pass | note |", "|---|---|---|---|---|---|---|---|"]
+    for k, r in res["targets"].items():
+        ok = r["passed"]
+        status = "-" if ok is None else ("pass" if ok else "FAIL")
+        if not r.get("applies", True):
+            status += " (small: not the paper's system)"
+        lines.append(f"| {k} | {_fmt(r['measured'])} | {_fmt(r['err'])} | {_fmt(r['paper'])} | {_fmt(r['tol'])} | "
+                     f"{r['unit']} | {status} | {r['note']} |")
+    return "\n".join(lines) + "\n"
+
+
+def record_config(res, args, scene, dflt) -> None:
+    res["config"].update(scene=scene.scene.name, small=bool(args.small), device=args.device,
+                         youngs_modulus=scene.material.youngs_modulus, dt=scene.dt, h_d=scene.packing.height,
+                         length_d=scene.box.length, theta=scene.gravity.theta, precision=scene.scene.precision,
+                         base=f"spacing {scene.base.spacing}, jitter {scene.base.jitter}, layers {scene.base.layers}",
+                         T1_paper_rheology=dflt["T1"])
+
+
+# ----------------------------------------------------------------------------- parts
+
+
+def cmd_prepare(args, scene, dflt, p, res):
+    from warpgran import chute
+
+    t = time.perf_counter()
+    prep = chute.prepare(scene, device=args.device, path=p["prepared"], drag_rate=args.drag_rate,
+                         progress=args.verbose, use_graph=_graph(args))
+    wall = time.perf_counter() - t
+    log(f"prepare: {prep.sim.model.n} grains, {prep.steps} steps ({prep.time:.2f} s) in {wall:.1f} s wall; "
+        f"K = {prep.ke_ratio:.2e}, h = {prep.thickness / scene.diameter:.2f} d, s = {prep.solid_fraction:.3f}")
+    res["details"]["prepare"] = dict(grains=prep.sim.model.n, steps=prep.steps, sim_time=prep.time, wall=wall,
+                                     ke_ratio=prep.ke_ratio, ke_tol=prep.ke_tol,
+                                     thickness_d=prep.thickness / scene.diameter, solid_fraction=prep.solid_fraction)
+    row(res, "prepare: at rest, KE/(N m g d)", measured=prep.ke_ratio, paper=None, passed=prep.ke_ratio < prep.ke_tol,
+        note=f"criterion < {prep.ke_tol:g}, reached without drag", small=args.small)
+    return prep
+
+
+def _save_profiles(path, profiles, profiler, sim):
+    """HDF5 profiles (warpgran.measure layout), or an npz of the same arrays where h5py is missing."""
+    from warpgran import measure as ms
+
+    try:
+        import h5py  # noqa: F401
+    except ImportError:
+        arrays = {f: np.stack([getattr(q, f) for q in profiles]) for f in ms.FIELDS + ("mass",)}
+        arrays.update(time=np.array([q.time for q in profiles]), surface=np.array([q.surface for q in profiles]),
+                      depth=profiler.depth)
+        np.savez_compressed(Path(path).with_suffix(".npz"), **arrays)
+        return
+    ms.save_profiles(path, profiles, profiler=profiler, sim=sim)
+
+
+def _graph(args):
+    return False if args.no_graph else None
+
+
+def _need(path, what):
+    if not Path(path).exists():
+        sys.exit(f"chute_targets: {path} missing: run '{what}' first (same --out, --seed, --small, --youngs-modulus)")
+
+
+def _bulk(prof, d, bottom=3.0, top=2.0):
+    return (prof.depth > top * d) & (prof.depth < prof.thickness - bottom * d)
+
+
+def cmd_rest(args, scene, dflt, p, res):
+    from warpgran import chute
+    from warpgran import measure as ms
+
+    _need(p["prepared"], "prepare")
+    sim = chute.from_prepared(p["prepared"], chute.rest_scene(scene), device=args.device, use_graph=_graph(args))
+    pr = ms.SlabProfiler(sim, dy=dflt["dy"] * scene.diameter)
+    prof = pr.profile()
+    d = scene.diameter
+    bulk = _bulk(prof, d, bottom=2.0)
+    s_b = float(np.mean(prof.solid_fraction[bulk]))
+    lit = ms.lithostatic(prof.depth, s_b, rho=scene.grains.density, g=scene.gravity.g, theta_deg=0.0)
+    ratio = float(np.mean(prof.normal_stress[bulk]) / np.mean(lit[bulk]))
+    worst = float(np.max(np.abs(prof.normal_stress[bulk] / lit[bulk] - 1)))
+    log(f"rest: depth-averaged N / (s rho g y) = {ratio:.4f} (worst bin {worst:.3f}), s = {s_b:.3f}")
+    row(res, "rest: depth-averaged N / lithostatic", measured=ratio, paper=1.0, tol=0.02,
+        note=f"worst bin {worst:.3f}; s rho g y with the bulk s", small=args.small)
+    row(res, "rest: solid fraction (bulk)", measured=s_b, err=float(np.std(prof.solid_fraction[bulk])), paper=0.80,
+        tol=0.02, note="+/-: std over depth", small=args.small)
+    res["details"]["rest"] = dict(depth=prof.depth.tolist(), N=prof.normal_stress.tolist(), lithostatic=lit.tolist(),
+                                  s=prof.solid_fraction.tolist())
+
+
+def cmd_accel(args, scene, dflt, p, res):
+    from warpgran import chute
+    from warpgran import measure as ms
+
+    _need(p["prepared"], "prepare")
+    d, theta = scene.diameter, scene.gravity.theta
+    sim = chute.from_prepared(p["prepared"], scene, device=args.device, use_graph=_graph(args))
+    pr = ms.SlabProfiler(sim, dy=dflt["dy"] * scene.diameter)
+    window = args.window or dflt["window"]
+    tol = args.tol or dflt["tol"]
+    every = args.every or dflt["every"]
+    max_time = args.max_time or dflt["max_time"]
+    log(f"accel: theta = {theta} deg, window {window:.3g} s, every {every:.3g} s, up to {max_time:.3g} s "
+        f"({int(max_time / scene.dt):,} steps of {scene.dt:.3g} s)")
+    t0 = time.perf_counter()
+    state = {"last": t0}
+
+    def progress(s, prof):
+        if time.perf_counter() - state["last"] > 20:
+            state["last"] = time.perf_counter()
+            log(f"  t = {s.time:.2f} s  vbar = {chute.mean_velocity(s):.3f} m/s  "
+                f"({s.step_count / (time.perf_counter() - t0):,.0f} steps/s)")
+        if args.wall and time.perf_counter() - t0 > args.wall:
+            log("  wall-clock limit reached: stopping (results are partial)")
+            return True
+        return False
+
+    ts, vs = [0.0], [0.0]
+    found = {"t": None}
+
+    def cb(s, prof):
+        ts.append(s.time)
+        vs.append(chute.mean_velocity(s))
+        if found["t"] is None and chute.is_steady(ts, vs, window, tol, 0.05 * math.sqrt(9.81 * d)):
+            found["t"] = s.time
+            # one more window of steady data for the averages
+            state["stop_at"] = s.time + window
+        if "stop_at" in state and s.time >= state["stop_at"]:
+            return True
+        return progress(s, prof)
+
+    profiles = chute.record(sim, max_time, every, profiler=pr, callback=cb)
+    wall = time.perf_counter() - t0
+    steps = sim.step_count
+    log(f"accel: {steps:,} steps in {wall:.1f} s ({steps / wall:,.0f} steps/s, "
+        f"{steps * sim.model.n / wall:.3g} grain-steps/s); steady at {found['t']}")
+    _save_profiles(p["accel"], profiles, pr, sim)
+    chute.save_prepared(sim, p["steady"], time=sim.time, theta=theta)
+    t_st = found["t"]
+    t_end = profiles[-1].time
+    steady_from = (t_st if t_st is not None else t_end - window)
+    st = ms.time_average(profiles, steady_from, t_end)
+    bulk = _bulk(st, d)
+    I_inf = float(np.mean(st.inertial_number[bulk]))
+    mu_inf = float(np.sum(st.shear_stress[bulk]) / np.sum(st.normal_stress[bulk]))
+    s_b = float(np.mean(st.solid_fraction[bulk]))
+    slip = chute.base_slip(st)
+    lit = ms.lithostatic(st.depth, s_b, rho=scene.grains.density, g=scene.gravity.g, theta_deg=theta)
+    n_ratio = float(np.mean(st.normal_stress[bulk]) / np.mean(lit[bulk]))
+    # mu(I) over the transient (Fig. 3b): from the first sample with flow to the steady time
+    flowing = [q for q in profiles if q.time >= every and q.time <= (t_st or t_end)]
+    try:
+        fit = chute.fit_mu_of_I_profiles(flowing, smooth=args.smooth or dflt["smooth"], I_min=1e-4)
+    except ValueError as e:
+        fit = None
+        log(f"accel: mu(I) fit failed: {e}")
+    small = args.small
+    row(res, "accel: steady state reached", measured=t_st, paper=None, passed=t_st is not None, unit="s",
+        note=f"means over consecutive {window:.3g} s windows differ < {tol:g}", small=small)
+    row(res, "accel: steady I_inf (bulk)", measured=I_inf, err=float(np.std(st.inertial_number[bulk])), paper=0.041,
+        tol=0.008, note="+/-: std over depth", small=small)
+    row(res, "accel: steady mu_inf = tau/N (bulk)", measured=mu_inf, paper=round(math.tan(math.radians(theta)), 4),
+        tol=0.01, note="momentum balance: tan(theta)", small=small)
+    row(res, "accel: base slip v(base + d/2)/v_surface", measured=slip["slip"], paper=0.02, tol=None,
+        passed=slip["slip"] < 0.02, note=f"target < 2%; no-slip Bagnold value {slip['bagnold_no_slip']:.4f}",
+        small=small)
+    row(res, "accel: steady depth-averaged N / lithostatic", measured=n_ratio, paper=1.0, tol=0.02,
+        note="s rho g cos(theta) y, bulk s", small=small)
+    if fit is not None:
+        row(res, "accel: tan(theta_r) from mu(I) fit", measured=fit.tan_theta_r, err=fit.tan_theta_r_err, paper=0.26,
+            tol=0.01, note=f"{fit.n_depths} depths, {fit.n_points} points; +/- std over depths (sem "
+                           f"{fit.tan_theta_r_sem:.3g}); pooled {fit.pooled[0]:.3f}", small=small)
+        row(res, "accel: beta from mu(I) fit", measured=fit.beta, err=fit.beta_err, paper=1.35, tol=0.08,
+            note=f"sem {fit.beta_sem:.3g}; pooled {fit.pooled[1]:.3f}", small=small)
+        # Bagnold with the fitted rheology (Eq. 12) above the lowest 3 d
+        tr = math.degrees(math.atan(fit.tan_theta_r))
+        if fit.beta > 0 and theta > tr:
+            vb = chute.bagnold_profile(st.depth, h=st.thickness, theta=theta, theta_r=tr, beta=fit.beta, s=s_b, d=d,
+                                       g=scene.gravity.g)
+            sel = (st.depth > 0) & (st.depth < st.thickness - 3 * d)
+            dev = float(np.max(np.abs(st.velocity[sel] / vb[sel] - 1)))
+            row(res, "accel: steady v vs Bagnold (Eq. 11a/12, fitted rheology)", measured=dev, paper=0.0, tol=0.10,
+                note="max |v/v_B - 1| above the lowest 3 d", small=small)
+    bf = chute.bagnold_fit(st)
+    row(res, "accel: steady v vs best (h^1.5 - y^1.5) shape", measured=bf["max_rel_dev"], paper=0.0, tol=0.10,
+        note=f"amplitude fit, b* = {bf['b_star']:.3g} m^-1/2 s^-1", small=small)
+    # solid fraction in time: at flow onset, mid-acceleration, steady
+    marks = {"onset": every, "mid": 0.5 * (t_st or t_end), "steady": t_end}
+    sf = {}
+    for k, tm in marks.items():
+        q = min(profiles, key=lambda q: abs(q.time - tm))
+        b = _bulk(q, d)
+        sf[k] = (float(q.time), float(np.mean(q.solid_fraction[b])), float(np.std(q.solid_fraction[b])))
+    spread = max(v[1] for v in sf.values()) - min(v[1] for v in sf.values())
+    row(res, "accel: solid fraction constant in time (max - min)", measured=spread, paper=0.0, tol=0.02,
+        note="; ".join(f"{k} t={v[0]:.3g}: {v[1]:.3f}+/-{v[2]:.3f}" for k, v in sf.items()), small=small)
+    row(res, "accel: steady solid fraction (bulk)", measured=s_b, err=float(np.std(st.solid_fraction[bulk])),
+        paper=0.80, tol=0.02, note="+/-: std over depth", small=small)
+    res["details"]["accel"] = dict(steps=steps, wall=wall, steps_per_s=steps / wall, t_steady=t_st, t_end=t_end,
+                                   fit=fit.as_dict() if fit else None, slip=slip, solid_fraction=sf,
+                                   times=list(ts), mean_velocity=list(vs), steady_depth=st.depth.tolist(),
+                                   steady_velocity=st.velocity.tolist(), steady_I=st.inertial_number.tolist(),
+                                   steady_mu=st.friction.tolist())
+    log(f"accel: I_inf = {I_inf:.4f}, mu_inf = {mu_inf:.4f}, slip = {slip['slip']:.4f}, N/lit = {n_ratio:.4f}, "
+        + (f"tan(theta_r) = {fit.tan_theta_r:.4f} +/- {fit.tan_theta_r_err:.4f}, beta = {fit.beta:.3f} +/- "
+           f"{fit.beta_err:.3f}" if fit else "no fit"))
+
+
+def cmd_decel(args, scene, dflt, p, res):
+    from warpgran import chute
+    from warpgran import measure as ms
+
+    _need(p["steady"], "accel")
+    d = scene.diameter
+    dscene = scene.replace(gravity={"theta": 0.0, "schedule": "constant"})
+    sim = chute.from_prepared(p["steady"], dscene, device=args.device, use_graph=_graph(args))
+    pr = ms.SlabProfiler(sim, dy=dflt["dy"] * d)
+    t0 = time.perf_counter()
+    run = chute.run_until_stopped(sim, every=dflt["decel_every"], max_time=dflt["decel_max"], profiler=pr)
+    wall = time.perf_counter() - t0
+    _save_profiles(p["decel"], run.profiles, pr, sim)
+    ts = chute.stop_times(run.profiles)
+    p0 = run.profiles[0]
+    inside = (p0.depth > 0) & (p0.depth < p0.thickness - 0.5 * d) & np.isfinite(ts)
+    depth, tstop = p0.depth[inside], ts[inside]
+    rank = float(np.corrcoef(np.argsort(np.argsort(depth)), np.argsort(np.argsort(tstop)))[0, 1]) if len(depth) > 2 \
+        else float("nan")
+    mid = run.profiles[len(run.profiles) // 2]
+    b = _bulk(mid, d)
+    log(f"decel: stopped at {run.t_event} s ({wall:.1f} s wall); rank corr(depth, stop time) = {rank:.3f}")
+    row(res, "decel: every depth stops", measured=run.t_event, paper=None, passed=run.t_event is not None, unit="s",
+        note=f"|v| < {chute.default_v_stop(p0, sim):.3g} m/s (5% of the initial surface velocity)", small=args.small)
+    row(res, "decel: stops from the bottom up, rank corr(depth, t_stop)", measured=rank, paper=-1.0, tol=0.3,
+        note="Fig. 4b: deeper layers stop first", small=args.small)
+    row(res, "decel: solid fraction mid-deceleration (bulk)", measured=float(np.mean(mid.solid_fraction[b])),
+        err=float(np.std(mid.solid_fraction[b])), paper=0.80, tol=0.02, note=f"t = {mid.time:.3g} s",
+        small=args.small)
+    res["details"]["decel"] = dict(wall=wall, t_stop=run.t_event, depth=depth.tolist(), stop_time=tstop.tolist())
+
+
+def cmd_repose(args, scene, dflt, p, res):
+    from warpgran import chute
+
+    _need(p["prepared"], "prepare")
+    sim = chute.from_prepared(p["prepared"], chute.rest_scene(scene), device=args.device, use_graph=_graph(args))
+    rate = args.rate or dflt["repose_rate"]
+    t0 = time.perf_counter()
+    r = chute.angle_of_repose(sim, theta_start=dflt["repose_start"], rate=rate, hold_time=dflt["repose_hold"])
+    wall = time.perf_counter() - t0
+    log(f"repose: theta_sr = {r.theta_static}, theta_r = {r.theta_dynamic} ({rate} deg/s, {wall:.1f} s wall)")
+    row(res, "repose: static angle theta_sr", measured=r.theta_static, paper=17.0, tol=1.0, unit="deg",
+        note=f"raise at {rate} deg/s until vbar > 0.1 sqrt(g d) for 10 sqrt(d/g)", small=args.small)
+    row(res, "repose: dynamic angle theta_r", measured=r.theta_dynamic, paper=14.0, tol=1.0, unit="deg",
+        note=f"lower at {rate} deg/s until vbar < 0.01 sqrt(g d); lags by ~ rate x T1", small=args.small)
+    res["details"]["repose"] = dict(wall=wall, rate=rate, times=r.times.tolist()[::10], slopes=r.slopes.tolist()[::10],
+                                    mean_velocity=r.mean_velocity.tolist()[::10])
+
+
+BASES = ((1.0, 0.1, 1), (1.2, 0.2, 1), (1.5, 0.3, 1), (1.0, 0.5, 2))
+
+
+def cmd_base(args, scene, dflt, p, res):
+    from warpgran import chute
+    from warpgran import measure as ms
+
+    out = []
+    for spacing, jitter, layers in BASES:
+        sc_b = scene.replace(base={"spacing": spacing, "jitter": jitter, "layers": layers})
+        t0 = time.perf_counter()
+        prep = chute.prepare(sc_b, device=args.device, drag_rate=args.drag_rate, use_graph=_graph(args))
+        path = p["out"] / f"base_{spacing}_{jitter}_{layers}.npz"
+        chute.save_prepared(prep.sim, path)
+        sim = chute.from_prepared(path, sc_b, device=args.device, use_graph=_graph(args))
+        pr = ms.SlabProfiler(sim, dy=dflt["dy"] * scene.diameter)
+        T = dflt["base_time"]
+        profs = chute.record(sim, T, dflt["every"], profiler=pr)
+        st = ms.time_average(profs, 0.5 * T, T)
+        sl = chute.base_slip(st)
+        out.append(dict(spacing=spacing, jitter=jitter, layers=layers, **sl, wall=time.perf_counter() - t0))
+        log(f"base spacing {spacing} jitter {jitter} layers {layers}: slip {sl['slip']:.4f} "
+            f"(no-slip Bagnold {sl['bagnold_no_slip']:.4f}), v_surface {sl['v_surface']:.3f} m/s")
+        path.unlink()
+    res["details"]["base"] = out
+    for o in out:
+        row(res, f"base: slip, spacing {o['spacing']} jitter {o['jitter']} layers {o['layers']}", measured=o["slip"],
+            paper=0.02, tol=None, passed=o["excess"] < 0.02,
+            note=f"excess over no-slip Bagnold {o['excess']:+.4f}; v_surface {o['v_surface']:.3g} m/s after "
+                 f"{dflt['base_time']:.3g} s", small=args.small)
+
+
+PARTS = {"prepare": cmd_prepare, "rest": cmd_rest, "accel": cmd_accel, "decel": cmd_decel, "repose": cmd_repose,
+         "base": cmd_base}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("command", choices=list(PARTS) + ["all", "report"])
+    ap.add_argument("--small", action="store_true", help="chute_small scene, short runs (CPU smoke check)")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--out", default=None, help="output folder (default: <tmp>/warpgran_chute_targets[_small])")
+    ap.add_argument("--youngs-modulus", type=float, default=None, help="soften the grains [Pa] (speed for accuracy)")
+    ap.add_argument("--theta", type=float, default=None, help="slope [deg] (default: the scene's)")
+    ap.add_argument("--precision", choices=("float32", "float64"), default=None)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--height", type=float, default=None, help="layer thickness h [d] (default: the scene's)")
+    ap.add_argument("--length", type=float, default=None, help="periodic length [d] (default: the scene's)")
+    ap.add_argument("--drag-rate", type=float, default=1.0, help="prepare: drag in units of sqrt(g/d)")
+    ap.add_argument("--window", type=float, default=None, help="accel: steady-state window [s]")
+    ap.add_argument("--tol", type=float, default=None, help="accel: steady-state tolerance (0.02; small 0.03)")
+    ap.add_argument("--every", type=float, default=None, help="accel: profile interval [s]")
+    ap.add_argument("--max-time", type=float, default=None, help="accel: longest run [s]")
+    ap.add_argument("--smooth", type=int, default=None, help="accel: profiles averaged per mu(I) point")
+    ap.add_argument("--rate", type=float, default=None, help="repose: tilt rate [deg/s]")
+    ap.add_argument("--wall", type=float, default=None, help="accel: wall-clock limit [s] (partial results)")
+    ap.add_argument("--no-graph", action="store_true",
+                    help="step without CUDA graphs (the solver's graph failed to instantiate on an H100 here)")
+    ap.add_argument("--verbose", action="store_true")
+    args = ap.parse_args(argv)
+    name = "warpgran_chute_targets" + ("_small" if args.small else "")
+    args.out = args.out or str(Path(tempfile.gettempdir()) / name)
+
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    scene = make_scene(args)
+    dflt = defaults(args, scene)
+    p = paths(args)
+    res = load_results(p)
+    record_config(res, args, scene, dflt)
+    if args.command == "report":
+        save_results(p, res)
+        print(markdown(res))
+        return 0
+    todo = ["prepare", "rest", "accel", "decel", "repose"] if args.command == "all" else [args.command]
+    t0 = time.perf_counter()
+    for part in todo:
+        log(f"== {part}")
+        PARTS[part](args, scene, dflt, p, res)
+        save_results(p, res)
+    log(f"done in {time.perf_counter() - t0:.1f} s; results in {p['md']}")
+    print(markdown(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
