@@ -271,6 +271,22 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 tb = -lb * nf
         return force, ta, tb, s_new, fn, xi
 
+    @wp.func
+    def contact_on(i: int, j: int, xi: vec, xj: vec, loi: vec, loj: vec, vi: vec, vj: vec, wi: ang, wj: ang,
+                   ri: F, rj: F, m_eff: F, s: hist, dt: F, kn: F, kt: F, cn: F, mu: F, ct: F, box: vec):
+        """The contact of grain i with grain j, evaluated in canonical order (lower index = a), so that
+        both grains compute bitwise the same pair (F_ij = -F_ji exactly); operands are selected, not
+        branched (no warp divergence). Returns the force and torque on i, the new shear history (kept
+        in (a, b) orientation in both grains' slots), F_n, the overlap and the branch x_i - x_j."""
+        swap = j < i
+        sgn = wp.where(swap, F(-1.0), F(1.0))
+        dab = separation(wp.where(swap, xj, xi), wp.where(swap, xi, xj), wp.where(swap, loj, loi),
+                         wp.where(swap, loi, loj), box)
+        fo, ta, tb, s_new, fn, ov = pair_force(
+            dab, sgn * (vi - vj), wp.where(swap, wj, wi), wp.where(swap, wi, wj), wp.where(swap, rj, ri),
+            wp.where(swap, ri, rj), m_eff, s, dt, kn, kt, cn, mu, ct)
+        return sgn * fo, wp.where(swap, tb, ta), s_new, fn, ov, sgn * dab
+
     # --------------------------------------------------------------- kernels
 
     @wp.kernel
@@ -366,6 +382,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
             if im == F(0.0):
                 return
         xi_ = x[i]
+        loi = vec()
+        if wp.static(COMP):
+            loi = x_lo[i]
         vi = v_half[i]
         ri = radius[i]
         wi = ang_zero()
@@ -381,24 +400,13 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 wj = w_half[j]
             imj = inv_mass[j]
             m_eff = F(1.0) / (im + imj)
-            # evaluate the pair in a canonical order (lower index = a): both grains compute bitwise the
-            # same pair, so F_ij = -F_ji exactly; operands are selected, not branched (no warp divergence)
-            swap = j < i
-            xj = x[j]
-            loi = vec()
             loj = vec()
             if wp.static(COMP):
-                loi = x_lo[i]
                 loj = x_lo[j]
-            dx = separation(wp.where(swap, xj, xi_), wp.where(swap, xi_, xj), wp.where(swap, loj, loi),
-                            wp.where(swap, loi, loj), box)
-            dv = vi - v_half[j]
-            sgn = wp.where(swap, F(-1.0), F(1.0))
-            fo, ta, tb, s_new, fn, xi = pair_force(
-                dx, sgn * dv, wp.where(swap, wj, wi), wp.where(swap, wi, wj), wp.where(swap, rj, ri),
-                wp.where(swap, ri, rj), m_eff, nbr_hist[k, i], dt, kn, kt, cn, mu, ct)
-            fsum = fsum + sgn * fo
-            tsum = tsum + wp.where(swap, tb, ta)
+            fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, x[j], loi, loj, vi, v_half[j], wi, wj, ri, rj, m_eff,
+                                                   nbr_hist[k, i], dt, kn, kt, cn, mu, ct, box)
+            fsum = fsum + fo
+            tsum = tsum + to
             if wp.static(TANGENTIAL == "history"):
                 nbr_hist[k, i] = s_new
             if xi > max_overlap * wp.min(ri, rj):
@@ -553,22 +561,13 @@ def build_kernels(features: Features) -> SimpleNamespace:
             if wp.static(ROTATION):
                 wj = w_half[j]
             m_eff = F(1.0) / (inv_mass[i] + inv_mass[j])
-            rj = radius[j]
-            # same canonical order as force_kick (history is stored in (lower, higher) orientation)
-            swap = j < i
-            xj = x[j]
             loi = vec()
             loj = vec()
             if wp.static(COMP):
                 loi = x_lo[i]
                 loj = x_lo[j]
-            sgn = wp.where(swap, F(-1.0), F(1.0))
-            d = sgn * separation(wp.where(swap, xj, xi_), wp.where(swap, xi_, xj), wp.where(swap, loj, loi),
-                                 wp.where(swap, loi, loj), box)
-            fo, ta, tb, s_new, fn, xi = pair_force(
-                sgn * d, sgn * (v_half[i] - v_half[j]), wp.where(swap, wj, wi), wp.where(swap, wi, wj),
-                wp.where(swap, rj, ri), wp.where(swap, ri, rj), m_eff, nbr_hist[k, i], F(0.0), kn, kt, cn, mu, ct)
-            fo = sgn * fo
+            fo, to, s_new, fn, xi, d = contact_on(i, j, xi_, x[j], loi, loj, v_half[i], v_half[j], wi, wj, ri,
+                                                  radius[j], m_eff, nbr_hist[k, i], F(0.0), kn, kt, cn, mu, ct, box)
             if xi > F(0.0):
                 dist = wp.length(d)
                 p = p + (ri - F(0.5) * xi) * wp.dot(fo, d) / dist
@@ -580,5 +579,6 @@ def build_kernels(features: Features) -> SimpleNamespace:
         F=F, vec=vec, vec3=vec3, ang=ang, hist=hist,
         drift=drift, force_kick=force_kick, grid_points=grid_points,
         build_neighbors=build_neighbors, copy_neighbors=copy_neighbors,
-        contact_stress=contact_stress, pair_force=pair_force,
+        contact_stress=contact_stress, pair_force=pair_force, contact_on=contact_on,
+        separation=separation,
     )

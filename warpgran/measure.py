@@ -109,23 +109,8 @@ def _measure_kernels(features):
     F, vec = k.F, k.vec
     ang, hist = k.ang, k.hist
     DIM = features.dim
-    COMP = features.precision == "mixed"  # compensated positions x + x_lo (see kernels.py)
-    pair_force = k.pair_force
+    contact_on = k.contact_on
     f64 = wp.float64
-
-    @wp.func
-    def separation(xa: vec, xb: vec, la: vec, lb: vec, box: vec):
-        """x_a - x_b, minimum image, as kernels.separation (compensated positions: the image shift is
-        applied to x_b first, then the low parts are added)."""
-        d = xa - xb
-        img = xb
-        img[0] = xb[0] + box[0] * wp.round(d[0] / box[0])
-        if wp.static(DIM == 3):
-            img[2] = xb[2] + box[2] * wp.round(d[2] / box[2])
-        if wp.static(COMP):
-            return (xa - img) + (la - lb)
-        else:
-            return xa - img
 
     @wp.func
     def below(u: wp.float64, r: wp.float64):
@@ -220,20 +205,10 @@ def _measure_kernels(features):
             wj = w_half[j]
             rj = radius[j]
             m_eff = F(1.0) / (imi + imj)
-            # canonical order (lower index = a), as force_kick and contact_stress; then the force on i
-            # from j and the branch vector l = x_i - x_j
-            swap = j < i
-            xj = x[j]
             loi = x_lo[i]
-            loj = x_lo[j]
-            sgn = wp.where(swap, F(-1.0), F(1.0))
-            dab = separation(wp.where(swap, xj, xi_), wp.where(swap, xi_, xj), wp.where(swap, loj, loi),
-                             wp.where(swap, loi, loj), box)
-            fo, ta, tb, s_new, fn, ov = pair_force(
-                dab, sgn * (v_half[i] - v_half[j]), wp.where(swap, wj, wi), wp.where(swap, wi, wj),
-                wp.where(swap, rj, ri), wp.where(swap, ri, rj), m_eff, nbr_hist[s, i], F(0.0), kn, kt, cn, mu, ct)
-            fo = sgn * fo
-            dx = sgn * dab
+            # force on i from j and the branch vector dx = x_i - x_j, as in force_kick
+            fo, to, s_new, fn, ov, dx = contact_on(i, j, xi_, x[j], loi, x_lo[j], v_half[i], v_half[j], wi, wj, ri, rj,
+                                                   m_eff, nbr_hist[s, i], F(0.0), kn, kt, cn, mu, ct, box)
             if ov > F(0.0):
                 fx = f64(fo[0])
                 fy = f64(fo[1])
