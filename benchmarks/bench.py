@@ -91,7 +91,7 @@ def main(argv=None):
     p.add_argument("--copy-bandwidth", type=float, default=0.0, help="measured copy bandwidth [B/s] (0: measure)")
     p.add_argument("--json")
     a = p.parse_args(argv)
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     wp.init()
     from warpgran.simulation import Simulation
 

@@ -33,7 +33,7 @@ def main(argv=None):
     p.add_argument("--save", help="npz of the final positions per (scene, precision, device)")
     p.add_argument("--compare", help="npz written by --save on another machine, compared with this run")
     a = p.parse_args(argv)
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     from warpgran import scene as sc
 
     demo = sc.load(Path(__file__).resolve().parents[1] / "warpgran" / "scenes" / "demo.toml")

@@ -1,6 +1,6 @@
 """Which operations can sit inside a wp.capture_if body on this CUDA driver? (diagnostic)"""
 import warp as wp
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
 wp.init()
 dev = "cuda:0"
 

@@ -19,7 +19,7 @@ def main(argv=None):
     p.add_argument("--device", default="cpu")
     p.add_argument("--chunks", type=int, default=15)
     a = p.parse_args(argv)
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     from warpgran import scene as sc
     from warpgran.simulation import Simulation
 

@@ -43,7 +43,7 @@ def run_lammps(nrun: int, ntime: int) -> dict:
 def run_warpgran(nrun: int, ntime: int) -> dict:
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     from warpgran import scene as sc
     from warpgran.simulation import Simulation
 

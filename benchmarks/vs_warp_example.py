@@ -121,7 +121,7 @@ def main(argv=None):
     p.add_argument("--settle", type=int, default=3000)
     p.add_argument("--json")
     a = p.parse_args(argv)
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     wp.init()
     dev = wp.get_device(a.device)
     rows = []

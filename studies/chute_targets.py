@@ -451,7 +451,7 @@ def main(argv=None) -> int:
 
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     wp.init()
     scene = make_scene(args)
     dflt = defaults(args, scene)

@@ -99,3 +99,11 @@ def test_chunked_neighbour_updates_never_miss_a_contact_and_change_no_bit():
         out.append((sim.numpy()["position"], v, sim.solver.redone_chunks))
     assert out[0][2] >= 1  # the big chunk was undone and redone
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+
+
+def test_verify_json_prints_a_parsable_table_of_simulated_analytic_and_error():
+    r = _cli("verify", "--json", "--only", "neighbours")
+    assert r.returncode == 0, r.stderr
+    rows = __import__("json").loads(r.stdout)
+    assert rows and all({"case", "simulated", "analytic", "rel_error", "passed"} <= set(x) for x in rows)
+    assert all(x["passed"] for x in rows)

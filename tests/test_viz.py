@@ -121,7 +121,7 @@ def demo(tmp_path_factory):
     """A 2000-step demo run recorded to HDF5 (every output frame) and to three .rrd files."""
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     from warpgran import scene as sc
     from warpgran.io import H5Writer
     from warpgran.simulation import Simulation

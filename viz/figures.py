@@ -697,7 +697,8 @@ def fig4_velocity_profiles(runs, *, times=None, theta_r=None, beta=None, s=None,
             tt = float(run.time[i])
             col = f"C{j}"
             lw = 0.8 + 0.6 * j
-            lab = f"t - t0 = {tt - p.t0:.3g} s = {(tt - p.t0) / th.t1:.2g} T1"
+            dt_ = round(tt - p.t0, 9) + 0.0  # no "3.55e-15 s" from rounding, no "-0"
+            lab = f"t - t0 = {dt_:.3g} s = {dt_ / th.t1:.2g} T1"
             if err is not None:
                 ax.errorbar(v[i], run.depth, xerr=err[i], color=col, lw=lw, elinewidth=0.6, capsize=1.5,
                             label=f"DEM {lab}")

@@ -836,7 +836,7 @@ def benchmark(scene_path=None, *, steps: int = 2000, every=(10, 50, 250), device
     base_s (noisier), bytes_per_frame, frames, grains."""
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     from warpgran import scene as sc
     from warpgran.simulation import Simulation
 

@@ -73,7 +73,7 @@ def cmd_run(args) -> int:
 
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     from .io import H5Writer
     from .simulation import Interrupted, Simulation, SimulationError
 
@@ -148,7 +148,7 @@ def _close(sim, status: str) -> None:
 def cmd_verify(args) -> int:
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     from .verify import run_all
 
     rows = run_all(device=args.device, only=args.only)

@@ -402,7 +402,7 @@ CASES = {
 
 
 def run_all(device="cpu", only: str | None = None) -> list[dict]:
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     rows = []
     for name, fn in CASES.items():
         if only and only not in name:
