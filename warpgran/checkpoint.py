@@ -24,7 +24,6 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-import warp as wp
 
 from . import __version__
 from . import scene as sc
@@ -95,10 +94,3 @@ def resume(path: str | Path, *, device: str = "cpu", scene=None):
     if not np.isnan(a["slope_override"]):
         sim.slope_override = float(a["slope_override"])
     return sim
-
-
-def latest_checkpoint(path: str | Path) -> Path | None:
-    p = Path(path)
-    return p if p.exists() else None
-
-

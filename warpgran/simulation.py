@@ -201,14 +201,4 @@ class Simulation:
         self.slope_override = None
 
 
-def grain_steps_per_second(sim: Simulation, steps: int) -> float:
-    """Time ``steps`` steps (after one warm-up chunk) with a device synchronisation at both ends."""
-    sim.solver.step(sim.state, sim.control, steps)
-    wp.synchronize_device(sim.model.device)
-    t0 = _time.perf_counter()
-    sim.solver.step(sim.state, sim.control, steps)
-    wp.synchronize_device(sim.model.device)
-    return sim.model.n * steps / (_time.perf_counter() - t0)
-
-
-__all__ = ["Interrupted", "Simulation", "SimulationError", "grain_steps_per_second"]
+__all__ = ["Interrupted", "Simulation", "SimulationError"]
