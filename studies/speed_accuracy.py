@@ -60,6 +60,7 @@ def dt_rows(device):
 def stiffness_rows(device):
     from warpgran import scene as sc
     from warpgran.simulation import Simulation
+    from warpgran.verify import max_overlap
 
     rows = []
     for E in (1e7, 1e8, 1e9):
@@ -71,16 +72,10 @@ def stiffness_rows(device):
         sim.run(steps, output_every=steps)
         wall = time.perf_counter() - t0
         md = sim.model
-        x = sim.numpy()["position"].astype(np.float64)
-        r = md.radius_np
-        dx = x[:, None, :] - x[None, :, :]
-        dx[..., 0] -= md.box[0] * np.round(dx[..., 0] / md.box[0])
-        xi = np.clip(r[:, None] + r[None, :] - np.linalg.norm(dx, axis=-1), 0, None)
-        np.fill_diagonal(xi, 0)
-        xi[np.ix_(md.fixed_np, md.fixed_np)] = 0
+        xi_max = max_overlap(md, sim.numpy()["position"])
         m = md.mass_np[~md.fixed_np].sum()
         rows.append({"youngs_modulus": E, "dt_s": s.dt, "steps_per_simulated_s": 1 / s.dt,
-                     "max_overlap_over_d": float(xi.max() / s.diameter),
+                     "max_overlap_over_d": xi_max / s.diameter,
                      "expected_scale_(rho g h/E)^(2/3)": (2500 * 9.81 * 1.2 / E) ** (2 / 3),
                      "ke_over_mgd_after_1.5s": sim.kinetic_energy() / (m * 9.81 * s.diameter),
                      "wall_s_per_simulated_s": wall / 1.5})

@@ -206,6 +206,20 @@ def oblique_cases(device="cpu"):
     return rows
 
 
+def max_overlap(model, position) -> float:
+    """Largest overlap [m] between grains (brute force on the host, minimum image in x (and z));
+    pairs of glued base grains, which may overlap each other by construction, are left out."""
+    x = np.asarray(position, dtype=np.float64)
+    r = model.radius_np
+    dx = x[:, None, :] - x[None, :, :]
+    for ax in [0] + ([2] if model.dim == 3 else []):
+        dx[..., ax] -= model.box[ax] * np.round(dx[..., ax] / model.box[ax])
+    xi = np.clip(r[:, None] + r[None, :] - np.linalg.norm(dx, axis=-1), 0, None)
+    np.fill_diagonal(xi, 0)
+    xi[np.ix_(model.fixed_np, model.fixed_np)] = 0.0
+    return float(xi.max())
+
+
 def _hertz_energy(scene, x, r, box_x):
     """Elastic energy of Hertz contacts [J]: U = 2/5 k sqrt(R) xi^(5/2) per pair (brute force, host)."""
     kn = ct.hertz_normal_coefficient(scene.material.youngs_modulus, scene.material.poisson_ratio)
@@ -374,17 +388,11 @@ def settle_cases(device="cpu"):
         ke = sim.kinetic_energy() / (m_tot * scene.gravity.g * d)
         if ke < 1e-6:
             break
-    x = sim.numpy()["position"].astype(np.float64)
-    r = md.radius_np
-    dx = x[:, None, :] - x[None, :, :]
-    dx[..., 0] -= md.box[0] * np.round(dx[..., 0] / md.box[0])
-    xi = np.clip(r[:, None] + r[None, :] - np.linalg.norm(dx, axis=-1), 0, None)
-    np.fill_diagonal(xi, 0)
-    xi[np.ix_(md.fixed_np, md.fixed_np)] = 0.0  # glued base grains may overlap each other
+    xi_max = max_overlap(md, sim.numpy()["position"])
     return [
         _row(f"settling: {int(mob.sum())}-grain 2D pile, KE/(M g d) after {steps} steps", ke, 0.0, 1e-6, "1",
              absolute=True),
-        _row("settling: max overlap / d (reported)", xi.max() / d, xi.max() / d, 0.0, "1",
+        _row("settling: max overlap / d (reported)", xi_max / d, xi_max / d, 0.0, "1",
              note="E = 1e7 Pa; overlap scales as (rho g h / E)^(2/3)"),
     ]
 
