@@ -2,7 +2,7 @@
 
 Usage::
 
-    python studies/t1_scaling.py --h 12,16,24 --theta 22 --seeds 1,2 [--d 0.1] [--youngs-modulus 2e7] \
+    python studies/t1_scaling.py --h 12,16 --theta 22 --seeds 1,2 [--d 0.1] [--youngs-modulus 2e7] \
         [--device cpu|cuda:0] [--workers 2] [--dask SCHEDULER_ADDRESS] [--max-time S] --out study.json
     warpgran plot 6 --study study.json --out fig6.png       # Fig. 6 (viz.figures.fig6_t1)
 
