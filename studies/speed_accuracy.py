@@ -97,7 +97,7 @@ def skin_rows(device):
         sim.run(5000, output_every=5000)
         wall = time.perf_counter() - t0
         rows.append({"skin_d": skin, "rebuilds_per_1000_steps": (int(sim.solver.rebuild_count.numpy()[0]) - r0) / 5,
-                     "redone_chunks": sim.solver.redone_chunks, "mean_neighbors": float(sim.state.nbr_count.numpy().mean()),
+                     "redone_launches": sim.solver.redone_launches, "rebuilds": sim.solver.rebuilds, "mean_neighbors": float(sim.state.nbr_count.numpy().mean()),
                      "grain_steps_per_s": sim.model.n * 5000 / wall})
     return rows
 

@@ -92,11 +92,11 @@ def test_chunked_neighbour_updates_never_miss_a_contact_and_change_no_bit():
         model, state = from_grains(scene, position=[[0, 0, 0], [2 * R + 0.5 * R, 0, 0]], radius=[R, R],
                                    velocity=[[5.0, 0, 0], [-5.0, 0, 0]])
         sim = Simulation(scene, model=model, state=state, keep_last_good=False)
-        sim.solver.chunk = sim.solver.max_chunk = chunk
+        sim.solver.segment = sim.solver.max_segment = chunk
         sim.run(4000, output_every=4000)
         v = sim.numpy()["velocity"]
         assert v[0, 0] < 0 < v[1, 0], "the grains must have bounced"
-        out.append((sim.numpy()["position"], v, sim.solver.redone_chunks))
+        out.append((sim.numpy()["position"], v, sim.solver.redone_launches))
     assert out[0][2] >= 1  # the big chunk was undone and redone
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
 

@@ -1,10 +1,10 @@
 """The time stepper: neighbour lists on a ``wp.HashGrid`` with a Verlet skin, and
 velocity Verlet steps, captured as a CUDA graph on GPUs.
 
-``Solver.step(state, control, steps)`` advances a state in place, in chunks of
-at most ``Solver.chunk`` steps, each one graph launch of plain kernels; between
-chunks one two-integer flag is read back to decide on a neighbour rebuild (see
-``step``). Failures are flagged in a device ``status`` array that the caller
+``Solver.step(state, control, steps)`` advances a state in place in segments
+(a neighbour rebuild, then ``Solver.segment`` steps), several segments per graph
+launch; after each launch one two-integer flag is read back to adapt the segment
+length or undo the launch (see ``step``). Failures are flagged in a device ``status`` array that the caller
 reads when it wants (``Solver.check``).
 
 Periodicity with the hash grid: ``wp.HashGrid`` wraps cell indices with a
@@ -59,9 +59,12 @@ class Solver:
         self.new_index = wp.zeros((m, n), dtype=wp.int32, device=dev)
         self.new_hist = wp.zeros((m, n), dtype=k.hist, device=dev)
         self.rebuild_flag = wp.zeros(2, dtype=wp.int32, device=dev)  # [moved > skin/4, moved > skin/2]
-        self.max_chunk = 256  # most steps per graph launch between neighbour checks
-        self.chunk = self.max_chunk  # adapted: quartered when a chunk must be redone, doubled when quiet
-        self.redone_chunks = 0
+        self.segment = 16  # steps between neighbour rebuilds: quartered on an undo, doubled when quiet
+        self.max_segment = 4096
+        self.launch_steps = 256  # whole segments per graph launch (one host synchronisation each)
+        self.max_graphs = 16  # captured graphs kept (least recently used dropped)
+        self.redone_launches = 0  # launches undone because a grain moved past skin/2
+        self.rebuilds = 0  # neighbour rebuilds in launches that were kept
         self._backup = None
         self._backup_of = None
         self.status = wp.zeros(4, dtype=wp.int32, device=dev)
@@ -95,7 +98,6 @@ class Solver:
         )
         wp.launch(k.copy_neighbors, n, inputs=[self.new_count, self.new_index, self.new_hist,
                                                state.nbr_count, state.nbr_index, state.nbr_hist], device=md.device)
-        wp.launch(_clear_flag, 1, inputs=[self.rebuild_flag], device=md.device)  # a kernel node, not a memset
 
     # ------------------------------------------------------------------ step
 
@@ -129,63 +131,79 @@ class Solver:
         )
         self._force_kick(state, control, self._dt)
 
-    def _launch(self, state: State, control: Control, steps: int) -> None:
-        """``steps`` steps without neighbour rebuilds: one graph launch (captured once per length)."""
-        if not self.use_graph:
-            for _ in range(steps):
-                self._step_once(state, control)
-            return
-        key = (id(state), id(control), steps)
-        entry = self._graphs.get(key)
-        if entry is None:
-            with wp.ScopedCapture(device=self.model.device) as cap:
+    def _segments(self, state: State, control: Control, steps: int, count: int) -> None:
+        """``count`` segments of (neighbour rebuild, ``steps`` steps), after clearing the flags and
+        saving the state to the undo copy: one graph launch (captured once per (steps, count))."""
+        if self._backup is None or self._backup_of is not state:
+            self._backup, self._backup_of = state.clone(), state  # device copy to undo a launch
+        dev = wp.get_device(self.model.device)
+
+        def body():
+            wp.launch(_clear_flag, 1, inputs=[self.rebuild_flag], device=dev)  # a kernel node, not a memset
+            if dev.is_cuda:
+                self._backup.assign(state)  # copy nodes inside the CUDA graph
+            for _ in range(count):
+                self.rebuild(state)
                 for _ in range(steps):
                     self._step_once(state, control)
+
+        if not self.use_graph:
+            if not dev.is_cuda:
+                self._backup.assign(state)
+            body()
+            return
+        key = (id(state), id(control), steps, count)
+        entry = self._graphs.pop(key, None)
+        if entry is None:
+            if not dev.is_cuda:
+                self._backup.assign(state)
+            with wp.ScopedCapture(device=dev) as cap:
+                body()
             entry = (cap.graph, state, control)  # keep the arrays alive with the graph
-            self._graphs[key] = entry
+            while len(self._graphs) >= self.max_graphs:
+                self._graphs.pop(next(iter(self._graphs)))  # least recently used
+        elif not dev.is_cuda:
+            self._backup.assign(state)
+        self._graphs[key] = entry
         wp.capture_launch(entry[0])
 
     def step(self, state: State, control: Control, steps: int = 1) -> None:
         """Advance ``state`` by ``steps`` time steps in place.
 
-        Neighbour lists are rebuilt between chunks of at most ``chunk`` steps (one graph launch
-        each, plain kernels only: CUDA graphs with a hash-grid build inside a conditional node do
-        not instantiate on current drivers). The drift kernel flags a grain that moved more than
-        skin/4 since the last build (rebuild before the next chunk) and one that moved more than
-        skin/2 (a contact may have been missed): then the chunk is undone from a device copy and
-        retried four times shorter; chunks double again (up to ``max_chunk``) while no grain
-        reaches skin/4 within one. Results do not depend on when lists are
-        rebuilt (unlisted pairs are out of contact; sums run in the sorted list order), so chunking
-        changes no bit of the trajectory.
+        The steps run in segments of ``segment`` steps, each starting with a neighbour rebuild,
+        ``launch_steps`` or more steps (whole segments) per graph launch, with no host
+        synchronisation inside a launch. The drift kernel flags a grain that moved more than
+        skin/4 since its segment's rebuild (the segment is long enough) and one that moved more
+        than skin/2 (a contact may have been missed): then the launch is undone from a device copy
+        and retried with segments four times shorter; segments double (up to ``max_segment``)
+        after a launch in which no grain reached skin/4. Results do not depend on when lists are
+        rebuilt (unlisted pairs are out of contact; sums run in the sorted list order), so the
+        segment length changes no bit of the trajectory.
         """
         done = 0
         while done < steps:
-            n = min(steps - done, self.chunk)
-            flags = self.rebuild_flag.numpy()
-            if flags[0] or flags[1]:
-                self.rebuild(state)
-            if self._backup is None or self._backup_of is not state:
-                self._backup, self._backup_of = state.clone(), state  # device copy to undo a chunk
-            else:
-                self._backup.assign(state)
-            self._launch(state, control, n)
-            flags = self.rebuild_flag.numpy()
+            left = steps - done
+            seg = min(self.segment, left)
+            count = 1
+            while 2 * count * seg <= min(left, max(self.launch_steps, seg)):
+                count *= 2
+            self._segments(state, control, seg, count)
+            flags = self.rebuild_flag.numpy()  # the one synchronisation per launch
             if flags[1]:
-                # a grain moved past skin/2 within the chunk: undo it and retry with shorter chunks
+                # a grain moved past skin/2 within a segment: undo the launch, retry with shorter segments
                 state.assign(self._backup)
-                self.rebuild(state)
-                self.redone_chunks += 1
-                if n == 1:
+                self.redone_launches += 1
+                if seg == 1:
                     raise SimulationError(
                         f"a grain moved more than half the Verlet skin ({0.5 * self.model.skin:.3g} m) in one "
                         f"step after step {int(state.step.numpy()[0])}: the time step is too large for the "
                         f"velocities (or raise neighbors.skin)")
-                self.chunk = max(1, n // 4)
+                self.segment = max(1, seg // 4)
                 continue
-            done += n
-            # lengthen the chunks again while grains stay well inside the skin
-            if not flags[0] and n == self.chunk:
-                self.chunk = min(self.chunk * 2, self.max_chunk)
+            done += seg * count
+            self.rebuilds += count
+            if not flags[0] and seg == self.segment:
+                self.segment = min(2 * self.segment, self.max_segment)
 
     # ---------------------------------------------------------------- checks
 

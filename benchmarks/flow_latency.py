@@ -1,0 +1,116 @@
+"""Latency benchmark (not a test): microseconds per step of the paper's 96 d x 96 d layer (~9.3k grains),
+at rest and flowing, for several stiffnesses and precisions.
+
+    python benchmarks/flow_latency.py --device cuda:0 --json out.json
+
+The layer (scenes/paper_fig4_accel.toml: h = 96 d, d = 0.1 m, 96 d periodic length, glued rough base)
+is sedimented once at E = 1e8 Pa under a drag (``--settle`` steps). Each variant (E, precision) then
+starts from those grains twice: at rest on a flat base, and flowing down 17 deg with the Bagnold
+velocity profile v(depth) = v_s (1 - (depth/h)^1.5) imposed (``--surface-velocity``, ~ the paper's
+steady surface velocity), the regime of the paper's headline run where grains cross the Verlet skin
+every few steps. Timing: ``Solver.step`` of ``--steps`` steps after a warm-up, synchronised at both
+ends; neighbour rebuilds and undone launches are counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def timed(sim, steps: int, warm: int) -> dict:
+    sol = sim.solver
+    sim.run(warm, output_every=warm)
+    r0, u0 = sol.rebuilds, sol.redone_launches
+    wp.synchronize_device(sim.model.device)
+    t0 = time.perf_counter()
+    sol.step(sim.state, sim.control, steps)
+    wp.synchronize_device(sim.model.device)
+    sec = (time.perf_counter() - t0) / steps
+    sol.check(sim.state)
+    return {"us_per_step": sec * 1e6, "grain_steps_per_s": sim.model.n / sec,
+            "steps_per_rebuild": steps / max(1, sol.rebuilds - r0), "undone": sol.redone_launches - u0,
+            "segment": sol.segment}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--settle", type=int, default=40000, help="sedimentation steps at E = 1e8 Pa")
+    p.add_argument("--steps", type=int, default=20000, help="timed steps per variant")
+    p.add_argument("--warm", type=int, default=2000)
+    p.add_argument("--youngs-modulus", default="1e8,1.31e10", help="comma-separated [Pa]")
+    p.add_argument("--precision", default="mixed,float64")
+    p.add_argument("--surface-velocity", type=float, default=20.0, help="[m/s]")
+    p.add_argument("--theta", type=float, default=17.0)
+    p.add_argument("--json")
+    a = p.parse_args(argv)
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    from warpgran import chute
+    from warpgran import scene as sc
+    from warpgran.build import from_grains
+    from warpgran.simulation import Simulation
+
+    dev = wp.get_device(a.device)
+    card = dev.name if dev.is_cuda else platform.processor() or platform.machine()
+    base = sc.load(ROOT / "warpgran" / "scenes" / "paper_fig4_accel.toml")
+    soft = base.replace(material={"youngs_modulus": 1e8}, scene={"precision": "mixed"},
+                        gravity={"theta": 0.0}, time={"check_every": 1000})
+    t0 = time.perf_counter()
+    sim = Simulation(soft, device=a.device, keep_last_good=False)
+    factor = np.exp(-1.0 * np.sqrt(soft.gravity.g / soft.diameter) * 1000 * sim.model.dt)
+    for _ in range(max(1, a.settle // 1000)):
+        sim.run(1000, output_every=1000)
+        chute.apply_drag(sim, factor)
+    ke = chute.ke_ratio(sim)
+    settle_s = time.perf_counter() - t0
+    fr = sim.numpy()
+    pos, rad, fixed = fr["position"], sim.model.radius_np, sim.model.fixed_np
+    y = pos[:, 1]
+    y_base, y_top = y[fixed].max(), (y + rad)[~fixed].max()
+    h = y_top - y_base
+    depth = np.clip(y_top - y, 0.0, h)
+    flow_v = np.zeros_like(pos)
+    flow_v[:, 0] = np.where(fixed, 0.0, a.surface_velocity * (1.0 - (depth / h) ** 1.5))
+    print(json.dumps({"grains": sim.model.n, "settle_steps": sim.step_count, "settle_s": settle_s,
+                      "ke_over_mgd": ke}), flush=True)
+    rows = []
+    for E in [float(x) for x in a.youngs_modulus.split(",")]:
+        for prec in a.precision.split(","):
+            for regime in ("rest", "flow"):
+                scene = base.replace(material={"youngs_modulus": E}, scene={"precision": prec},
+                                     gravity={"theta": 0.0 if regime == "rest" else a.theta},
+                                     time={"check_every": 100000})
+                model, state = from_grains(scene, position=pos, radius=rad, fixed=fixed,
+                                           velocity=None if regime == "rest" else flow_v, device=a.device)
+                s = Simulation(scene, model=model, state=state, keep_last_good=False)
+                r = timed(s, a.steps, a.warm)
+                r.update(N=model.n, E=E, dt=model.dt, precision=prec, regime=regime, device=card)
+                rows.append(r)
+                print(json.dumps(r), flush=True)
+    date = datetime.date.today().isoformat()
+    print(f"\n{card}, {date}, warp {wp.__version__}; paper layer h = 96 d, {rows[0]['N']} grains")
+    print(f"{'E [Pa]':>9} {'prec':>7} {'regime':>6} {'dt [s]':>9} {'us/step':>8} {'grain-steps/s':>14} "
+          f"{'steps/rebuild':>13} {'undone':>6}")
+    for r in rows:
+        print(f"{r['E']:>9.3g} {r['precision']:>7} {r['regime']:>6} {r['dt']:>9.3g} {r['us_per_step']:>8.2f} "
+              f"{r['grain_steps_per_s']:>14.3e} {r['steps_per_rebuild']:>13.1f} {r['undone']:>6}")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump({"device": card, "date": date, "rows": rows}, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
