@@ -3,7 +3,7 @@
     python benchmarks/bench.py --device cuda:0 --sizes 10000,100000,1000000 --json out.json
 
 Each bed is a polydisperse layer (paper's size distribution, Hertz-Mindlin with
-history, friction 0.5, paper damping) on a glued base, settled under gravity with
+history, friction 0.5, paper damping) on a glued base, settled under gravity and a drag with
 softened grains (E = 1e8 Pa: the contact network, and so the work per step, is that
 of a settled bed; the stiffness only sets dt) before timing. Timing: one CUDA graph
 of ``--chunk`` steps, launched ``--repeat`` times after a warm-up, synchronised at
@@ -27,11 +27,11 @@ import warp as wp
 def bed_scene(*, dim: int, n_target: int, precision: str = "mixed", **over):
     from warpgran import scene as sc
 
-    # a bed of aspect ~ length : height = 4 : 1 (2D) or a square slab 1 : 1 : 0.25 (3D)
+    # a bed of aspect ~ length : height = 16 : 1 (2D) or a square slab 1 : 1 : 0.25 (3D)
     frac = 0.8 if dim == 2 else 0.6
     if dim == 2:
-        h = math.sqrt(n_target / frac * math.pi / 4 / 4.0)
-        L, W = 4.0 * h, 8.0
+        h = math.sqrt(n_target / frac * math.pi / 4 / 16.0)
+        L, W = 16.0 * h, 8.0
     else:
         h = (n_target / frac * math.pi / 6 / 16.0) ** (1 / 3)
         L, W = 4.0 * h, 4.0 * h
@@ -44,7 +44,13 @@ def bed_scene(*, dim: int, n_target: int, precision: str = "mixed", **over):
 
 
 def settle(sim, steps: int) -> float:
-    sim.run(steps, output_every=steps)
+    """Sediment under a drag of rate 0.3 sqrt(g/d) (chute.apply_drag every 500 steps); KE / (M g d) after."""
+    from warpgran import chute
+
+    factor = math.exp(-0.3 * math.sqrt(sim.scene.gravity.g / sim.scene.diameter) * 500 * sim.model.dt)
+    for _ in range(max(1, steps // 500)):
+        sim.run(500, output_every=500)
+        chute.apply_drag(sim, factor)
     md = sim.model
     m = float(md.mass_np[~md.fixed_np].sum())
     return sim.kinetic_energy() / (m * sim.scene.gravity.g * sim.scene.diameter)

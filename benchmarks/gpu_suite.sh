@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# Everything the GPU claims rest on, in priority order, in one command on the GPU machine
-# (PYTHONPATH must hold Warp and the repo):   bash benchmarks/gpu_suite.sh [BUDGET_SECONDS]
-# Each part runs under `timeout`; results go to $OUT; a summary is printed last.
+# The GPU measurements, in one command on the GPU machine (PYTHONPATH must hold Warp and the repo):
+#     bash benchmarks/gpu_suite.sh BUDGET_SECONDS [PART ...]      (no PART: all, in the order below)
+# Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last.
 set -uo pipefail
 export PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-budget=${1:-540}
+budget=${1:-540}; shift || true
 t0=$(date +%s)
 left() { echo $(( budget - ($(date +%s) - t0) )); }
 part() {  # part NAME MAX_SECONDS command...
@@ -15,25 +15,36 @@ part() {  # part NAME MAX_SECONDS command...
   echo "== $name (limit ${max}s)"
   timeout "$max" "$@" > "$OUT/$name.txt" 2>&1; local rc=$?
   echo "== $name: rc=$rc, $(( $(date +%s) - t0 ))s elapsed" | tee -a "$OUT/summary.txt"
-  grep -v '^{\|^Module\|^Warp\|^   ' "$OUT/$name.txt" | tail -12 >> "$OUT/summary.txt"
+  grep -v '^{\|^Module\|^Warp\|^   \|^\[' "$OUT/$name.txt" | tail -14 >> "$OUT/summary.txt"
 }
-nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$OUT/summary.txt"
-date -u +%FT%TZ >> "$OUT/summary.txt"
-part graph_probe 40 python benchmarks/graph_probe.py
-if grep -q "FAIL" "$OUT/graph_probe.txt"; then
-  echo "== conditional graph nodes fail for some body: checking a graph of the full step" | tee -a "$OUT/summary.txt"
-fi
-part graph_try 60 python -c "
-import warp as wp; wp.config.quiet=True
+CT="python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --precision mixed --out $OUT/chute"
+run_part() {
+  case $1 in
+    graph_try) part graph_try 60 python -c "
+import warp as wp; wp.config.log_level = wp.LOG_WARNING
 from warpgran import scene as sc; from warpgran.simulation import Simulation
-sim = Simulation(sc.load('warpgran/scenes/demo.toml'), device='cuda:0'); sim.run(400); print('graph step ok')"
-grep -q "graph step ok" "$OUT/graph_try.txt" || export WARPGRAN_GRAPH=0
-echo "WARPGRAN_GRAPH=${WARPGRAN_GRAPH:-1}" | tee -a "$OUT/summary.txt"
-part gpu_check 150 python benchmarks/gpu_check.py --devices cuda:0 --steps 400 --save "$OUT/gpu_pos.npz"
-part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,100000,1000000 --settle 3000 --chunk 200 --repeat 5 --json "$OUT/bench2d.json"
-part bench3d 100 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 100000,1000000 --settle 2000 --chunk 200 --repeat 5 --json "$OUT/bench3d.json"
-part vs_warp 120 python benchmarks/vs_warp_example.py --device cuda:0 --sizes 32x64x32,72x128x64 --frames 20 --steps 5000 --settle 2000 --json "$OUT/vs_warp.json"
-part restart_cuda 150 env WARPGRAN_TEST_DEVICE=cuda:0 python -m pytest -q -x -p no:cacheprovider tests/test_restart.py -k sig
-part bench_prec 100 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --precision float32,mixed,float64 --settle 2000 --chunk 200 --repeat 5 --json "$OUT/bench_prec.json"
-part tests_cuda 200 python -m pytest -q -x -p no:cacheprovider tests/test_verification.py -k cuda
+sim = Simulation(sc.load('warpgran/scenes/demo.toml'), device='cuda:0'); sim.run(400)
+print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebuilds)" ;;
+    flow_latency) part flow_latency 150 python benchmarks/flow_latency.py --device cuda:0 --json "$OUT/flow_latency.json" ;;
+    gpu_check) part gpu_check 100 python benchmarks/gpu_check.py --devices cuda:0 --steps 400 --save "$OUT/gpu_pos.npz" ;;
+    bench2d) part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,1000000 --settle 60000 --chunk 1000 --repeat 5 --json "$OUT/bench2d.json" ;;
+    bench3d) part bench3d 120 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 1000000 --settle 30000 --chunk 1000 --repeat 3 --json "$OUT/bench3d.json" ;;
+    bench_prec) part bench_prec 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --precision float32,float64 --settle 60000 --chunk 1000 --repeat 3 --json "$OUT/bench_prec.json" ;;
+    vs_warp) part vs_warp 120 python benchmarks/vs_warp_example.py --device cuda:0 --sizes 32x64x32,72x128x64 --frames 20 --steps 5000 --settle 2000 --json "$OUT/vs_warp.json" ;;
+    tests_cuda) part tests_cuda 150 python -m pytest -q -x -p no:cacheprovider tests/test_verification.py -k cuda ;;
+    restart_cuda) part restart_cuda 100 env WARPGRAN_TEST_DEVICE=cuda:0 python -m pytest -q -x -p no:cacheprovider tests/test_restart.py -k sig ;;
+    chute_prepare) part chute_prepare 200 $CT --verbose prepare ;;
+    chute_rest) part chute_rest 60 $CT rest ;;
+    chute_accel) part chute_accel 300 $CT accel ;;
+    chute_decel) part chute_decel 200 $CT decel ;;
+    chute_repose) part chute_repose 300 $CT repose ;;
+    fig_paper) part fig_paper 300 python docs/figures/make_small_figures.py run --scene paper_fig2 --device cuda:0 --youngs-modulus 1e8 --precision mixed --t-accel 160 --t-decel 15 --every 1.0 --dy 2 --h5 "$OUT/paper_fig2.h5" ;;
+    headline) part headline 330 python -m warpgran.cli run warpgran/scenes/paper_fig4_accel.toml --device cuda:0 --out "$OUT/headline.h5" ;;
+    *) echo "unknown part $1" | tee -a "$OUT/summary.txt" ;;
+  esac
+}
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee -a "$OUT/summary.txt"
+date -u +%FT%TZ >> "$OUT/summary.txt"
+(( $# )) || set -- graph_try flow_latency gpu_check bench2d bench3d bench_prec vs_warp tests_cuda restart_cuda
+for p in "$@"; do run_part "$p"; done
 echo; cat "$OUT/summary.txt"

@@ -430,7 +430,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="output folder (default: <tmp>/warpgran_chute_targets[_small])")
     ap.add_argument("--youngs-modulus", type=float, default=None, help="soften the grains [Pa] (speed for accuracy)")
     ap.add_argument("--theta", type=float, default=None, help="slope [deg] (default: the scene's)")
-    ap.add_argument("--precision", choices=("float32", "float64"), default=None)
+    ap.add_argument("--precision", choices=("float32", "mixed", "float64"), default=None)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--height", type=float, default=None, help="layer thickness h [d] (default: the scene's)")
     ap.add_argument("--length", type=float, default=None, help="periodic length [d] (default: the scene's)")

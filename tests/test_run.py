@@ -1,5 +1,6 @@
 """Runs, output files and failures."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -107,3 +108,16 @@ def test_verify_json_prints_a_parsable_table_of_simulated_analytic_and_error():
     rows = __import__("json").loads(r.stdout)
     assert rows and all({"case", "simulated", "analytic", "rel_error", "passed"} <= set(x) for x in rows)
     assert all(x["passed"] for x in rows)
+
+
+def test_run_set_overrides_a_scene_key_and_rejects_unknown_keys(tmp_path):
+    out = tmp_path / "run.h5"
+    r = _cli("run", DEMO, "--steps", "20", "--out", out, "--quiet", "--set", "material.youngs_modulus=2e8",
+             "--set", "scene.precision=float64")
+    assert r.returncode == 0, r.stderr
+
+    with h5py.File(out, "r") as f:
+        scene = json.loads(f.attrs["scene"])
+    assert scene["material"]["youngs_modulus"] == 2e8 and scene["scene"]["precision"] == "float64"
+    r = _cli("run", DEMO, "--steps", "1", "--set", "material.bogus=2")
+    assert r.returncode == 2 and "bogus" in r.stderr

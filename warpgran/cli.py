@@ -33,6 +33,25 @@ def _estimate_output_bytes(scene, steps: int, n: int) -> int:
     return frames * n * per_grain
 
 
+def parse_overrides(items) -> dict:
+    """``["material.youngs_modulus=1e8", 'scene.precision="mixed"']`` -> ``{"material": {...}, "scene": {...}}``;
+    values are TOML (a bare word is taken as a string)."""
+    import tomllib
+
+    out: dict = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not eq or not dot or not section or not name:
+            raise ValueError(f"{item!r}: expected SECTION.KEY=VALUE")
+        try:
+            v = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            v = value.strip()
+        out.setdefault(section, {})[name] = v
+    return out
+
+
 def cmd_run(args) -> int:
     from . import scene as sc
 
@@ -40,9 +59,13 @@ def cmd_run(args) -> int:
 
     try:
         scene = sc.load(args.scene)
+        if args.set:
+            scene = scene.replace(**parse_overrides(args.set))
         check_buildable(scene)
     except sc.SceneError as e:
         return _err(str(e))
+    except ValueError as e:
+        return _err(f"--set: {e}")
     if args.steps is not None and args.time is not None:
         return _err("give --steps or --time, not both")
     if args.steps is not None and args.steps < 0:
@@ -177,6 +200,8 @@ def make_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a scene")
     r.add_argument("scene", help="scene TOML file")
     r.add_argument("--device", default="cpu", help="cpu or cuda:0")
+    r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a scene key (TOML value), e.g. --set material.youngs_modulus=1e8 (repeatable)")
     r.add_argument("--steps", type=int, help="steps to run (default: time.steps of the scene)")
     r.add_argument("--time", type=float, help="simulated time to run [s]")
     r.add_argument("--out", help="HDF5 output file")

@@ -42,15 +42,19 @@ def cmd_run(a):
     s = sc.load(ROOT / "warpgran" / "scenes" / f"{a.scene}.toml")
     if a.seed is not None:
         s = s.replace(scene={"seed": a.seed})
+    if a.youngs_modulus is not None:
+        s = s.replace(material={"youngs_modulus": a.youngs_modulus})
+    if a.precision is not None:
+        s = s.replace(scene={"precision": a.precision})
     theta = s.gravity.theta
     prep_path = Path(a.h5).with_suffix(".prepared.npz")
     t0 = time.perf_counter()
-    prep = chute.prepare(s, device="cpu", path=prep_path)
+    prep = chute.prepare(s, device=a.device, path=prep_path)
     t_prep = time.perf_counter() - t0
     log(f"prepare {a.scene}: {prep.sim.model.n} grains, {prep.steps} steps, h = {prep.thickness / s.diameter:.2f} d, "
         f"s = {prep.solid_fraction:.3f}, K = {prep.ke_ratio:.2e}; {t_prep:.1f} s wall")
     step = s.replace(gravity={"theta": theta, "schedule": "step", "t_switch": float(a.t_accel), "theta_end": 0.0})
-    sim = chute.from_prepared(prep_path, step, device="cpu")
+    sim = chute.from_prepared(prep_path, step, device=a.device)
     pr = ms.SlabProfiler(sim, dy=a.dy * s.diameter)
     t0 = time.perf_counter()
     last = {"t": t0}
@@ -67,7 +71,7 @@ def cmd_run(a):
     if out.exists():
         out.unlink()
     ms.save_profiles(out, profiles, profiler=pr, sim=sim)
-    info = dict(scene=a.scene, grains=sim.model.n, dt=s.dt, E=s.material.youngs_modulus, h_d=s.packing.height,
+    info = dict(scene=a.scene, device=a.device, card=wp.get_device(a.device).name, precision=s.scene.precision, grains=sim.model.n, dt=s.dt, E=s.material.youngs_modulus, h_d=s.packing.height,
                 theta=theta, t_accel=a.t_accel, t_decel=a.t_decel, every=a.every, dy_d=a.dy, steps=sim.step_count,
                 prepare_wall_s=t_prep, run_wall_s=t_run, n_profiles=len(profiles))
     Path(a.h5).with_suffix(".json").write_text(json.dumps(info, indent=1))
@@ -118,6 +122,9 @@ def main():
     r.add_argument("--every", type=float, default=0.1)
     r.add_argument("--dy", type=float, default=1.0, help="bin height [d]")
     r.add_argument("--h5", required=True)
+    r.add_argument("--device", default="cpu")
+    r.add_argument("--youngs-modulus", type=float, default=None, help="soften the grains [Pa]")
+    r.add_argument("--precision", choices=("float32", "mixed", "float64"), default=None)
     r.set_defaults(func=cmd_run)
     p = sub.add_parser("plot")
     p.add_argument("--run", action="append", required=True)
