@@ -17,7 +17,9 @@ part() {  # part NAME MAX_SECONDS command...
   echo "== $name: rc=$rc, $(( $(date +%s) - t0 ))s elapsed" | tee -a "$OUT/summary.txt"
   grep -v '^{\|^Module\|^Warp\|^   \|^\[' "$OUT/$name.txt" | tail -14 >> "$OUT/summary.txt"
 }
-CT="python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --precision mixed --out $OUT/chute"
+KEEP=${KEEP:-/tmp/wg}  # files that later calls on the same (warm) machine reuse: prepared layers, steady states
+mkdir -p "$KEEP"
+CT="python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --precision mixed --out $KEEP/chute"
 run_part() {
   case $1 in
     graph_try) part graph_try 60 python -c "
@@ -47,4 +49,5 @@ nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | 
 date -u +%FT%TZ >> "$OUT/summary.txt"
 (( $# )) || set -- graph_try flow_latency gpu_check bench2d bench3d bench_prec vs_warp tests_cuda restart_cuda
 for p in "$@"; do run_part "$p"; done
+[ -d "$KEEP/chute" ] && cp -r "$KEEP/chute" "$OUT/"
 echo; cat "$OUT/summary.txt"
