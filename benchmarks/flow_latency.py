@@ -4,11 +4,12 @@ at rest and flowing, for several stiffnesses and precisions.
     python benchmarks/flow_latency.py --device cuda:0 --json out.json
 
 The layer (scenes/paper_fig4_accel.toml: h = 96 d, d = 0.1 m, 96 d periodic length, glued rough base)
-is sedimented once at E = 1e8 Pa under a drag (``--settle`` steps). Each variant (E, precision) then
+is sedimented once at E = 1e8 Pa (``chute.prepare``, or ``--prepared`` FILE). Each variant (E, precision) then
 starts from those grains twice: at rest on a flat base, and flowing down 17 deg with the Bagnold
 velocity profile v(depth) = v_s (1 - (depth/h)^1.5) imposed (``--surface-velocity``, ~ the paper's
 steady surface velocity), the regime of the paper's headline run where grains cross the Verlet skin
-every few steps. Timing: ``Solver.step`` of ``--steps`` steps after a warm-up, synchronised at both
+every few steps. Timing: ``Solver.step`` of ``--steps`` steps after a warm-up and one untimed call of
+as many steps (graph captures), synchronised at both
 ends; neighbour rebuilds and undone launches are counted.
 """
 
@@ -32,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 def timed(sim, steps: int, warm: int) -> dict:
     sol = sim.solver
     sim.run(warm, output_every=warm)
+    sol.step(sim.state, sim.control, steps)  # captures the graphs the timed call uses
     r0, u0 = sol.rebuilds, sol.redone_launches
     wp.synchronize_device(sim.model.device)
     t0 = time.perf_counter()
@@ -47,7 +49,7 @@ def timed(sim, steps: int, warm: int) -> dict:
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--device", default="cpu")
-    p.add_argument("--settle", type=int, default=40000, help="sedimentation steps at E = 1e8 Pa")
+    p.add_argument("--prepared", help="a chute.prepare npz of the scene at E = 1e8 Pa (default: prepare it here)")
     p.add_argument("--steps", type=int, default=20000, help="timed steps per variant")
     p.add_argument("--warm", type=int, default=2000)
     p.add_argument("--youngs-modulus", default="1e8,1.31e10", help="comma-separated [Pa]")
@@ -66,14 +68,12 @@ def main(argv=None):
     dev = wp.get_device(a.device)
     card = dev.name if dev.is_cuda else platform.processor() or platform.machine()
     base = sc.load(ROOT / "warpgran" / "scenes" / "paper_fig4_accel.toml")
-    soft = base.replace(material={"youngs_modulus": 1e8}, scene={"precision": "mixed"},
-                        gravity={"theta": 0.0}, time={"check_every": 1000})
+    soft = base.replace(material={"youngs_modulus": 1e8}, scene={"precision": "mixed"}, time={"check_every": 1000})
     t0 = time.perf_counter()
-    sim = Simulation(soft, device=a.device, keep_last_good=False)
-    factor = np.exp(-1.0 * np.sqrt(soft.gravity.g / soft.diameter) * 1000 * sim.model.dt)
-    for _ in range(max(1, a.settle // 1000)):
-        sim.run(1000, output_every=1000)
-        chute.apply_drag(sim, factor)
+    if a.prepared:
+        sim = chute.from_prepared(a.prepared, chute.rest_scene(soft), device=a.device)
+    else:
+        sim = chute.prepare(soft, device=a.device).sim
     ke = chute.ke_ratio(sim)
     settle_s = time.perf_counter() - t0
     fr = sim.numpy()
@@ -84,7 +84,7 @@ def main(argv=None):
     depth = np.clip(y_top - y, 0.0, h)
     flow_v = np.zeros_like(pos)
     flow_v[:, 0] = np.where(fixed, 0.0, a.surface_velocity * (1.0 - (depth / h) ** 1.5))
-    print(json.dumps({"grains": sim.model.n, "settle_steps": sim.step_count, "settle_s": settle_s,
+    print(json.dumps({"grains": sim.model.n, "prepare_s": settle_s,
                       "ke_over_mgd": ke}), flush=True)
     rows = []
     for E in [float(x) for x in a.youngs_modulus.split(",")]:

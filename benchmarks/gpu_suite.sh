@@ -19,7 +19,7 @@ part() {  # part NAME MAX_SECONDS command...
 }
 KEEP=${KEEP:-/tmp/wg}  # files that later calls on the same (warm) machine reuse: prepared layers, steady states
 mkdir -p "$KEEP"
-CT="python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --precision mixed --out $KEEP/chute"
+CT="python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out $KEEP/chute"
 run_part() {
   case $1 in
     graph_try) part graph_try 60 python -c "
@@ -27,7 +27,9 @@ import warp as wp; wp.config.log_level = wp.LOG_WARNING
 from warpgran import scene as sc; from warpgran.simulation import Simulation
 sim = Simulation(sc.load('warpgran/scenes/demo.toml'), device='cuda:0'); sim.run(400)
 print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebuilds)" ;;
-    flow_latency) part flow_latency 150 python benchmarks/flow_latency.py --device cuda:0 --json "$OUT/flow_latency.json" ;;
+    latency_probe) part latency_probe 90 python benchmarks/latency_probe.py --device cuda:0 ;;
+    flow_latency) part flow_latency 150 python benchmarks/flow_latency.py --device cuda:0 --json "$OUT/flow_latency.json" \
+        $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     gpu_check) part gpu_check 100 python benchmarks/gpu_check.py --devices cuda:0 --steps 400 --save "$OUT/gpu_pos.npz" ;;
     bench2d) part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,1000000 --settle 60000 --chunk 1000 --repeat 5 --json "$OUT/bench2d.json" ;;
     bench3d) part bench3d 120 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 1000000 --settle 30000 --chunk 1000 --repeat 3 --json "$OUT/bench3d.json" ;;
@@ -40,7 +42,7 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     chute_accel) part chute_accel 300 $CT accel ;;
     chute_decel) part chute_decel 200 $CT decel ;;
     chute_repose) part chute_repose 300 $CT repose ;;
-    fig_paper) part fig_paper 300 python docs/figures/make_small_figures.py run --scene paper_fig2 --device cuda:0 --youngs-modulus 1e8 --precision mixed --t-accel 160 --t-decel 15 --every 1.0 --dy 2 --h5 "$OUT/paper_fig2.h5" ;;
+    fig_paper) part fig_paper 300 python docs/figures/make_small_figures.py run --scene paper_fig2 --device cuda:0 --youngs-modulus 1e8 --t-accel 160 --t-decel 15 --every 1.0 --dy 2 --h5 "$OUT/paper_fig2.h5" ;;
     headline) part headline 330 python -m warpgran.cli run warpgran/scenes/paper_fig4_accel.toml --device cuda:0 --out "$OUT/headline.h5" ;;
     *) echo "unknown part $1" | tee -a "$OUT/summary.txt" ;;
   esac
@@ -50,4 +52,7 @@ date -u +%FT%TZ >> "$OUT/summary.txt"
 (( $# )) || set -- graph_try flow_latency gpu_check bench2d bench3d bench_prec vs_warp tests_cuda restart_cuda
 for p in "$@"; do run_part "$p"; done
 [ -d "$KEEP/chute" ] && cp -r "$KEEP/chute" "$OUT/"
+# at most 8 files come back from the GPU machine: everything but the summary goes into one archive
+(cd "$OUT" && find . -type f ! -name summary.txt ! -name results.tgz > /tmp/wg_list && tar czf results.tgz -T /tmp/wg_list \
+   && xargs rm -f < /tmp/wg_list)
 echo; cat "$OUT/summary.txt"

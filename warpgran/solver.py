@@ -221,8 +221,15 @@ class Solver:
             msg = (f"non-finite position at or before step {step} (t = {t:.6g} s), {where}: "
                    f"the time step ({self.model.dt:.3g} s) is probably too large for the contact stiffness")
         elif s[0] == STATUS_OVERLAP:
+            j = int(s[2])
+            pair = ""
+            if 0 <= i < len(x) and 0 <= j < len(x):
+                v = state.velocity.numpy()
+                pair = (f" (at {np.array2string(x[j], precision=4)} m; radii {self.model.radius_np[i]:.4g}, "
+                        f"{self.model.radius_np[j]:.4g} m; velocities {np.array2string(v[i], precision=3)}, "
+                        f"{np.array2string(v[j], precision=3)} m/s)")
             msg = (f"overlap above {self.model.max_overlap:g} of the radius at or before step {step} (t = {t:.6g} s), "
-                   f"{where} with grain {int(s[2])}: the time step ({self.model.dt:.3g} s) is too large or the "
+                   f"{where} with grain {j}{pair}: the time step ({self.model.dt:.3g} s) is too large or the "
                    f"contacts too soft for the load (raise material.youngs_modulus or lower time.dt_factor)")
         elif s[0] == STATUS_NEIGHBOR_OVERFLOW:
             msg = (f"more than {self.model.max_neighbors} neighbours for {where} at step {step}: "

@@ -1,0 +1,106 @@
+"""Where the time of a small system's step goes (diagnostic, not a test): the paper's 96 d layer
+(~9.3k grains, sedimented by ``chute.prepare`` at E = 1e8 Pa), components timed one by one.
+
+    python benchmarks/latency_probe.py --device cuda:0 [--prepared FILE.npz]
+
+Rows: one velocity-Verlet step (two kernels) in a graph of 256; one neighbour rebuild (grid points,
+HashGrid.build, build_neighbors, copy_neighbors) in a graph of 64, and its parts; a host read-back of
+the two-integer flag; ``Solver.step`` with the segment length held fixed at 4 ... 1024 steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+import sys
+import time
+from pathlib import Path
+
+import warp as wp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def graph_time(dev, body, reps: int, launches: int = 5) -> float:
+    """Seconds per ``body()`` call, from a graph of ``reps`` calls launched ``launches`` times."""
+    with wp.ScopedCapture(device=dev) as cap:
+        for _ in range(reps):
+            body()
+    wp.capture_launch(cap.graph)
+    wp.synchronize_device(dev)
+    t0 = time.perf_counter()
+    for _ in range(launches):
+        wp.capture_launch(cap.graph)
+    wp.synchronize_device(dev)
+    return (time.perf_counter() - t0) / (reps * launches)
+
+
+def host_time(dev, fn, reps: int) -> float:
+    fn()
+    wp.synchronize_device(dev)
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        fn()
+    wp.synchronize_device(dev)
+    return (time.perf_counter() - t0) / reps
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--prepared", help="a chute.prepare npz of paper_fig4_accel at E = 1e8 (default: prepare one)")
+    p.add_argument("--precision", default="mixed")
+    a = p.parse_args(argv)
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    from warpgran import chute
+    from warpgran import scene as sc
+
+    dev = wp.get_device(a.device)
+    card = dev.name if dev.is_cuda else platform.processor() or platform.machine()
+    scene = sc.load(ROOT / "warpgran" / "scenes" / "paper_fig4_accel.toml").replace(
+        material={"youngs_modulus": 1e8}, scene={"precision": a.precision}, time={"check_every": 100000})
+    path = a.prepared
+    if path is None:
+        path = "/tmp/wg_probe_prepared.npz"
+        t0 = time.perf_counter()
+        chute.prepare(scene, device=a.device, path=path)
+        print(f"prepare: {time.perf_counter() - t0:.1f} s", flush=True)
+    sim = chute.from_prepared(path, chute.rest_scene(scene), device=a.device)
+    sol, st, ct, md = sim.solver, sim.state, sim.control, sim.model
+    k = sol.k
+    rows = []
+
+    def add(name, sec):
+        rows.append((name, sec * 1e6))
+        print(f"{name:<44} {sec * 1e6:10.2f} us", flush=True)
+
+    small = 256 if dev.is_cuda else 16
+    add("step (drift + force_kick), graph", graph_time(dev, lambda: sol._step_once(st, ct), small))
+    add("drift kernel, graph", graph_time(dev, lambda: wp.launch(
+        k.drift, md.n, inputs=[st.position, st.position_lo, st.velocity, st.force, st.angular_velocity, st.torque,
+                               md.inv_mass, md.inv_inertia, ct.gravity, sol._box, k.F(0.0), st.x_build,
+                               sol._trigger2, sol._half_skin2, st.velocity_half, st.angular_velocity_half,
+                               sol.rebuild_flag, sol.status, st.step], device=dev), small))
+    add("force_kick kernel, graph", graph_time(dev, lambda: sol._force_kick(st, ct, k.F(0.0)), small))
+    add("rebuild (4 launches + HashGrid.build), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
+    add("HashGrid.build, graph", graph_time(dev, lambda: sol.grid.build(sol.points, sol.cell), small // 4))
+    add("HashGrid.build, host call", host_time(dev, lambda: sol.grid.build(sol.points, sol.cell), 50))
+    add("rebuild, host calls", host_time(dev, lambda: sol.rebuild(st), 50))
+    add("flag read-back (.numpy())", host_time(dev, lambda: sol.rebuild_flag.numpy(), 200))
+    add("state copy (undo backup), host calls", host_time(dev, lambda: sol._backup.assign(st)
+                                                          if sol._backup is not None else None, 50))
+    for seg in (4, 16, 64, 256, 1024):
+        sol.segment = sol.max_segment = seg
+        n = max(4096, 4 * seg) if dev.is_cuda else max(256, seg)
+        sol.step(st, ct, n)  # capture
+        add(f"Solver.step per step, segment {seg}", host_time(dev, lambda: sol.step(st, ct, n), 3) / n)
+    print(f"\n{card}, {datetime.date.today().isoformat()}, warp {wp.__version__}, {md.n} grains, {a.precision}")
+    for name, us in rows:
+        print(f"{name:<44} {us:10.2f} us")
+
+
+if __name__ == "__main__":
+    main()
