@@ -5,9 +5,9 @@
 Each bed is a polydisperse layer (paper's size distribution, Hertz-Mindlin with
 history, friction 0.5, paper damping) on a glued base, settled under gravity and a drag with
 softened grains (E = 1e8 Pa: the contact network, and so the work per step, is that
-of a settled bed; the stiffness only sets dt) before timing. Timing: one CUDA graph
-of ``--chunk`` steps, launched ``--repeat`` times after a warm-up, synchronised at
-both ends. Also prints the bytes a step must move at least (state read/written once,
+of a settled bed; the stiffness only sets dt) before timing. Timing: ``Solver.step`` of
+``--chunk`` steps, called ``--repeat`` times after three warm-up calls (graph captures), synchronised
+at both ends. Also prints the bytes a step must move at least (state read/written once,
 the neighbour list and history read once) against the copy bandwidth.
 """
 
@@ -59,7 +59,8 @@ def settle(sim, steps: int) -> float:
 def time_steps(sim, chunk: int, repeat: int) -> float:
     """Seconds per step: `repeat` launches of a `chunk`-step graph after one warm-up launch."""
     sol, st, ct = sim.solver, sim.state, sim.control
-    sol.step(st, ct, chunk)
+    for _ in range(3):  # until the segment length has settled and its graphs are captured
+        sol.step(st, ct, chunk)
     wp.synchronize_device(sim.model.device)
     t0 = time.perf_counter()
     for _ in range(repeat):

@@ -31,9 +31,9 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     flow_latency) part flow_latency 150 python benchmarks/flow_latency.py --device cuda:0 --json "$OUT/flow_latency.json" \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     gpu_check) part gpu_check 100 python benchmarks/gpu_check.py --devices cuda:0 --steps 400 --save "$OUT/gpu_pos.npz" ;;
-    bench2d) part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,1000000 --settle 60000 --chunk 1000 --repeat 5 --json "$OUT/bench2d.json" ;;
-    bench3d) part bench3d 120 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 1000000 --settle 30000 --chunk 1000 --repeat 3 --json "$OUT/bench3d.json" ;;
-    bench_prec) part bench_prec 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --precision float32,float64 --settle 60000 --chunk 1000 --repeat 3 --json "$OUT/bench_prec.json" ;;
+    bench2d) part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,1000000 --settle 150000 --chunk 1000 --repeat 5 --json "$OUT/bench2d.json" ;;
+    bench3d) part bench3d 120 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 1000000 --settle 60000 --chunk 1000 --repeat 3 --json "$OUT/bench3d.json" ;;
+    bench_prec) part bench_prec 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --precision float32,float64 --settle 150000 --chunk 1000 --repeat 3 --json "$OUT/bench_prec.json" ;;
     vs_warp) part vs_warp 120 python benchmarks/vs_warp_example.py --device cuda:0 --sizes 32x64x32,72x128x64 --frames 20 --steps 5000 --settle 2000 --json "$OUT/vs_warp.json" ;;
     tests_cuda) part tests_cuda 150 python -m pytest -q -x -p no:cacheprovider tests/test_verification.py -k cuda ;;
     restart_cuda) part restart_cuda 100 env WARPGRAN_TEST_DEVICE=cuda:0 python -m pytest -q -x -p no:cacheprovider tests/test_restart.py -k sig ;;
@@ -43,7 +43,12 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     chute_decel) part chute_decel 200 $CT decel ;;
     chute_repose) part chute_repose 300 $CT repose ;;
     fig_paper) part fig_paper 300 python docs/figures/make_small_figures.py run --scene paper_fig2 --device cuda:0 --youngs-modulus 1e8 --t-accel 160 --t-decel 15 --every 1.0 --dy 2 --h5 "$OUT/paper_fig2.h5" ;;
-    headline) part headline 330 python -m warpgran.cli run warpgran/scenes/paper_fig4_accel.toml --device cuda:0 --out "$OUT/headline.h5" ;;
+    chute_e9) part chute_e9_prepare 100 ${CT/1e8/1e9}_e9 prepare; part chute_e9_accel 330 ${CT/1e8/1e9}_e9 accel ;;
+    headline_or_e9)  # the headline run if flow_latency predicts it within 290 s, else the E = 1e9 chute run
+      local us; us=$(python -c "import json; r=[x for x in json.load(open('$OUT/flow_latency.json'))['rows'] if x['E']>1e10 and x['precision']=='float64' and x['regime']=='flow']; print(r[0]['us_per_step'])" 2>/dev/null || echo 1e9)
+      echo "headline predicted: 36625674 steps x $us us" | tee -a "$OUT/summary.txt"
+      if python -c "import sys; sys.exit(0 if 36625674*$us*1e-6 < 290 else 1)"; then run_part headline; else run_part chute_e9; fi ;;
+    headline) part headline 330 python -m warpgran.cli run warpgran/scenes/paper_fig4_accel.toml --device cuda:0 --out "$KEEP/headline.h5" --force --quiet ;;
     *) echo "unknown part $1" | tee -a "$OUT/summary.txt" ;;
   esac
 }

@@ -17,7 +17,8 @@ Parts: ``prepare`` (sediment, npz), ``rest`` (N vs lithostatic at rest, solid fr
 ``accel`` (from rest at theta until steady: steady I and mu, base slip, mu(I) fit of the transient
 (Fig. 3b), Bagnold profile, N vs lithostatic in flow, solid fraction in time), ``decel`` (from the
 steady state on a flat plane: per-depth stop times, bottom-up), ``repose`` (tilt protocol: theta_sr,
-theta_r), ``base`` (slip for several base settings), ``all`` (prepare to repose), ``report``
+theta_r), ``base`` (slip for several base settings), ``all`` (prepare to repose), ``accel_report``
+(re-analyse the saved accel profiles), ``report``
 (rewrite results.md).
 
 Speed for accuracy: the paper's quartz (E = 1.31e10 Pa) needs dt = 0.1 d sqrt(rho/E) = 4.4e-6 s,
@@ -140,7 +141,9 @@ def markdown(res) -> str:
 
 
 def record_config(res, args, scene, dflt) -> None:
-    res["config"].update(scene=scene.scene.name, small=bool(args.small), device=args.device,
+    if args.command not in ("report", "accel_report") or "device" not in res["config"]:
+        res["config"]["device"] = args.device  # where the runs ran (a report keeps it)
+    res["config"].update(scene=scene.scene.name, small=bool(args.small),
                          youngs_modulus=scene.material.youngs_modulus, dt=scene.dt, h_d=scene.packing.height,
                          length_d=scene.box.length, theta=scene.gravity.theta, precision=scene.scene.precision,
                          base=f"spacing {scene.base.spacing}, jitter {scene.base.jitter}, layers {scene.base.layers}",
@@ -172,7 +175,7 @@ def _save_profiles(path, profiles, profiler, sim):
     from warpgran import measure as ms
 
     try:
-        import h5py  # noqa: F401
+        import h5py  # noqa: F401 (optional)
     except ImportError:
         arrays = {f: np.stack([getattr(q, f) for q in profiles]) for f in ms.FIELDS + ("mass",)}
         arrays.update(time=np.array([q.time for q in profiles]), surface=np.array([q.surface for q in profiles]),
@@ -266,10 +269,38 @@ def cmd_accel(args, scene, dflt, p, res):
         f"{steps * sim.model.n / wall:.3g} grain-steps/s); steady at {found['t']}")
     _save_profiles(p["accel"], profiles, pr, sim)
     chute.save_prepared(sim, p["steady"], time=sim.time, theta=theta)
-    t_st = found["t"]
+    res["details"]["accel"] = dict(steps=steps, wall=wall, steps_per_s=steps / wall, t_steady=found["t"],
+                                   times=list(ts), mean_velocity=list(vs))
+    analyse_accel(args, scene, dflt, res, profiles)
+
+
+def cmd_accel_report(args, scene, dflt, p, res):
+    """Re-analyse the profiles of an earlier ``accel`` part (its HDF5 file and results.json)."""
+    from warpgran import measure as ms
+
+    _need(p["accel"], "accel")
+    if "accel" not in res["details"]:
+        sys.exit(f"chute_targets: no accel details in {p['results']}")
+    analyse_accel(args, scene, dflt, res, ms.load_profiles(p["accel"]))
+
+
+def analyse_accel(args, scene, dflt, res, profiles):
+    """The accel targets from the profiles of a run from rest at theta (and res["details"]["accel"])."""
+    from warpgran import chute
+    from warpgran import measure as ms
+
+    det = res["details"]["accel"]
+    d, theta = scene.diameter, scene.gravity.theta
+    window = args.window or dflt["window"]
+    tol = args.tol or dflt["tol"]
+    every = args.every or dflt["every"]
+    steps, wall, t_st, ts, vs = det["steps"], det["wall"], det["t_steady"], det["times"], det["mean_velocity"]
     t_end = profiles[-1].time
-    steady_from = (t_st if t_st is not None else t_end - window)
+    # steady averages over the last window of the record: the detector found the window before t_st
+    # steady already, so [t_end - window, t_end] is steady whenever the steady state was reached
+    steady_from = t_end - window
     st = ms.time_average(profiles, steady_from, t_end)
+    n_avg = sum(1 for q in profiles if steady_from <= q.time <= t_end)
     bulk = _bulk(st, d)
     I_inf = float(np.mean(st.inertial_number[bulk]))
     mu_inf = float(np.sum(st.shear_stress[bulk]) / np.sum(st.normal_stress[bulk]))
@@ -295,7 +326,13 @@ def cmd_accel(args, scene, dflt, p, res):
         passed=slip["slip"] < 0.02, note=f"target < 2%; no-slip Bagnold value {slip['bagnold_no_slip']:.4f}",
         small=small)
     row(res, "accel: steady depth-averaged N / lithostatic", measured=n_ratio, paper=1.0, tol=0.02,
-        note="s rho g cos(theta) y, bulk s", small=small)
+        note=f"s rho g cos(theta) y, bulk s; mean of {n_avg} profiles over the last {window:.3g} s", small=small)
+    # momentum balance: N(y) = rho g cos(theta) int_0^y s dy' (the weight of the grains above, measured s)
+    dy = float(np.mean(np.diff(st.depth))) if len(st.depth) > 1 else d
+    weight = scene.grains.density * scene.gravity.g * math.cos(math.radians(theta)) * np.cumsum(st.solid_fraction) * dy
+    w_ratio = float(np.mean(st.normal_stress[bulk]) / np.mean(weight[bulk]))
+    row(res, "accel: steady depth-averaged N / weight above", measured=w_ratio, paper=1.0, tol=0.02,
+        note="rho g cos(theta) int_0^y s dy' with the measured s(y)", small=small)
     if fit is not None:
         row(res, "accel: tan(theta_r) from mu(I) fit", measured=fit.tan_theta_r, err=fit.tan_theta_r_err, paper=0.26,
             tol=0.01, note=f"{fit.n_depths} depths, {fit.n_points} points; +/- std over depths (sem "
@@ -327,6 +364,7 @@ def cmd_accel(args, scene, dflt, p, res):
     row(res, "accel: steady solid fraction (bulk)", measured=s_b, err=float(np.std(st.solid_fraction[bulk])),
         paper=0.80, tol=0.02, note="+/-: std over depth", small=small)
     res["details"]["accel"] = dict(steps=steps, wall=wall, steps_per_s=steps / wall, t_steady=t_st, t_end=t_end,
+                                   steady_from=steady_from, n_steady_profiles=n_avg,
                                    fit=fit.as_dict() if fit else None, slip=slip, solid_fraction=sf,
                                    times=list(ts), mean_velocity=list(vs), steady_depth=st.depth.tolist(),
                                    steady_velocity=st.velocity.tolist(), steady_I=st.inertial_number.tolist(),
@@ -418,8 +456,8 @@ def cmd_base(args, scene, dflt, p, res):
                  f"{dflt['base_time']:.3g} s", small=args.small)
 
 
-PARTS = {"prepare": cmd_prepare, "rest": cmd_rest, "accel": cmd_accel, "decel": cmd_decel, "repose": cmd_repose,
-         "base": cmd_base}
+PARTS = {"prepare": cmd_prepare, "rest": cmd_rest, "accel": cmd_accel, "accel_report": cmd_accel_report,
+         "decel": cmd_decel, "repose": cmd_repose, "base": cmd_base}
 
 
 def main(argv=None) -> int:

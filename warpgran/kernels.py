@@ -392,19 +392,58 @@ def build_kernels(features: Features) -> SimpleNamespace:
             wi = w_half[i]
         fsum = vec()
         tsum = ang_zero()
-        for k in range(nbr_count[i]):
-            j = nbr_index[k, i]
-            rj = radius[j]
-            wj = ang_zero()
-            if wp.static(ROTATION):
-                wj = w_half[j]
-            imj = inv_mass[j]
-            m_eff = F(1.0) / (im + imj)
-            loj = vec()
+        # Software pipelined over the neighbour slots (a small system's step is bound by memory latency,
+        # not bandwidth): the data of slot k+1 and the index of slot k+2 are loaded before slot k is
+        # computed, so loads overlap the arithmetic. Same sums in the same order as a plain loop.
+        cnt = nbr_count[i]
+        j = int(0)
+        j1 = int(0)
+        if cnt > 0:
+            j = nbr_index[0, i]
+        if cnt > 1:
+            j1 = nbr_index[1, i]
+        xj = vec()
+        loj = vec()
+        vj = vec()
+        wj = ang_zero()
+        rj = F(0.0)
+        imj = F(0.0)
+        sj = hist_zero()
+        if cnt > 0:
+            xj = x[j]
             if wp.static(COMP):
                 loj = x_lo[j]
-            fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, x[j], loi, loj, vi, v_half[j], wi, wj, ri, rj, m_eff,
-                                                   nbr_hist[k, i], dt, kn, kt, cn, mu, ct, box)
+            vj = v_half[j]
+            if wp.static(ROTATION):
+                wj = w_half[j]
+            rj = radius[j]
+            imj = inv_mass[j]
+            sj = nbr_hist[0, i]
+        for k in range(cnt):
+            # prefetch slot k + 1 (its index is known) and the index of slot k + 2
+            xn = xj
+            lon = loj
+            vn = vj
+            wn = wj
+            rn = rj
+            imn = imj
+            sn = sj
+            if k + 1 < cnt:
+                xn = x[j1]
+                if wp.static(COMP):
+                    lon = x_lo[j1]
+                vn = v_half[j1]
+                if wp.static(ROTATION):
+                    wn = w_half[j1]
+                rn = radius[j1]
+                imn = inv_mass[j1]
+                sn = nbr_hist[k + 1, i]
+            j2 = j1
+            if k + 2 < cnt:
+                j2 = nbr_index[k + 2, i]
+            m_eff = F(1.0) / (im + imj)
+            fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, vi, vj, wi, wj, ri, rj, m_eff,
+                                                   sj, dt, kn, kt, cn, mu, ct, box)
             fsum = fsum + fo
             tsum = tsum + to
             if wp.static(TANGENTIAL == "history"):
@@ -413,6 +452,15 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 status[0] = STATUS_OVERLAP
                 status[1] = i
                 status[2] = j
+            j = j1
+            j1 = j2
+            xj = xn
+            loj = lon
+            vj = vn
+            wj = wn
+            rj = rn
+            imj = imn
+            sj = sn
         f[i] = fsum
         h = F(0.5) * dt
         v[i] = vi + h * (fsum * im + gravity[0])

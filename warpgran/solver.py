@@ -68,6 +68,10 @@ class Solver:
         self._backup = None
         self._backup_of = None
         self.status = wp.zeros(4, dtype=wp.int32, device=dev)
+        # page-locked host mirrors: a read-back is one small copy and a wait, no allocation
+        pinned = wp.get_device(dev).is_cuda
+        self._flag_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=pinned)
+        self._status_host = wp.zeros(4, dtype=wp.int32, device="cpu", pinned=pinned)
         self.rebuild_count = wp.zeros(1, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
         # the step loop is captured as a graph on every device (CUDA graphs; Warp's CPU graphs cut the
@@ -188,7 +192,7 @@ class Solver:
             while 2 * count * seg <= min(left, max(self.launch_steps, seg)):
                 count *= 2
             self._segments(state, control, seg, count)
-            flags = self.rebuild_flag.numpy()  # the one synchronisation per launch
+            flags = self._read(self.rebuild_flag, self._flag_host)  # the one synchronisation per launch
             if flags[1]:
                 # a grain moved past skin/2 within a segment: undo the launch, retry with shorter segments
                 state.assign(self._backup)
@@ -207,9 +211,15 @@ class Solver:
 
     # ---------------------------------------------------------------- checks
 
+    def _read(self, src: wp.array, host: wp.array) -> np.ndarray:
+        """A small device array as numpy, through its page-locked host mirror (waits for the device)."""
+        wp.copy(host, src)
+        wp.synchronize_device(self.model.device)
+        return host.numpy().copy()
+
     def check(self, state: State) -> None:
         """Read the device status (one synchronisation) and raise SimulationError on a failure."""
-        s = self.status.numpy()
+        s = self._read(self.status, self._status_host)
         if s[0] == STATUS_OK:
             return
         step = int(state.step.numpy()[0])
