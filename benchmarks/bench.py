@@ -27,11 +27,11 @@ import warp as wp
 def bed_scene(*, dim: int, n_target: int, precision: str = "mixed", **over):
     from warpgran import scene as sc
 
-    # a bed of aspect ~ length : height = 16 : 1 (2D) or a square slab 1 : 1 : 0.25 (3D)
+    # a bed of aspect ~ length : height = 64 : 1 (2D: 124 d high at 1M grains, soft grains bear its weight) or a square slab 1 : 1 : 0.25 (3D)
     frac = 0.8 if dim == 2 else 0.6
     if dim == 2:
-        h = math.sqrt(n_target / frac * math.pi / 4 / 16.0)
-        L, W = 16.0 * h, 8.0
+        h = math.sqrt(n_target / frac * math.pi / 4 / 64.0)
+        L, W = 64.0 * h, 8.0
     else:
         h = (n_target / frac * math.pi / 6 / 16.0) ** (1 / 3)
         L, W = 4.0 * h, 4.0 * h

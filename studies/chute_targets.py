@@ -198,6 +198,14 @@ def _bulk(prof, d, bottom=3.0, top=2.0):
     return (prof.depth > top * d) & (prof.depth < prof.thickness - bottom * d)
 
 
+def _weight_above(prof, scene, theta) -> np.ndarray:
+    """rho g cos(theta) int_0^y s dy' [Pa] at the bin centres: the weight of the grains above each depth, from the
+    measured solid fraction (Sec. II: N equals it in a layer at rest or in steady flow)."""
+    dy = float(np.mean(np.diff(prof.depth))) if len(prof.depth) > 1 else scene.diameter
+    above = np.cumsum(prof.solid_fraction) - 0.5 * prof.solid_fraction
+    return scene.grains.density * scene.gravity.g * math.cos(math.radians(theta)) * above * dy
+
+
 def cmd_rest(args, scene, dflt, p, res):
     from warpgran import chute
     from warpgran import measure as ms
@@ -215,6 +223,9 @@ def cmd_rest(args, scene, dflt, p, res):
     log(f"rest: depth-averaged N / (s rho g y) = {ratio:.4f} (worst bin {worst:.3f}), s = {s_b:.3f}")
     row(res, "rest: depth-averaged N / lithostatic", measured=ratio, paper=1.0, tol=0.02,
         note=f"worst bin {worst:.3f}; s rho g y with the bulk s", small=args.small)
+    w_ratio = float(np.mean(prof.normal_stress[bulk]) / np.mean(_weight_above(prof, scene, 0.0)[bulk]))
+    row(res, "rest: depth-averaged N / weight above", measured=w_ratio, paper=1.0, tol=0.02,
+        note="rho g int_0^y s dy' with the measured s(y)", small=args.small)
     row(res, "rest: solid fraction (bulk)", measured=s_b, err=float(np.std(prof.solid_fraction[bulk])), paper=0.80,
         tol=0.02, note="+/-: std over depth", small=args.small)
     res["details"]["rest"] = dict(depth=prof.depth.tolist(), N=prof.normal_stress.tolist(), lithostatic=lit.tolist(),
@@ -328,8 +339,7 @@ def analyse_accel(args, scene, dflt, res, profiles):
     row(res, "accel: steady depth-averaged N / lithostatic", measured=n_ratio, paper=1.0, tol=0.02,
         note=f"s rho g cos(theta) y, bulk s; mean of {n_avg} profiles over the last {window:.3g} s", small=small)
     # momentum balance: N(y) = rho g cos(theta) int_0^y s dy' (the weight of the grains above, measured s)
-    dy = float(np.mean(np.diff(st.depth))) if len(st.depth) > 1 else d
-    weight = scene.grains.density * scene.gravity.g * math.cos(math.radians(theta)) * np.cumsum(st.solid_fraction) * dy
+    weight = _weight_above(st, scene, theta)
     w_ratio = float(np.mean(st.normal_stress[bulk]) / np.mean(weight[bulk]))
     row(res, "accel: steady depth-averaged N / weight above", measured=w_ratio, paper=1.0, tol=0.02,
         note="rho g cos(theta) int_0^y s dy' with the measured s(y)", small=small)

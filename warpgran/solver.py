@@ -60,7 +60,7 @@ class Solver:
         self.new_hist = wp.zeros((m, n), dtype=k.hist, device=dev)
         self.rebuild_flag = wp.zeros(2, dtype=wp.int32, device=dev)  # [moved > skin/4, moved > skin/2]
         self.segment = 16  # steps between neighbour rebuilds: quartered on an undo, doubled when quiet
-        self.max_segment = 4096
+        self.max_segment = 1024  # an undo discards at most this many steps; a rebuild per 1024 steps is ~0.1 us/step
         self.launch_steps = 256  # whole segments per graph launch (one host synchronisation each)
         self.max_graphs = 16  # captured graphs kept (least recently used dropped)
         self.redone_launches = 0  # launches undone because a grain moved past skin/2

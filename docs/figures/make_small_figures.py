@@ -1,8 +1,8 @@
-"""Figs. 2-6 of Parez et al. (PRE 93, 042902, 2016) from SMALL softened-grain CPU runs.
+"""Figs. 2-6 of Parez et al. (PRE 93, 042902, 2016) from runs of the shipped chute scenes.
 
-NOT the paper's h = 96 d scenes (those need the GPU and are still to do): these are the shipped
-small scenes (chute_small: h = 12 d, E = 2e7 Pa, 22 deg; chute_medium: h = 24 d, E = 1e8 Pa,
-20 deg), sedimented at rest, then one run with a step slope schedule: theta from rest for
+The small scenes run on the CPU (chute_small: h = 12 d, E = 2e7 Pa, 22 deg; chute_medium: h = 24 d,
+E = 1e8 Pa, 20 deg); the paper's h = 96 d scene on a GPU (``--scene paper_fig2 --device cuda:0
+--youngs-modulus 1e8 --t-accel 160 --t-decel 15 --every 1 --dy 2``). Each is sedimented at rest, then one run with a step slope schedule: theta from rest for
 ``--t-accel`` s (acceleration to the steady state), then 0 deg for ``--t-decel`` s (deceleration
 to a stop), profiles every ``--every`` s, written to one HDF5 file with a /profiles group
 (warpgran.measure layout, scene JSON with the step schedule, so viz.figures sees two phases).
