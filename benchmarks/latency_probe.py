@@ -3,9 +3,9 @@
 
     python benchmarks/latency_probe.py --device cuda:0 [--prepared FILE.npz]
 
-Rows: one velocity-Verlet step (two kernels) in a graph of 256; one neighbour rebuild (grid points,
+Rows: one velocity-Verlet step (two kernels) in a graph of 256, and the fused kernel that replaces them; one neighbour rebuild (grid points,
 HashGrid.build, build_neighbors, copy_neighbors) in a graph of 64, and its parts; a host read-back of
-the two-integer flag; ``Solver.step`` with the segment length held fixed at 4 ... 1024 steps.
+the two-integer flag; ``Solver.step`` with the segment length held fixed at 4 ... 1024 steps, fused (one launch per step) and not.
 """
 
 from __future__ import annotations
@@ -85,6 +85,14 @@ def main(argv=None):
                                sol._trigger2, sol._half_skin2, st.velocity_half, st.angular_velocity_half,
                                sol.rebuild_flag, sol.status, st.step], device=dev), small))
     add("force_kick kernel, graph", graph_time(dev, lambda: sol._force_kick(st, ct, k.F(0.0)), small))
+    own = (st.position, st.position_lo, st.velocity_half, st.angular_velocity_half)
+    pong = tuple(wp.clone(a) for a in own)
+
+    def fused_pair():
+        sol._fused(st, ct, own, pong)
+        sol._fused(st, ct, pong, own)
+
+    add("step_fused kernel (force_kick + next drift), graph", graph_time(dev, fused_pair, small // 2) / 2)
     add("rebuild (4 launches + HashGrid.build), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
     add("HashGrid.build, graph", graph_time(dev, lambda: sol.grid.build(sol.points, sol.cell), small // 4))
     add("HashGrid.build, host call", host_time(dev, lambda: sol.grid.build(sol.points, sol.cell), 50))
@@ -92,11 +100,15 @@ def main(argv=None):
     add("flag read-back (.numpy())", host_time(dev, lambda: sol.rebuild_flag.numpy(), 200))
     add("state copy (undo backup), host calls", host_time(dev, lambda: sol._backup.assign(st)
                                                           if sol._backup is not None else None, 50))
-    for seg in (4, 16, 64, 256, 1024):
-        sol.segment = sol.max_segment = seg
-        n = max(4096, 4 * seg) if dev.is_cuda else max(256, seg)
-        sol.step(st, ct, n)  # capture
-        add(f"Solver.step per step, segment {seg}", host_time(dev, lambda: sol.step(st, ct, n), 3) / n)
+    for fused in (True, False):
+        sol.fused = fused
+        sol._graphs.clear()
+        for seg in (4, 16, 64, 256, 1024):
+            sol.segment = sol.max_segment = seg
+            n = max(4096, 4 * seg) if dev.is_cuda else max(256, seg)
+            sol.step(st, ct, n)  # capture
+            add(f"Solver.step per step, segment {seg}{'' if fused else ', two kernels'}",
+                host_time(dev, lambda: sol.step(st, ct, n), 3) / n)
     print(f"\n{card}, {datetime.date.today().isoformat()}, warp {wp.__version__}, {md.n} grains, {a.precision}")
     for name, us in rows:
         print(f"{name:<44} {us:10.2f} us")

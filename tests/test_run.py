@@ -121,3 +121,20 @@ def test_run_set_overrides_a_scene_key_and_rejects_unknown_keys(tmp_path):
     assert scene["material"]["youngs_modulus"] == 2e8 and scene["scene"]["precision"] == "float64"
     r = _cli("run", DEMO, "--steps", "1", "--set", "material.bogus=2")
     assert r.returncode == 2 and "bogus" in r.stderr
+
+
+@pytest.mark.parametrize("dim,precision", [(2, "mixed"), (2, "float64"), (3, "float32")])
+def test_fused_step_changes_no_bit_of_the_trajectory(dim, precision):
+    """One launch per step (force_kick of step n + drift of n+1, ping-pong buffers; the GPU default) against
+    two kernels per step: same positions, velocities and spins bit for bit, odd and even segment lengths."""
+    scene = sc.load(DEMO).replace(scene={"dim": dim, "precision": precision})
+    out = []
+    for fused in (True, False):
+        sim = Simulation(scene, keep_last_good=False)
+        sim.solver.fused = fused
+        for n in (7, 64, 229):  # segments of odd and even length
+            sim.run(n, output_every=n)
+        fr = sim.numpy()
+        out.append((fr["position"], fr["velocity"], fr["angular_velocity"]))
+    for a, b in zip(*out):
+        assert np.array_equal(a, b)

@@ -289,8 +289,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     # --------------------------------------------------------------- kernels
 
-    @wp.kernel
-    def drift(
+    @wp.func
+    def drift_grain(
+        i: int,
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
         v: wp.array(dtype=vec),
@@ -305,19 +306,15 @@ def build_kernels(features: Features) -> SimpleNamespace:
         x_build: wp.array(dtype=vec),
         trigger2: F,
         half_skin2: F,
+        x_out: wp.array(dtype=vec),
+        x_lo_out: wp.array(dtype=vec),
         v_half: wp.array(dtype=vec),
         w_half: wp.array(dtype=ang),
         rebuild: wp.array(dtype=wp.int32),
         status: wp.array(dtype=wp.int32),
-        step: wp.array(dtype=wp.int64),
     ):
-        i = wp.tid()
-        if i == 0:
-            step[0] = step[0] + wp.int64(1)
+        """Half kick and drift of grain i: v_half = v + dt/2 a, x_out = x + dt v_half (x_out may be x)."""
         im = inv_mass[i]
-        if wp.static(FIXED):
-            if im == F(0.0):
-                return
         h = F(0.5) * dt
         vh = v[i] + h * (f[i] * im + gravity[0])
         if wp.static(COMP):
@@ -332,36 +329,36 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 s2, e2 = two_sum(s_hi, shift)
                 xn[ax] = s2
                 lo[ax] = e1 + e2
-            x_lo[i] = lo
+            x_lo_out[i] = lo
         else:
             xn = wrap(x[i] + dt * vh, box)
-        x[i] = xn
+        x_out[i] = xn
         v_half[i] = vh
         if wp.static(ROTATION):
             w_half[i] = w[i] + h * inv_inertia[i] * tq[i]
         disp = min_image(xn - x_build[i], box)
         d2 = wp.dot(disp, disp)
         if d2 > trigger2:
-            rebuild[0] = 1  # rebuild before the next chunk
+            rebuild[0] = 1  # the segment reached skin/4: do not lengthen it
             if d2 > half_skin2:
-                rebuild[1] = 1  # a pair may have come into contact unlisted: redo the chunk
+                rebuild[1] = 1  # a pair may have come into contact unlisted: undo the launch
         if not (d2 < F(1.0e30)):  # NaN or inf
             status[0] = STATUS_NAN
             status[1] = i
 
-    @wp.kernel
-    def force_kick(
+
+    @wp.func
+    def force_sum(
+        i: int,
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
         v_half: wp.array(dtype=vec),
         w_half: wp.array(dtype=ang),
         radius: wp.array(dtype=F),
         inv_mass: wp.array(dtype=F),
-        inv_inertia: wp.array(dtype=F),
         nbr_count: wp.array(dtype=wp.int32),
         nbr_index: wp.array2d(dtype=wp.int32),
         nbr_hist: wp.array2d(dtype=hist),
-        gravity: wp.array(dtype=vec),
         box: vec,
         dt: F,
         kn: F,
@@ -370,17 +367,10 @@ def build_kernels(features: Features) -> SimpleNamespace:
         mu: F,
         ct: F,
         max_overlap: F,
-        f: wp.array(dtype=vec),
-        tq: wp.array(dtype=ang),
-        v: wp.array(dtype=vec),
-        w: wp.array(dtype=ang),
         status: wp.array(dtype=wp.int32),
     ):
-        i = wp.tid()
+        """Contact force and torque on grain i from its listed neighbours (history updated), and v_half, w_half of i."""
         im = inv_mass[i]
-        if wp.static(FIXED):
-            if im == F(0.0):
-                return
         xi_ = x[i]
         loi = vec()
         if wp.static(COMP):
@@ -461,12 +451,142 @@ def build_kernels(features: Features) -> SimpleNamespace:
             rj = rn
             imj = imn
             sj = sn
+        return fsum, tsum, vi, wi
+
+    @wp.kernel
+    def drift(
+        x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        f: wp.array(dtype=vec),
+        w: wp.array(dtype=ang),
+        tq: wp.array(dtype=ang),
+        inv_mass: wp.array(dtype=F),
+        inv_inertia: wp.array(dtype=F),
+        gravity: wp.array(dtype=vec),
+        box: vec,
+        dt: F,
+        x_build: wp.array(dtype=vec),
+        trigger2: F,
+        half_skin2: F,
+        v_half: wp.array(dtype=vec),
+        w_half: wp.array(dtype=ang),
+        rebuild: wp.array(dtype=wp.int32),
+        status: wp.array(dtype=wp.int32),
+        step: wp.array(dtype=wp.int64),
+    ):
+        i = wp.tid()
+        if i == 0:
+            step[0] = step[0] + wp.int64(1)
+        if wp.static(FIXED):
+            if inv_mass[i] == F(0.0):
+                return
+        drift_grain(i, x, x_lo, v, f, w, tq, inv_mass, inv_inertia, gravity, box, dt, x_build, trigger2, half_skin2,
+                    x, x_lo, v_half, w_half, rebuild, status)
+
+    @wp.kernel
+    def force_kick(
+        x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vec),
+        w_half: wp.array(dtype=ang),
+        radius: wp.array(dtype=F),
+        inv_mass: wp.array(dtype=F),
+        inv_inertia: wp.array(dtype=F),
+        nbr_count: wp.array(dtype=wp.int32),
+        nbr_index: wp.array2d(dtype=wp.int32),
+        nbr_hist: wp.array2d(dtype=hist),
+        gravity: wp.array(dtype=vec),
+        box: vec,
+        dt: F,
+        kn: F,
+        kt: F,
+        cn: F,
+        mu: F,
+        ct: F,
+        max_overlap: F,
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=ang),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=ang),
+        status: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        im = inv_mass[i]
+        if wp.static(FIXED):
+            if im == F(0.0):
+                return
+        fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
+                                       box, dt, kn, kt, cn, mu, ct, max_overlap, status)
         f[i] = fsum
         h = F(0.5) * dt
         v[i] = vi + h * (fsum * im + gravity[0])
         if wp.static(ROTATION):
             tq[i] = tsum
             w[i] = wi + h * inv_inertia[i] * tsum
+
+    @wp.kernel
+    def step_fused(
+        x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vec),
+        w_half: wp.array(dtype=ang),
+        radius: wp.array(dtype=F),
+        inv_mass: wp.array(dtype=F),
+        inv_inertia: wp.array(dtype=F),
+        nbr_count: wp.array(dtype=wp.int32),
+        nbr_index: wp.array2d(dtype=wp.int32),
+        nbr_hist: wp.array2d(dtype=hist),
+        gravity: wp.array(dtype=vec),
+        box: vec,
+        dt: F,
+        kn: F,
+        kt: F,
+        cn: F,
+        mu: F,
+        ct: F,
+        max_overlap: F,
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=ang),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=ang),
+        x_build: wp.array(dtype=vec),
+        trigger2: F,
+        half_skin2: F,
+        x_out: wp.array(dtype=vec),
+        x_lo_out: wp.array(dtype=vec),
+        v_half_out: wp.array(dtype=vec),
+        w_half_out: wp.array(dtype=ang),
+        rebuild: wp.array(dtype=wp.int32),
+        status: wp.array(dtype=wp.int32),
+        step: wp.array(dtype=wp.int64),
+    ):
+        """force_kick of step n and drift of step n + 1 in one launch: neighbours are read from (x, x_lo, v_half,
+        w_half), the drifted grain is written to the *_out buffers (ping-pong; the caller swaps them), so no grain
+        reads a neighbour that was already moved. Same arithmetic as drift after force_kick, bit for bit."""
+        i = wp.tid()
+        if i == 0:
+            step[0] = step[0] + wp.int64(1)
+        im = inv_mass[i]
+        if wp.static(FIXED):
+            if im == F(0.0):
+                x_out[i] = x[i]
+                if wp.static(COMP):
+                    x_lo_out[i] = x_lo[i]
+                v_half_out[i] = v_half[i]
+                if wp.static(ROTATION):
+                    w_half_out[i] = w_half[i]
+                return
+        fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
+                                       box, dt, kn, kt, cn, mu, ct, max_overlap, status)
+        f[i] = fsum
+        h = F(0.5) * dt
+        v[i] = vi + h * (fsum * im + gravity[0])
+        if wp.static(ROTATION):
+            tq[i] = tsum
+            w[i] = wi + h * inv_inertia[i] * tsum
+        drift_grain(i, x, x_lo, v, f, w, tq, inv_mass, inv_inertia, gravity, box, dt, x_build, trigger2, half_skin2,
+                    x_out, x_lo_out, v_half_out, w_half_out, rebuild, status)
 
     # ------------------------------------------------------------ neighbours
 
@@ -625,7 +745,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     return SimpleNamespace(
         F=F, vec=vec, vec3=vec3, ang=ang, hist=hist,
-        drift=drift, force_kick=force_kick, grid_points=grid_points,
+        drift=drift, force_kick=force_kick, step_fused=step_fused, grid_points=grid_points,
         build_neighbors=build_neighbors, copy_neighbors=copy_neighbors,
         contact_stress=contact_stress, pair_force=pair_force, contact_on=contact_on,
         separation=separation,

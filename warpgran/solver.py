@@ -77,6 +77,13 @@ class Solver:
         # the step loop is captured as a graph on every device (CUDA graphs; Warp's CPU graphs cut the
         # per-launch Python overhead); set False to launch kernels one by one (debugging)
         self.use_graph = use_graph and os.environ.get("WARPGRAN_GRAPH", "1") != "0"
+        # one fused launch per step (force_kick + next drift, ping-pong buffers) instead of two kernels: on GPUs,
+        # where a small system's step is launch/latency bound; on the CPU two kernels are ~9 % faster (measured,
+        # docs/benchmarks.md). Bit-identical either way. WARPGRAN_FUSED=0/1 overrides.
+        fused_env = os.environ.get("WARPGRAN_FUSED")
+        self.fused = wp.get_device(dev).is_cuda if fused_env is None else fused_env != "0"
+        self._pong = None
+        self._pong_of = None
         F = k.F
         self._dt = F(model.dt)
         self._half_skin2 = F((0.5 * model.skin) ** 2)
@@ -112,18 +119,19 @@ class Solver:
         self.rebuild(state)
         self._force_kick(state, control, self.k.F(0.0))
 
-    def _force_kick(self, state: State, control: Control, dt) -> None:
+    def _force_kick(self, state: State, control: Control, dt, buf=None) -> None:
+        """Forces at the positions of ``buf`` (default: the state's (x, x_lo, v_half, w_half)) and the kick."""
         k, md = self.k, self.model
+        x, lo, vh, wh = buf or (state.position, state.position_lo, state.velocity_half, state.angular_velocity_half)
         wp.launch(
             k.force_kick, md.n,
-            inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half, md.radius,
-                    md.inv_mass, md.inv_inertia, state.nbr_count, state.nbr_index, state.nbr_hist, control.gravity,
-                    self._box, dt, *self._coef, k.F(md.max_overlap), state.force, state.torque, state.velocity,
-                    state.angular_velocity, self.status],
+            inputs=[x, lo, vh, wh, md.radius, md.inv_mass, md.inv_inertia, state.nbr_count, state.nbr_index,
+                    state.nbr_hist, control.gravity, self._box, dt, *self._coef, k.F(md.max_overlap), state.force,
+                    state.torque, state.velocity, state.angular_velocity, self.status],
             device=md.device,
         )
 
-    def _step_once(self, state: State, control: Control) -> None:
+    def _drift(self, state: State, control: Control) -> None:
         k, md = self.k, self.model
         wp.launch(
             k.drift, md.n,
@@ -133,7 +141,44 @@ class Solver:
                     self.rebuild_flag, self.status, state.step],
             device=md.device,
         )
+
+    def _step_once(self, state: State, control: Control) -> None:
+        self._drift(state, control)
         self._force_kick(state, control, self._dt)
+
+    def _fused(self, state: State, control: Control, src, dst) -> None:
+        k, md = self.k, self.model
+        wp.launch(
+            k.step_fused, md.n,
+            inputs=[*src, md.radius, md.inv_mass, md.inv_inertia, state.nbr_count, state.nbr_index, state.nbr_hist,
+                    control.gravity, self._box, self._dt, *self._coef, k.F(md.max_overlap), state.force, state.torque,
+                    state.velocity, state.angular_velocity, state.x_build, self._trigger2, self._half_skin2, *dst,
+                    self.rebuild_flag, self.status, state.step],
+            device=md.device,
+        )
+
+    def _segment(self, state: State, control: Control, steps: int) -> None:
+        """A neighbour rebuild, then ``steps`` velocity-Verlet steps. Fused (``self.fused``): drift, then
+        steps - 1 launches of step_fused (force_kick of step n with the drift of step n + 1) that alternate
+        between the state's (x, x_lo, v_half, w_half) and a second set of buffers, then force_kick: one
+        launch per step instead of two, the same arithmetic bit for bit."""
+        self.rebuild(state)
+        if not self.fused or steps < 2:
+            for _ in range(steps):
+                self._step_once(state, control)
+            return
+        own = (state.position, state.position_lo, state.velocity_half, state.angular_velocity_half)
+        if self._pong is None or self._pong_of is not state:
+            self._pong, self._pong_of = tuple(wp.zeros_like(a) for a in own), state  # x_lo stays 0 unless "mixed"
+        self._drift(state, control)
+        cur, nxt = own, self._pong
+        for _ in range(steps - 1):
+            self._fused(state, control, cur, nxt)
+            cur, nxt = nxt, cur
+        self._force_kick(state, control, self._dt, buf=cur)
+        if cur is not own:
+            for a, b in zip(own, cur):
+                wp.copy(a, b)
 
     def _segments(self, state: State, control: Control, steps: int, count: int) -> None:
         """``count`` segments of (neighbour rebuild, ``steps`` steps), after clearing the flags and
@@ -147,9 +192,7 @@ class Solver:
             if dev.is_cuda:
                 self._backup.assign(state)  # copy nodes inside the CUDA graph
             for _ in range(count):
-                self.rebuild(state)
-                for _ in range(steps):
-                    self._step_once(state, control)
+                self._segment(state, control, steps)
 
         if not self.use_graph:
             if not dev.is_cuda:
