@@ -77,11 +77,11 @@ class Solver:
         # the step loop is captured as a graph on every device (CUDA graphs; Warp's CPU graphs cut the
         # per-launch Python overhead); set False to launch kernels one by one (debugging)
         self.use_graph = use_graph and os.environ.get("WARPGRAN_GRAPH", "1") != "0"
-        # one fused launch per step (force_kick + next drift, ping-pong buffers) instead of two kernels: on GPUs,
-        # where a small system's step is launch/latency bound; on the CPU two kernels are ~9 % faster (measured,
-        # docs/benchmarks.md). Bit-identical either way. WARPGRAN_FUSED=0/1 overrides.
-        fused_env = os.environ.get("WARPGRAN_FUSED")
-        self.fused = wp.get_device(dev).is_cuda if fused_env is None else fused_env != "0"
+        # one fused launch per step (force_kick + next drift, ping-pong buffers) instead of two kernels, for GPUs,
+        # where a small system's step is latency bound. Bit-identical to two kernels (tests/test_run.py). Off by
+        # default: on the CPU two kernels are ~9 % faster (docs/benchmarks.md) and on a GPU it is not measured yet
+        # (benchmarks/latency_probe.py and flow_latency.py time both). WARPGRAN_FUSED=1 turns it on.
+        self.fused = os.environ.get("WARPGRAN_FUSED", "0") == "1"
         self._pong = None
         self._pong_of = None
         F = k.F
