@@ -46,10 +46,18 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     chute_repose) part chute_repose 300 $CT repose ;;
     fig_paper) part fig_paper 300 python docs/figures/make_small_figures.py run --scene paper_fig2 --device cuda:0 --youngs-modulus 1e8 --t-accel 160 --t-decel 15 --every 1.0 --dy 2 --h5 "$OUT/paper_fig2.h5" ;;
     chute_e9) part chute_e9_prepare 100 ${CT/1e8/1e9}_e9 prepare; part chute_e9_accel 330 ${CT/1e8/1e9}_e9 accel ;;
-    headline_or_e9)  # the headline run if flow_latency predicts it within 290 s, else the E = 1e9 chute run
-      local us; us=$(python -c "import json; r=[x for x in json.load(open('$OUT/flow_latency.json'))['rows'] if x['E']>1e10 and x['precision']=='float64' and x['regime']=='flow']; print(r[0]['us_per_step'])" 2>/dev/null || echo 1e9)
-      echo "headline predicted: 36625674 steps x $us us" | tee -a "$OUT/summary.txt"
-      if python -c "import sys; sys.exit(0 if 36625674*$us*1e-6 < 290 else 1)"; then run_part headline; else run_part chute_e9; fi ;;
+    headline_or_e9)  # the headline run if flow_latency predicts it within 290 s (fastest variant), else E = 1e9 chute
+      local best; best=$(python -c "
+import json, os
+rows = []
+for f in ('$OUT/flow_latency_paper.json', '$OUT/flow_latency.json'):
+    if os.path.exists(f):
+        rows += [x for x in json.load(open(f))['rows'] if x['E'] > 1e10 and x['precision'] == 'float64' and x['regime'] == 'flow']
+r = min(rows, key=lambda x: x['us_per_step']) if rows else {'us_per_step': 1e9, 'fused': False}
+print(r['us_per_step'], int(bool(r.get('fused'))))" 2>/dev/null || echo "1e9 0")
+      local us=${best% *} fz=${best#* }
+      echo "headline predicted: 36625674 steps x $us us (fused=$fz)" | tee -a "$OUT/summary.txt"
+      if python -c "import sys; sys.exit(0 if 36625674*$us*1e-6 < 290 else 1)"; then (export WARPGRAN_FUSED=$fz; run_part headline); else run_part chute_e9; fi ;;
     headline) part headline 330 python -m warpgran.cli run warpgran/scenes/paper_fig4_accel.toml --device cuda:0 --out "$KEEP/headline.h5" --force --quiet ;;
     *) echo "unknown part $1" | tee -a "$OUT/summary.txt" ;;
   esac
