@@ -199,7 +199,7 @@ class Solver:
                 self._backup.assign(state)
             body()
             return
-        key = (id(state), id(control), steps, count)
+        key = (id(state), id(control), steps, count, self.fused)
         entry = self._graphs.pop(key, None)
         if entry is None:
             if not dev.is_cuda:
