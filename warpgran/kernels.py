@@ -525,7 +525,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             tq[i] = tsum
             w[i] = wi + h * inv_inertia[i] * tsum
 
-    @wp.kernel
+    @wp.kernel(module="unique")  # compiled only when Solver.fused is on, not with every scene's module
     def step_fused(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
