@@ -32,6 +32,8 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     flow_latency_paper) part flow_latency_paper 120 python benchmarks/flow_latency.py --device cuda:0 --youngs-modulus 1.31e10 \
         --json "$OUT/flow_latency_paper.json" $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
+    rebuild_criterion) part rebuild_criterion 120 python benchmarks/rebuild_criterion.py --device cuda:0 \
+        --steady "$KEEP/chute/steady_s1.npz" --youngs-modulus 1e8 --steps 20000 ;;
     gpu_check) part gpu_check 100 python benchmarks/gpu_check.py --devices cuda:0 --steps 400 --save "$OUT/gpu_pos.npz" ;;
     bench2d) part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,1000000 --settle 100000 --chunk 1000 --repeat 5 --json "$OUT/bench2d.json" ;;
     bench3d) part bench3d 120 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 1000000 --settle 60000 --chunk 1000 --repeat 3 --json "$OUT/bench3d.json" ;;

@@ -78,19 +78,15 @@ def main(argv=None):
         print(f"{name:<44} {sec * 1e6:10.2f} us", flush=True)
 
     small = 256 if dev.is_cuda else 16
-    add("step (drift + force_kick), graph", graph_time(dev, lambda: sol._step_once(st, ct), small))
-    add("drift kernel, graph", graph_time(dev, lambda: wp.launch(
-        k.drift, md.n, inputs=[st.position, st.position_lo, st.velocity, st.force, st.angular_velocity, st.torque,
-                               md.inv_mass, md.inv_inertia, ct.gravity, sol._box, k.F(0.0), st.x_build,
-                               sol._trigger2, sol._half_skin2, st.velocity_half, st.angular_velocity_half,
-                               sol.rebuild_flag, sol.status, st.step], device=dev), small))
+    add("step (drift + force_kick), graph", graph_time(dev, lambda: sol._step_once(st, ct, 1), small))
+    add("drift kernel, graph", graph_time(dev, lambda: sol._drift(st, ct, 1), small))
     add("force_kick kernel, graph", graph_time(dev, lambda: sol._force_kick(st, ct, k.F(0.0)), small))
     own = (st.position, st.position_lo, st.velocity_half, st.angular_velocity_half)
     pong = tuple(wp.clone(a) for a in own)
 
     def fused_pair():
-        sol._fused(st, ct, own, pong)
-        sol._fused(st, ct, pong, own)
+        sol._fused(st, ct, own, pong, 2)
+        sol._fused(st, ct, pong, own, 3)
 
     add("step_fused kernel (force_kick + next drift), graph", graph_time(dev, fused_pair, small // 2) / 2)
     add("rebuild (4 launches + HashGrid.build), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))

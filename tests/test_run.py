@@ -138,3 +138,29 @@ def test_fused_step_changes_no_bit_of_the_trajectory(dim, precision):
         out.append((fr["position"], fr["velocity"], fr["angular_velocity"]))
     for a, b in zip(*out):
         assert np.array_equal(a, b)
+
+
+def test_shear_referenced_rebuilds_are_fewer_in_a_shear_flow_and_miss_no_contact():
+    """Displacements measured against the layer's mean flow v_x(y) (Solver.shear_reference) let a sheared
+    layer go longer between neighbour rebuilds than the classic max-displacement test, and the trajectory
+    equals the one rebuilt at every step, bit for bit (no contact is missed)."""
+    scene = sc.load(DEMO).replace(time={"check_every": 100000})
+    base = Simulation(scene, keep_last_good=False)
+    base.run(1500, output_every=1500)  # a settled-ish layer
+    fr = base.numpy()
+    y = fr["position"][:, 1]
+    vel = np.zeros_like(fr["position"])
+    vel[:, 0] = np.where(base.model.fixed_np, 0.0, 4.0 * np.clip(y / y.max(), 0.0, 1.0))  # 4 m/s at the top
+    out = []
+    for mode in ("shear", "classic", "every_step"):
+        model, state = from_grains(scene, position=fr["position"], radius=base.model.radius_np,
+                                   fixed=base.model.fixed_np, velocity=vel)
+        sim = Simulation(scene, model=model, state=state, keep_last_good=False)
+        sim.solver.shear_reference = mode == "shear"
+        if mode == "every_step":
+            sim.solver.segment = sim.solver.max_segment = 1
+        sim.run(1200, output_every=1200)
+        out.append((sim.numpy()["position"], sim.numpy()["velocity"], sim.solver.rebuilds))
+    assert out[0][2] < out[1][2] < out[2][2]
+    for other in out[1:]:
+        assert np.array_equal(out[0][0], other[0]) and np.array_equal(out[0][1], other[1])

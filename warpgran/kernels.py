@@ -13,8 +13,9 @@ of consecutive grains reads consecutive addresses.
 A step (velocity Verlet, Sec. III of the paper) is two kernels:
 
 1. ``drift``:  v_h = v + dt/2 a,  x <- x + dt v_h  (wrapped into the periodic box),
-   and flags when a grain moved more than skin/4 (rebuild soon) or skin/2 (the list may
-   miss a contact) since the last neighbour build.
+   and flags when a grain's displacement since the last neighbour build (relative to the
+   reference shear flow, see ``Solver.step``) nears or exceeds its allowance (the list may
+   miss a contact).
 2. ``force_kick``: per grain, gather the contact forces of its listed
    neighbours (each pair evaluated identically from both sides, so
    F_ij = -F_ji bit for bit and the sum order is fixed: deterministic, no
@@ -304,8 +305,11 @@ def build_kernels(features: Features) -> SimpleNamespace:
         box: vec,
         dt: F,
         x_build: wp.array(dtype=vec),
-        trigger2: F,
-        half_skin2: F,
+        u_ref: wp.array(dtype=F),
+        tau: F,
+        ref_g: wp.array(dtype=F),
+        reach: F,
+        skin: F,
         x_out: wp.array(dtype=vec),
         x_lo_out: wp.array(dtype=vec),
         v_half: wp.array(dtype=vec),
@@ -336,12 +340,20 @@ def build_kernels(features: Features) -> SimpleNamespace:
         v_half[i] = vh
         if wp.static(ROTATION):
             w_half[i] = w[i] + h * inv_inertia[i] * tq[i]
-        disp = min_image(xn - x_build[i], box)
+        # displacement since the rebuild relative to the reference shear flow u(y_build) tau e_x (see solver.py):
+        # no unlisted pair can touch while |d| < lim(tau) for every grain
+        flow = vec()
+        flow[0] = u_ref[i] * tau
+        disp = min_image(xn - x_build[i] - flow, box)
         d2 = wp.dot(disp, disp)
-        if d2 > trigger2:
-            rebuild[0] = 1  # the segment reached skin/4: do not lengthen it
-            if d2 > half_skin2:
-                rebuild[1] = 1  # a pair may have come into contact unlisted: undo the launch
+        tg = tau * ref_g[0]
+        lim = (skin - reach * tg) / (F(2.0) * (F(1.0) + tg))
+        lim2 = (skin - F(2.0) * reach * tg) / (F(2.0) * (F(1.0) + F(2.0) * tg))  # the allowance at 2 tau
+        if lim2 <= F(0.0) or d2 > F(0.25) * lim2 * lim2:
+            rebuild[0] = 1  # twice this segment would use more than half its allowance: do not lengthen it
+        if lim <= F(0.0) or d2 > lim * lim:
+            rebuild[0] = 1
+            rebuild[1] = 1  # a pair may have come into contact unlisted: undo the launch
         if not (d2 < F(1.0e30)):  # NaN or inf
             status[0] = STATUS_NAN
             status[1] = i
@@ -467,8 +479,11 @@ def build_kernels(features: Features) -> SimpleNamespace:
         box: vec,
         dt: F,
         x_build: wp.array(dtype=vec),
-        trigger2: F,
-        half_skin2: F,
+        u_ref: wp.array(dtype=F),
+        tau: F,
+        ref_g: wp.array(dtype=F),
+        reach: F,
+        skin: F,
         v_half: wp.array(dtype=vec),
         w_half: wp.array(dtype=ang),
         rebuild: wp.array(dtype=wp.int32),
@@ -481,8 +496,8 @@ def build_kernels(features: Features) -> SimpleNamespace:
         if wp.static(FIXED):
             if inv_mass[i] == F(0.0):
                 return
-        drift_grain(i, x, x_lo, v, f, w, tq, inv_mass, inv_inertia, gravity, box, dt, x_build, trigger2, half_skin2,
-                    x, x_lo, v_half, w_half, rebuild, status)
+        drift_grain(i, x, x_lo, v, f, w, tq, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g, reach,
+                    skin, x, x_lo, v_half, w_half, rebuild, status)
 
     @wp.kernel
     def force_kick(
@@ -525,7 +540,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             tq[i] = tsum
             w[i] = wi + h * inv_inertia[i] * tsum
 
-    @wp.kernel(module="unique")  # compiled only when Solver.fused is on, not with every scene's module
+    @wp.kernel
     def step_fused(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
@@ -551,8 +566,11 @@ def build_kernels(features: Features) -> SimpleNamespace:
         v: wp.array(dtype=vec),
         w: wp.array(dtype=ang),
         x_build: wp.array(dtype=vec),
-        trigger2: F,
-        half_skin2: F,
+        u_ref: wp.array(dtype=F),
+        tau: F,
+        ref_g: wp.array(dtype=F),
+        reach: F,
+        skin: F,
         x_out: wp.array(dtype=vec),
         x_lo_out: wp.array(dtype=vec),
         v_half_out: wp.array(dtype=vec),
@@ -585,8 +603,8 @@ def build_kernels(features: Features) -> SimpleNamespace:
         if wp.static(ROTATION):
             tq[i] = tsum
             w[i] = wi + h * inv_inertia[i] * tsum
-        drift_grain(i, x, x_lo, v, f, w, tq, inv_mass, inv_inertia, gravity, box, dt, x_build, trigger2, half_skin2,
-                    x_out, x_lo_out, v_half_out, w_half_out, rebuild, status)
+        drift_grain(i, x, x_lo, v, f, w, tq, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g, reach,
+                    skin, x_out, x_lo_out, v_half_out, w_half_out, rebuild, status)
 
     # ------------------------------------------------------------ neighbours
 
@@ -598,6 +616,51 @@ def build_kernels(features: Features) -> SimpleNamespace:
             rebuild_count[0] = rebuild_count[0] + 1
         points[i] = to_grid_point(x[i], z_scale)
         x_build[i] = x[i]
+
+    @wp.kernel
+    def ref_accumulate(x: wp.array(dtype=vec), v: wp.array(dtype=vec), inv_mass: wp.array(dtype=F), cell: F,
+                       sum_v: wp.array(dtype=F), count: wp.array(dtype=F)):
+        """Sums of v_x and of mobile grains per horizontal bin (height ``cell``) for the reference flow."""
+        i = wp.tid()
+        if inv_mass[i] == F(0.0):
+            return
+        nb = sum_v.shape[0]
+        b = wp.clamp(int(wp.floor(x[i][1] / cell)), 0, nb - 1)
+        wp.atomic_add(sum_v, b, v[i][0])
+        wp.atomic_add(count, b, F(1.0))
+
+    @wp.kernel
+    def ref_finalize(sum_v: wp.array(dtype=F), count: wp.array(dtype=F), cell: F, ref_v: wp.array(dtype=F),
+                     ref_g: wp.array(dtype=F)):
+        """Mean v_x per bin (an empty bin takes the value below it) and the largest slope between bin centres
+        (the Lipschitz constant of the piecewise-linear profile); clears the sums. One thread."""
+        nb = sum_v.shape[0]
+        prev = F(0.0)
+        g = F(0.0)
+        for b in range(nb):
+            m = prev
+            if count[b] > F(0.0):
+                m = sum_v[b] / count[b]
+            if b > 0:
+                g = wp.max(g, wp.abs(m - prev) / cell)
+            ref_v[b] = m
+            prev = m
+            sum_v[b] = F(0.0)
+            count[b] = F(0.0)
+        ref_g[0] = g
+
+    @wp.kernel
+    def ref_assign(x_build: wp.array(dtype=vec), ref_v: wp.array(dtype=F), cell: F, u_ref: wp.array(dtype=F)):
+        """u_ref[i]: the reference profile, interpolated linearly between bin centres, at the grain's height."""
+        i = wp.tid()
+        nb = ref_v.shape[0]
+        t = wp.clamp(x_build[i][1] / cell - F(0.5), F(0.0), F(nb - 1))
+        b = wp.min(int(wp.floor(t)), nb - 2)
+        if nb < 2:
+            u_ref[i] = ref_v[0]
+            return
+        a = t - F(b)
+        u_ref[i] = (F(1.0) - a) * ref_v[b] + a * ref_v[b + 1]
 
     @wp.kernel
     def build_neighbors(
@@ -746,6 +809,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     return SimpleNamespace(
         F=F, vec=vec, vec3=vec3, ang=ang, hist=hist,
         drift=drift, force_kick=force_kick, step_fused=step_fused, grid_points=grid_points,
+        ref_accumulate=ref_accumulate, ref_finalize=ref_finalize, ref_assign=ref_assign,
         build_neighbors=build_neighbors, copy_neighbors=copy_neighbors,
         contact_stress=contact_stress, pair_force=pair_force, contact_on=contact_on,
         separation=separation,

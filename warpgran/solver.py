@@ -86,10 +86,32 @@ class Solver:
         self._pong_of = None
         F = k.F
         self._dt = F(model.dt)
-        self._half_skin2 = F((0.5 * model.skin) ** 2)
-        self._trigger2 = F((0.25 * model.skin) ** 2)
+        self._skin = F(model.skin)
+        self._reach = F(2.0 * model.r_max)
+        # reference shear flow for the rebuild criterion: mean v_x in bins of one cell height, set at each rebuild
+        nb = self.grid_dims[1]
+        self._ref_sum = wp.zeros(nb, dtype=F, device=dev)
+        self._ref_count = wp.zeros(nb, dtype=F, device=dev)
+        self._ref_v = wp.zeros(nb, dtype=F, device=dev)
+        self._ref_g = wp.zeros(1, dtype=F, device=dev)
+        self.u_ref = wp.zeros(n, dtype=F, device=dev)
+        self._shear_reference = True
         self._box = model.box_vec
         self._coef = (F(model.kn), F(model.kt), F(model.cn), F(model.mu), F(model.ct))
+
+    @property
+    def shear_reference(self) -> bool:
+        """Measure displacements for the rebuild criterion relative to the mean flow profile v_x(y) of the last
+        rebuild (True, default) or to rest (False: the classic max displacement < skin/2)."""
+        return self._shear_reference
+
+    @shear_reference.setter
+    def shear_reference(self, on: bool) -> None:
+        self._shear_reference = bool(on)
+        if not on:
+            self.u_ref.zero_()
+            self._ref_g.zero_()
+        self._graphs.clear()
 
     # ------------------------------------------------------------ neighbours
 
@@ -100,6 +122,13 @@ class Solver:
         wp.launch(k.grid_points, n, inputs=[state.position, k.F(self.z_scale), self.points, state.x_build,
                                             self.rebuild_count], device=md.device)
         self.grid.build(self.points, self.cell)
+        if self.shear_reference:
+            cell = k.F(self.cell)
+            wp.launch(k.ref_accumulate, n, inputs=[state.position, state.velocity, md.inv_mass, cell, self._ref_sum,
+                                                   self._ref_count], device=md.device)
+            wp.launch(k.ref_finalize, 1, inputs=[self._ref_sum, self._ref_count, cell, self._ref_v, self._ref_g],
+                      device=md.device)
+            wp.launch(k.ref_assign, n, inputs=[state.x_build, self._ref_v, cell, self.u_ref], device=md.device)
         wp.launch(
             k.build_neighbors, n,
             inputs=[self.grid.id, state.position, md.radius, md.inv_mass, k.F(md.r_max), k.F(md.skin),
@@ -131,28 +160,31 @@ class Solver:
             device=md.device,
         )
 
-    def _drift(self, state: State, control: Control) -> None:
+    def _drift(self, state: State, control: Control, nth: int) -> None:
+        """Half kick and drift of the ``nth`` step after the last rebuild."""
         k, md = self.k, self.model
         wp.launch(
             k.drift, md.n,
             inputs=[state.position, state.position_lo, state.velocity, state.force, state.angular_velocity,
                     state.torque, md.inv_mass, md.inv_inertia, control.gravity, self._box, self._dt, state.x_build,
-                    self._trigger2, self._half_skin2, state.velocity_half, state.angular_velocity_half,
-                    self.rebuild_flag, self.status, state.step],
+                    self.u_ref, k.F(nth * md.dt), self._ref_g, self._reach, self._skin, state.velocity_half,
+                    state.angular_velocity_half, self.rebuild_flag, self.status, state.step],
             device=md.device,
         )
 
-    def _step_once(self, state: State, control: Control) -> None:
-        self._drift(state, control)
+    def _step_once(self, state: State, control: Control, nth: int) -> None:
+        self._drift(state, control, nth)
         self._force_kick(state, control, self._dt)
 
-    def _fused(self, state: State, control: Control, src, dst) -> None:
+    def _fused(self, state: State, control: Control, src, dst, nth: int) -> None:
+        """force_kick of one step and the drift of the next, the ``nth`` after the last rebuild."""
         k, md = self.k, self.model
         wp.launch(
             k.step_fused, md.n,
             inputs=[*src, md.radius, md.inv_mass, md.inv_inertia, state.nbr_count, state.nbr_index, state.nbr_hist,
                     control.gravity, self._box, self._dt, *self._coef, k.F(md.max_overlap), state.force, state.torque,
-                    state.velocity, state.angular_velocity, state.x_build, self._trigger2, self._half_skin2, *dst,
+                    state.velocity, state.angular_velocity, state.x_build, self.u_ref, k.F(nth * md.dt), self._ref_g,
+                    self._reach, self._skin, *dst,
                     self.rebuild_flag, self.status, state.step],
             device=md.device,
         )
@@ -164,16 +196,16 @@ class Solver:
         launch per step instead of two, the same arithmetic bit for bit."""
         self.rebuild(state)
         if not self.fused or steps < 2:
-            for _ in range(steps):
-                self._step_once(state, control)
+            for nth in range(1, steps + 1):
+                self._step_once(state, control, nth)
             return
         own = (state.position, state.position_lo, state.velocity_half, state.angular_velocity_half)
         if self._pong is None or self._pong_of is not state:
             self._pong, self._pong_of = tuple(wp.zeros_like(a) for a in own), state  # x_lo stays 0 unless "mixed"
-        self._drift(state, control)
+        self._drift(state, control, 1)
         cur, nxt = own, self._pong
-        for _ in range(steps - 1):
-            self._fused(state, control, cur, nxt)
+        for nth in range(2, steps + 1):
+            self._fused(state, control, cur, nxt, nth)
             cur, nxt = nxt, cur
         self._force_kick(state, control, self._dt, buf=cur)
         if cur is not own:
@@ -219,13 +251,23 @@ class Solver:
 
         The steps run in segments of ``segment`` steps, each starting with a neighbour rebuild,
         ``launch_steps`` or more steps (whole segments) per graph launch, with no host
-        synchronisation inside a launch. The drift kernel flags a grain that moved more than
-        skin/4 since its segment's rebuild (the segment is long enough) and one that moved more
-        than skin/2 (a contact may have been missed): then the launch is undone from a device copy
-        and retried with segments four times shorter; segments double (up to ``max_segment``)
-        after a launch in which no grain reached skin/4. Results do not depend on when lists are
-        rebuilt (unlisted pairs are out of contact; sums run in the sorted list order), so the
-        segment length changes no bit of the trajectory.
+        synchronisation inside a launch. The drift kernel flags a grain whose displacement since its
+        segment's rebuild exceeds the allowance (a contact may have been missed): then the launch is
+        undone from a device copy and retried with segments four times shorter; segments double (up
+        to ``max_segment``) after a launch in which no grain used half the allowance of a segment
+        twice as long. Results do not depend on when lists are rebuilt (unlisted pairs are out of
+        contact; sums run in the sorted list order), so the segment length changes no bit of the
+        trajectory.
+
+        The allowance. Classic (``shear_reference = False``): every displacement below skin/2, so no
+        pair closes by more than the skin. Relative to the mean flow (default): at each rebuild the
+        mean v_x(y) of the grains in bins one cell high is interpolated linearly (Lipschitz constant
+        G) and each grain's displacement is measured against u_i tau e_x, u_i the profile at its
+        build height, tau the time since the rebuild. A pair listed neither way closes by at most
+        |d_i| + |d_j| + G tau (2 r_max + |d_i| + |d_j|) (their build heights differ by at most that
+        bracket when they touch), so every |d| < (skin - 2 r_max G tau) / (2 (1 + G tau)) is safe: in
+        a shear flow, where grains 20 m/s apart in absolute terms barely move relative to their
+        neighbours, rebuilds are 3-4x rarer (docs/benchmarks.md); at rest it is the classic test.
         """
         done = 0
         while done < steps:

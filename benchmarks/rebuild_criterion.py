@@ -1,0 +1,69 @@
+"""Neighbour rebuilds in a steady chute flow (benchmark, not a test): the rebuild test relative to the mean
+flow (``Solver.shear_reference``, default) against the classic max-displacement test.
+
+    python benchmarks/rebuild_criterion.py --steady OUT/steady_s1.npz --scene paper_fig4_accel \
+        --youngs-modulus 1e8 --steps 6000 [--device cuda:0]
+
+``--steady``: the steady state that ``studies/chute_targets.py accel`` saves (``steady_s<seed>.npz``) for the
+same scene and stiffness. Each criterion starts from it with its velocities, runs 200 steps (graph captures),
+then ``--steps`` timed steps; rebuilds and undone launches are counted. Trajectories are identical either way
+(tests/test_run.py); only the cost differs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+import sys
+import time
+from pathlib import Path
+
+import warp as wp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--steady", required=True)
+    p.add_argument("--scene", default="paper_fig4_accel")
+    p.add_argument("--youngs-modulus", type=float, default=None)
+    p.add_argument("--steps", type=int, default=6000)
+    p.add_argument("--device", default="cpu")
+    a = p.parse_args(argv)
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    from warpgran import chute
+    from warpgran import scene as sc
+
+    dev = wp.get_device(a.device)
+    card = dev.name if dev.is_cuda else platform.processor() or platform.machine()
+    scene = sc.load(ROOT / "warpgran" / "scenes" / f"{a.scene}.toml")
+    if a.youngs_modulus is not None:
+        scene = scene.replace(material={"youngs_modulus": a.youngs_modulus})
+    z = chute.load_prepared(a.steady)
+    rows = []
+    for shear in (True, False):
+        sim = chute.from_prepared(a.steady, scene, device=a.device, velocity=z["velocity"])
+        sim.solver.shear_reference = shear
+        sim.run(200, output_every=200)
+        r0, u0 = sim.solver.rebuilds, sim.solver.redone_launches
+        wp.synchronize_device(dev)
+        t0 = time.perf_counter()
+        sim.run(a.steps, output_every=a.steps)
+        wp.synchronize_device(dev)
+        t = time.perf_counter() - t0
+        rows.append((shear, a.steps / max(1, sim.solver.rebuilds - r0), sim.solver.redone_launches - u0,
+                     t / a.steps * 1e6, chute.mean_velocity(sim), sim.model.n))
+    print(f"\n{card}, {datetime.date.today().isoformat()}, warp {wp.__version__}; {a.scene}, {rows[0][5]} grains, "
+          f"E = {scene.material.youngs_modulus:g} Pa, {a.steps} steps")
+    print(f"{'criterion':>22} {'steps/rebuild':>13} {'undone':>6} {'us/step':>9} {'vbar [m/s]':>10}")
+    for shear, spr, und, us, vb in (r[:5] for r in rows):
+        name = "relative to mean flow" if shear else "classic"
+        print(f"{name:>22} {spr:>13.1f} {und:>6} {us:>9.1f} {vb:>10.2f}")
+
+
+if __name__ == "__main__":
+    main()
