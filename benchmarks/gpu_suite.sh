@@ -47,6 +47,8 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     chute_decel) part chute_decel 200 $CT decel ;;
     chute_repose) part chute_repose 300 $CT repose ;;
     fig_paper) part fig_paper 300 python docs/figures/make_small_figures.py run --scene paper_fig2 --device cuda:0 --youngs-modulus 1e8 --t-accel 160 --t-decel 15 --every 1.0 --dy 2 --h5 "$OUT/paper_fig2.h5" ;;
+    chute_seeds) for sd in 2 3; do part chute_prepare_s$sd 60 $CT --seed $sd prepare; part chute_accel_s$sd 250 $CT --seed $sd accel; done
+      part chute_ensemble 60 $CT --seeds 1,2,3 ensemble ;;
     chute_e9) part chute_e9_prepare 100 ${CT/1e8/1e9}_e9 prepare; part chute_e9_accel 330 ${CT/1e8/1e9}_e9 accel ;;
     headline_or_e9)  # the headline run if flow_latency predicts it within 290 s (fastest variant), else E = 1e9 chute
       local best; best=$(python -c "

@@ -10,6 +10,8 @@ one 10-minute GPU call::
     python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT accel
     python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT decel
     python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT repose
+    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT --seed 2 prepare  # and accel, seed 3
+    python studies/chute_targets.py --youngs-modulus 1e8 --out OUT --seeds 1,2,3 ensemble       # mean +/- sem
     python studies/chute_targets.py --small all           # CPU smoke check (all but base), < 1 min
     python studies/chute_targets.py --small base          # base roughness sweep (slip), ~40 s CPU
 
@@ -18,7 +20,8 @@ Parts: ``prepare`` (sediment, npz), ``rest`` (N vs lithostatic at rest, solid fr
 (Fig. 3b), Bagnold profile, N vs lithostatic in flow, solid fraction in time), ``decel`` (from the
 steady state on a flat plane: per-depth stop times, bottom-up), ``repose`` (tilt protocol: theta_sr,
 theta_r), ``base`` (slip for several base settings), ``all`` (prepare to repose), ``accel_report``
-(re-analyse the saved accel profiles), ``report``
+(re-analyse the saved accel profiles), ``ensemble`` (mean +/- standard error over ``--seeds`` of the steady
+and mu(I) targets, from each seed's accel profiles), ``report``
 (rewrite results.md).
 
 Speed for accuracy: the paper's quartz (E = 1.31e10 Pa) needs dt = 0.1 d sqrt(rho/E) = 4.4e-6 s,
@@ -88,9 +91,10 @@ def paths(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     s = args.seed
+    tag = "" if s == 1 else f"_s{s}"  # one table per seed (seed 1: results.json)
     return dict(out=out, prepared=out / f"prepared_s{s}.npz", steady=out / f"steady_s{s}.npz",
-                accel=out / f"accel_s{s}.h5", decel=out / f"decel_s{s}.h5", results=out / "results.json",
-                md=out / "results.md")
+                accel=out / f"accel_s{s}.h5", decel=out / f"decel_s{s}.h5", results=out / f"results{tag}.json",
+                md=out / f"results{tag}.md")
 
 
 # ----------------------------------------------------------------------------- results table
@@ -384,6 +388,48 @@ def analyse_accel(args, scene, dflt, res, profiles):
            f"{fit.beta_err:.3f}" if fit else "no fit"))
 
 
+def cmd_ensemble(args, scene, dflt, p, res):
+    """Mean and standard error over seeds (``--seeds``) of the steady-flow and mu(I) targets, from each seed's
+    saved accel profiles (run ``prepare`` and ``accel`` with ``--seed`` for each first)."""
+    from warpgran import chute
+    from warpgran import measure as ms
+
+    seeds = [int(x) for x in str(args.seeds).split(",") if x]
+    d, theta = scene.diameter, scene.gravity.theta
+    window = args.window or dflt["window"]
+    every = args.every or dflt["every"]
+    per = []
+    for sd in seeds:
+        ps = paths(argparse.Namespace(out=args.out, seed=sd))
+        _need(ps["accel"], f"accel --seed {sd}")
+        profiles = ms.load_profiles(ps["accel"])
+        rs = load_results(ps)
+        t_st = rs["details"].get("accel", {}).get("t_steady")
+        t_end = profiles[-1].time
+        st = ms.time_average(profiles, t_end - window, t_end)
+        bulk = _bulk(st, d)
+        flowing = [q for q in profiles if every <= q.time <= (t_st or t_end - window)]
+        fit = chute.fit_mu_of_I_profiles(flowing, smooth=args.smooth or dflt["smooth"], I_min=1e-4)
+        per.append(dict(seed=sd, I=float(np.mean(st.inertial_number[bulk])),
+                        mu=float(np.sum(st.shear_stress[bulk]) / np.sum(st.normal_stress[bulk])),
+                        s=float(np.mean(st.solid_fraction[bulk])), slip=chute.base_slip(st)["slip"],
+                        n_weight=float(np.mean(st.normal_stress[bulk]) / np.mean(_weight_above(st, scene, theta)[bulk])),
+                        tan_theta_r=fit.tan_theta_r, beta=fit.beta))
+        log(f"ensemble: seed {sd}: " + ", ".join(f"{k} = {v:.4g}" for k, v in per[-1].items() if k != "seed"))
+    n = len(per)
+    targets = [("I", "steady I_inf (bulk)", 0.041, 0.008), ("mu", "steady mu_inf = tau/N", math.tan(math.radians(theta)), 0.01),
+               ("n_weight", "steady N / weight above", 1.0, 0.02), ("s", "steady solid fraction", 0.80, 0.02),
+               ("tan_theta_r", "tan(theta_r), mu(I) fit", 0.26, 0.01), ("beta", "beta, mu(I) fit", 1.35, 0.08),
+               ("slip", "base slip", 0.02, None)]
+    for key, name, paper, tol in targets:
+        vals = np.array([q[key] for q in per])
+        sem = float(np.std(vals, ddof=1) / math.sqrt(n)) if n > 1 else None
+        passed = bool(vals.mean() < paper) if key == "slip" else None
+        row(res, f"ensemble ({n} seeds): {name}", measured=float(vals.mean()), err=sem, paper=round(paper, 4), tol=tol,
+            passed=passed, note="+/-: standard error over seeds " + str(seeds), small=args.small)
+    res["details"]["ensemble"] = per
+
+
 def cmd_decel(args, scene, dflt, p, res):
     from warpgran import chute
     from warpgran import measure as ms
@@ -467,7 +513,7 @@ def cmd_base(args, scene, dflt, p, res):
 
 
 PARTS = {"prepare": cmd_prepare, "rest": cmd_rest, "accel": cmd_accel, "accel_report": cmd_accel_report,
-         "decel": cmd_decel, "repose": cmd_repose, "base": cmd_base}
+         "decel": cmd_decel, "repose": cmd_repose, "base": cmd_base, "ensemble": cmd_ensemble}
 
 
 def main(argv=None) -> int:
@@ -479,7 +525,9 @@ def main(argv=None) -> int:
     ap.add_argument("--youngs-modulus", type=float, default=None, help="soften the grains [Pa] (speed for accuracy)")
     ap.add_argument("--theta", type=float, default=None, help="slope [deg] (default: the scene's)")
     ap.add_argument("--precision", choices=("float32", "mixed", "float64"), default=None)
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=1, help="initial configuration (seed 1 writes results.json, "
+                                                       "seed k results_s<k>.json)")
+    ap.add_argument("--seeds", default="1,2,3", help="ensemble: the seeds to average")
     ap.add_argument("--height", type=float, default=None, help="layer thickness h [d] (default: the scene's)")
     ap.add_argument("--length", type=float, default=None, help="periodic length [d] (default: the scene's)")
     ap.add_argument("--drag-rate", type=float, default=1.0, help="prepare: drag in units of sqrt(g/d)")
@@ -504,6 +552,8 @@ def main(argv=None) -> int:
     scene = make_scene(args)
     dflt = defaults(args, scene)
     p = paths(args)
+    if args.command == "ensemble":  # its own table
+        p["results"], p["md"] = p["out"] / "results_ensemble.json", p["out"] / "results_ensemble.md"
     res = load_results(p)
     record_config(res, args, scene, dflt)
     if args.command == "report":
