@@ -20,6 +20,7 @@ part() {  # part NAME MAX_SECONDS command...
 KEEP=${KEEP:-/tmp/wg}  # files that later calls on the same (warm) machine reuse: prepared layers, steady states
 mkdir -p "$KEEP"
 CT="python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out $KEEP/chute"
+CT9="python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e9 --out $KEEP/chute_e9"
 run_part() {
   case $1 in
     graph_try) part graph_try 60 python -c "
@@ -49,7 +50,7 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     fig_paper) part fig_paper 300 python docs/figures/make_small_figures.py run --scene paper_fig2 --device cuda:0 --youngs-modulus 1e8 --t-accel 160 --t-decel 15 --every 1.0 --dy 2 --h5 "$OUT/paper_fig2.h5" ;;
     chute_seeds) for sd in 2 3; do part chute_prepare_s$sd 60 $CT --seed $sd prepare; part chute_accel_s$sd 250 $CT --seed $sd accel; done
       part chute_ensemble 60 $CT --seeds 1,2,3 ensemble ;;
-    chute_e9) part chute_e9_prepare 100 ${CT/1e8/1e9}_e9 prepare; part chute_e9_accel 330 ${CT/1e8/1e9}_e9 accel ;;
+    chute_e9) part chute_e9_prepare 100 $CT9 prepare; part chute_e9_accel 330 $CT9 accel ;;
     headline_or_e9)  # the headline run if flow_latency predicts it within 290 s (fastest variant), else E = 1e9 chute
       local best; best=$(python -c "
 import json, os
@@ -70,7 +71,7 @@ nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | 
 date -u +%FT%TZ >> "$OUT/summary.txt"
 (( $# )) || set -- graph_try flow_latency gpu_check bench2d bench3d bench_prec vs_warp tests_cuda restart_cuda
 for p in "$@"; do run_part "$p"; done
-[ -d "$KEEP/chute" ] && cp -r "$KEEP/chute" "$OUT/"
+for d in chute chute_e9; do [ -d "$KEEP/$d" ] && cp -r "$KEEP/$d" "$OUT/"; done
 # at most 8 files come back from the GPU machine: everything but the summary goes into one archive
 (cd "$OUT" && find . -type f ! -name summary.txt ! -name results.tgz > /tmp/wg_list && tar czf results.tgz -T /tmp/wg_list \
    && xargs rm -f < /tmp/wg_list)

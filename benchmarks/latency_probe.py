@@ -94,8 +94,8 @@ def main(argv=None):
     add("HashGrid.build, host call", host_time(dev, lambda: sol.grid.build(sol.points, sol.cell), 50))
     add("rebuild, host calls", host_time(dev, lambda: sol.rebuild(st), 50))
     add("flag read-back (.numpy())", host_time(dev, lambda: sol.rebuild_flag.numpy(), 200))
-    add("state copy (undo backup), host calls", host_time(dev, lambda: sol._backup.assign(st)
-                                                          if sol._backup is not None else None, 50))
+    backup = st.clone()
+    add("state copy (undo backup), host calls", host_time(dev, lambda: backup.assign(st), 50))
     for fused in (True, False):
         sol.fused = fused
         sol._graphs.clear()

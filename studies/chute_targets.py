@@ -203,11 +203,11 @@ def _bulk(prof, d, bottom=3.0, top=2.0):
 
 
 def _weight_above(prof, scene, theta) -> np.ndarray:
-    """rho g cos(theta) int_0^y s dy' [Pa] at the bin centres: the weight of the grains above each depth, from the
-    measured solid fraction (Sec. II: N equals it in a layer at rest or in steady flow)."""
-    dy = float(np.mean(np.diff(prof.depth))) if len(prof.depth) > 1 else scene.diameter
-    above = np.cumsum(prof.solid_fraction) - 0.5 * prof.solid_fraction
-    return scene.grains.density * scene.gravity.g * math.cos(math.radians(theta)) * above * dy
+    """measure.weight_above of a profile with the scene's density and gravity."""
+    from warpgran import measure as ms
+
+    return ms.weight_above(prof.depth, prof.solid_fraction, rho=scene.grains.density, g=scene.gravity.g,
+                           theta_deg=theta)
 
 
 def cmd_rest(args, scene, dflt, p, res):
@@ -299,10 +299,42 @@ def cmd_accel_report(args, scene, dflt, p, res):
     analyse_accel(args, scene, dflt, res, ms.load_profiles(p["accel"]))
 
 
+def steady_stats(profiles, scene, window: float):
+    """Steady-flow measures of a run from rest: the time average over the last ``window`` [s] of the record
+    (the steady-state detector found the window before it steady already), its bulk mask, and a dict with
+    I, mu = tau/N, s (bulk means), slip (chute.base_slip), N / lithostatic (bulk s), N / weight above,
+    steady_from [s] and n_profiles."""
+    from warpgran import chute
+    from warpgran import measure as ms
+
+    theta = scene.gravity.theta
+    t_end = profiles[-1].time
+    st = ms.time_average(profiles, t_end - window, t_end)
+    bulk = _bulk(st, scene.diameter)
+    s_b = float(np.mean(st.solid_fraction[bulk]))
+    lit = ms.lithostatic(st.depth, s_b, rho=scene.grains.density, g=scene.gravity.g, theta_deg=theta)
+    n_bulk = float(np.mean(st.normal_stress[bulk]))
+    return st, bulk, dict(I=float(np.mean(st.inertial_number[bulk])),
+                          mu=float(np.sum(st.shear_stress[bulk]) / np.sum(st.normal_stress[bulk])), s=s_b,
+                          slip=chute.base_slip(st), n_lit=n_bulk / float(np.mean(lit[bulk])),
+                          n_weight=n_bulk / float(np.mean(_weight_above(st, scene, theta)[bulk])),
+                          steady_from=t_end - window,
+                          n_profiles=sum(1 for q in profiles if t_end - window <= q.time <= t_end))
+
+
+def transient_fit(profiles, t_steady, every: float, smooth: int):
+    """mu(I) fit of Eq. 4 over the acceleration (Fig. 3b): profiles from the first sample with flow to the
+    steady time (the end of the record if none); raises ValueError without enough points."""
+    from warpgran import chute
+
+    t_to = t_steady if t_steady is not None else profiles[-1].time
+    flowing = [q for q in profiles if every <= q.time <= t_to]
+    return chute.fit_mu_of_I_profiles(flowing, smooth=smooth, I_min=1e-4)
+
+
 def analyse_accel(args, scene, dflt, res, profiles):
     """The accel targets from the profiles of a run from rest at theta (and res["details"]["accel"])."""
     from warpgran import chute
-    from warpgran import measure as ms
 
     det = res["details"]["accel"]
     d, theta = scene.diameter, scene.gravity.theta
@@ -311,22 +343,11 @@ def analyse_accel(args, scene, dflt, res, profiles):
     every = args.every or dflt["every"]
     steps, wall, t_st, ts, vs = det["steps"], det["wall"], det["t_steady"], det["times"], det["mean_velocity"]
     t_end = profiles[-1].time
-    # steady averages over the last window of the record: the detector found the window before t_st
-    # steady already, so [t_end - window, t_end] is steady whenever the steady state was reached
-    steady_from = t_end - window
-    st = ms.time_average(profiles, steady_from, t_end)
-    n_avg = sum(1 for q in profiles if steady_from <= q.time <= t_end)
-    bulk = _bulk(st, d)
-    I_inf = float(np.mean(st.inertial_number[bulk]))
-    mu_inf = float(np.sum(st.shear_stress[bulk]) / np.sum(st.normal_stress[bulk]))
-    s_b = float(np.mean(st.solid_fraction[bulk]))
-    slip = chute.base_slip(st)
-    lit = ms.lithostatic(st.depth, s_b, rho=scene.grains.density, g=scene.gravity.g, theta_deg=theta)
-    n_ratio = float(np.mean(st.normal_stress[bulk]) / np.mean(lit[bulk]))
-    # mu(I) over the transient (Fig. 3b): from the first sample with flow to the steady time
-    flowing = [q for q in profiles if q.time >= every and q.time <= (t_st or t_end)]
+    st, bulk, m = steady_stats(profiles, scene, window)
+    steady_from, n_avg = m["steady_from"], m["n_profiles"]
+    I_inf, mu_inf, s_b, slip, n_ratio, w_ratio = m["I"], m["mu"], m["s"], m["slip"], m["n_lit"], m["n_weight"]
     try:
-        fit = chute.fit_mu_of_I_profiles(flowing, smooth=args.smooth or dflt["smooth"], I_min=1e-4)
+        fit = transient_fit(profiles, t_st, every, args.smooth or dflt["smooth"])
     except ValueError as e:
         fit = None
         log(f"accel: mu(I) fit failed: {e}")
@@ -343,8 +364,6 @@ def analyse_accel(args, scene, dflt, res, profiles):
     row(res, "accel: steady depth-averaged N / lithostatic", measured=n_ratio, paper=1.0, tol=0.02,
         note=f"s rho g cos(theta) y, bulk s; mean of {n_avg} profiles over the last {window:.3g} s", small=small)
     # momentum balance: N(y) = rho g cos(theta) int_0^y s dy' (the weight of the grains above, measured s)
-    weight = _weight_above(st, scene, theta)
-    w_ratio = float(np.mean(st.normal_stress[bulk]) / np.mean(weight[bulk]))
     row(res, "accel: steady depth-averaged N / weight above", measured=w_ratio, paper=1.0, tol=0.02,
         note="rho g cos(theta) int_0^y s dy' with the measured s(y)", small=small)
     if fit is not None:
@@ -391,11 +410,10 @@ def analyse_accel(args, scene, dflt, res, profiles):
 def cmd_ensemble(args, scene, dflt, p, res):
     """Mean and standard error over seeds (``--seeds``) of the steady-flow and mu(I) targets, from each seed's
     saved accel profiles (run ``prepare`` and ``accel`` with ``--seed`` for each first)."""
-    from warpgran import chute
     from warpgran import measure as ms
 
     seeds = [int(x) for x in str(args.seeds).split(",") if x]
-    d, theta = scene.diameter, scene.gravity.theta
+    theta = scene.gravity.theta
     window = args.window or dflt["window"]
     every = args.every or dflt["every"]
     per = []
@@ -405,15 +423,9 @@ def cmd_ensemble(args, scene, dflt, p, res):
         profiles = ms.load_profiles(ps["accel"])
         rs = load_results(ps)
         t_st = rs["details"].get("accel", {}).get("t_steady")
-        t_end = profiles[-1].time
-        st = ms.time_average(profiles, t_end - window, t_end)
-        bulk = _bulk(st, d)
-        flowing = [q for q in profiles if every <= q.time <= (t_st or t_end - window)]
-        fit = chute.fit_mu_of_I_profiles(flowing, smooth=args.smooth or dflt["smooth"], I_min=1e-4)
-        per.append(dict(seed=sd, I=float(np.mean(st.inertial_number[bulk])),
-                        mu=float(np.sum(st.shear_stress[bulk]) / np.sum(st.normal_stress[bulk])),
-                        s=float(np.mean(st.solid_fraction[bulk])), slip=chute.base_slip(st)["slip"],
-                        n_weight=float(np.mean(st.normal_stress[bulk]) / np.mean(_weight_above(st, scene, theta)[bulk])),
+        _, _, m = steady_stats(profiles, scene, window)
+        fit = transient_fit(profiles, t_st, every, args.smooth or dflt["smooth"])
+        per.append(dict(seed=sd, I=m["I"], mu=m["mu"], s=m["s"], slip=m["slip"]["slip"], n_weight=m["n_weight"],
                         tan_theta_r=fit.tan_theta_r, beta=fit.beta))
         log(f"ensemble: seed {sd}: " + ", ".join(f"{k} = {v:.4g}" for k, v in per[-1].items() if k != "seed"))
     n = len(per)

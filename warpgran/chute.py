@@ -683,20 +683,25 @@ def angle_of_repose(sim, *, theta_start: float = 10.0, theta_max: float = 30.0, 
             step(theta)
         return theta
 
-    theta = ramp(float(sim.slope), theta_start, fast_rate)
-    theta_sr, avalanches = None, []
-    while theta <= theta_max and theta_sr is None:
-        candidate, run_start, count = None, None, 0
-        while theta <= theta_max:
-            if step(theta) > v_flow:
+    def scan(theta, dtheta, hit, limit):
+        """Tilt by dtheta per sample from theta while within limit: the first slope of ``need`` consecutive
+        samples whose mean velocity satisfies ``hit`` (None if none), and the slope reached."""
+        run_start, count = None, 0
+        while (theta <= limit) if dtheta > 0 else (theta >= limit):
+            if hit(step(theta)):
                 run_start = theta if count == 0 else run_start
                 count += 1
                 if count >= need:
-                    candidate = run_start
-                    break
+                    return run_start, theta
             else:
                 count = 0
-            theta += rate * sample
+            theta += dtheta
+        return None, theta
+
+    theta = ramp(float(sim.slope), theta_start, fast_rate)
+    theta_sr, avalanches = None, []
+    while theta <= theta_max and theta_sr is None:
+        candidate, theta = scan(theta, rate * sample, lambda v: v > v_flow, theta_max)
         if candidate is None:
             break
         # hold at candidate + overshoot: a flow that dies there was an avalanche, not the onset of flow
@@ -711,17 +716,7 @@ def angle_of_repose(sim, *, theta_start: float = 10.0, theta_max: float = 30.0, 
             theta += rate * sample
     theta_r = None
     if theta_sr is not None and down:
-        count = 0
-        while theta >= theta_min:
-            if step(theta) < v_stop:
-                run_start = theta if count == 0 else run_start
-                count += 1
-                if count >= need:
-                    theta_r = run_start
-                    break
-            else:
-                count = 0
-            theta -= rate * sample
+        theta_r, theta = scan(theta, -rate * sample, lambda v: v < v_stop, theta_min)
     return Repose(theta_static=theta_sr, theta_dynamic=theta_r, times=np.array(ts), slopes=np.array(th),
                   mean_velocity=np.array(vs), rate=rate, avalanches=avalanches)
 

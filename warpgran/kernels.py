@@ -291,6 +291,36 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # --------------------------------------------------------------- kernels
 
     @wp.func
+    def kick_grain(
+        i: int,
+        fsum: vec,
+        tsum: ang,
+        vi: vec,
+        wi: ang,
+        im: F,
+        inv_inertia: wp.array(dtype=F),
+        gravity: wp.array(dtype=vec),
+        dt: F,
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=ang),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=ang),
+    ):
+        """Second half kick of grain i: v = v_half + dt/2 a from the new force (and spin from the torque)."""
+        f[i] = fsum
+        h = F(0.5) * dt
+        v[i] = vi + h * (fsum * im + gravity[0])
+        if wp.static(ROTATION):
+            tq[i] = tsum
+            w[i] = wi + h * inv_inertia[i] * tsum
+
+    @wp.func
+    def allowance(tau_g: F, skin: F, reach: F):
+        """Largest safe displacement relative to the reference flow after a time tau whose profile shear times tau
+        is tau_g: (skin - 2 r_max G tau) / (2 (1 + G tau)) (derivation in Solver.step); skin/2 at rest."""
+        return (skin - reach * tau_g) / (F(2.0) * (F(1.0) + tau_g))
+
+    @wp.func
     def drift_grain(
         i: int,
         x: wp.array(dtype=vec),
@@ -347,8 +377,8 @@ def build_kernels(features: Features) -> SimpleNamespace:
         disp = min_image(xn - x_build[i] - flow, box)
         d2 = wp.dot(disp, disp)
         tg = tau * ref_g[0]
-        lim = (skin - reach * tg) / (F(2.0) * (F(1.0) + tg))
-        lim2 = (skin - F(2.0) * reach * tg) / (F(2.0) * (F(1.0) + F(2.0) * tg))  # the allowance at 2 tau
+        lim = allowance(tg, skin, reach)
+        lim2 = allowance(F(2.0) * tg, skin, reach)  # the allowance of a segment twice as long
         if lim2 <= F(0.0) or d2 > F(0.25) * lim2 * lim2:
             rebuild[0] = 1  # twice this segment would use more than half its allowance: do not lengthen it
         if lim <= F(0.0) or d2 > lim * lim:
@@ -533,12 +563,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 return
         fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
                                        box, dt, kn, kt, cn, mu, ct, max_overlap, status)
-        f[i] = fsum
-        h = F(0.5) * dt
-        v[i] = vi + h * (fsum * im + gravity[0])
-        if wp.static(ROTATION):
-            tq[i] = tsum
-            w[i] = wi + h * inv_inertia[i] * tsum
+        kick_grain(i, fsum, tsum, vi, wi, im, inv_inertia, gravity, dt, f, tq, v, w)
 
     @wp.kernel
     def step_fused(
@@ -597,12 +622,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 return
         fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
                                        box, dt, kn, kt, cn, mu, ct, max_overlap, status)
-        f[i] = fsum
-        h = F(0.5) * dt
-        v[i] = vi + h * (fsum * im + gravity[0])
-        if wp.static(ROTATION):
-            tq[i] = tsum
-            w[i] = wi + h * inv_inertia[i] * tsum
+        kick_grain(i, fsum, tsum, vi, wi, im, inv_inertia, gravity, dt, f, tq, v, w)
         drift_grain(i, x, x_lo, v, f, w, tq, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g, reach,
                     skin, x_out, x_lo_out, v_half_out, w_half_out, rebuild, status)
 

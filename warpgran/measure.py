@@ -523,6 +523,16 @@ def lithostatic(depth, solid_fraction: float, *, rho: float, g: float, theta_deg
     return solid_fraction * rho * g * math.cos(math.radians(theta_deg)) * np.asarray(depth, float)
 
 
+def weight_above(depth, solid_fraction, *, rho: float, g: float, theta_deg: float) -> np.ndarray:
+    """rho g cos(theta) int_0^y s(y') dy' [Pa] at the bin centres ``depth`` (uniform bins), with the measured
+    solid-fraction profile s: the weight of the grains above each depth, which N equals at rest and in steady
+    flow (momentum balance, Sec. II); :func:`lithostatic` is its constant-s form."""
+    depth = np.asarray(depth, float)
+    s = np.asarray(solid_fraction, float)
+    dy = float(np.mean(np.diff(depth))) if len(depth) > 1 else 0.0
+    return rho * g * math.cos(math.radians(theta_deg)) * (np.cumsum(s) - 0.5 * s) * dy
+
+
 # ----------------------------------------------------------------------------- writer
 
 
@@ -655,5 +665,5 @@ def load_profiles(path, group: str = "profiles") -> list:
 
 
 __all__ = ["SlabProfiler", "Profile", "Averaged", "ProfileWriter", "average", "time_average", "ensemble_average",
-           "depth_average", "lithostatic", "derived_fields", "surface_from_fraction", "read_profiles",
+           "depth_average", "lithostatic", "weight_above", "derived_fields", "surface_from_fraction", "read_profiles",
            "save_profiles", "load_profiles", "FIELDS"]
