@@ -95,6 +95,8 @@ def main(argv=None):
     p.add_argument("--settle", type=int, default=4000, help="settling steps before timing")
     p.add_argument("--chunk", type=int, default=100)
     p.add_argument("--repeat", type=int, default=5)
+    p.add_argument("--schemes", default="", help="comma-separated Solver.scheme values timed on each bed (default: "
+                                                 "the solver's choice)")
     p.add_argument("--copy-bandwidth", type=float, default=0.0, help="measured copy bandwidth [B/s] (0: measure)")
     p.add_argument("--json")
     a = p.parse_args(argv)
@@ -114,20 +116,23 @@ def main(argv=None):
                 sim = Simulation(scene, device=a.device, keep_last_good=False)
                 ke = settle(sim, a.settle)
                 t_settle = time.perf_counter() - t0
-                sec = time_steps(sim, a.chunk, a.repeat)
-                nb = min_bytes_per_grain(sim)
-                row = {"N": sim.model.n, "dim": dim, "precision": prec, "features": "hertz_mindlin+history+rotation",
-                       "grain_steps_per_s": sim.model.n / sec, "us_per_step": sec * 1e6,
-                       "bytes_per_s_min": nb * sim.model.n / sec, "copy_bandwidth": bw,
-                       "ke_over_mgd": ke, "settle_s": t_settle, "mean_neighbors": float(sim.state.nbr_count.numpy().mean()),
-                       "device": card}
-                rows.append(row)
-                print(json.dumps(row), flush=True)
+                for scheme in a.schemes.split(",") if a.schemes else [None]:
+                    sim.solver.scheme = scheme or None
+                    sec = time_steps(sim, a.chunk, a.repeat)
+                    nb = min_bytes_per_grain(sim)
+                    row = {"N": sim.model.n, "dim": dim, "precision": prec,
+                           "features": "hertz_mindlin+history+rotation", "scheme": sim.solver.scheme,
+                           "grain_steps_per_s": sim.model.n / sec, "us_per_step": sec * 1e6,
+                           "bytes_per_s_min": nb * sim.model.n / sec, "copy_bandwidth": bw, "ke_over_mgd": ke,
+                           "settle_s": t_settle, "mean_neighbors": float(sim.state.nbr_count.numpy().mean()),
+                           "device": card}
+                    rows.append(row)
+                    print(json.dumps(row), flush=True)
     date = datetime.date.today().isoformat()
     print(f"\n{card}, {date}, warp {wp.__version__}")
-    print(f"{'N':>9} {'dim':>3} {'prec':>7} {'grain-steps/s':>14} {'us/step':>9} {'>=B/s':>9} {'of copy':>7} {'KE/Mgd':>8}")
+    print(f"{'N':>9} {'dim':>3} {'prec':>7} {'scheme':>11} {'grain-steps/s':>14} {'us/step':>9} {'>=B/s':>9} {'of copy':>7} {'KE/Mgd':>8}")
     for r in rows:
-        print(f"{r['N']:>9} {r['dim']:>3} {r['precision']:>7} {r['grain_steps_per_s']:>14.3e} {r['us_per_step']:>9.2f} "
+        print(f"{r['N']:>9} {r['dim']:>3} {r['precision']:>7} {r['scheme']:>11} {r['grain_steps_per_s']:>14.3e} {r['us_per_step']:>9.2f} "
               f"{r['bytes_per_s_min']:>9.2e} {r['bytes_per_s_min'] / bw:>7.1%} {r['ke_over_mgd']:>8.1e}")
     if a.json:
         with open(a.json, "w") as fh:

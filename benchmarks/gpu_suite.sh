@@ -37,10 +37,12 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
         --steady "$KEEP/chute/steady_s1.npz" --youngs-modulus 1e8 --steps 20000 ;;
     gpu_check) part gpu_check 100 python benchmarks/gpu_check.py --devices cuda:0 --steps 400 --save "$OUT/gpu_pos.npz" ;;
     bench2d) part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,1000000 --settle 100000 --chunk 1000 --repeat 5 --json "$OUT/bench2d.json" ;;
+    bench_schemes) part bench_schemes 240 python benchmarks/bench.py --device cuda:0 --dims 2,3 --sizes 10000,100000,1000000 --settle 40000 --chunk 1000 --repeat 3 --schemes per_contact,fused,two_pass --json "$OUT/bench_schemes.json" ;;
     bench3d) part bench3d 120 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 1000000 --settle 60000 --chunk 1000 --repeat 3 --json "$OUT/bench3d.json" ;;
     bench_prec) part bench_prec 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --precision float32,float64 --settle 100000 --chunk 1000 --repeat 3 --json "$OUT/bench_prec.json" ;;
     vs_warp) part vs_warp 120 python benchmarks/vs_warp_example.py --device cuda:0 --sizes 32x64x32,72x128x64 --frames 20 --steps 5000 --settle 2000 --json "$OUT/vs_warp.json" ;;
     tests_cuda) part tests_cuda 150 python -m pytest -q -x -p no:cacheprovider tests/test_verification.py -k cuda ;;
+    schemes_cuda) part schemes_cuda 150 python -m pytest -q -x -p no:cacheprovider tests/test_run.py -k "schemes and cuda" ;;
     restart_cuda) part restart_cuda 100 env WARPGRAN_TEST_DEVICE=cuda:0 python -m pytest -q -x -p no:cacheprovider tests/test_restart.py -k sig ;;
     chute_prepare) part chute_prepare 200 $CT --verbose prepare ;;
     chute_rest) part chute_rest 60 $CT rest ;;
@@ -58,12 +60,13 @@ rows = []
 for f in ('$OUT/flow_latency_paper.json', '$OUT/flow_latency.json'):
     if os.path.exists(f):
         rows += [x for x in json.load(open(f))['rows'] if x['E'] > 1e10 and x['precision'] == 'float64' and x['regime'] == 'flow']
-r = min(rows, key=lambda x: x['us_per_step']) if rows else {'us_per_step': 1e9, 'fused': False}
-print(r['us_per_step'], int(bool(r.get('fused'))))" 2>/dev/null || echo "1e9 0")
-      local us=${best% *} fz=${best#* }
-      echo "headline predicted: 36625674 steps x $us us (fused=$fz)" | tee -a "$OUT/summary.txt"
-      if python -c "import sys; sys.exit(0 if 36625674*$us*1e-6 < 290 else 1)"; then (export WARPGRAN_FUSED=$fz; run_part headline); else run_part chute_e9; fi ;;
-    headline) part headline 330 python -m warpgran.cli run warpgran/scenes/paper_fig4_accel.toml --device cuda:0 --out "$KEEP/headline.h5" --force --quiet ;;
+r = min(rows, key=lambda x: x['us_per_step']) if rows else {'us_per_step': 1e9, 'scheme': 'two_pass'}
+print(r['us_per_step'], r.get('scheme', 'two_pass'))" 2>/dev/null || echo "1e9 two_pass")
+      local us=${best% *} sch=${best#* }
+      echo "headline predicted: 36625674 steps x $us us (scheme $sch)" | tee -a "$OUT/summary.txt"
+      if python -c "import sys; sys.exit(0 if 36625674*$us*1e-6 < 290 else 1)"; then (export WARPGRAN_SCHEME=$sch; run_part headline); else run_part chute_e9; fi ;;
+    headline) part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" \
+        $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     *) echo "unknown part $1" | tee -a "$OUT/summary.txt" ;;
   esac
 }

@@ -3,9 +3,10 @@
 
     python benchmarks/latency_probe.py --device cuda:0 [--prepared FILE.npz]
 
-Rows: one velocity-Verlet step (two kernels) in a graph of 256, and the fused kernel that replaces them; one neighbour rebuild (grid points,
-HashGrid.build, build_neighbors, copy_neighbors) in a graph of 64, and its parts; a host read-back of
-the two-integer flag; ``Solver.step`` with the segment length held fixed at 4 ... 1024 steps, fused (one launch per step) and not.
+Rows: one velocity-Verlet step of each kernel scheme (``Solver.scheme``) in a graph of 256, and its kernels; one
+neighbour rebuild (grid points, HashGrid.build, build_neighbors, copy_neighbors) in a graph of 64, and its parts; a
+host read-back of the two-integer flag; ``Solver.step`` with the segment length held fixed at 4 ... 1024 steps, for
+each scheme.
 """
 
 from __future__ import annotations
@@ -89,6 +90,15 @@ def main(argv=None):
         sol._fused(st, ct, pong, own, 3)
 
     add("step_fused kernel (force_kick + next drift), graph", graph_time(dev, fused_pair, small // 2) / 2)
+    sol._per_contact(st, ct, k.F(0.0), 0)  # allocates the slots
+    sf, stq = sol._slots
+    add("per_contact step (contact_forces + kick_drift), graph",
+        graph_time(dev, lambda: sol._per_contact(st, ct, sol._dt, 2), small))
+    add("contact_forces kernel, graph", graph_time(dev, lambda: wp.launch(
+        k.contact_forces, (md.max_neighbors, md.n),
+        inputs=[st.position, st.position_lo, st.velocity_half, st.angular_velocity_half, md.radius, md.inv_mass,
+                st.nbr_count, st.nbr_index, st.nbr_hist, sol._box, k.F(0.0), *sol._coef, k.F(md.max_overlap), sf, stq,
+                sol.status], device=md.device), small))
     add("rebuild (4 launches + HashGrid.build), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
     add("HashGrid.build, graph", graph_time(dev, lambda: sol.grid.build(sol.points, sol.cell), small // 4))
     add("HashGrid.build, host call", host_time(dev, lambda: sol.grid.build(sol.points, sol.cell), 50))
@@ -96,14 +106,14 @@ def main(argv=None):
     add("flag read-back (.numpy())", host_time(dev, lambda: sol.rebuild_flag.numpy(), 200))
     backup = st.clone()
     add("state copy (undo backup), host calls", host_time(dev, lambda: backup.assign(st), 50))
-    for fused in (True, False):
-        sol.fused = fused
+    for scheme in ("per_contact", "fused", "two_pass"):
+        sol.scheme = scheme
         sol._graphs.clear()
         for seg in (4, 16, 64, 256, 1024):
             sol.segment = sol.max_segment = seg
             n = max(4096, 4 * seg) if dev.is_cuda else max(256, seg)
             sol.step(st, ct, n)  # capture
-            add(f"Solver.step per step, segment {seg}{'' if fused else ', two kernels'}",
+            add(f"Solver.step per step, segment {seg}, {scheme}",
                 host_time(dev, lambda: sol.step(st, ct, n), 3) / n)
     print(f"\n{card}, {datetime.date.today().isoformat()}, warp {wp.__version__}, {md.n} grains, {a.precision}")
     for name, us in rows:

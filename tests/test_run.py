@@ -14,7 +14,7 @@ from warpgran import verify
 from warpgran.build import from_grains
 from warpgran.io import H5Writer, read_frames
 from warpgran.simulation import Simulation
-from warpgran.solver import SimulationError
+from warpgran.solver import SCHEMES, SimulationError
 
 DEMO = Path(__file__).resolve().parents[1] / "warpgran" / "scenes" / "demo.toml"
 
@@ -124,20 +124,24 @@ def test_run_set_overrides_a_scene_key_and_rejects_unknown_keys(tmp_path):
 
 
 @pytest.mark.parametrize("dim,precision", [(2, "mixed"), (2, "float64"), (3, "float32")])
-def test_fused_step_changes_no_bit_of_the_trajectory(dim, precision):
-    """One launch per step (force_kick of step n + drift of n+1, ping-pong buffers; the GPU default) against
-    two kernels per step: same positions, velocities and spins bit for bit, odd and even segment lengths."""
+def test_kernel_schemes_change_no_bit_of_the_trajectory(dim, precision, device):
+    """The three ways of splitting a step into kernels (two_pass: drift + force_kick; fused: force_kick of step n
+    with the drift of n+1, ping-pong buffers; per_contact: one thread per contact, then sum + kick + next drift)
+    give the same positions, velocities and spins bit for bit, over odd and even segment lengths."""
     scene = sc.load(DEMO).replace(scene={"dim": dim, "precision": precision})
     out = []
-    for fused in (True, False):
-        sim = Simulation(scene, keep_last_good=False)
-        sim.solver.fused = fused
+    for scheme in SCHEMES:
+        sim = Simulation(scene, device=device, keep_last_good=False)
+        sim.solver.scheme = scheme
+        assert sim.solver.scheme == scheme
         for n in (7, 64, 229):  # segments of odd and even length
             sim.run(n, output_every=n)
         fr = sim.numpy()
-        out.append((fr["position"], fr["velocity"], fr["angular_velocity"]))
-    for a, b in zip(*out):
-        assert np.array_equal(a, b)
+        out.append((fr["position"], fr["velocity"], fr["angular_velocity"], int(sim.state.step.numpy()[0])))
+    assert out[0][3] == 300
+    for other in out[1:]:
+        for a, b in zip(out[0], other):
+            assert np.array_equal(a, b)
 
 
 def test_shear_referenced_rebuilds_are_fewer_in_a_shear_flow_and_miss_no_contact():

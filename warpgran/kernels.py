@@ -291,28 +291,23 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # --------------------------------------------------------------- kernels
 
     @wp.func
-    def kick_grain(
-        i: int,
-        fsum: vec,
-        tsum: ang,
-        vi: vec,
-        wi: ang,
-        im: F,
-        inv_inertia: wp.array(dtype=F),
-        gravity: wp.array(dtype=vec),
-        dt: F,
-        f: wp.array(dtype=vec),
-        tq: wp.array(dtype=ang),
-        v: wp.array(dtype=vec),
-        w: wp.array(dtype=ang),
-    ):
-        """Second half kick of grain i: v = v_half + dt/2 a from the new force (and spin from the torque)."""
-        f[i] = fsum
+    def kick_values(fsum: vec, tsum: ang, vi: vec, wi: ang, im: F, ii: F, g: vec, dt: F):
+        """Second half kick: v = v_half + dt/2 (F/m + g), omega = omega_half + dt/2 T/I."""
         h = F(0.5) * dt
-        v[i] = vi + h * (fsum * im + gravity[0])
+        vn = vi + h * (fsum * im + g)
+        wn = wi
+        if wp.static(ROTATION):
+            wn = wi + h * ii * tsum
+        return vn, wn
+
+    @wp.func
+    def store_kick(i: int, fsum: vec, tsum: ang, vn: vec, wn: ang, f: wp.array(dtype=vec), tq: wp.array(dtype=ang),
+                   v: wp.array(dtype=vec), w: wp.array(dtype=ang)):
+        f[i] = fsum
+        v[i] = vn
         if wp.static(ROTATION):
             tq[i] = tsum
-            w[i] = wi + h * inv_inertia[i] * tsum
+            w[i] = wn
 
     @wp.func
     def allowance(tau_g: F, skin: F, reach: F):
@@ -323,12 +318,12 @@ def build_kernels(features: Features) -> SimpleNamespace:
     @wp.func
     def drift_grain(
         i: int,
+        vi: vec,
+        fi: vec,
+        wi: ang,
+        ti: ang,
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
-        v: wp.array(dtype=vec),
-        f: wp.array(dtype=vec),
-        w: wp.array(dtype=ang),
-        tq: wp.array(dtype=ang),
         inv_mass: wp.array(dtype=F),
         inv_inertia: wp.array(dtype=F),
         gravity: wp.array(dtype=vec),
@@ -347,13 +342,24 @@ def build_kernels(features: Features) -> SimpleNamespace:
         rebuild: wp.array(dtype=wp.int32),
         status: wp.array(dtype=wp.int32),
     ):
-        """Half kick and drift of grain i: v_half = v + dt/2 a, x_out = x + dt v_half (x_out may be x)."""
+        """Half kick and drift of grain i from its velocity vi, force fi, spin wi and torque ti:
+        v_half = v + dt/2 a, x_out = x + dt v_half (x_out may be x). Every load comes before the first store
+        (a small system is latency bound: loads issued together cost one memory latency)."""
         im = inv_mass[i]
-        h = F(0.5) * dt
-        vh = v[i] + h * (f[i] * im + gravity[0])
+        xo = x[i]
+        lo = vec()
         if wp.static(COMP):
-            xo = x[i]
             lo = x_lo[i]
+        xb = x_build[i]
+        ui = u_ref[i]
+        g = gravity[0]
+        tg = tau * ref_g[0]
+        ii = F(0.0)
+        if wp.static(ROTATION):
+            ii = inv_inertia[i]
+        h = F(0.5) * dt
+        vh = vi + h * (fi * im + g)
+        if wp.static(COMP):
             inc = dt * vh + lo
             xn = wrap(xo + inc, box)
             for ax in range(DIM):
@@ -363,22 +369,22 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 s2, e2 = two_sum(s_hi, shift)
                 xn[ax] = s2
                 lo[ax] = e1 + e2
-            x_lo_out[i] = lo
         else:
-            xn = wrap(x[i] + dt * vh, box)
-        x_out[i] = xn
-        v_half[i] = vh
-        if wp.static(ROTATION):
-            w_half[i] = w[i] + h * inv_inertia[i] * tq[i]
+            xn = wrap(xo + dt * vh, box)
         # displacement since the rebuild relative to the reference shear flow u(y_build) tau e_x (see solver.py):
         # no unlisted pair can touch while |d| < lim(tau) for every grain
         flow = vec()
-        flow[0] = u_ref[i] * tau
-        disp = min_image(xn - x_build[i] - flow, box)
+        flow[0] = ui * tau
+        disp = min_image(xn - xb - flow, box)
         d2 = wp.dot(disp, disp)
-        tg = tau * ref_g[0]
         lim = allowance(tg, skin, reach)
         lim2 = allowance(F(2.0) * tg, skin, reach)  # the allowance of a segment twice as long
+        if wp.static(COMP):
+            x_lo_out[i] = lo
+        x_out[i] = xn
+        v_half[i] = vh
+        if wp.static(ROTATION):
+            w_half[i] = wi + h * ii * ti
         if lim2 <= F(0.0) or d2 > F(0.25) * lim2 * lim2:
             rebuild[0] = 1  # twice this segment would use more than half its allowance: do not lengthen it
         if lim <= F(0.0) or d2 > lim * lim:
@@ -387,7 +393,6 @@ def build_kernels(features: Features) -> SimpleNamespace:
         if not (d2 < F(1.0e30)):  # NaN or inf
             status[0] = STATUS_NAN
             status[1] = i
-
 
     @wp.func
     def force_sum(
@@ -526,8 +531,13 @@ def build_kernels(features: Features) -> SimpleNamespace:
         if wp.static(FIXED):
             if inv_mass[i] == F(0.0):
                 return
-        drift_grain(i, x, x_lo, v, f, w, tq, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g, reach,
-                    skin, x, x_lo, v_half, w_half, rebuild, status)
+        wi = ang_zero()
+        ti = ang_zero()
+        if wp.static(ROTATION):
+            wi = w[i]
+            ti = tq[i]
+        drift_grain(i, v[i], f[i], wi, ti, x, x_lo, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g,
+                    reach, skin, x, x_lo, v_half, w_half, rebuild, status)
 
     @wp.kernel
     def force_kick(
@@ -561,9 +571,14 @@ def build_kernels(features: Features) -> SimpleNamespace:
         if wp.static(FIXED):
             if im == F(0.0):
                 return
+        ii = F(0.0)
+        if wp.static(ROTATION):
+            ii = inv_inertia[i]
+        g = gravity[0]
         fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
                                        box, dt, kn, kt, cn, mu, ct, max_overlap, status)
-        kick_grain(i, fsum, tsum, vi, wi, im, inv_inertia, gravity, dt, f, tq, v, w)
+        vn, wn = kick_values(fsum, tsum, vi, wi, im, ii, g, dt)
+        store_kick(i, fsum, tsum, vn, wn, f, tq, v, w)
 
     @wp.kernel
     def step_fused(
@@ -620,11 +635,138 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 if wp.static(ROTATION):
                     w_half_out[i] = w_half[i]
                 return
+        ii = F(0.0)
+        if wp.static(ROTATION):
+            ii = inv_inertia[i]
+        g = gravity[0]
         fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
                                        box, dt, kn, kt, cn, mu, ct, max_overlap, status)
-        kick_grain(i, fsum, tsum, vi, wi, im, inv_inertia, gravity, dt, f, tq, v, w)
-        drift_grain(i, x, x_lo, v, f, w, tq, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g, reach,
-                    skin, x_out, x_lo_out, v_half_out, w_half_out, rebuild, status)
+        vn, wn = kick_values(fsum, tsum, vi, wi, im, ii, g, dt)
+        drift_grain(i, vn, fsum, wn, tsum, x, x_lo, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g,
+                    reach, skin, x_out, x_lo_out, v_half_out, w_half_out, rebuild, status)
+        store_kick(i, fsum, tsum, vn, wn, f, tq, v, w)
+
+    # Per contact (small systems, where a step is bound by memory latency): one thread per listed contact
+    # evaluates it (one dependent load, not one per neighbour), then one thread per grain sums its slots in list
+    # order (the same sums as force_sum, bit for bit), kicks and drifts the next step. Two launches per step.
+
+    @wp.kernel
+    def contact_forces(
+        x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vec),
+        w_half: wp.array(dtype=ang),
+        radius: wp.array(dtype=F),
+        inv_mass: wp.array(dtype=F),
+        nbr_count: wp.array(dtype=wp.int32),
+        nbr_index: wp.array2d(dtype=wp.int32),
+        nbr_hist: wp.array2d(dtype=hist),
+        box: vec,
+        dt: F,
+        kn: F,
+        kt: F,
+        cn: F,
+        mu: F,
+        ct: F,
+        max_overlap: F,
+        slot_force: wp.array2d(dtype=vec),
+        slot_torque: wp.array2d(dtype=ang),
+        status: wp.array(dtype=wp.int32),
+    ):
+        """Force and torque on grain i from its k-th listed neighbour into slot (k, i); history updated."""
+        k, i = wp.tid()
+        cnt = nbr_count[i]  # 0 for glued grains
+        j = nbr_index[k, i]  # in bounds for any k: loaded with the count, used only if k < count
+        if k >= cnt:
+            return
+        xi_ = x[i]
+        xj = x[j]
+        loi = vec()
+        loj = vec()
+        if wp.static(COMP):
+            loi = x_lo[i]
+            loj = x_lo[j]
+        wi = ang_zero()
+        wj = ang_zero()
+        if wp.static(ROTATION):
+            wi = w_half[i]
+            wj = w_half[j]
+        ri = radius[i]
+        rj = radius[j]
+        m_eff = F(1.0) / (inv_mass[i] + inv_mass[j])
+        fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, v_half[i], v_half[j], wi, wj, ri, rj, m_eff,
+                                               nbr_hist[k, i], dt, kn, kt, cn, mu, ct, box)
+        slot_force[k, i] = fo
+        if wp.static(ROTATION):
+            slot_torque[k, i] = to
+        if wp.static(TANGENTIAL == "history"):
+            nbr_hist[k, i] = s_new
+        if xi > max_overlap * wp.min(ri, rj):
+            status[0] = STATUS_OVERLAP
+            status[1] = i
+            status[2] = j
+
+    @wp.kernel
+    def kick_drift(
+        slot_force: wp.array2d(dtype=vec),
+        slot_torque: wp.array2d(dtype=ang),
+        nbr_count: wp.array(dtype=wp.int32),
+        inv_mass: wp.array(dtype=F),
+        inv_inertia: wp.array(dtype=F),
+        gravity: wp.array(dtype=vec),
+        dt: F,
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=ang),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=ang),
+        drift_next: int,
+        x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
+        box: vec,
+        x_build: wp.array(dtype=vec),
+        u_ref: wp.array(dtype=F),
+        tau: F,
+        ref_g: wp.array(dtype=F),
+        reach: F,
+        skin: F,
+        v_half: wp.array(dtype=vec),
+        w_half: wp.array(dtype=ang),
+        rebuild: wp.array(dtype=wp.int32),
+        status: wp.array(dtype=wp.int32),
+        step: wp.array(dtype=wp.int64),
+    ):
+        """Sum of grain i's slots (list order), second half kick, and if drift_next the half kick and drift of the
+        next step (in place: no other thread reads grain i here). Slot rows are padded to a multiple of 8, which
+        are loaded together and selected (no dependent load per slot)."""
+        i = wp.tid()
+        if drift_next != 0 and i == 0:
+            step[0] = step[0] + wp.int64(1)
+        im = inv_mass[i]
+        if wp.static(FIXED):
+            if im == F(0.0):
+                return
+        cnt = nbr_count[i]
+        vi = v_half[i]
+        wi = ang_zero()
+        ii = F(0.0)
+        if wp.static(ROTATION):
+            wi = w_half[i]
+            ii = inv_inertia[i]
+        g = gravity[0]
+        fsum = vec()
+        tsum = ang_zero()
+        for b in range((cnt + 7) // 8):
+            for u in range(8):
+                kk = b * 8 + u
+                on = kk < cnt
+                fsum = wp.where(on, fsum + slot_force[kk, i], fsum)
+                if wp.static(ROTATION):
+                    tsum = wp.where(on, tsum + slot_torque[kk, i], tsum)
+        vn, wn = kick_values(fsum, tsum, vi, wi, im, ii, g, dt)
+        if drift_next != 0:
+            drift_grain(i, vn, fsum, wn, tsum, x, x_lo, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau,
+                        ref_g, reach, skin, x, x_lo, v_half, w_half, rebuild, status)
+        store_kick(i, fsum, tsum, vn, wn, f, tq, v, w)
 
     # ------------------------------------------------------------ neighbours
 
@@ -828,7 +970,8 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     return SimpleNamespace(
         F=F, vec=vec, vec3=vec3, ang=ang, hist=hist,
-        drift=drift, force_kick=force_kick, step_fused=step_fused, grid_points=grid_points,
+        drift=drift, force_kick=force_kick, step_fused=step_fused, contact_forces=contact_forces,
+        kick_drift=kick_drift, grid_points=grid_points,
         ref_accumulate=ref_accumulate, ref_finalize=ref_finalize, ref_assign=ref_assign,
         build_neighbors=build_neighbors, copy_neighbors=copy_neighbors,
         contact_stress=contact_stress, pair_force=pair_force, contact_on=contact_on,

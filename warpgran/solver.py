@@ -27,6 +27,12 @@ from .kernels import STATUS_NAN, STATUS_NEIGHBOR_OVERFLOW, STATUS_OK, STATUS_OVE
 from .model import Control, Model, State
 
 
+SCHEMES = ("two_pass", "fused", "per_contact")
+# the per_contact scheme (Solver.scheme) is the CUDA default up to this many grains: measured on an H100 in
+# docs/benchmarks.md ("Kernel schemes")
+PER_CONTACT_MAX_GRAINS = 100_000
+
+
 class SimulationError(RuntimeError):
     """A run stopped on a failure (blow-up, neighbour overflow); the message says when, where and why."""
 
@@ -77,11 +83,12 @@ class Solver:
         # the step loop is captured as a graph on every device (CUDA graphs; Warp's CPU graphs cut the
         # per-launch Python overhead); set False to launch kernels one by one (debugging)
         self.use_graph = use_graph and os.environ.get("WARPGRAN_GRAPH", "1") != "0"
-        # one fused launch per step (force_kick + next drift, ping-pong buffers) instead of two kernels, for GPUs,
-        # where a small system's step is latency bound. Bit-identical to two kernels (tests/test_run.py). Off by
-        # default: on the CPU two kernels are ~9 % faster (docs/benchmarks.md) and on a GPU it is not measured yet
-        # (benchmarks/latency_probe.py and flow_latency.py time both). WARPGRAN_FUSED=1 turns it on.
-        self.fused = os.environ.get("WARPGRAN_FUSED", "0") == "1"
+        # how a step is split into kernels (SCHEMES; same arithmetic, bit for bit, tests/test_run.py): None picks
+        # by device and size (Solver.scheme); WARPGRAN_SCHEME=two_pass|fused|per_contact forces one
+        self._scheme = os.environ.get("WARPGRAN_SCHEME") or None
+        if self._scheme is not None and self._scheme not in SCHEMES:
+            raise ValueError(f"WARPGRAN_SCHEME={self._scheme!r}: expected one of {', '.join(SCHEMES)}")
+        self._slots = None  # per-contact force and torque slots [padded slot, grain] (per_contact only)
         self._pong = None
         self._pong_of = None
         F = k.F
@@ -98,6 +105,31 @@ class Solver:
         self._shear_reference = True
         self._box = model.box_vec
         self._coef = (F(model.kn), F(model.kt), F(model.cn), F(model.mu), F(model.ct))
+
+    @property
+    def scheme(self) -> str:
+        """How a step is split into kernels (all give the same trajectory bit for bit):
+
+        - ``"two_pass"``: drift, then force_kick (one thread per grain gathers its neighbours): 2 launches per
+          step, the least memory traffic; the default on CPUs and for large systems on GPUs.
+        - ``"fused"``: force_kick of step n and drift of step n + 1 in one launch (ping-pong buffers).
+        - ``"per_contact"``: one thread per listed contact writes its force to a slot, then one thread per grain
+          sums its slots, kicks and drifts the next step: 2 launches, each with one dependent memory load
+          instead of one per neighbour; for small systems on GPUs, where a step is latency bound.
+
+        Default (None): per_contact on CUDA up to ``PER_CONTACT_MAX_GRAINS`` grains, else two_pass
+        (docs/benchmarks.md, "Kernel schemes")."""
+        if self._scheme is not None:
+            return self._scheme
+        if wp.get_device(self.model.device).is_cuda and self.model.n <= PER_CONTACT_MAX_GRAINS:
+            return "per_contact"
+        return "two_pass"
+
+    @scheme.setter
+    def scheme(self, name: str | None) -> None:
+        if name is not None and name not in SCHEMES:
+            raise ValueError(f"scheme {name!r}: expected one of {', '.join(SCHEMES)} or None")
+        self._scheme = name
 
     @property
     def shear_reference(self) -> bool:
@@ -189,13 +221,46 @@ class Solver:
             device=md.device,
         )
 
+    def _per_contact(self, state: State, control: Control, dt, drift_nth: int) -> None:
+        """Contact forces one thread per listed contact, then per grain: sum, kick and (``drift_nth`` > 0) the drift
+        of the ``drift_nth`` step after the last rebuild."""
+        k, md = self.k, self.model
+        if self._slots is None:
+            rows = 8 * ((md.max_neighbors + 7) // 8)
+            self._slots = (wp.zeros((rows, md.n), dtype=k.vec, device=md.device),
+                           wp.zeros((rows, md.n) if md.features.rotation else (1, 1), dtype=k.ang, device=md.device))
+        sf, st = self._slots
+        wp.launch(
+            k.contact_forces, (md.max_neighbors, md.n),
+            inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half, md.radius,
+                    md.inv_mass, state.nbr_count, state.nbr_index, state.nbr_hist, self._box, dt, *self._coef,
+                    k.F(md.max_overlap), sf, st, self.status],
+            device=md.device,
+        )
+        wp.launch(
+            k.kick_drift, md.n,
+            inputs=[sf, st, state.nbr_count, md.inv_mass, md.inv_inertia, control.gravity, dt, state.force,
+                    state.torque, state.velocity, state.angular_velocity, int(drift_nth > 0), state.position,
+                    state.position_lo, self._box, state.x_build, self.u_ref, k.F(max(drift_nth, 0) * md.dt),
+                    self._ref_g, self._reach, self._skin, state.velocity_half, state.angular_velocity_half,
+                    self.rebuild_flag, self.status, state.step],
+            device=md.device,
+        )
+
     def _segment(self, state: State, control: Control, steps: int) -> None:
-        """A neighbour rebuild, then ``steps`` velocity-Verlet steps. Fused (``self.fused``): drift, then
-        steps - 1 launches of step_fused (force_kick of step n with the drift of step n + 1) that alternate
-        between the state's (x, x_lo, v_half, w_half) and a second set of buffers, then force_kick: one
-        launch per step instead of two, the same arithmetic bit for bit."""
+        """A neighbour rebuild, then ``steps`` velocity-Verlet steps in the kernels of ``self.scheme``.
+        fused: drift, then steps - 1 launches of step_fused (force_kick of step n with the drift of step n + 1)
+        that alternate between the state's (x, x_lo, v_half, w_half) and a second set of buffers, then
+        force_kick. per_contact: drift, then per step contact_forces and kick_drift (with the next drift but the
+        last)."""
         self.rebuild(state)
-        if not self.fused or steps < 2:
+        scheme = self.scheme
+        if scheme == "per_contact":
+            self._drift(state, control, 1)
+            for nth in range(1, steps + 1):
+                self._per_contact(state, control, self._dt, nth + 1 if nth < steps else 0)
+            return
+        if scheme == "two_pass" or steps < 2:
             for nth in range(1, steps + 1):
                 self._step_once(state, control, nth)
             return
@@ -231,7 +296,7 @@ class Solver:
                 self._backup.assign(state)
             body()
             return
-        key = (id(state), id(control), steps, count, self.fused)
+        key = (id(state), id(control), steps, count, self.scheme)
         entry = self._graphs.pop(key, None)
         if entry is None:
             if not dev.is_cuda:
