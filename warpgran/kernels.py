@@ -316,6 +316,87 @@ def build_kernels(features: Features) -> SimpleNamespace:
         return (skin - reach * tau_g) / (F(2.0) * (F(1.0) + tau_g))
 
     @wp.func
+    def drift_inputs(i: int, x: wp.array(dtype=vec), x_lo: wp.array(dtype=vec), inv_mass: wp.array(dtype=F),
+                     inv_inertia: wp.array(dtype=F), gravity: wp.array(dtype=vec), x_build: wp.array(dtype=vec),
+                     u_ref: wp.array(dtype=F), ref_g: wp.array(dtype=F)):
+        """What the drift of grain i reads besides its velocity, force, spin and torque: 1/m, x, x_lo, x at the
+        last rebuild, reference flow u, 1/I, g, profile shear G. Loaded together (one memory latency)."""
+        lo = vec()
+        if wp.static(COMP):
+            lo = x_lo[i]
+        ii = F(0.0)
+        if wp.static(ROTATION):
+            ii = inv_inertia[i]
+        return inv_mass[i], x[i], lo, x_build[i], u_ref[i], ii, gravity[0], ref_g[0]
+
+    @wp.func
+    def drift_apply(
+        i: int,
+        vi: vec,
+        fi: vec,
+        wi: ang,
+        ti: ang,
+        im: F,
+        xo: vec,
+        lo: vec,
+        xb: vec,
+        ui: F,
+        ii: F,
+        g: vec,
+        ref_g: F,
+        box: vec,
+        dt: F,
+        tau: F,
+        reach: F,
+        skin: F,
+        x_out: wp.array(dtype=vec),
+        x_lo_out: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vec),
+        w_half: wp.array(dtype=ang),
+        rebuild: wp.array(dtype=wp.int32),
+        status: wp.array(dtype=wp.int32),
+    ):
+        """Half kick and drift of grain i from its velocity vi, force fi, spin wi, torque ti and ``drift_inputs``:
+        v_half = v + dt/2 a, x_out = x + dt v_half; flags a displacement near or past its allowance."""
+        h = F(0.5) * dt
+        vh = vi + h * (fi * im + g)
+        if wp.static(COMP):
+            inc = dt * vh + lo
+            xn = wrap(xo + inc, box)
+            for ax in range(DIM):
+                # hi + lo = xo + inc exactly; the periodic shift (a multiple of L) is exact in hi
+                s_hi, e1 = two_sum(xo[ax], inc[ax])
+                shift = xn[ax] - s_hi
+                s2, e2 = two_sum(s_hi, shift)
+                xn[ax] = s2
+                lo[ax] = e1 + e2
+        else:
+            xn = wrap(xo + dt * vh, box)
+        # displacement since the rebuild relative to the reference shear flow u(y_build) tau e_x (see solver.py):
+        # no unlisted pair can touch while |d| < lim(tau) for every grain
+        flow = vec()
+        flow[0] = ui * tau
+        disp = min_image(xn - xb - flow, box)
+        d2 = wp.dot(disp, disp)
+        tg = tau * ref_g
+        lim = allowance(tg, skin, reach)
+        lim2 = allowance(F(2.0) * tg, skin, reach)  # the allowance of a segment twice as long
+        if wp.static(COMP):
+            x_lo_out[i] = lo
+        x_out[i] = xn
+        v_half[i] = vh
+        if wp.static(ROTATION):
+            w_half[i] = wi + h * ii * ti
+        if lim2 <= F(0.0) or d2 > F(0.25) * lim2 * lim2:
+            rebuild[0] = 1  # twice this segment would use more than half its allowance: do not lengthen it
+        if lim <= F(0.0) or d2 > lim * lim:
+            rebuild[0] = 1
+            rebuild[1] = 1  # a pair may have come into contact unlisted: undo the launch
+        if not (d2 < F(1.0e30)):  # NaN or inf
+            status[0] = STATUS_NAN
+            status[1] = i
+
+    @wp.func
     def drift_grain(
         i: int,
         vi: vec,
@@ -342,57 +423,10 @@ def build_kernels(features: Features) -> SimpleNamespace:
         rebuild: wp.array(dtype=wp.int32),
         status: wp.array(dtype=wp.int32),
     ):
-        """Half kick and drift of grain i from its velocity vi, force fi, spin wi and torque ti:
-        v_half = v + dt/2 a, x_out = x + dt v_half (x_out may be x). Every load comes before the first store
-        (a small system is latency bound: loads issued together cost one memory latency)."""
-        im = inv_mass[i]
-        xo = x[i]
-        lo = vec()
-        if wp.static(COMP):
-            lo = x_lo[i]
-        xb = x_build[i]
-        ui = u_ref[i]
-        g = gravity[0]
-        tg = tau * ref_g[0]
-        ii = F(0.0)
-        if wp.static(ROTATION):
-            ii = inv_inertia[i]
-        h = F(0.5) * dt
-        vh = vi + h * (fi * im + g)
-        if wp.static(COMP):
-            inc = dt * vh + lo
-            xn = wrap(xo + inc, box)
-            for ax in range(DIM):
-                # hi + lo = xo + inc exactly; the periodic shift (a multiple of L) is exact in hi
-                s_hi, e1 = two_sum(xo[ax], inc[ax])
-                shift = xn[ax] - s_hi
-                s2, e2 = two_sum(s_hi, shift)
-                xn[ax] = s2
-                lo[ax] = e1 + e2
-        else:
-            xn = wrap(xo + dt * vh, box)
-        # displacement since the rebuild relative to the reference shear flow u(y_build) tau e_x (see solver.py):
-        # no unlisted pair can touch while |d| < lim(tau) for every grain
-        flow = vec()
-        flow[0] = ui * tau
-        disp = min_image(xn - xb - flow, box)
-        d2 = wp.dot(disp, disp)
-        lim = allowance(tg, skin, reach)
-        lim2 = allowance(F(2.0) * tg, skin, reach)  # the allowance of a segment twice as long
-        if wp.static(COMP):
-            x_lo_out[i] = lo
-        x_out[i] = xn
-        v_half[i] = vh
-        if wp.static(ROTATION):
-            w_half[i] = wi + h * ii * ti
-        if lim2 <= F(0.0) or d2 > F(0.25) * lim2 * lim2:
-            rebuild[0] = 1  # twice this segment would use more than half its allowance: do not lengthen it
-        if lim <= F(0.0) or d2 > lim * lim:
-            rebuild[0] = 1
-            rebuild[1] = 1  # a pair may have come into contact unlisted: undo the launch
-        if not (d2 < F(1.0e30)):  # NaN or inf
-            status[0] = STATUS_NAN
-            status[1] = i
+        """Half kick and drift of grain i (x_out may be x): every load before the first store."""
+        im, xo, lo, xb, ui, ii, g, gref = drift_inputs(i, x, x_lo, inv_mass, inv_inertia, gravity, x_build, u_ref, ref_g)
+        drift_apply(i, vi, fi, wi, ti, im, xo, lo, xb, ui, ii, g, gref, box, dt, tau, reach, skin, x_out, x_lo_out,
+                    v_half, w_half, rebuild, status)
 
     @wp.func
     def force_sum(
@@ -675,27 +709,34 @@ def build_kernels(features: Features) -> SimpleNamespace:
     ):
         """Force and torque on grain i from its k-th listed neighbour into slot (k, i); history updated."""
         k, i = wp.tid()
+        # grain i's data is loaded with the count and the index, before the branch (one latency for these, one
+        # for the neighbour's); the index is in bounds for any k and used only if k < count
         cnt = nbr_count[i]  # 0 for glued grains
-        j = nbr_index[k, i]  # in bounds for any k: loaded with the count, used only if k < count
-        if k >= cnt:
-            return
+        j = nbr_index[k, i]
         xi_ = x[i]
-        xj = x[j]
         loi = vec()
-        loj = vec()
+        wi = ang_zero()
         if wp.static(COMP):
             loi = x_lo[i]
-            loj = x_lo[j]
-        wi = ang_zero()
-        wj = ang_zero()
         if wp.static(ROTATION):
             wi = w_half[i]
-            wj = w_half[j]
+        vi = v_half[i]
         ri = radius[i]
+        imi = inv_mass[i]
+        s = nbr_hist[k, i]
+        if k >= cnt:
+            return
+        xj = x[j]
+        loj = vec()
+        wj = ang_zero()
+        if wp.static(COMP):
+            loj = x_lo[j]
+        if wp.static(ROTATION):
+            wj = w_half[j]
         rj = radius[j]
-        m_eff = F(1.0) / (inv_mass[i] + inv_mass[j])
-        fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, v_half[i], v_half[j], wi, wj, ri, rj, m_eff,
-                                               nbr_hist[k, i], dt, kn, kt, cn, mu, ct, box)
+        m_eff = F(1.0) / (imi + inv_mass[j])
+        fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, vi, v_half[j], wi, wj, ri, rj, m_eff,
+                                               s, dt, kn, kt, cn, mu, ct, box)
         slot_force[k, i] = fo
         if wp.static(ROTATION):
             slot_torque[k, i] = to
@@ -741,21 +782,24 @@ def build_kernels(features: Features) -> SimpleNamespace:
         i = wp.tid()
         if drift_next != 0 and i == 0:
             step[0] = step[0] + wp.int64(1)
-        im = inv_mass[i]
-        if wp.static(FIXED):
-            if im == F(0.0):
-                return
+        # every load that does not depend on another first, before any branch: one memory latency, not four
         cnt = nbr_count[i]
         vi = v_half[i]
         wi = ang_zero()
-        ii = F(0.0)
         if wp.static(ROTATION):
             wi = w_half[i]
-            ii = inv_inertia[i]
-        g = gravity[0]
+        im, xo, lo, xb, ui, ii, g, gref = drift_inputs(i, x, x_lo, inv_mass, inv_inertia, gravity, x_build, u_ref, ref_g)
         fsum = vec()
         tsum = ang_zero()
-        for b in range((cnt + 7) // 8):
+        for u in range(8):  # the first 8 slots (rows are padded to a multiple of 8)
+            on = u < cnt
+            fsum = wp.where(on, fsum + slot_force[u, i], fsum)
+            if wp.static(ROTATION):
+                tsum = wp.where(on, tsum + slot_torque[u, i], tsum)
+        if wp.static(FIXED):
+            if im == F(0.0):
+                return
+        for b in range(1, (cnt + 7) // 8):
             for u in range(8):
                 kk = b * 8 + u
                 on = kk < cnt
@@ -764,8 +808,8 @@ def build_kernels(features: Features) -> SimpleNamespace:
                     tsum = wp.where(on, tsum + slot_torque[kk, i], tsum)
         vn, wn = kick_values(fsum, tsum, vi, wi, im, ii, g, dt)
         if drift_next != 0:
-            drift_grain(i, vn, fsum, wn, tsum, x, x_lo, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau,
-                        ref_g, reach, skin, x, x_lo, v_half, w_half, rebuild, status)
+            drift_apply(i, vn, fsum, wn, tsum, im, xo, lo, xb, ui, ii, g, gref, box, dt, tau, reach, skin, x, x_lo,
+                        v_half, w_half, rebuild, status)
         store_kick(i, fsum, tsum, vn, wn, f, tq, v, w)
 
     # ------------------------------------------------------------ neighbours
