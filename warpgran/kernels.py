@@ -21,6 +21,12 @@ A step (velocity Verlet, Sec. III of the paper) is two kernels:
    F_ij = -F_ji bit for bit and the sum order is fixed: deterministic, no
    atomics), update the tangential history of its own slots, then
    v = v_h + dt/2 a.
+
+Two other splittings of the same arithmetic (``Solver.scheme``, bit-identical): ``step_fused``
+(force_kick of step n and drift of step n + 1 in one launch, ping-pong buffers) and ``contact_forces``
++ ``kick_drift`` (one thread per listed contact writes its force to a slot; one thread per grain sums
+its slots in list order, kicks and drifts the next step), whose kernels each wait for one or two memory
+latencies instead of one per neighbour: the fast choice for small systems on GPUs.
 """
 
 
