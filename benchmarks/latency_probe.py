@@ -101,19 +101,23 @@ def main(argv=None):
                 sol.status], device=md.device), small))
     add("rebuild (4 launches + HashGrid.build), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
     add("HashGrid.build, graph", graph_time(dev, lambda: sol.grid.build(sol.points, sol.cell), small // 4))
+    sol.cell_list = True
+    add("rebuild with the cell list (Solver.cell_list), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
+    add("cell list binning (zero, bin, scan, fill), graph", graph_time(dev, sol._bin_cells, small // 4))
+    sol.cell_list = None
     add("HashGrid.build, host call", host_time(dev, lambda: sol.grid.build(sol.points, sol.cell), 50))
     add("rebuild, host calls", host_time(dev, lambda: sol.rebuild(st), 50))
     add("flag read-back (.numpy())", host_time(dev, lambda: sol.rebuild_flag.numpy(), 200))
     backup = st.clone()
     add("state copy (undo backup), host calls", host_time(dev, lambda: backup.assign(st), 50))
-    for scheme in ("per_contact", "fused", "two_pass"):
+    for scheme, cells in (("per_contact", False), ("per_contact", True), ("fused", False), ("two_pass", False)):
         sol.scheme = scheme
-        sol._graphs.clear()
+        sol.cell_list = cells
         for seg in (4, 16, 64, 256, 1024):
             sol.segment = sol.max_segment = seg
             n = max(4096, 4 * seg) if dev.is_cuda else max(256, seg)
             sol.step(st, ct, n)  # capture
-            add(f"Solver.step per step, segment {seg}, {scheme}",
+            add(f"Solver.step per step, segment {seg}, {scheme}{', cell list' if cells else ''}",
                 host_time(dev, lambda: sol.step(st, ct, n), 3) / n)
     print(f"\n{card}, {datetime.date.today().isoformat()}, warp {wp.__version__}, {md.n} grains, {a.precision}")
     for name, us in rows:

@@ -168,3 +168,38 @@ def test_shear_referenced_rebuilds_are_fewer_in_a_shear_flow_and_miss_no_contact
     assert out[0][2] < out[1][2] < out[2][2]
     for other in out[1:]:
         assert np.array_equal(out[0][0], other[0]) and np.array_equal(out[0][1], other[1])
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_cell_list_lists_the_same_neighbours_as_the_hash_grid(dim, device):
+    """The counting-sort cell list (Solver.cell_list) and Warp's HashGrid give the same sorted neighbour rows
+    (checked against all pairs within r_i + r_j + skin), hence the same trajectory bit for bit."""
+    scene = sc.load(DEMO).replace(scene={"dim": dim})
+    out = []
+    for cells in (False, True):
+        sim = Simulation(scene, device=device, keep_last_good=False)
+        sim.solver.cell_list = cells
+        steps = 3000 if dim == 2 else 1500  # until the bed is in contact (the 3D demo is too soft for longer)
+        sim.run(steps, output_every=steps)
+        sim.solver.rebuild(sim.state)
+        sim.solver.check(sim.state)
+        fr = sim.numpy()
+        out.append((sim.state.nbr_count.numpy(), sim.state.nbr_index.numpy(), fr["position"], fr["velocity"]))
+    cnt = out[0][0]
+    assert cnt.sum() > 0.5 * sim.model.n  # a bed in contact, not an empty test
+    assert np.array_equal(out[0][0], out[1][0])
+    for i in range(len(cnt)):
+        assert np.array_equal(out[0][1][: cnt[i], i], out[1][1][: cnt[i], i])
+    for a, b in zip(out[0][2:], out[1][2:]):
+        assert np.array_equal(a, b)
+    # the rows are all pairs within the cutoff (brute force, minimum image along the periodic axes)
+    md = sim.model
+    x, r = out[1][2], md.radius_np
+    box = np.asarray(md.box, float)
+    mobile = ~md.fixed_np
+    d = x[:, None, :] - x[None, :, :]
+    for ax in [0] + ([2] if dim == 3 else []):
+        d[..., ax] -= box[ax] * np.round(d[..., ax] / box[ax])
+    close = (np.linalg.norm(d, axis=-1) < (r[:, None] + r[None, :] + md.skin)) & ~np.eye(len(r), dtype=bool)
+    for i in np.nonzero(mobile)[0][:200]:
+        assert set(out[1][1][: cnt[i], i].tolist()) == set(np.nonzero(close[i])[0].tolist())

@@ -874,6 +874,47 @@ def build_kernels(features: Features) -> SimpleNamespace:
         a = t - F(b)
         u_ref[i] = (F(1.0) - a) * ref_v[b] + a * ref_v[b + 1]
 
+    @wp.func
+    def list_candidate(i: int, j: int, xi_: vec, ri: F, x: wp.array(dtype=vec), radius: wp.array(dtype=F), skin: F,
+                       box: vec, new_index: wp.array2d(dtype=wp.int32), n: int):
+        """Insert j into grain i's sorted row of n entries if |x_i - x_j| < r_i + r_j + skin (minimum image).
+        Returns the new count and 1 if the row was full."""
+        d = min_image(xi_ - x[j], box)
+        cut = ri + radius[j] + skin
+        if wp.dot(d, d) < cut * cut:
+            if n < new_index.shape[0]:
+                k = n
+                while k > 0 and new_index[k - 1, i] > j:
+                    new_index[k, i] = new_index[k - 1, i]
+                    k -= 1
+                new_index[k, i] = j
+                return n + 1, 0
+            return n, 1
+        return n, 0
+
+    @wp.func
+    def finish_row(i: int, n: int, overflow: int, old_count: wp.array(dtype=wp.int32),
+                   old_index: wp.array2d(dtype=wp.int32), old_hist: wp.array2d(dtype=hist),
+                   new_count: wp.array(dtype=wp.int32), new_index: wp.array2d(dtype=wp.int32),
+                   new_hist: wp.array2d(dtype=hist), status: wp.array(dtype=wp.int32)):
+        """Store the count, flag an overflow, and carry the shear history of pairs already listed (both rows are
+        sorted by j: a merge walk)."""
+        new_count[i] = n
+        if overflow == 1:
+            status[0] = STATUS_NEIGHBOR_OVERFLOW
+            status[1] = i
+        m = int(0)
+        m_end = old_count[i]
+        for k in range(n):
+            jk = new_index[k, i]
+            while m < m_end and old_index[m, i] < jk:
+                m += 1
+            s = hist_zero()
+            if m < m_end:
+                if old_index[m, i] == jk:
+                    s = old_hist[m, i]
+            new_hist[k, i] = s
+
     @wp.kernel
     def build_neighbors(
         grid: wp.uint64,
@@ -892,10 +933,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
         new_hist: wp.array2d(dtype=hist),
         status: wp.array(dtype=wp.int32),
     ):
-        """List j with |x_i - x_j| < r_i + r_j + skin (minimum image), sorted by j; carry the
-        shear history of pairs that were already listed. Glued grains get no list."""
+        """List j with |x_i - x_j| < r_i + r_j + skin (minimum image), sorted by j, from Warp's hash grid; carry
+        the shear history of pairs that were already listed. Glued grains get no list."""
         i = wp.tid()
-        max_n = new_index.shape[0]
         if wp.static(FIXED):
             if inv_mass[i] == F(0.0):
                 new_count[i] = 0
@@ -910,38 +950,105 @@ def build_kernels(features: Features) -> SimpleNamespace:
         while wp.hash_grid_query_next(query, j):
             if j == i:
                 continue
-            if wp.static(FIXED):
-                if inv_mass[i] == F(0.0) and inv_mass[j] == F(0.0):
-                    continue
-            d = min_image(xi_ - x[j], box)
-            cut = ri + radius[j] + skin
-            if wp.dot(d, d) < cut * cut:
-                if n < max_n:
-                    # insertion into the sorted row
-                    k = n
-                    while k > 0 and new_index[k - 1, i] > j:
-                        new_index[k, i] = new_index[k - 1, i]
-                        k -= 1
-                    new_index[k, i] = j
-                    n += 1
-                else:
-                    overflow = 1
-        new_count[i] = n
-        if overflow == 1:
-            status[0] = STATUS_NEIGHBOR_OVERFLOW
-            status[1] = i
-        # history transfer: both rows are sorted by j (merge walk)
-        m = int(0)
-        m_end = old_count[i]
-        for k in range(n):
-            jk = new_index[k, i]
-            while m < m_end and old_index[m, i] < jk:
-                m += 1
-            s = hist_zero()
-            if m < m_end:
-                if old_index[m, i] == jk:
-                    s = old_hist[m, i]
-            new_hist[k, i] = s
+            n, over = list_candidate(i, j, xi_, ri, x, radius, skin, box, new_index, n)
+            overflow = wp.max(overflow, over)
+        finish_row(i, n, overflow, old_count, old_index, old_hist, new_count, new_index, new_hist, status)
+
+    # Cell list by counting sort (``Solver.cell_list``): the same rows as the hash grid's (rows are sorted by j),
+    # in four short launches instead of Warp's radix sort. Cells: nx x ny (x nz) of the grid's width; x (and z)
+    # periodic, y clamped into [0, ny) (monotone, so grains less than a cell apart stay in adjacent cells).
+
+    @wp.func
+    def cell_of(p: vec3, inv_cell: F, nx: int, ny: int, nz: int):
+        cx = int(wp.floor(p[0] * inv_cell))
+        cx = ((cx % nx) + nx) % nx
+        cy = wp.clamp(int(wp.floor(p[1] * inv_cell)), 0, ny - 1)
+        cz = int(0)
+        if wp.static(DIM == 3):
+            cz = int(wp.floor(p[2] * inv_cell))
+            cz = ((cz % nz) + nz) % nz
+        return cx, cy, cz
+
+    @wp.kernel
+    def cell_zero(cell_count: wp.array(dtype=wp.int32)):
+        cell_count[wp.tid()] = 0
+
+    @wp.kernel
+    def cell_bin(points: wp.array(dtype=vec3), inv_cell: F, nx: int, ny: int, nz: int,
+                 cell_count: wp.array(dtype=wp.int32), grain_cell: wp.array(dtype=wp.int32),
+                 grain_rank: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        cx, cy, cz = cell_of(points[i], inv_cell, nx, ny, nz)
+        c = (cz * ny + cy) * nx + cx
+        grain_cell[i] = c
+        grain_rank[i] = wp.atomic_add(cell_count, c, 1)
+
+    @wp.kernel
+    def cell_fill(grain_cell: wp.array(dtype=wp.int32), grain_rank: wp.array(dtype=wp.int32),
+                  cell_start: wp.array(dtype=wp.int32), cell_grains: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        cell_grains[cell_start[grain_cell[i]] + grain_rank[i]] = i
+
+    @wp.kernel
+    def build_neighbors_cells(
+        points: wp.array(dtype=vec3),
+        inv_cell: F,
+        nx: int,
+        ny: int,
+        nz: int,
+        cell_start: wp.array(dtype=wp.int32),
+        cell_count: wp.array(dtype=wp.int32),
+        cell_grains: wp.array(dtype=wp.int32),
+        x: wp.array(dtype=vec),
+        radius: wp.array(dtype=F),
+        inv_mass: wp.array(dtype=F),
+        skin: F,
+        box: vec,
+        old_count: wp.array(dtype=wp.int32),
+        old_index: wp.array2d(dtype=wp.int32),
+        old_hist: wp.array2d(dtype=hist),
+        new_count: wp.array(dtype=wp.int32),
+        new_index: wp.array2d(dtype=wp.int32),
+        new_hist: wp.array2d(dtype=hist),
+        status: wp.array(dtype=wp.int32),
+    ):
+        """build_neighbors from the cell list: candidates in the 3 x 3 (x 3) cells around grain i's (each cell
+        once when an axis has fewer than 3)."""
+        i = wp.tid()
+        if wp.static(FIXED):
+            if inv_mass[i] == F(0.0):
+                new_count[i] = 0
+                return
+        xi_ = x[i]
+        ri = radius[i]
+        cx, cy, cz = cell_of(points[i], inv_cell, nx, ny, nz)
+        n = int(0)
+        overflow = int(0)
+        kx = wp.min(nx, 3)
+        kz = int(1)
+        if wp.static(DIM == 3):
+            kz = wp.min(nz, 3)
+        for oz in range(kz):
+            qz = int(0)
+            if wp.static(DIM == 3):
+                qz = oz
+                if nz >= 3:
+                    qz = (cz + oz - 1 + nz) % nz
+            for oy in range(3):
+                qy = cy + oy - 1
+                if qy >= 0 and qy < ny:
+                    for ox in range(kx):
+                        qx = ox
+                        if nx >= 3:
+                            qx = (cx + ox - 1 + nx) % nx
+                        c = (qz * ny + qy) * nx + qx
+                        start = cell_start[c]
+                        for t in range(start, start + cell_count[c]):
+                            j = cell_grains[t]
+                            if j != i:
+                                n, over = list_candidate(i, j, xi_, ri, x, radius, skin, box, new_index, n)
+                                overflow = wp.max(overflow, over)
+        finish_row(i, n, overflow, old_count, old_index, old_hist, new_count, new_index, new_hist, status)
 
     @wp.kernel
     def copy_neighbors(
@@ -1023,7 +1130,8 @@ def build_kernels(features: Features) -> SimpleNamespace:
         drift=drift, force_kick=force_kick, step_fused=step_fused, contact_forces=contact_forces,
         kick_drift=kick_drift, grid_points=grid_points,
         ref_accumulate=ref_accumulate, ref_finalize=ref_finalize, ref_assign=ref_assign,
-        build_neighbors=build_neighbors, copy_neighbors=copy_neighbors,
+        build_neighbors=build_neighbors, copy_neighbors=copy_neighbors, cell_zero=cell_zero, cell_bin=cell_bin,
+        cell_fill=cell_fill, build_neighbors_cells=build_neighbors_cells,
         contact_stress=contact_stress, pair_force=pair_force, contact_on=contact_on,
         separation=separation,
     )

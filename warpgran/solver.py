@@ -31,6 +31,8 @@ SCHEMES = ("two_pass", "fused", "per_contact")
 # the per_contact scheme (Solver.scheme) is the CUDA default up to this many grains: measured on an H100 in
 # docs/benchmarks.md ("Kernel schemes")
 PER_CONTACT_MAX_GRAINS = 100_000
+# neighbour search by our counting-sort cell list instead of Warp's HashGrid (Solver.cell_list)
+CELL_LIST_DEFAULT = False
 
 
 class SimulationError(RuntimeError):
@@ -60,6 +62,11 @@ class Solver:
         self.grid = wp.HashGrid(nx, ny, nz, device=dev, dtype=k.F)
         self.grid.reserve(n)
         self.grid_dims = (nx, ny, nz)
+        # neighbour search: Warp's HashGrid (radix sort) or our counting-sort cell list over the same cells
+        # (same rows bit for bit; WARPGRAN_CELL_LIST=1|0 overrides the default, see Solver.cell_list)
+        env = os.environ.get("WARPGRAN_CELL_LIST")
+        self._cell_list = None if env is None else env == "1"
+        self._cells = None
         self.points = wp.zeros(n, dtype=k.vec3, device=dev)
         self.new_count = wp.zeros(n, dtype=wp.int32, device=dev)
         self.new_index = wp.zeros((m, n), dtype=wp.int32, device=dev)
@@ -132,6 +139,18 @@ class Solver:
         self._scheme = name
 
     @property
+    def cell_list(self) -> bool:
+        """Find neighbours in a counting-sort cell list (four short launches: zero, bin with an atomic rank,
+        exclusive scan, fill) instead of Warp's ``HashGrid.build`` (a radix sort): the same neighbour rows, so
+        the same trajectory bit for bit. Default (None): ``CELL_LIST_DEFAULT`` (docs/benchmarks.md)."""
+        return CELL_LIST_DEFAULT if self._cell_list is None else self._cell_list
+
+    @cell_list.setter
+    def cell_list(self, on: bool | None) -> None:
+        self._cell_list = None if on is None else bool(on)
+        self._graphs.clear()
+
+    @property
     def shear_reference(self) -> bool:
         """Measure displacements for the rebuild criterion relative to the mean flow profile v_x(y) of the last
         rebuild (True, default) or to rest (False: the classic max displacement < skin/2)."""
@@ -153,7 +172,11 @@ class Solver:
         n = md.n
         wp.launch(k.grid_points, n, inputs=[state.position, k.F(self.z_scale), self.points, state.x_build,
                                             self.rebuild_count], device=md.device)
-        self.grid.build(self.points, self.cell)
+        cells = self.cell_list
+        if cells:
+            self._bin_cells()
+        else:
+            self.grid.build(self.points, self.cell)
         if self.shear_reference:
             cell = k.F(self.cell)
             wp.launch(k.ref_accumulate, n, inputs=[state.position, state.velocity, md.inv_mass, cell, self._ref_sum,
@@ -161,15 +184,36 @@ class Solver:
             wp.launch(k.ref_finalize, 1, inputs=[self._ref_sum, self._ref_count, cell, self._ref_v, self._ref_g],
                       device=md.device)
             wp.launch(k.ref_assign, n, inputs=[state.x_build, self._ref_v, cell, self.u_ref], device=md.device)
-        wp.launch(
-            k.build_neighbors, n,
-            inputs=[self.grid.id, state.position, md.radius, md.inv_mass, k.F(md.r_max), k.F(md.skin),
-                    k.F(self.z_scale), self._box, state.nbr_count, state.nbr_index, state.nbr_hist,
-                    self.new_count, self.new_index, self.new_hist, self.status],
-            device=md.device,
-        )
+        rows = [state.nbr_count, state.nbr_index, state.nbr_hist, self.new_count, self.new_index, self.new_hist,
+                self.status]
+        if cells:
+            count, start, grains = self._cells[0], self._cells[1], self._cells[4]
+            wp.launch(k.build_neighbors_cells, n,
+                      inputs=[self.points, k.F(1.0 / self.cell), *self.grid_dims, start, count, grains,
+                              state.position, md.radius, md.inv_mass, k.F(md.skin), self._box, *rows],
+                      device=md.device)
+        else:
+            wp.launch(k.build_neighbors, n,
+                      inputs=[self.grid.id, state.position, md.radius, md.inv_mass, k.F(md.r_max), k.F(md.skin),
+                              k.F(self.z_scale), self._box, *rows],
+                      device=md.device)
         wp.launch(k.copy_neighbors, n, inputs=[self.new_count, self.new_index, self.new_hist,
                                                state.nbr_count, state.nbr_index, state.nbr_hist], device=md.device)
+
+    def _bin_cells(self) -> None:
+        """The cell list of ``self.points``: count per cell (atomic ranks), exclusive scan, fill."""
+        k, md = self.k, self.model
+        nx, ny, nz = self.grid_dims
+        if self._cells is None:
+            nc, n = nx * ny * nz, md.n
+            z = lambda m: wp.zeros(m, dtype=wp.int32, device=md.device)  # noqa: E731
+            self._cells = (z(nc), z(nc), z(n), z(n), z(n))  # count, start, grain cell, grain rank, grains by cell
+        count, start, gcell, grank, grains = self._cells
+        wp.launch(k.cell_zero, count.shape[0], inputs=[count], device=md.device)
+        wp.launch(k.cell_bin, md.n, inputs=[self.points, k.F(1.0 / self.cell), nx, ny, nz, count, gcell, grank],
+                  device=md.device)
+        wp.utils.array_scan(count, start, inclusive=False)
+        wp.launch(k.cell_fill, md.n, inputs=[gcell, grank, start, grains], device=md.device)
 
     # ------------------------------------------------------------------ step
 
@@ -296,7 +340,7 @@ class Solver:
                 self._backup.assign(state)
             body()
             return
-        key = (id(state), id(control), steps, count, self.scheme)
+        key = (id(state), id(control), steps, count, self.scheme, self.cell_list)
         entry = self._graphs.pop(key, None)
         if entry is None:
             if not dev.is_cuda:
