@@ -57,6 +57,7 @@ def main(argv=None):
     p.add_argument("--schemes", default="per_contact,fused,two_pass", help="comma-separated Solver.scheme values")
     p.add_argument("--shear", default="1,0", help="comma-separated: 1 rebuild test relative to the mean flow "
                                                   "(Solver.shear_reference), 0 the classic max displacement")
+    p.add_argument("--cell-list", default="0,1", help="comma-separated: 1 Solver.cell_list, 0 Warp's HashGrid")
     p.add_argument("--surface-velocity", type=float, default=20.0, help="[m/s]")
     p.add_argument("--theta", type=float, default=17.0)
     p.add_argument("--json")
@@ -92,8 +93,8 @@ def main(argv=None):
     rows = []
     for E in [float(x) for x in a.youngs_modulus.split(",")]:
         for prec in a.precision.split(","):
-            for regime, scheme, shear in [(r, f, h) for r in ("rest", "flow") for f in a.schemes.split(",")
-                                         for h in a.shear.split(",")]:
+            for regime, scheme, shear, cells in [(r, f, h, c) for r in ("rest", "flow") for f in a.schemes.split(",")
+                                                 for h in a.shear.split(",") for c in a.cell_list.split(",")]:
                 scene = base.replace(material={"youngs_modulus": E}, scene={"precision": prec},
                                      gravity={"theta": 0.0 if regime == "rest" else a.theta},
                                      time={"check_every": 100000})
@@ -102,17 +103,19 @@ def main(argv=None):
                 s = Simulation(scene, model=model, state=state, keep_last_good=False)
                 s.solver.scheme = scheme
                 s.solver.shear_reference = shear == "1"
+                s.solver.cell_list = cells == "1"
                 r = timed(s, a.steps, a.warm)
                 r.update(N=model.n, E=E, dt=model.dt, precision=prec, regime=regime, scheme=scheme,
-                         shear_reference=s.solver.shear_reference, device=card)
+                         shear_reference=s.solver.shear_reference,
+                         cell_list=s.solver.cell_list, device=card)
                 rows.append(r)
                 print(json.dumps(r), flush=True)
     date = datetime.date.today().isoformat()
     print(f"\n{card}, {date}, warp {wp.__version__}; paper layer h = 96 d, {rows[0]['N']} grains")
-    print(f"{'E [Pa]':>9} {'prec':>7} {'regime':>6} {'scheme':>11} {'shear':>5} {'dt [s]':>9} {'us/step':>8} {'grain-steps/s':>14} "
+    print(f"{'E [Pa]':>9} {'prec':>7} {'regime':>6} {'scheme':>11} {'shear':>5} {'cells':>5} {'dt [s]':>9} {'us/step':>8} {'grain-steps/s':>14} "
           f"{'steps/rebuild':>13} {'undone':>6}")
     for r in rows:
-        print(f"{r['E']:>9.3g} {r['precision']:>7} {r['regime']:>6} {r['scheme']:>11} {str(r['shear_reference']):>5} {r['dt']:>9.3g} {r['us_per_step']:>8.2f} "
+        print(f"{r['E']:>9.3g} {r['precision']:>7} {r['regime']:>6} {r['scheme']:>11} {str(r['shear_reference']):>5} {str(r['cell_list']):>5} {r['dt']:>9.3g} {r['us_per_step']:>8.2f} "
               f"{r['grain_steps_per_s']:>14.3e} {r['steps_per_rebuild']:>13.1f} {r['undone']:>6}")
     if a.json:
         with open(a.json, "w") as fh:

@@ -28,10 +28,10 @@ import warp as wp; wp.config.log_level = wp.LOG_WARNING
 from warpgran import scene as sc; from warpgran.simulation import Simulation
 sim = Simulation(sc.load('warpgran/scenes/demo.toml'), device='cuda:0'); sim.run(400)
 print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebuilds)" ;;
-    latency_probe) part latency_probe 90 python benchmarks/latency_probe.py --device cuda:0 ;;
+    latency_probe) part latency_probe 150 python benchmarks/latency_probe.py --device cuda:0 ;;
     flow_latency) part flow_latency 150 python benchmarks/flow_latency.py --device cuda:0 --json "$OUT/flow_latency.json" \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
-    flow_latency_paper) part flow_latency_paper 120 python benchmarks/flow_latency.py --device cuda:0 --youngs-modulus 1.31e10 \
+    flow_latency_paper) part flow_latency_paper 220 python benchmarks/flow_latency.py --device cuda:0 --youngs-modulus 1.31e10 \
         --json "$OUT/flow_latency_paper.json" $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     rebuild_criterion) part rebuild_criterion 120 python benchmarks/rebuild_criterion.py --device cuda:0 \
         --steady "$KEEP/chute/steady_s1.npz" --youngs-modulus 1e8 --steps 20000 ;;
