@@ -16,6 +16,7 @@ ends; neighbour rebuilds and undone launches are counted.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import datetime
 import json
 import platform
@@ -105,6 +106,10 @@ def main(argv=None):
                 s.solver.shear_reference = shear == "1"
                 s.solver.cell_list = cells == "1"
                 r = timed(s, a.steps, a.warm)
+                # every variant of one (E, precision, regime) runs the same steps from the same grains: the kernel
+                # scheme, rebuild test and neighbour search change no bit (checked below, on this device)
+                r["state_hash"] = hashlib.sha1(s.numpy()["position"].tobytes()
+                                               + s.state.velocity.numpy().tobytes()).hexdigest()[:12]
                 r.update(N=model.n, E=E, dt=model.dt, precision=prec, regime=regime, scheme=scheme,
                          shear_reference=s.solver.shear_reference,
                          cell_list=s.solver.cell_list, device=card)
@@ -117,6 +122,12 @@ def main(argv=None):
     for r in rows:
         print(f"{r['E']:>9.3g} {r['precision']:>7} {r['regime']:>6} {r['scheme']:>11} {str(r['shear_reference']):>5} {str(r['cell_list']):>5} {r['dt']:>9.3g} {r['us_per_step']:>8.2f} "
               f"{r['grain_steps_per_s']:>14.3e} {r['steps_per_rebuild']:>13.1f} {r['undone']:>6}")
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["E"], r["precision"], r["regime"]), set()).add(r["state_hash"])
+    for key, hashes in groups.items():
+        print(f"bit-identical across the variants of E = {key[0]:.3g}, {key[1]}, {key[2]}: "
+              f"{'yes' if len(hashes) == 1 else 'NO (' + str(len(hashes)) + ' different states)'}")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump({"device": card, "date": date, "rows": rows}, fh, indent=1)
