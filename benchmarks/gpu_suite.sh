@@ -32,12 +32,12 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     flow_latency) part flow_latency 150 python benchmarks/flow_latency.py --device cuda:0 --json "$OUT/flow_latency.json" \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     flow_latency_paper) part flow_latency_paper 220 python benchmarks/flow_latency.py --device cuda:0 --youngs-modulus 1.31e10 \
-        --json "$OUT/flow_latency_paper.json" $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
+        --precision ${FL_PRECISION:-float64,mixed} --json "$KEEP/flow_latency_paper.json" $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     rebuild_criterion) part rebuild_criterion 120 python benchmarks/rebuild_criterion.py --device cuda:0 \
         --steady "$KEEP/chute/steady_s1.npz" --youngs-modulus 1e8 --steps 20000 ;;
     gpu_check) part gpu_check 100 python benchmarks/gpu_check.py --devices cuda:0 --steps 400 --save "$OUT/gpu_pos.npz" ;;
     bench2d) part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,1000000 --settle 100000 --chunk 1000 --repeat 5 --json "$OUT/bench2d.json" ;;
-    bench_schemes) part bench_schemes 240 python benchmarks/bench.py --device cuda:0 --dims 2,3 --sizes 10000,100000,1000000 --settle 40000 --chunk 1000 --repeat 3 --schemes per_contact,fused,two_pass --json "$OUT/bench_schemes.json" ;;
+    bench_schemes) part bench_schemes 240 python benchmarks/bench.py --device cuda:0 --dims ${BS_DIMS:-2,3} --sizes ${BS_SIZES:-10000,100000,1000000} --settle 40000 --chunk 1000 --repeat 3 --schemes per_contact,fused,two_pass --json "$OUT/bench_schemes.json" ;;
     bench3d) part bench3d 120 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 1000000 --settle 60000 --chunk 1000 --repeat 3 --json "$OUT/bench3d.json" ;;
     bench_prec) part bench_prec 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --precision float32,float64 --settle 100000 --chunk 1000 --repeat 3 --json "$OUT/bench_prec.json" ;;
     vs_warp) part vs_warp 120 python benchmarks/vs_warp_example.py --device cuda:0 --sizes 32x64x32,72x128x64 --frames 20 --steps 5000 --settle 2000 --json "$OUT/vs_warp.json" ;;
@@ -57,7 +57,7 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
       local best; best=$(python -c "
 import json, os
 rows = []
-for f in ('$OUT/flow_latency_paper.json', '$OUT/flow_latency.json'):
+for f in ('$KEEP/flow_latency_paper.json', '$OUT/flow_latency.json'):
     if os.path.exists(f):
         rows += [x for x in json.load(open(f))['rows'] if x['E'] > 1e10 and x['precision'] == 'float64' and x['regime'] == 'flow']
 r = min(rows, key=lambda x: x['us_per_step']) if rows else {'us_per_step': 1e9, 'scheme': 'two_pass'}
@@ -65,6 +65,15 @@ print(r['us_per_step'], r.get('scheme', 'two_pass'))" 2>/dev/null || echo "1e9 t
       local us=${best% *} sch=${best#* }
       echo "headline predicted: 36625674 steps x $us us (scheme $sch)" | tee -a "$OUT/summary.txt"
       if python -c "import sys; sys.exit(0 if 36625674*$us*1e-6 < 290 else 1)"; then (export WARPGRAN_SCHEME=$sch; run_part headline); else run_part chute_e9; fi ;;
+    headline_best)  # the headline run with the fastest float64 flow variant of flow_latency_paper (this machine)
+      local args; args=$(python -c "
+import json
+rows = [x for x in json.load(open('$KEEP/flow_latency_paper.json'))['rows'] if x['precision'] == 'float64' and x['regime'] == 'flow']
+r = min(rows, key=lambda x: x['us_per_step'])
+print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r['shear_reference'])}\")" 2>/dev/null || echo "")
+      echo "headline with: $args" | tee -a "$OUT/summary.txt"
+      part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" $args \
+        $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     headline) part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     *) echo "unknown part $1" | tee -a "$OUT/summary.txt" ;;
@@ -75,6 +84,7 @@ date -u +%FT%TZ >> "$OUT/summary.txt"
 (( $# )) || set -- graph_try flow_latency gpu_check bench2d bench3d bench_prec vs_warp tests_cuda restart_cuda
 for p in "$@"; do run_part "$p"; done
 for d in chute chute_e9; do [ -d "$KEEP/$d" ] && cp -r "$KEEP/$d" "$OUT/"; done
+[ -f "$KEEP/flow_latency_paper.json" ] && cp "$KEEP/flow_latency_paper.json" "$OUT/"
 # at most 8 files come back from the GPU machine: everything but the summary goes into one archive
 (cd "$OUT" && find . -type f ! -name summary.txt ! -name results.tgz > /tmp/wg_list && tar czf results.tgz -T /tmp/wg_list \
    && xargs rm -f < /tmp/wg_list)

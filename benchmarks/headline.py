@@ -39,6 +39,9 @@ def main(argv=None):
     p.add_argument("--every", type=float, default=1.0, help="[s] between velocity samples")
     p.add_argument("--rest", type=float, default=0.5, help="[s] at rest at the paper's stiffness before the tilt")
     p.add_argument("--theta", type=float, default=17.0)
+    p.add_argument("--scheme", help="Solver.scheme (default: the solver's choice)")
+    p.add_argument("--cell-list", type=int, choices=(0, 1), help="Solver.cell_list (default: the solver's choice)")
+    p.add_argument("--shear", type=int, choices=(0, 1), default=1, help="Solver.shear_reference")
     p.add_argument("--json")
     a = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
@@ -75,6 +78,11 @@ def main(argv=None):
 
     sim.set_slope(a.theta)
     sol = sim.solver
+    if a.scheme:
+        sol.scheme = a.scheme
+    if a.cell_list is not None:
+        sol.cell_list = bool(a.cell_list)
+    sol.shear_reference = bool(a.shear)
     every = max(1, round(a.every / sim.model.dt))
     total = round(a.duration / sim.model.dt)
     times, vbar = [0.0], [chute.mean_velocity(sim)]
@@ -103,7 +111,7 @@ def main(argv=None):
     date = datetime.date.today().isoformat()
     row = {"device": card, "date": date, "warp": wp.__version__, "grains": sim.model.n, "dt": sim.model.dt,
            "steps": steps, "wall_s": wall, "us_per_step": wall / steps * 1e6, "scheme": sol.scheme,
-           "shear_reference": sol.shear_reference, "steps_per_rebuild": steps / max(1, sol.rebuilds - r0),
+           "shear_reference": sol.shear_reference, "cell_list": sol.cell_list, "steps_per_rebuild": steps / max(1, sol.rebuilds - r0),
            "undone": sol.redone_launches - u0, "v_final": v_end, "t_1_minus_1_over_e": t_e,
            "times": times.tolist(), "mean_velocity": vbar.tolist(), "prepare_s": prep_s}
     if a.json:
@@ -111,6 +119,7 @@ def main(argv=None):
             json.dump(row, fh, indent=1)
     print(f"\n{card}, {date}, warp {wp.__version__}: headline run, {sim.model.n} grains, float64, E = "
           f"{scene.material.youngs_modulus:.3g} Pa, theta = {a.theta} deg")
+    print(f"cell list {sol.cell_list}, shear-referenced rebuild test {sol.shear_reference}")
     print(f"{'steps':>10} {'wall [s]':>9} {'us/step':>8} {'scheme':>11} {'steps/rebuild':>13} {'undone':>6} "
           f"{'v_end [m/s]':>11} {'t(1-1/e) [s]':>12}")
     print(f"{steps:>10} {wall:>9.1f} {row['us_per_step']:>8.2f} {sol.scheme:>11} {row['steps_per_rebuild']:>13.1f} "
