@@ -715,10 +715,12 @@ def build_kernels(features: Features) -> SimpleNamespace:
     ):
         """Force and torque on grain i from its k-th listed neighbour into slot (k, i); history updated."""
         k, i = wp.tid()
-        # grain i's data is loaded with the count and the index, before the branch (one latency for these, one
-        # for the neighbour's); the index is in bounds for any k and used only if k < count
+        # two memory latencies: the count with the index (in bounds for any k, used only if k < count), then the
+        # data of both grains together (most threads of the launch have no contact and load nothing else)
         cnt = nbr_count[i]  # 0 for glued grains
         j = nbr_index[k, i]
+        if k >= cnt:
+            return
         xi_ = x[i]
         loi = vec()
         wi = ang_zero()
@@ -730,8 +732,6 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ri = radius[i]
         imi = inv_mass[i]
         s = nbr_hist[k, i]
-        if k >= cnt:
-            return
         xj = x[j]
         loj = vec()
         wj = ang_zero()
