@@ -30,6 +30,7 @@ latencies instead of one per neighbour: the fast choice for small systems on GPU
 """
 
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -89,10 +90,16 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # "mixed": positions are carried as float32 pairs hi + lo (compensated summation), so that a
     # position of 10 m keeps ~1e-12 m resolution and float32 overlaps of 1e-4 d stay exact
     COMP = features.precision == "mixed"
+    # One Warp module per feature set, so a process that uses several (tests, studies) compiles each once, not
+    # all of them again at every new one; no adjoint code (nothing here is differentiated); lean launches.
+    module = "warpgran.kernels." + "_".join(str(v) for v in dataclasses.astuple(features))
+    wp.set_module_options({"enable_backward": False, "default_grid_stride": False}, module=module)
+    kernel = functools.partial(wp.kernel, module=module)
+    func = functools.partial(wp.func, module=module)
 
     # ---------------------------------------------------------------- geometry
 
-    @wp.func
+    @func
     def min_image(dx: vec, box: vec):
         """Minimum-image separation: periodic along x (and z in 3D); box[1] is unused (open in y)."""
         r = dx
@@ -101,7 +108,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             r[2] = dx[2] - box[2] * wp.round(dx[2] / box[2])
         return r
 
-    @wp.func
+    @func
     def separation(xa: vec, xb: vec, la: vec, lb: vec, box: vec):
         """x_a - x_b, minimum image; with compensated positions the image shift is applied to x_b first
         (exact by Sterbenz's lemma) and the low parts are added: resolution set by the separation, not by |x|."""
@@ -115,7 +122,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         else:
             return min_image(xa - xb, box)
 
-    @wp.func
+    @func
     def two_sum(a: F, b: F):
         """s + e = a + b exactly (Knuth's TwoSum)."""
         s = a + b
@@ -123,7 +130,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         e = (a - (s - bb)) + (b - bb)
         return s, e
 
-    @wp.func
+    @func
     def wrap(x: vec, box: vec):
         r = x
         r[0] = x[0] - box[0] * wp.floor(x[0] / box[0])
@@ -131,7 +138,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             r[2] = x[2] - box[2] * wp.floor(x[2] / box[2])
         return r
 
-    @wp.func
+    @func
     def to_grid_point(x: vec, z_scale: F):
         """Grid coordinates: z is rescaled so that the grid's cubic cells tile the periodic width exactly."""
         if wp.static(DIM == 2):
@@ -142,21 +149,21 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # 2D: angular quantities are scalars about z; 3D: vectors.
     if DIM == 2:
 
-        @wp.func
+        @func
         def w_cross_n(w: F, n: vec):  # omega x n
             return vec(-w * n[1], w * n[0])
 
-        @wp.func
+        @func
         def n_cross_f(n: vec, f: vec):  # (n x f) . z
             return n[0] * f[1] - n[1] * f[0]
 
     else:
 
-        @wp.func
+        @func
         def w_cross_n(w: vec3, n: vec):
             return wp.cross(w, n)
 
-        @wp.func
+        @func
         def n_cross_f(n: vec, f: vec):
             return wp.cross(n, f)
 
@@ -164,7 +171,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     if DIM == 2:
 
-        @wp.func
+        @func
         def tangent_spring(s: F, n: vec, vt: vec, dt: F, kt: F, fmax: F):
             """Shear spring on the scalar displacement along t = z x n; capped at mu F_n (sliding)."""
             t = vec(-n[1], n[0])
@@ -177,7 +184,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     else:
 
-        @wp.func
+        @func
         def tangent_spring(s: vec3, n: vec, vt: vec, dt: F, kt: F, fmax: F):
             """Shear spring on the displacement vector, kept in the current tangent plane
             (projected, with its length preserved, as the contact rotates); capped at mu F_n."""
@@ -194,14 +201,14 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 s_new = ft * (F(-1.0) / kt)
             return ft, s_new
 
-    @wp.func
+    @func
     def hist_zero():
         if wp.static(DIM == 2):
             return F(0.0)
         else:
             return vec3(F(0.0), F(0.0), F(0.0))
 
-    @wp.func
+    @func
     def ang_zero():
         if wp.static(DIM == 2):
             return F(0.0)
@@ -210,7 +217,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     # ------------------------------------------------------------- pair force
 
-    @wp.func
+    @func
     def pair_force(
         dx: vec,  # x_a - x_b (minimum image)
         dv: vec,  # v_a - v_b
@@ -278,7 +285,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 tb = -lb * nf
         return force, ta, tb, s_new, fn, xi
 
-    @wp.func
+    @func
     def contact_on(i: int, j: int, xi: vec, xj: vec, loi: vec, loj: vec, vi: vec, vj: vec, wi: ang, wj: ang,
                    ri: F, rj: F, m_eff: F, s: hist, dt: F, kn: F, kt: F, cn: F, mu: F, ct: F, box: vec):
         """The contact of grain i with grain j, evaluated in canonical order (lower index = a), so that
@@ -296,7 +303,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     # --------------------------------------------------------------- kernels
 
-    @wp.func
+    @func
     def kick_values(fsum: vec, tsum: ang, vi: vec, wi: ang, im: F, ii: F, g: vec, dt: F):
         """Second half kick: v = v_half + dt/2 (F/m + g), omega = omega_half + dt/2 T/I."""
         h = F(0.5) * dt
@@ -306,7 +313,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             wn = wi + h * ii * tsum
         return vn, wn
 
-    @wp.func
+    @func
     def store_kick(i: int, fsum: vec, tsum: ang, vn: vec, wn: ang, f: wp.array(dtype=vec), tq: wp.array(dtype=ang),
                    v: wp.array(dtype=vec), w: wp.array(dtype=ang)):
         f[i] = fsum
@@ -315,13 +322,13 @@ def build_kernels(features: Features) -> SimpleNamespace:
             tq[i] = tsum
             w[i] = wn
 
-    @wp.func
+    @func
     def allowance(tau_g: F, skin: F, reach: F):
         """Largest safe displacement relative to the reference flow after a time tau whose profile shear times tau
         is tau_g: (skin - 2 r_max G tau) / (2 (1 + G tau)) (derivation in Solver.step); skin/2 at rest."""
         return (skin - reach * tau_g) / (F(2.0) * (F(1.0) + tau_g))
 
-    @wp.func
+    @func
     def drift_inputs(i: int, x: wp.array(dtype=vec), x_lo: wp.array(dtype=vec), inv_mass: wp.array(dtype=F),
                      inv_inertia: wp.array(dtype=F), gravity: wp.array(dtype=vec), x_build: wp.array(dtype=vec),
                      u_ref: wp.array(dtype=F), ref_g: wp.array(dtype=F)):
@@ -335,7 +342,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             ii = inv_inertia[i]
         return inv_mass[i], x[i], lo, x_build[i], u_ref[i], ii, gravity[0], ref_g[0]
 
-    @wp.func
+    @func
     def drift_apply(
         i: int,
         vi: vec,
@@ -402,7 +409,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             status[0] = STATUS_NAN
             status[1] = i
 
-    @wp.func
+    @func
     def drift_grain(
         i: int,
         vi: vec,
@@ -434,7 +441,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         drift_apply(i, vi, fi, wi, ti, im, xo, lo, xb, ui, ii, g, gref, box, dt, tau, reach, skin, x_out, x_lo_out,
                     v_half, w_half, rebuild, status)
 
-    @wp.func
+    @func
     def force_sum(
         i: int,
         x: wp.array(dtype=vec),
@@ -540,7 +547,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             sj = sn
         return fsum, tsum, vi, wi
 
-    @wp.kernel
+    @kernel
     def drift(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
@@ -579,7 +586,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         drift_grain(i, v[i], f[i], wi, ti, x, x_lo, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g,
                     reach, skin, x, x_lo, v_half, w_half, rebuild, status)
 
-    @wp.kernel
+    @kernel
     def force_kick(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
@@ -620,7 +627,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         vn, wn = kick_values(fsum, tsum, vi, wi, im, ii, g, dt)
         store_kick(i, fsum, tsum, vn, wn, f, tq, v, w)
 
-    @wp.kernel
+    @kernel
     def step_fused(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
@@ -690,7 +697,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # evaluates it (one dependent load, not one per neighbour), then one thread per grain sums its slots in list
     # order (the same sums as force_sum, bit for bit), kicks and drifts the next step. Two launches per step.
 
-    @wp.kernel
+    @kernel
     def contact_forces(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
@@ -753,7 +760,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             status[1] = i
             status[2] = j
 
-    @wp.kernel
+    @kernel
     def kick_drift(
         slot_force: wp.array2d(dtype=vec),
         slot_torque: wp.array2d(dtype=ang),
@@ -820,7 +827,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     # ------------------------------------------------------------ neighbours
 
-    @wp.kernel
+    @kernel
     def grid_points(x: wp.array(dtype=vec), z_scale: F, points: wp.array(dtype=vec3), x_build: wp.array(dtype=vec),
                     rebuild_count: wp.array(dtype=wp.int32)):
         i = wp.tid()
@@ -829,7 +836,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         points[i] = to_grid_point(x[i], z_scale)
         x_build[i] = x[i]
 
-    @wp.kernel
+    @kernel
     def ref_accumulate(x: wp.array(dtype=vec), v: wp.array(dtype=vec), inv_mass: wp.array(dtype=F), cell: F,
                        sum_v: wp.array(dtype=F), count: wp.array(dtype=F)):
         """Sums of v_x and of mobile grains per horizontal bin (height ``cell``) for the reference flow."""
@@ -841,7 +848,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         wp.atomic_add(sum_v, b, v[i][0])
         wp.atomic_add(count, b, F(1.0))
 
-    @wp.kernel
+    @kernel
     def ref_finalize(sum_v: wp.array(dtype=F), count: wp.array(dtype=F), cell: F, ref_v: wp.array(dtype=F),
                      ref_g: wp.array(dtype=F)):
         """Mean v_x per bin (an empty bin takes the value below it) and the largest slope between bin centres
@@ -861,7 +868,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             count[b] = F(0.0)
         ref_g[0] = g
 
-    @wp.kernel
+    @kernel
     def ref_assign(x_build: wp.array(dtype=vec), ref_v: wp.array(dtype=F), cell: F, u_ref: wp.array(dtype=F)):
         """u_ref[i]: the reference profile, interpolated linearly between bin centres, at the grain's height."""
         i = wp.tid()
@@ -874,7 +881,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         a = t - F(b)
         u_ref[i] = (F(1.0) - a) * ref_v[b] + a * ref_v[b + 1]
 
-    @wp.func
+    @func
     def list_candidate(i: int, j: int, xi_: vec, ri: F, x: wp.array(dtype=vec), radius: wp.array(dtype=F), skin: F,
                        box: vec, new_index: wp.array2d(dtype=wp.int32), n: int):
         """Insert j into grain i's sorted row of n entries if |x_i - x_j| < r_i + r_j + skin (minimum image).
@@ -892,7 +899,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             return n, 1
         return n, 0
 
-    @wp.func
+    @func
     def finish_row(i: int, n: int, overflow: int, old_count: wp.array(dtype=wp.int32),
                    old_index: wp.array2d(dtype=wp.int32), old_hist: wp.array2d(dtype=hist),
                    new_count: wp.array(dtype=wp.int32), new_index: wp.array2d(dtype=wp.int32),
@@ -915,7 +922,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
                     s = old_hist[m, i]
             new_hist[k, i] = s
 
-    @wp.kernel
+    @kernel
     def build_neighbors(
         grid: wp.uint64,
         x: wp.array(dtype=vec),
@@ -958,7 +965,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # in four short launches instead of Warp's radix sort. Cells: nx x ny (x nz) of the grid's width; x (and z)
     # periodic, y clamped into [0, ny) (monotone, so grains less than a cell apart stay in adjacent cells).
 
-    @wp.func
+    @func
     def cell_of(p: vec3, inv_cell: F, nx: int, ny: int, nz: int):
         cx = int(wp.floor(p[0] * inv_cell))
         cx = ((cx % nx) + nx) % nx
@@ -969,11 +976,11 @@ def build_kernels(features: Features) -> SimpleNamespace:
             cz = ((cz % nz) + nz) % nz
         return cx, cy, cz
 
-    @wp.kernel
+    @kernel
     def cell_zero(cell_count: wp.array(dtype=wp.int32)):
         cell_count[wp.tid()] = 0
 
-    @wp.kernel
+    @kernel
     def cell_bin(points: wp.array(dtype=vec3), inv_cell: F, nx: int, ny: int, nz: int,
                  cell_count: wp.array(dtype=wp.int32), grain_cell: wp.array(dtype=wp.int32),
                  grain_rank: wp.array(dtype=wp.int32)):
@@ -983,13 +990,13 @@ def build_kernels(features: Features) -> SimpleNamespace:
         grain_cell[i] = c
         grain_rank[i] = wp.atomic_add(cell_count, c, 1)
 
-    @wp.kernel
+    @kernel
     def cell_fill(grain_cell: wp.array(dtype=wp.int32), grain_rank: wp.array(dtype=wp.int32),
                   cell_start: wp.array(dtype=wp.int32), cell_grains: wp.array(dtype=wp.int32)):
         i = wp.tid()
         cell_grains[cell_start[grain_cell[i]] + grain_rank[i]] = i
 
-    @wp.kernel
+    @kernel
     def build_neighbors_cells(
         points: wp.array(dtype=vec3),
         inv_cell: F,
@@ -1050,7 +1057,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
                                 overflow = wp.max(overflow, over)
         finish_row(i, n, overflow, old_count, old_index, old_hist, new_count, new_index, new_hist, status)
 
-    @wp.kernel
+    @kernel
     def copy_neighbors(
         src_count: wp.array(dtype=wp.int32),
         src_index: wp.array2d(dtype=wp.int32),
@@ -1068,7 +1075,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     # ----------------------------------------------------------- measurements
 
-    @wp.kernel
+    @kernel
     def contact_stress(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
