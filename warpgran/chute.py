@@ -81,6 +81,8 @@ from . import measure as ms
 from .build import from_grains
 from .simulation import Simulation
 
+wp.set_module_options({"enable_backward": False})  # nothing here is differentiated: no adjoint code
+
 PREPARED_FORMAT = "warpgran-prepared/1"
 
 

@@ -85,6 +85,8 @@ import warp as wp
 
 from .kernels import build_kernels
 
+wp.set_module_options({"enable_backward": False})  # nothing here is differentiated: no adjoint code
+
 FORMAT = "warpgran-profiles/1"
 
 # columns of the per-slab accumulator

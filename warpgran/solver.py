@@ -26,6 +26,8 @@ import warp as wp
 from .kernels import STATUS_NAN, STATUS_NEIGHBOR_OVERFLOW, STATUS_OK, STATUS_OVERLAP
 from .model import Control, Model, State
 
+wp.set_module_options({"enable_backward": False})  # nothing here is differentiated: no adjoint code
+
 
 SCHEMES = ("two_pass", "fused", "per_contact")
 # the per_contact scheme (Solver.scheme) is the CUDA default up to this many grains: measured on an H100 in
