@@ -139,6 +139,8 @@ def test_kernel_schemes_change_no_bit_of_the_trajectory(dim, precision, device):
         fr = sim.numpy()
         out.append((fr["position"], fr["velocity"], fr["angular_velocity"], int(sim.state.step.numpy()[0])))
     assert out[0][3] == 300
+    with pytest.raises(ValueError, match="two_pass"):
+        sim.solver.scheme = "threaded"
     for other in out[1:]:
         for a, b in zip(out[0], other):
             assert np.array_equal(a, b)
