@@ -105,7 +105,12 @@ def main(argv=None):
                 s.solver.scheme = scheme
                 s.solver.shear_reference = shear == "1"
                 s.solver.cell_list = cells == "1"
-                r = timed(s, a.steps, a.warm)
+                try:
+                    r = timed(s, a.steps, a.warm)
+                except Exception as e:  # noqa: BLE001 - report the variant and go on with the others
+                    print(f"variant {E:g} {prec} {regime} {scheme} shear={shear} cells={cells} failed: "
+                          f"{type(e).__name__}: {e}", flush=True)
+                    continue
                 # every variant of one (E, precision, regime) runs the same steps from the same grains: the kernel
                 # scheme, rebuild test and neighbour search change no bit (checked below, on this device)
                 r["state_hash"] = hashlib.sha1(s.numpy()["position"].tobytes()

@@ -101,9 +101,14 @@ def main(argv=None):
                 sol.status], device=md.device), small))
     add("rebuild (4 launches + HashGrid.build), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
     add("HashGrid.build, graph", graph_time(dev, lambda: sol.grid.build(sol.points, sol.cell), small // 4))
-    sol.cell_list = True
-    add("rebuild with the cell list (Solver.cell_list), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
-    add("cell list binning (zero, bin, scan, fill), graph", graph_time(dev, sol._bin_cells, small // 4))
+    cells_ok = True
+    try:
+        sol.cell_list = True
+        add("rebuild with the cell list (Solver.cell_list), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
+        add("cell list binning (zero, bin, scan, fill), graph", graph_time(dev, sol._bin_cells, small // 4))
+    except Exception as e:  # noqa: BLE001 - report and go on with the other rows
+        cells_ok = False
+        print(f"cell list failed on {card}: {type(e).__name__}: {e}", flush=True)
     sol.cell_list = None
     add("HashGrid.build, host call", host_time(dev, lambda: sol.grid.build(sol.points, sol.cell), 50))
     add("rebuild, host calls", host_time(dev, lambda: sol.rebuild(st), 50))
@@ -111,6 +116,8 @@ def main(argv=None):
     backup = st.clone()
     add("state copy (undo backup), host calls", host_time(dev, lambda: backup.assign(st), 50))
     for scheme, cells in (("per_contact", False), ("per_contact", True), ("fused", False), ("two_pass", False)):
+        if cells and not cells_ok:
+            continue
         sol.scheme = scheme
         sol.cell_list = cells
         for seg in (4, 16, 64, 256, 1024):
