@@ -91,21 +91,23 @@ PREPARED_FORMAT = "warpgran-prepared/1"
 
 @functools.lru_cache(maxsize=None)
 def _chute_kernels(features):
-    from .kernels import build_kernels
+    from .kernels import build_kernels, feature_module
+
+    kernel, _ = feature_module("warpgran.chute", features)
 
     k = build_kernels(features)
     F, vec, ang = k.F, k.vec, k.ang
     DIM = features.dim
     f64 = wp.float64
 
-    @wp.kernel
+    @kernel
     def scale_velocity(v: wp.array(dtype=vec), w: wp.array(dtype=ang), inv_mass: wp.array(dtype=F), factor: F):
         i = wp.tid()
         if inv_mass[i] > F(0.0):
             v[i] = v[i] * factor
             w[i] = w[i] * factor
 
-    @wp.kernel
+    @kernel
     def sums(v: wp.array(dtype=vec), w: wp.array(dtype=ang), inv_mass: wp.array(dtype=F),
              inv_inertia: wp.array(dtype=F), out: wp.array(dtype=wp.float64)):
         """out[0] += KE (translation + rotation) [J], out[1] += m v_x [kg m/s], out[2] += m [kg]."""

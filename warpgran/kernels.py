@@ -79,6 +79,15 @@ def types_for(features: Features):
     return F, vec, vec3, ang, hist
 
 
+def feature_module(prefix: str, features: Features):
+    """(kernel, func) decorators that register into a Warp module of its own for this feature set: a process that
+    uses several feature sets (tests, studies) then compiles each once, where one shared module would recompile
+    all earlier sets at every new one. No adjoint code (nothing here is differentiated); lean launches."""
+    module = prefix + "." + "_".join(str(v) for v in dataclasses.astuple(features))
+    wp.set_module_options({"enable_backward": False, "default_grid_stride": False}, module=module)
+    return functools.partial(wp.kernel, module=module), functools.partial(wp.func, module=module)
+
+
 @functools.lru_cache(maxsize=None)
 def build_kernels(features: Features) -> SimpleNamespace:
     F, vec, vec3, ang, hist = types_for(features)
@@ -90,12 +99,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # "mixed": positions are carried as float32 pairs hi + lo (compensated summation), so that a
     # position of 10 m keeps ~1e-12 m resolution and float32 overlaps of 1e-4 d stay exact
     COMP = features.precision == "mixed"
-    # One Warp module per feature set, so a process that uses several (tests, studies) compiles each once, not
-    # all of them again at every new one; no adjoint code (nothing here is differentiated); lean launches.
-    module = "warpgran.kernels." + "_".join(str(v) for v in dataclasses.astuple(features))
-    wp.set_module_options({"enable_backward": False, "default_grid_stride": False}, module=module)
-    kernel = functools.partial(wp.kernel, module=module)
-    func = functools.partial(wp.func, module=module)
+    kernel, func = feature_module("warpgran.kernels", features)
 
     # ---------------------------------------------------------------- geometry
 

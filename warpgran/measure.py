@@ -83,7 +83,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .kernels import build_kernels
+from .kernels import build_kernels, feature_module
 
 wp.set_module_options({"enable_backward": False})  # nothing here is differentiated: no adjoint code
 
@@ -107,6 +107,7 @@ UNITS = {"velocity": "m/s", "solid_fraction": "1", "normal_stress": "Pa", "shear
 
 @functools.lru_cache(maxsize=None)
 def _measure_kernels(features):
+    kernel, func = feature_module("warpgran.measure", features)
     k = build_kernels(features)
     F, vec = k.F, k.vec
     ang, hist = k.ang, k.hist
@@ -114,7 +115,7 @@ def _measure_kernels(features):
     contact_on = k.contact_on
     f64 = wp.float64
 
-    @wp.func
+    @func
     def below(u: wp.float64, r: wp.float64):
         """Area (2D) or volume (3D) of the disk/ball of radius r below the plane u above its centre."""
         c = wp.clamp(u, -r, r)
@@ -127,7 +128,7 @@ def _measure_kernels(features):
             # spherical cap: pi (r^2 c - c^3/3 + 2 r^3/3)
             return f64(2.0) * half_pi * (r * r * c - c * c * c / f64(3.0) + f64(2.0) * r * r * r / f64(3.0))
 
-    @wp.kernel
+    @kernel
     def grain_slabs(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
@@ -170,7 +171,7 @@ def _measure_kernels(features):
                 wp.atomic_add(acc, kk, 7, mw * vy * vy)
                 wp.atomic_add(acc, kk, 12, w)
 
-    @wp.kernel
+    @kernel
     def contact_slabs(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
@@ -241,7 +242,7 @@ def _measure_kernels(features):
                             wp.atomic_add(acc, kk, 10, phi * fy * lx)
                             wp.atomic_add(acc, kk, 11, phi * fy * ly)
 
-    @wp.kernel
+    @kernel
     def top_of_grains(x: wp.array(dtype=vec), x_lo: wp.array(dtype=vec), radius: wp.array(dtype=wp.float64),
                       mass: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
         i = wp.tid()
