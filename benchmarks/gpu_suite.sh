@@ -32,7 +32,7 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     flow_latency) part flow_latency 150 python benchmarks/flow_latency.py --device cuda:0 --json "$OUT/flow_latency.json" \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     flow_latency_paper) part flow_latency_paper 220 python benchmarks/flow_latency.py --device cuda:0 --youngs-modulus 1.31e10 \
-        --precision ${FL_PRECISION:-float64,mixed} --json "$KEEP/flow_latency_paper.json" $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
+        --precision ${FL_PRECISION:-float64,mixed} --schemes ${FL_SCHEMES:-per_contact,fused,two_pass} --shear ${FL_SHEAR:-1,0} --json "$KEEP/flow_latency_paper.json" $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     rebuild_criterion) part rebuild_criterion 120 python benchmarks/rebuild_criterion.py --device cuda:0 \
         --steady "$KEEP/chute/steady_s1.npz" --youngs-modulus 1e8 --steps 20000 ;;
     gpu_check) part gpu_check 100 python benchmarks/gpu_check.py --devices cuda:0 --steps 400 --save "$OUT/gpu_pos.npz" ;;
