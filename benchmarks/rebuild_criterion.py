@@ -5,8 +5,9 @@ flow (``Solver.shear_reference``, default) against the classic max-displacement 
         --youngs-modulus 1e8 --steps 6000 [--device cuda:0]
 
 ``--steady``: the steady state that ``studies/chute_targets.py accel`` saves (``steady_s<seed>.npz``) for the
-same scene and stiffness. Each criterion starts from it with its velocities, runs 200 steps (graph captures),
-then ``--steps`` timed steps; rebuilds and undone launches are counted. Trajectories are identical either way
+same scene and stiffness. Each criterion (and the shear-referenced one without ``Solver.backoff``) starts from it
+with its velocities, runs 200 steps (graph captures), then ``--steps`` timed steps; rebuilds, undone launches and
+the fraction of steps computed twice (redone) are counted. Trajectories are identical either way
 (tests/test_run.py); only the cost differs.
 """
 
@@ -45,24 +46,26 @@ def main(argv=None):
         scene = scene.replace(material={"youngs_modulus": a.youngs_modulus})
     z = chute.load_prepared(a.steady)
     rows = []
-    for shear in (True, False):
+    for shear, backoff in ((True, True), (True, False), (False, True)):
         sim = chute.from_prepared(a.steady, scene, device=a.device, velocity=z["velocity"])
         sim.solver.shear_reference = shear
+        sim.solver.backoff = backoff
         sim.run(200, output_every=200)
-        r0, u0 = sim.solver.rebuilds, sim.solver.redone_launches
+        r0, u0, s0 = sim.solver.rebuilds, sim.solver.redone_launches, sim.solver.redone_steps
         wp.synchronize_device(dev)
         t0 = time.perf_counter()
         sim.run(a.steps, output_every=a.steps)
         wp.synchronize_device(dev)
         t = time.perf_counter() - t0
-        rows.append((shear, a.steps / max(1, sim.solver.rebuilds - r0), sim.solver.redone_launches - u0,
-                     t / a.steps * 1e6, chute.mean_velocity(sim), sim.model.n))
-    print(f"\n{card}, {datetime.date.today().isoformat()}, warp {wp.__version__}; {a.scene}, {rows[0][5]} grains, "
+        rows.append((shear, backoff, a.steps / max(1, sim.solver.rebuilds - r0), sim.solver.redone_launches - u0,
+                     (sim.solver.redone_steps - s0) / a.steps, t / a.steps * 1e6, chute.mean_velocity(sim), sim.model.n))
+    print(f"\n{card}, {datetime.date.today().isoformat()}, warp {wp.__version__}; {a.scene}, {rows[0][7]} grains, "
           f"E = {scene.material.youngs_modulus:g} Pa, {a.steps} steps")
-    print(f"{'criterion':>22} {'steps/rebuild':>13} {'undone':>6} {'us/step':>9} {'vbar [m/s]':>10}")
-    for shear, spr, und, us, vb in (r[:5] for r in rows):
+    print(f"{'criterion':>22} {'backoff':>7} {'steps/rebuild':>13} {'undone':>6} {'redone':>7} {'us/step':>9} "
+          f"{'vbar [m/s]':>10}")
+    for shear, backoff, spr, und, red, us, vb in (r[:7] for r in rows):
         name = "relative to mean flow" if shear else "classic"
-        print(f"{name:>22} {spr:>13.1f} {und:>6} {us:>9.1f} {vb:>10.2f}")
+        print(f"{name:>22} {str(backoff):>7} {spr:>13.1f} {und:>6} {red:>7.1%} {us:>9.1f} {vb:>10.2f}")
 
 
 if __name__ == "__main__":

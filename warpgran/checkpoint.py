@@ -43,7 +43,8 @@ def write_checkpoint(path: str | Path, sim) -> Path:
             f.attrs.update(format=FORMAT, code_version=__version__, scene=sim.scene.to_json(),
                            step=sim.step_count, time=sim.time, seed=sim.scene.scene.seed,
                            device=str(sim.model.device), slope=sim.slope,
-                           slope_override=np.nan if sim.slope_override is None else sim.slope_override)
+                           slope_override=np.nan if sim.slope_override is None else sim.slope_override,
+                           **{f"solver_{k}": v for k, v in sim.solver.segment_state().items()})
             g = f.create_group("state")
             for name in STATE_FIELDS:
                 g.create_dataset(name, data=getattr(sim.state, name).numpy())
@@ -93,4 +94,9 @@ def resume(path: str | Path, *, device: str = "cpu", scene=None):
     sim.set_slope(float(a["slope"]), override=False)
     if not np.isnan(a["slope_override"]):
         sim.slope_override = float(a["slope_override"])
+    # the segment lengths to come (they change no bit of the trajectory on the CPU, but they decide when lists
+    # are rebuilt, hence x_build and the unused slots, and on CUDA the fused/per_contact schemes' bits)
+    seg = {k[len("solver_"):]: int(v) for k, v in a.items() if k.startswith("solver_")}
+    if seg:
+        sim.solver.set_segment_state(seg)
     return sim

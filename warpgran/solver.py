@@ -30,11 +30,11 @@ wp.set_module_options({"enable_backward": False})  # nothing here is differentia
 
 
 SCHEMES = ("two_pass", "fused", "per_contact")
-# the per_contact scheme (Solver.scheme) is the CUDA default up to this many grains: measured on an H100 in
-# docs/benchmarks.md ("Kernel schemes")
-PER_CONTACT_MAX_GRAINS = 100_000
-# neighbour search by our counting-sort cell list instead of Warp's HashGrid (Solver.cell_list)
-CELL_LIST_DEFAULT = False
+# quiet segments at the backoff ceiling before twice the length is tried again (Solver.backoff)
+PROBE_SEGMENTS = 256
+# neighbour search by our counting-sort cell list instead of Warp's HashGrid (Solver.cell_list) by default up to
+# this many grains (measured faster at 9328 grains on an H100 and on the CPU; larger sizes not measured)
+CELL_LIST_MAX_GRAINS = 16384
 
 
 class SimulationError(RuntimeError):
@@ -76,9 +76,15 @@ class Solver:
         self.rebuild_flag = wp.zeros(2, dtype=wp.int32, device=dev)  # [moved > skin/4, moved > skin/2]
         self.segment = 16  # steps between neighbour rebuilds: quartered on an undo, doubled when quiet
         self.max_segment = 1024  # an undo discards at most this many steps; a rebuild per 1024 steps is ~0.1 us/step
+        # after an undo at length L, segments stay <= L/2 until PROBE_SEGMENTS quiet segments at that ceiling (in a
+        # flow, rare grains cross the allowance of long segments: without it the length cycles L/4 .. L and every
+        # return to L risks another undo; docs/benchmarks.md, "Segment backoff")
+        self.backoff = True
+        self._ceiling, self._quiet = self.max_segment, 0
         self.launch_steps = 256  # whole segments per graph launch (one host synchronisation each)
         self.max_graphs = 16  # captured graphs kept (least recently used dropped)
         self.redone_launches = 0  # launches undone because a grain moved past skin/2
+        self.redone_steps = 0  # the steps of those launches (computed twice)
         self.rebuilds = 0  # neighbour rebuilds in launches that were kept
         self._backup = None
         self._backup_of = None
@@ -92,8 +98,7 @@ class Solver:
         # the step loop is captured as a graph on every device (CUDA graphs; Warp's CPU graphs cut the
         # per-launch Python overhead); set False to launch kernels one by one (debugging)
         self.use_graph = use_graph and os.environ.get("WARPGRAN_GRAPH", "1") != "0"
-        # how a step is split into kernels (SCHEMES; same arithmetic, bit for bit, tests/test_run.py): None picks
-        # by device and size (Solver.scheme); WARPGRAN_SCHEME=two_pass|fused|per_contact forces one
+        # how a step is split into kernels (SCHEMES, see Solver.scheme): WARPGRAN_SCHEME=two_pass|fused|per_contact
         self._scheme = os.environ.get("WARPGRAN_SCHEME") or None
         if self._scheme is not None and self._scheme not in SCHEMES:
             raise ValueError(f"WARPGRAN_SCHEME={self._scheme!r}: expected one of {', '.join(SCHEMES)}")
@@ -117,22 +122,21 @@ class Solver:
 
     @property
     def scheme(self) -> str:
-        """How a step is split into kernels (all give the same trajectory bit for bit):
+        """How a step is split into kernels (the same arithmetic; on the CPU the same trajectory bit for bit):
 
-        - ``"two_pass"``: drift, then force_kick (one thread per grain gathers its neighbours): 2 launches per
-          step, the least memory traffic; the default on CPUs and for large systems on GPUs.
+        - ``"two_pass"`` (default): drift, then force_kick (one thread per grain gathers its neighbours): 2
+          launches per step, the least memory traffic.
         - ``"fused"``: force_kick of step n and drift of step n + 1 in one launch (ping-pong buffers).
         - ``"per_contact"``: one thread per listed contact writes its force to a slot, then one thread per grain
-          sums its slots, kicks and drifts the next step: 2 launches, each with one dependent memory load
-          instead of one per neighbour; for small systems on GPUs, where a step is latency bound.
+          sums its slots, kicks and drifts the next step: 2 launches, each with one or two dependent memory
+          loads instead of one per neighbour. On an H100, 25 % faster than two_pass for the paper's 9328-grain
+          layer (docs/benchmarks.md, "Kernel schemes"): choose it for small systems on GPUs.
 
-        Default (None): per_contact on CUDA up to ``PER_CONTACT_MAX_GRAINS`` grains, else two_pass
-        (docs/benchmarks.md, "Kernel schemes")."""
-        if self._scheme is not None:
-            return self._scheme
-        if wp.get_device(self.model.device).is_cuda and self.model.n <= PER_CONTACT_MAX_GRAINS:
-            return "per_contact"
-        return "two_pass"
+        Not the default on GPUs: there nvcc contracts a*b + c into FMAs per kernel, so fused and per_contact
+        differ from two_pass in the last bits, and as their segment ends run other kernels, a run is then not
+        guaranteed to be bit-identical to itself when split differently (resume from a checkpoint). two_pass
+        runs the same kernels at every step."""
+        return self._scheme or "two_pass"
 
     @scheme.setter
     def scheme(self, name: str | None) -> None:
@@ -144,8 +148,12 @@ class Solver:
     def cell_list(self) -> bool:
         """Find neighbours in a counting-sort cell list (four short launches: zero, bin with an atomic rank,
         exclusive scan, fill) instead of Warp's ``HashGrid.build`` (a radix sort): the same neighbour rows, so
-        the same trajectory bit for bit. Default (None): ``CELL_LIST_DEFAULT`` (docs/benchmarks.md)."""
-        return CELL_LIST_DEFAULT if self._cell_list is None else self._cell_list
+        the same trajectory bit for bit (also on an H100). Default (None): on up to ``CELL_LIST_MAX_GRAINS``
+        grains, where it was measured faster (H100: rebuild 65 against 116 µs at 9328 grains; docs/benchmarks.md);
+        larger systems keep the hash grid of the measured throughput figures."""
+        if self._cell_list is None:
+            return self.model.n <= CELL_LIST_MAX_GRAINS
+        return self._cell_list
 
     @cell_list.setter
     def cell_list(self, on: bool | None) -> None:
@@ -365,8 +373,9 @@ class Solver:
         synchronisation inside a launch. The drift kernel flags a grain whose displacement since its
         segment's rebuild exceeds the allowance (a contact may have been missed): then the launch is
         undone from a device copy and retried with segments four times shorter; segments double (up
-        to ``max_segment``) after a launch in which no grain used half the allowance of a segment
-        twice as long. Results do not depend on when lists are rebuilt (unlisted pairs are out of
+        to ``max_segment``, and with ``backoff`` to half the length of the last undo until
+        ``PROBE_SEGMENTS`` quiet segments at that ceiling) after a launch in which no grain used half
+        the allowance of a segment twice as long. Results do not depend on when lists are rebuilt (unlisted pairs are out of
         contact; sums run in the sorted list order), so the segment length changes no bit of the
         trajectory.
 
@@ -393,17 +402,37 @@ class Solver:
                 # a grain moved past skin/2 within a segment: undo the launch, retry with shorter segments
                 state.assign(self._backup)
                 self.redone_launches += 1
+                self.redone_steps += seg * count
                 if seg == 1:
                     raise SimulationError(
                         f"a grain moved more than half the Verlet skin ({0.5 * self.model.skin:.3g} m) in one "
                         f"step after step {int(state.step.numpy()[0])}: the time step is too large for the "
                         f"velocities (or raise neighbors.skin)")
                 self.segment = max(1, seg // 4)
+                if self.backoff:
+                    self._ceiling, self._quiet = max(1, seg // 2), 0
                 continue
             done += seg * count
             self.rebuilds += count
             if not flags[0] and seg == self.segment:
-                self.segment = min(2 * self.segment, self.max_segment)
+                top = min(self._ceiling, self.max_segment) if self.backoff else self.max_segment
+                if 2 * seg <= top:
+                    self.segment = 2 * seg
+                elif seg < self.max_segment:
+                    # at the ceiling an undo left: probe twice the length again after PROBE_SEGMENTS quiet ones
+                    self._quiet += count
+                    if self._quiet >= PROBE_SEGMENTS:
+                        self._ceiling, self._quiet = 2 * seg, 0
+
+    def segment_state(self) -> dict:
+        """The adaptive segment length and its backoff ceiling (for checkpoints: a resumed run then rebuilds its
+        lists at the same steps as an uninterrupted one)."""
+        return {"segment": int(self.segment), "ceiling": int(self._ceiling), "quiet": int(self._quiet)}
+
+    def set_segment_state(self, d: dict) -> None:
+        self.segment = int(d.get("segment", self.segment))
+        self._ceiling = int(d.get("ceiling", self._ceiling))
+        self._quiet = int(d.get("quiet", self._quiet))
 
     # ---------------------------------------------------------------- checks
 
