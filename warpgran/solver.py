@@ -1,5 +1,6 @@
-"""The time stepper: neighbour lists on a ``wp.HashGrid`` with a Verlet skin, and
-velocity Verlet steps, captured as a CUDA graph on GPUs.
+"""The time stepper: neighbour lists with a Verlet skin (Warp's ``wp.HashGrid`` or our counting-sort cell
+list over the same cells, ``Solver.cell_list``), and velocity Verlet steps (split into kernels per
+``Solver.scheme``), captured as a CUDA graph on GPUs.
 
 ``Solver.step(state, control, steps)`` advances a state in place in segments
 (a neighbour rebuild, then ``Solver.segment`` steps), several segments per graph
@@ -12,7 +13,12 @@ modulo, so it is periodic along an axis only if (cells x cell width) equals
 the box length exactly. The cell width is chosen as L_x / floor(L_x / cutoff);
 in 3D the z coordinate handed to the grid is rescaled by (cell width)/(L_z/n_z)
 so that z tiles exactly too (queries use a radius enlarged by that factor).
-Distances are always minimum-image distances in physical space.
+The cell list bins the same grid points into the same cells (x and z periodic,
+y clamped). Distances are always minimum-image distances in physical space.
+
+Speed knobs (none changes the physics; measured in docs/benchmarks.md): ``scheme``,
+``cell_list``, ``shear_reference`` (the rebuild test), ``backoff`` (segment lengths),
+``max_segment``, ``launch_steps``.
 """
 
 from __future__ import annotations
