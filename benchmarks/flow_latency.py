@@ -19,16 +19,12 @@ import argparse
 import hashlib
 import datetime
 import json
-import platform
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import warp as wp
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from common import paper_layer, paper_scene, start
 
 
 def timed(sim, steps: int, warm: int) -> dict:
@@ -63,22 +59,15 @@ def main(argv=None):
     p.add_argument("--theta", type=float, default=17.0)
     p.add_argument("--json")
     a = p.parse_args(argv)
-    wp.config.log_level = wp.LOG_WARNING
-    wp.init()
+    dev, card = start(a.device)
     from warpgran import chute
-    from warpgran import scene as sc
     from warpgran.build import from_grains
     from warpgran.simulation import Simulation
 
-    dev = wp.get_device(a.device)
-    card = dev.name if dev.is_cuda else platform.processor() or platform.machine()
-    base = sc.load(ROOT / "warpgran" / "scenes" / "paper_fig4_accel.toml")
+    base = paper_scene()
     soft = base.replace(material={"youngs_modulus": 1e8}, scene={"precision": "mixed"}, time={"check_every": 1000})
     t0 = time.perf_counter()
-    if a.prepared:
-        sim = chute.from_prepared(a.prepared, chute.rest_scene(soft), device=a.device)
-    else:
-        sim = chute.prepare(soft, device=a.device).sim
+    sim = chute.from_prepared(paper_layer(a.device, a.prepared), chute.rest_scene(soft), device=a.device)
     ke = chute.ke_ratio(sim)
     settle_s = time.perf_counter() - t0
     fr = sim.numpy()

@@ -53,18 +53,6 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     chute_seeds) for sd in 2 3; do part chute_prepare_s$sd 60 $CT --seed $sd prepare; part chute_accel_s$sd 250 $CT --seed $sd accel; done
       part chute_ensemble 60 $CT --seeds 1,2,3 ensemble ;;
     chute_e9) part chute_e9_prepare 100 $CT9 prepare; part chute_e9_accel 330 $CT9 accel ;;
-    headline_or_e9)  # the headline run if flow_latency predicts it within 290 s (fastest variant), else E = 1e9 chute
-      local best; best=$(python -c "
-import json, os
-rows = []
-for f in ('$KEEP/flow_latency_paper.json', '$OUT/flow_latency.json'):
-    if os.path.exists(f):
-        rows += [x for x in json.load(open(f))['rows'] if x['E'] > 1e10 and x['precision'] == 'float64' and x['regime'] == 'flow']
-r = min(rows, key=lambda x: x['us_per_step']) if rows else {'us_per_step': 1e9, 'scheme': 'two_pass'}
-print(r['us_per_step'], r.get('scheme', 'two_pass'))" 2>/dev/null || echo "1e9 two_pass")
-      local us=${best% *} sch=${best#* }
-      echo "headline predicted: 36625674 steps x $us us (scheme $sch)" | tee -a "$OUT/summary.txt"
-      if python -c "import sys; sys.exit(0 if 36625674*$us*1e-6 < 290 else 1)"; then (export WARPGRAN_SCHEME=$sch; run_part headline); else run_part chute_e9; fi ;;
     headline_best)  # the headline run with the fastest float64 flow variant of flow_latency_paper (this machine)
       local args; args=$(python -c "
 import json

@@ -19,16 +19,13 @@ import argparse
 import datetime
 import json
 import math
-import platform
-import sys
 import time
-from pathlib import Path
+import warnings
 
 import numpy as np
 import warp as wp
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from common import paper_layer, paper_scene, start
 
 
 def main(argv=None):
@@ -44,22 +41,12 @@ def main(argv=None):
     p.add_argument("--shear", type=int, choices=(0, 1), default=1, help="Solver.shear_reference")
     p.add_argument("--json")
     a = p.parse_args(argv)
-    wp.config.log_level = wp.LOG_WARNING
-    wp.init()
+    dev, card = start(a.device)
     from warpgran import chute
-    from warpgran import scene as sc
 
-    dev = wp.get_device(a.device)
-    card = dev.name if dev.is_cuda else platform.processor() or platform.machine()
-    scene = sc.load(ROOT / "warpgran" / "scenes" / "paper_fig4_accel.toml").replace(time={"check_every": 100000})
-    path = a.prepared
+    scene = paper_scene(time={"check_every": 100000})
     t0 = time.perf_counter()
-    if path is None:
-        path = "/tmp/wg_probe_prepared.npz"
-        soft = scene.replace(material={"youngs_modulus": 1e8}, scene={"precision": "mixed"})
-        chute.prepare(soft, device=a.device, path=path)
-    import warnings
-
+    path = paper_layer(a.device, a.prepared)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the stiffness differs from the prepared file's: re-equilibrated below
         sim = chute.from_prepared(path, chute.rest_scene(scene), device=a.device)

@@ -13,15 +13,11 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import platform
-import sys
 import time
-from pathlib import Path
 
 import warp as wp
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from common import paper_layer, paper_scene, start
 
 
 def graph_time(dev, body, reps: int, launches: int = 5) -> float:
@@ -54,21 +50,12 @@ def main(argv=None):
     p.add_argument("--prepared", help="a chute.prepare npz of paper_fig4_accel at E = 1e8 (default: prepare one)")
     p.add_argument("--precision", default="mixed")
     a = p.parse_args(argv)
-    wp.config.log_level = wp.LOG_WARNING
-    wp.init()
+    dev, card = start(a.device)
     from warpgran import chute
-    from warpgran import scene as sc
 
-    dev = wp.get_device(a.device)
-    card = dev.name if dev.is_cuda else platform.processor() or platform.machine()
-    scene = sc.load(ROOT / "warpgran" / "scenes" / "paper_fig4_accel.toml").replace(
-        material={"youngs_modulus": 1e8}, scene={"precision": a.precision}, time={"check_every": 100000})
-    path = a.prepared
-    if path is None:
-        path = "/tmp/wg_probe_prepared.npz"
-        t0 = time.perf_counter()
-        chute.prepare(scene, device=a.device, path=path)
-        print(f"prepare: {time.perf_counter() - t0:.1f} s", flush=True)
+    scene = paper_scene(material={"youngs_modulus": 1e8}, scene={"precision": a.precision},
+                        time={"check_every": 100000})
+    path = paper_layer(a.device, a.prepared, precision=a.precision)
     sim = chute.from_prepared(path, chute.rest_scene(scene), device=a.device)
     sol, st, ct, md = sim.solver, sim.state, sim.control, sim.model
     k = sol.k

@@ -15,15 +15,11 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import platform
-import sys
 import time
-from pathlib import Path
 
 import warp as wp
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from common import ROOT, start
 
 
 def main(argv=None):
@@ -34,13 +30,10 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=6000)
     p.add_argument("--device", default="cpu")
     a = p.parse_args(argv)
-    wp.config.log_level = wp.LOG_WARNING
-    wp.init()
+    dev, card = start(a.device)
     from warpgran import chute
     from warpgran import scene as sc
 
-    dev = wp.get_device(a.device)
-    card = dev.name if dev.is_cuda else platform.processor() or platform.machine()
     scene = sc.load(ROOT / "warpgran" / "scenes" / f"{a.scene}.toml")
     if a.youngs_modulus is not None:
         scene = scene.replace(material={"youngs_modulus": a.youngs_modulus})

@@ -446,6 +446,14 @@ def build_kernels(features: Features) -> SimpleNamespace:
                     v_half, w_half, rebuild, status)
 
     @func
+    def flag_overlap(i: int, j: int, xi: F, ri: F, rj: F, max_overlap: F, status: wp.array(dtype=wp.int32)):
+        """Flag an overlap above max_overlap of the smaller radius (the run stops at its next check)."""
+        if xi > max_overlap * wp.min(ri, rj):
+            status[0] = STATUS_OVERLAP
+            status[1] = i
+            status[2] = j
+
+    @func
     def force_sum(
         i: int,
         x: wp.array(dtype=vec),
@@ -536,10 +544,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             tsum = tsum + to
             if wp.static(TANGENTIAL == "history"):
                 nbr_hist[k, i] = s_new
-            if xi > max_overlap * wp.min(ri, rj):
-                status[0] = STATUS_OVERLAP
-                status[1] = i
-                status[2] = j
+            flag_overlap(i, j, xi, ri, rj, max_overlap, status)
             j = j1
             j1 = j2
             xj = xn
@@ -759,10 +764,22 @@ def build_kernels(features: Features) -> SimpleNamespace:
             slot_torque[k, i] = to
         if wp.static(TANGENTIAL == "history"):
             nbr_hist[k, i] = s_new
-        if xi > max_overlap * wp.min(ri, rj):
-            status[0] = STATUS_OVERLAP
-            status[1] = i
-            status[2] = j
+        flag_overlap(i, j, xi, ri, rj, max_overlap, status)
+
+    @func
+    def add_slots(fsum: vec, tsum: ang, b: int, cnt: int, i: int, slot_force: wp.array2d(dtype=vec),
+                  slot_torque: wp.array2d(dtype=ang)):
+        """fsum, tsum plus grain i's slots 8b .. 8b + 7 that are below its count, in slot order: the 8 loads are
+        issued together and selected, not branched (no dependent load per slot)."""
+        fs = fsum
+        ts = tsum
+        for u in range(8):
+            kk = b * 8 + u
+            on = kk < cnt
+            fs = wp.where(on, fs + slot_force[kk, i], fs)
+            if wp.static(ROTATION):
+                ts = wp.where(on, ts + slot_torque[kk, i], ts)
+        return fs, ts
 
     @kernel
     def kick_drift(
@@ -806,23 +823,12 @@ def build_kernels(features: Features) -> SimpleNamespace:
         if wp.static(ROTATION):
             wi = w_half[i]
         im, xo, lo, xb, ui, ii, g, gref = drift_inputs(i, x, x_lo, inv_mass, inv_inertia, gravity, x_build, u_ref, ref_g)
-        fsum = vec()
-        tsum = ang_zero()
-        for u in range(8):  # the first 8 slots (rows are padded to a multiple of 8)
-            on = u < cnt
-            fsum = wp.where(on, fsum + slot_force[u, i], fsum)
-            if wp.static(ROTATION):
-                tsum = wp.where(on, tsum + slot_torque[u, i], tsum)
+        fsum, tsum = add_slots(vec(), ang_zero(), 0, cnt, i, slot_force, slot_torque)  # rows padded to 8k
         if wp.static(FIXED):
             if im == F(0.0):
                 return
         for b in range(1, (cnt + 7) // 8):
-            for u in range(8):
-                kk = b * 8 + u
-                on = kk < cnt
-                fsum = wp.where(on, fsum + slot_force[kk, i], fsum)
-                if wp.static(ROTATION):
-                    tsum = wp.where(on, tsum + slot_torque[kk, i], tsum)
+            fsum, tsum = add_slots(fsum, tsum, b, cnt, i, slot_force, slot_torque)
         vn, wn = kick_values(fsum, tsum, vi, wi, im, ii, g, dt)
         if drift_next != 0:
             drift_apply(i, vn, fsum, wn, tsum, im, xo, lo, xb, ui, ii, g, gref, box, dt, tau, reach, skin, x, x_lo,

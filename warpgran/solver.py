@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import os
+from types import SimpleNamespace
 
 import numpy as np
 import warp as wp
@@ -105,9 +106,7 @@ class Solver:
         # per-launch Python overhead); set False to launch kernels one by one (debugging)
         self.use_graph = use_graph and os.environ.get("WARPGRAN_GRAPH", "1") != "0"
         # how a step is split into kernels (SCHEMES, see Solver.scheme): WARPGRAN_SCHEME=two_pass|fused|per_contact
-        self._scheme = os.environ.get("WARPGRAN_SCHEME") or None
-        if self._scheme is not None and self._scheme not in SCHEMES:
-            raise ValueError(f"WARPGRAN_SCHEME={self._scheme!r}: expected one of {', '.join(SCHEMES)}")
+        self.scheme = os.environ.get("WARPGRAN_SCHEME") or None
         self._slots = None  # per-contact force and torque slots [padded slot, grain] (per_contact only)
         self._pong = None
         self._pong_of = None
@@ -147,7 +146,8 @@ class Solver:
     @scheme.setter
     def scheme(self, name: str | None) -> None:
         if name is not None and name not in SCHEMES:
-            raise ValueError(f"scheme {name!r}: expected one of {', '.join(SCHEMES)} or None")
+            raise ValueError(f"scheme {name!r} (Solver.scheme, WARPGRAN_SCHEME): expected one of "
+                             f"{', '.join(SCHEMES)} or None")
         self._scheme = name
 
     @property
@@ -203,9 +203,9 @@ class Solver:
         rows = [state.nbr_count, state.nbr_index, state.nbr_hist, self.new_count, self.new_index, self.new_hist,
                 self.status]
         if cells:
-            count, start, grains = self._cells[0], self._cells[1], self._cells[4]
+            c = self._cells
             wp.launch(k.build_neighbors_cells, n,
-                      inputs=[self.points, k.F(1.0 / self.cell), *self.grid_dims, start, count, grains,
+                      inputs=[self.points, k.F(1.0 / self.cell), *self.grid_dims, c.start, c.count, c.grains,
                               state.position, md.radius, md.inv_mass, k.F(md.skin), self._box, *rows],
                       device=md.device)
         else:
@@ -223,13 +223,13 @@ class Solver:
         if self._cells is None:
             nc, n = nx * ny * nz, md.n
             z = lambda m: wp.zeros(m, dtype=wp.int32, device=md.device)  # noqa: E731
-            self._cells = (z(nc), z(nc), z(n), z(n), z(n))  # count, start, grain cell, grain rank, grains by cell
-        count, start, gcell, grank, grains = self._cells
-        wp.launch(k.cell_zero, count.shape[0], inputs=[count], device=md.device)
-        wp.launch(k.cell_bin, md.n, inputs=[self.points, k.F(1.0 / self.cell), nx, ny, nz, count, gcell, grank],
-                  device=md.device)
-        wp.utils.array_scan(count, start, inclusive=False)
-        wp.launch(k.cell_fill, md.n, inputs=[gcell, grank, start, grains], device=md.device)
+            self._cells = SimpleNamespace(count=z(nc), start=z(nc), grain_cell=z(n), grain_rank=z(n), grains=z(n))
+        c = self._cells
+        wp.launch(k.cell_zero, nx * ny * nz, inputs=[c.count], device=md.device)
+        wp.launch(k.cell_bin, md.n, inputs=[self.points, k.F(1.0 / self.cell), nx, ny, nz, c.count, c.grain_cell,
+                                            c.grain_rank], device=md.device)
+        wp.utils.array_scan(c.count, c.start, inclusive=False)
+        wp.launch(k.cell_fill, md.n, inputs=[c.grain_cell, c.grain_rank, c.start, c.grains], device=md.device)
 
     # ------------------------------------------------------------------ step
 
