@@ -135,7 +135,8 @@ class Solver:
         - ``"per_contact"``: one thread per listed contact writes its force to a slot, then one thread per grain
           sums its slots, kicks and drifts the next step: 2 launches, each with one or two dependent memory
           loads instead of one per neighbour. On an H100, 25 % faster than two_pass for the paper's 9328-grain
-          layer (benchmarks/flow_latency.py and latency_probe.py, 2026-12-14; docs/benchmarks.md): choose it for small systems on GPUs.
+          layer (benchmarks/flow_latency.py and latency_probe.py, 2026-12-14; docs/benchmarks.md): choose it
+          for small systems on GPUs.
 
         Not the default on GPUs: there nvcc contracts a*b + c into FMAs per kernel, so fused and per_contact
         differ from two_pass in the last bits, and as their segment ends run other kernels, a run is then not
@@ -155,7 +156,8 @@ class Solver:
         """Find neighbours in a counting-sort cell list (four short launches: zero, bin with an atomic rank,
         exclusive scan, fill) instead of Warp's ``HashGrid.build`` (a radix sort): the same neighbour rows, so
         the same trajectory bit for bit (also on an H100). Default (None): on up to ``CELL_LIST_MAX_GRAINS``
-        grains, where it was measured faster (H100, benchmarks/latency_probe.py, 2026-12-14: rebuild 65 against 116 µs at 9328 grains; docs/benchmarks.md);
+        grains, where it was measured faster (H100, benchmarks/latency_probe.py, 2026-12-14: rebuild 65 against
+        116 µs at 9328 grains; docs/benchmarks.md);
         larger systems keep the hash grid of the measured throughput figures."""
         if self._cell_list is None:
             return self.model.n <= CELL_LIST_MAX_GRAINS
