@@ -60,9 +60,12 @@ rows = [x for x in json.load(open('$KEEP/flow_latency_paper.json'))['rows'] if x
 r = min(rows, key=lambda x: x['us_per_step'])
 print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r['shear_reference'])}\")" 2>/dev/null || echo "")
       echo "headline with: $args" | tee -a "$OUT/summary.txt"
-      part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" $args \
+      part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" $args ${HL_ARGS:-} \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
-    headline) part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" \
+    headline_mixed)  # the headline run in mixed precision (float32 arithmetic, compensated positions), best variant
+      part headline_mixed 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline_mixed.json" --precision mixed \
+        --scheme per_contact --cell-list 1 --shear 1 $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
+    headline) part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" ${HL_ARGS:-} \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     *) echo "unknown part $1" | tee -a "$OUT/summary.txt" ;;
   esac

@@ -1,5 +1,5 @@
 """The paper's headline run, timed (issue 5, target 4; not a test): the h = 96 d layer of
-``scenes/paper_fig4_accel.toml`` (d = 0.1 m, 96 d periodic length, float64) at the paper's stiffness
+``scenes/paper_fig4_accel.toml`` (d = 0.1 m, 96 d periodic length, float64 unless ``--precision``) at the paper's stiffness
 (E = 1.31e10 Pa, dt = 0.1 d sqrt(rho/E) = 4.37e-6 s) accelerating from rest on a 17 deg slope for 160 s
 (3.66e7 steps).
 
@@ -39,12 +39,15 @@ def main(argv=None):
     p.add_argument("--scheme", help="Solver.scheme (default: the solver's choice)")
     p.add_argument("--cell-list", type=int, choices=(0, 1), help="Solver.cell_list (default: the solver's choice)")
     p.add_argument("--shear", type=int, choices=(0, 1), default=1, help="Solver.shear_reference")
+    p.add_argument("--precision", choices=("float64", "mixed", "float32"),
+                   help="scene.precision (default: the scene file's, float64)")
     p.add_argument("--json")
     a = p.parse_args(argv)
     dev, card = start(a.device)
     from warpgran import chute
 
-    scene = paper_scene(time={"check_every": 100000})
+    scene = paper_scene(time={"check_every": 100000}, **({"scene": {"precision": a.precision}} if a.precision else {}))
+    precision = scene.scene.precision
     t0 = time.perf_counter()
     path = paper_layer(a.device, a.prepared)
     with warnings.catch_warnings():
@@ -97,14 +100,14 @@ def main(argv=None):
     t_e = float(times[reach[0]]) if len(reach) else float("nan")
     date = datetime.date.today().isoformat()
     row = {"device": card, "date": date, "warp": wp.__version__, "grains": sim.model.n, "dt": sim.model.dt,
-           "steps": steps, "wall_s": wall, "us_per_step": wall / steps * 1e6, "scheme": sol.scheme,
+           "precision": precision, "steps": steps, "wall_s": wall, "us_per_step": wall / steps * 1e6, "scheme": sol.scheme,
            "shear_reference": sol.shear_reference, "cell_list": sol.cell_list, "steps_per_rebuild": steps / max(1, sol.rebuilds - r0),
            "undone": sol.redone_launches - u0, "v_final": v_end, "t_1_minus_1_over_e": t_e,
            "times": times.tolist(), "mean_velocity": vbar.tolist(), "prepare_s": prep_s}
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(row, fh, indent=1)
-    print(f"\n{card}, {date}, warp {wp.__version__}: headline run, {sim.model.n} grains, float64, E = "
+    print(f"\n{card}, {date}, warp {wp.__version__}: headline run, {sim.model.n} grains, {precision}, E = "
           f"{scene.material.youngs_modulus:.3g} Pa, theta = {a.theta} deg")
     print(f"cell list {sol.cell_list}, shear-referenced rebuild test {sol.shear_reference}")
     print(f"{'steps':>10} {'wall [s]':>9} {'us/step':>8} {'scheme':>11} {'steps/rebuild':>13} {'undone':>6} "
