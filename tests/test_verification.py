@@ -19,3 +19,12 @@ def test_paper_restitution_depends_on_speed_and_tends_to_one():
     e = verify.hertz_restitution_curve((1e-6, 1e-2, 1.0))
     assert e[0] > e[1] > e[2]
     assert e[0] > 0.95 and e[2] < 0.8
+
+
+def test_float32_velocities_bias_free_flight_at_the_papers_time_step():
+    """The fact behind float64 velocities in "mixed": at 9 m/s a float32 velocity moves in ulps of 9.5e-7 m/s and
+    the paper's half kick g sin(17 deg) dt/2 = 6.3e-6 m/s rounds to 7 of them: the grain gains ~6.5 % too much."""
+    gain, exact = verify.free_flight("float32")
+    assert 0.03 < gain / exact - 1 < 0.1
+    gain, exact = verify.free_flight("mixed")
+    assert abs(gain / exact - 1) < 1e-6

@@ -96,19 +96,19 @@ def _chute_kernels(features):
     kernel, _ = feature_module("warpgran.chute", features)
 
     k = build_kernels(features)
-    F, vec, ang = k.F, k.vec, k.ang
+    F, V, vel, ang = k.F, k.V, k.vel, k.ang
     DIM = features.dim
     f64 = wp.float64
 
     @kernel
-    def scale_velocity(v: wp.array(dtype=vec), w: wp.array(dtype=ang), inv_mass: wp.array(dtype=F), factor: F):
+    def scale_velocity(v: wp.array(dtype=vel), w: wp.array(dtype=ang), inv_mass: wp.array(dtype=F), factor: F):
         i = wp.tid()
         if inv_mass[i] > F(0.0):
-            v[i] = v[i] * factor
+            v[i] = v[i] * V(factor)
             w[i] = w[i] * factor
 
     @kernel
-    def sums(v: wp.array(dtype=vec), w: wp.array(dtype=ang), inv_mass: wp.array(dtype=F),
+    def sums(v: wp.array(dtype=vel), w: wp.array(dtype=ang), inv_mass: wp.array(dtype=F),
              inv_inertia: wp.array(dtype=F), out: wp.array(dtype=wp.float64)):
         """out[0] += KE (translation + rotation) [J], out[1] += m v_x [kg m/s], out[2] += m [kg]."""
         i = wp.tid()

@@ -49,7 +49,7 @@ class Features:
     """What the kernels model. Everything here is a compile-time constant."""
 
     dim: int = 2
-    precision: str = "float32"  # "float32" | "float64" | "mixed" (float32 with compensated positions)
+    precision: str = "float32"  # "float32" | "float64" | "mixed" (float32, compensated positions, float64 velocities)
     law: str = "hertz_mindlin"  # or "linear"
     tangential: str = "history"  # "history" | "viscous" | "none"
     rotation: bool = True
@@ -99,6 +99,11 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # "mixed": positions are carried as float32 pairs hi + lo (compensated summation), so that a
     # position of 10 m keeps ~1e-12 m resolution and float32 overlaps of 1e-4 d stay exact
     COMP = features.precision == "mixed"
+    # velocities (and their arrays) are float64 in "mixed" too: a float32 velocity of 9 m/s moves in steps of
+    # 9.5e-7 m/s, and the half kick g dt/2 of the paper's dt (6e-6 m/s) rounds to a whole number of them,
+    # a bias of up to ~7 % on the acceleration of a grain (tests/test_run.py, free flight); forces stay float32
+    V = wp.float64 if features.precision in ("float64", "mixed") else F
+    vel = wp.types.vector(length=DIM, dtype=V)
     kernel, func = feature_module("warpgran.kernels", features)
 
     # ---------------------------------------------------------------- geometry
@@ -290,7 +295,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         return force, ta, tb, s_new, fn, xi
 
     @func
-    def contact_on(i: int, j: int, xi: vec, xj: vec, loi: vec, loj: vec, vi: vec, vj: vec, wi: ang, wj: ang,
+    def contact_on(i: int, j: int, xi: vec, xj: vec, loi: vec, loj: vec, vi: vel, vj: vel, wi: ang, wj: ang,
                    ri: F, rj: F, m_eff: F, s: hist, dt: F, kn: F, kt: F, cn: F, mu: F, ct: F, box: vec):
         """The contact of grain i with grain j, evaluated in canonical order (lower index = a), so that
         both grains compute bitwise the same pair (F_ij = -F_ji exactly); operands are selected, not
@@ -301,25 +306,25 @@ def build_kernels(features: Features) -> SimpleNamespace:
         dab = separation(wp.where(swap, xj, xi), wp.where(swap, xi, xj), wp.where(swap, loj, loi),
                          wp.where(swap, loi, loj), box)
         fo, ta, tb, s_new, fn, ov = pair_force(
-            dab, sgn * (vi - vj), wp.where(swap, wj, wi), wp.where(swap, wi, wj), wp.where(swap, rj, ri),
+            dab, sgn * vec(vi - vj), wp.where(swap, wj, wi), wp.where(swap, wi, wj), wp.where(swap, rj, ri),
             wp.where(swap, ri, rj), m_eff, s, dt, kn, kt, cn, mu, ct)
         return sgn * fo, wp.where(swap, tb, ta), s_new, fn, ov, sgn * dab
 
     # --------------------------------------------------------------- kernels
 
     @func
-    def kick_values(fsum: vec, tsum: ang, vi: vec, wi: ang, im: F, ii: F, g: vec, dt: F):
+    def kick_values(fsum: vec, tsum: ang, vi: vel, wi: ang, im: F, ii: F, g: vec, dt: F):
         """Second half kick: v = v_half + dt/2 (F/m + g), omega = omega_half + dt/2 T/I."""
         h = F(0.5) * dt
-        vn = vi + h * (fsum * im + g)
+        vn = vi + vel(h * (fsum * im + g))
         wn = wi
         if wp.static(ROTATION):
             wn = wi + h * ii * tsum
         return vn, wn
 
     @func
-    def store_kick(i: int, fsum: vec, tsum: ang, vn: vec, wn: ang, f: wp.array(dtype=vec), tq: wp.array(dtype=ang),
-                   v: wp.array(dtype=vec), w: wp.array(dtype=ang)):
+    def store_kick(i: int, fsum: vec, tsum: ang, vn: vel, wn: ang, f: wp.array(dtype=vec), tq: wp.array(dtype=ang),
+                   v: wp.array(dtype=vel), w: wp.array(dtype=ang)):
         f[i] = fsum
         v[i] = vn
         if wp.static(ROTATION):
@@ -349,7 +354,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     @func
     def drift_apply(
         i: int,
-        vi: vec,
+        vi: vel,
         fi: vec,
         wi: ang,
         ti: ang,
@@ -368,7 +373,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         skin: F,
         x_out: wp.array(dtype=vec),
         x_lo_out: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
         w_half: wp.array(dtype=ang),
         rebuild: wp.array(dtype=wp.int32),
         status: wp.array(dtype=wp.int32),
@@ -376,9 +381,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
         """Half kick and drift of grain i from its velocity vi, force fi, spin wi, torque ti and ``drift_inputs``:
         v_half = v + dt/2 a, x_out = x + dt v_half; flags a displacement near or past its allowance."""
         h = F(0.5) * dt
-        vh = vi + h * (fi * im + g)
+        vh = vi + vel(h * (fi * im + g))
         if wp.static(COMP):
-            inc = dt * vh + lo
+            inc = dt * vec(vh) + lo
             xn = wrap(xo + inc, box)
             for ax in range(DIM):
                 # hi + lo = xo + inc exactly; the periodic shift (a multiple of L) is exact in hi
@@ -388,7 +393,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 xn[ax] = s2
                 lo[ax] = e1 + e2
         else:
-            xn = wrap(xo + dt * vh, box)
+            xn = wrap(xo + dt * vec(vh), box)
         # displacement since the rebuild relative to the reference shear flow u(y_build) tau e_x (see solver.py):
         # no unlisted pair can touch while |d| < lim(tau) for every grain
         flow = vec()
@@ -416,7 +421,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     @func
     def drift_grain(
         i: int,
-        vi: vec,
+        vi: vel,
         fi: vec,
         wi: ang,
         ti: ang,
@@ -435,7 +440,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         skin: F,
         x_out: wp.array(dtype=vec),
         x_lo_out: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
         w_half: wp.array(dtype=ang),
         rebuild: wp.array(dtype=wp.int32),
         status: wp.array(dtype=wp.int32),
@@ -458,7 +463,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         i: int,
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
         w_half: wp.array(dtype=ang),
         radius: wp.array(dtype=F),
         inv_mass: wp.array(dtype=F),
@@ -500,7 +505,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             j1 = nbr_index[1, i]
         xj = vec()
         loj = vec()
-        vj = vec()
+        vj = vel()
         wj = ang_zero()
         rj = F(0.0)
         imj = F(0.0)
@@ -560,7 +565,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     def drift(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
-        v: wp.array(dtype=vec),
+        v: wp.array(dtype=vel),
         f: wp.array(dtype=vec),
         w: wp.array(dtype=ang),
         tq: wp.array(dtype=ang),
@@ -575,7 +580,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ref_g: wp.array(dtype=F),
         reach: F,
         skin: F,
-        v_half: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
         w_half: wp.array(dtype=ang),
         rebuild: wp.array(dtype=wp.int32),
         status: wp.array(dtype=wp.int32),
@@ -599,7 +604,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     def force_kick(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
         w_half: wp.array(dtype=ang),
         radius: wp.array(dtype=F),
         inv_mass: wp.array(dtype=F),
@@ -618,7 +623,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         max_overlap: F,
         f: wp.array(dtype=vec),
         tq: wp.array(dtype=ang),
-        v: wp.array(dtype=vec),
+        v: wp.array(dtype=vel),
         w: wp.array(dtype=ang),
         status: wp.array(dtype=wp.int32),
     ):
@@ -640,7 +645,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     def step_fused(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
         w_half: wp.array(dtype=ang),
         radius: wp.array(dtype=F),
         inv_mass: wp.array(dtype=F),
@@ -659,7 +664,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         max_overlap: F,
         f: wp.array(dtype=vec),
         tq: wp.array(dtype=ang),
-        v: wp.array(dtype=vec),
+        v: wp.array(dtype=vel),
         w: wp.array(dtype=ang),
         x_build: wp.array(dtype=vec),
         u_ref: wp.array(dtype=F),
@@ -669,7 +674,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         skin: F,
         x_out: wp.array(dtype=vec),
         x_lo_out: wp.array(dtype=vec),
-        v_half_out: wp.array(dtype=vec),
+        v_half_out: wp.array(dtype=vel),
         w_half_out: wp.array(dtype=ang),
         rebuild: wp.array(dtype=wp.int32),
         status: wp.array(dtype=wp.int32),
@@ -710,7 +715,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     def contact_forces(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
         w_half: wp.array(dtype=ang),
         radius: wp.array(dtype=F),
         inv_mass: wp.array(dtype=F),
@@ -792,7 +797,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         dt: F,
         f: wp.array(dtype=vec),
         tq: wp.array(dtype=ang),
-        v: wp.array(dtype=vec),
+        v: wp.array(dtype=vel),
         w: wp.array(dtype=ang),
         drift_next: int,
         x: wp.array(dtype=vec),
@@ -804,7 +809,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ref_g: wp.array(dtype=F),
         reach: F,
         skin: F,
-        v_half: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
         w_half: wp.array(dtype=ang),
         rebuild: wp.array(dtype=wp.int32),
         status: wp.array(dtype=wp.int32),
@@ -847,7 +852,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         x_build[i] = x[i]
 
     @kernel
-    def ref_accumulate(x: wp.array(dtype=vec), v: wp.array(dtype=vec), inv_mass: wp.array(dtype=F), cell: F,
+    def ref_accumulate(x: wp.array(dtype=vec), v: wp.array(dtype=vel), inv_mass: wp.array(dtype=F), cell: F,
                        sum_v: wp.array(dtype=F), count: wp.array(dtype=F)):
         """Sums of v_x and of mobile grains per horizontal bin (height ``cell``) for the reference flow."""
         i = wp.tid()
@@ -855,7 +860,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
             return
         nb = sum_v.shape[0]
         b = wp.clamp(int(wp.floor(x[i][1] / cell)), 0, nb - 1)
-        wp.atomic_add(sum_v, b, v[i][0])
+        wp.atomic_add(sum_v, b, F(v[i][0]))
         wp.atomic_add(count, b, F(1.0))
 
     @kernel
@@ -1089,7 +1094,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     def contact_stress(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
         w_half: wp.array(dtype=ang),
         radius: wp.array(dtype=F),
         inv_mass: wp.array(dtype=F),
@@ -1143,7 +1148,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         coordination[i] = nc
 
     return SimpleNamespace(
-        F=F, vec=vec, vec3=vec3, ang=ang, hist=hist,
+        F=F, vec=vec, vel=vel, V=V, vec3=vec3, ang=ang, hist=hist,
         drift=drift, force_kick=force_kick, step_fused=step_fused, contact_forces=contact_forces,
         kick_drift=kick_drift, grid_points=grid_points,
         ref_accumulate=ref_accumulate, ref_finalize=ref_finalize, ref_assign=ref_assign,

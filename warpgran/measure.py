@@ -109,7 +109,7 @@ UNITS = {"velocity": "m/s", "solid_fraction": "1", "normal_stress": "Pa", "shear
 def _measure_kernels(features):
     kernel, func = feature_module("warpgran.measure", features)
     k = build_kernels(features)
-    F, vec = k.F, k.vec
+    F, vec, vel = k.F, k.vec, k.vel
     ang, hist = k.ang, k.hist
     DIM = features.dim
     contact_on = k.contact_on
@@ -132,7 +132,7 @@ def _measure_kernels(features):
     def grain_slabs(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
-        v: wp.array(dtype=vec),
+        v: wp.array(dtype=vel),
         radius: wp.array(dtype=wp.float64),
         mass: wp.array(dtype=wp.float64),  # 0 for glued grains
         y_hi: wp.float64,
@@ -175,7 +175,7 @@ def _measure_kernels(features):
     def contact_slabs(
         x: wp.array(dtype=vec),
         x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
         w_half: wp.array(dtype=ang),
         radius: wp.array(dtype=F),
         inv_mass: wp.array(dtype=F),

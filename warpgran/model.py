@@ -184,16 +184,18 @@ def make_state(model: Model, *, position, velocity=None, angular_velocity=None) 
     if dim == 3:
         pos[:, 2] = np.mod(pos[:, 2], model.box[2])
 
-    def arr(a, dtype):
-        return wp.array(np.ascontiguousarray(a, dtype=F), dtype=dtype, device=dev)
+    def arr(a, dtype, np_dtype=F):
+        return wp.array(np.ascontiguousarray(a, dtype=np_dtype), dtype=dtype, device=dev)
+
+    V = np.float64 if k.V == wp.float64 else np.float32  # velocities are float64 in "mixed" too (kernels.py)
 
     m = model.max_neighbors
     hi = pos.astype(F)
     lo = (pos - hi.astype(np.float64)).astype(F) if model.features.precision == "mixed" else np.zeros_like(hi)
     return State(
-        position=arr(hi, k.vec), position_lo=arr(lo, k.vec), velocity=arr(vel, k.vec), angular_velocity=arr(ang, k.ang),
+        position=arr(hi, k.vec), position_lo=arr(lo, k.vec), velocity=arr(vel, k.vel, V), angular_velocity=arr(ang, k.ang),
         force=wp.zeros(n, dtype=k.vec, device=dev), torque=wp.zeros(n, dtype=k.ang, device=dev),
-        velocity_half=arr(vel, k.vec), angular_velocity_half=arr(ang, k.ang),
+        velocity_half=arr(vel, k.vel, V), angular_velocity_half=arr(ang, k.ang),
         x_build=arr(pos, k.vec),
         nbr_count=wp.zeros(n, dtype=wp.int32, device=dev),
         nbr_index=wp.zeros((m, n), dtype=wp.int32, device=dev),

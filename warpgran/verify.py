@@ -368,6 +368,35 @@ def precision_cases(device="cpu"):
     return rows
 
 
+def free_flight(precision: str, *, v0: float = 9.0, theta: float = 17.0, steps: int = 100000,
+                dt: float = 4.37e-6, device="cpu") -> tuple[float, float]:
+    """A grain in free flight down a slope at the paper's dt (E = 1.31e10 Pa, d = 0.1 m), starting at v0 along it:
+    (simulated, exact) gain of velocity along the slope, g sin(theta) t, after ``steps`` steps."""
+    scene = impact_scene({"density": 2600.0, "youngs_modulus": 1.31e10, "poisson_ratio": 0.25}, radius=0.05, dim=2,
+                         dt=dt, precision=precision)
+    model, state = from_grains(scene, position=[[0.0, 50.0], [50.0, 50.0]], radius=[0.05, 0.05],
+                               velocity=[[v0, 0.0], [v0, 0.0]], device=device)
+    control = make_control(model)
+    control.set_gravity(9.81, theta, 2)
+    solver = Solver(model, height_hint=0.2)
+    solver.initialize(state, control)
+    solver.step(state, control, steps)
+    solver.check(state)
+    gain = float(state.velocity.numpy()[0, 0]) - v0
+    return gain, 9.81 * math.sin(math.radians(theta)) * steps * dt
+
+
+def free_flight_cases(device="cpu"):
+    """Free flight at 9 m/s with the paper's dt: velocities accumulate half kicks of g dt/2 = 6e-6 m/s without bias
+    (float64, and "mixed", whose velocities are float64; float32 velocities round each to whole ulps of 9.5e-7)."""
+    rows = []
+    for prec in ("mixed", "float64"):
+        sim, exact = free_flight(prec, device=device)
+        rows.append(_row(f"free flight ({prec}): velocity gained down a 17 deg slope in 0.437 s at 9 m/s",
+                         sim, exact, 1e-6, "m/s"))
+    return rows
+
+
 def settle_cases(device="cpu"):
     """A 2D pile of a few hundred grains on the rough base settles to rest (paper damping and friction)."""
     from .simulation import Simulation
@@ -405,6 +434,7 @@ CASES = {
     "conservation": conservation_cases,
     "neighbours": neighbor_cases,
     "precision": precision_cases,
+    "free-flight": free_flight_cases,
     "settling": settle_cases,
 }
 
