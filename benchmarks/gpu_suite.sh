@@ -62,7 +62,7 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       echo "headline with: $args" | tee -a "$OUT/summary.txt"
       part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" $args ${HL_ARGS:-} \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
-    headline_mixed)  # the headline run in mixed precision (float32 arithmetic, compensated positions), best variant
+    headline_mixed)  # the headline run in mixed precision (float32 forces, compensated positions, float64 velocities), best variant
       part headline_mixed 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline_mixed.json" --precision mixed \
         --scheme per_contact --cell-list 1 --shear 1 $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     headline) part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" ${HL_ARGS:-} \
