@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The GPU measurements, in one command on the GPU machine (PYTHONPATH must hold Warp and the repo):
 #     bash benchmarks/gpu_suite.sh BUDGET_SECONDS [PART ...]      (no PART: all, in the order below)
-# Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last.
+#     bash benchmarks/gpu_suite.sh 1000 targets                    (every GPU target of issue 5, then their table)
+# Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last, ending
+# with issue 5's targets against what was measured (benchmarks/targets.py).
 set -uo pipefail
 export PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
@@ -28,7 +30,9 @@ import warp as wp; wp.config.log_level = wp.LOG_WARNING
 from warpgran import scene as sc; from warpgran.simulation import Simulation
 sim = Simulation(sc.load('warpgran/scenes/demo.toml'), device='cuda:0'); sim.run(400)
 print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebuilds)" ;;
-    latency_probe) part latency_probe 150 python benchmarks/latency_probe.py --device cuda:0 ;;
+    latency_probe) part latency_probe 150 python benchmarks/latency_probe.py --device cuda:0 --json "$OUT/latency_probe.json" ;;
+    targets)  # every GPU target of issue 5 (~15 minutes: more than one 10-minute call of the shared machine)
+      local q; for q in latency_probe bench2d bench3d bench_prec vs_warp headline_mixed; do run_part "$q"; done ;;
     flow_latency) part flow_latency 150 python benchmarks/flow_latency.py --device cuda:0 --json "$OUT/flow_latency.json" \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     flow_latency_paper) part flow_latency_paper 220 python benchmarks/flow_latency.py --device cuda:0 --youngs-modulus 1.31e10 \
@@ -74,6 +78,8 @@ nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | 
 date -u +%FT%TZ >> "$OUT/summary.txt"
 (( $# )) || set -- graph_try flow_latency gpu_check bench2d bench3d bench_prec vs_warp tests_cuda restart_cuda
 for p in "$@"; do run_part "$p"; done
+# issue 5's targets against whatever this run measured (the table is printed last)
+python benchmarks/targets.py "$OUT" > "$OUT/targets.txt" 2>&1 && cat "$OUT/targets.txt" >> "$OUT/summary.txt"
 for d in chute chute_e9; do [ -d "$KEEP/$d" ] && cp -r "$KEEP/$d" "$OUT/"; done
 [ -f "$KEEP/flow_latency_paper.json" ] && cp "$KEEP/flow_latency_paper.json" "$OUT/"
 # at most 8 files come back from the GPU machine: everything but the summary goes into one archive

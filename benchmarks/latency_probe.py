@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import time
 
 import warp as wp
@@ -49,6 +50,7 @@ def main(argv=None):
     p.add_argument("--device", default="cpu")
     p.add_argument("--prepared", help="a chute.prepare npz of paper_fig4_accel at E = 1e8 (default: prepare one)")
     p.add_argument("--precision", default="mixed")
+    p.add_argument("--json", help="write the rows (name, us) with the card, date and size here")
     a = p.parse_args(argv)
     dev, card = start(a.device)
     from warpgran import chute
@@ -116,6 +118,11 @@ def main(argv=None):
     print(f"\n{card}, {datetime.date.today().isoformat()}, warp {wp.__version__}, {md.n} grains, {a.precision}")
     for name, us in rows:
         print(f"{name:<44} {us:10.2f} us")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump({"device": card, "date": datetime.date.today().isoformat(), "warp": wp.__version__,
+                       "grains": md.n, "precision": a.precision,
+                       "rows": [{"name": name, "us": us} for name, us in rows]}, fh, indent=1)
 
 
 if __name__ == "__main__":

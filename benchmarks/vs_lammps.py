@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import platform
 import re
 import shutil
@@ -74,6 +75,7 @@ def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--nrun", type=int, default=200000)
     p.add_argument("--ntime", type=int, default=50000)
+    p.add_argument("--json", help="write both results (and the CPU, date) here")
     a = p.parse_args(argv)
     lam = run_lammps(a.nrun, a.ntime)
     wg = run_warpgran(a.nrun, a.ntime)
@@ -87,6 +89,10 @@ def main(argv=None):
     if "error" not in wg:
         print(f"warpgran mobile grains only: {wg['mobile_grain_steps_per_s']:.3e} grain-steps/s, "
               f"{wg['rebuilds']} neighbour rebuilds")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump({"device": platform.processor() or platform.machine(), "date": datetime.date.today().isoformat(),
+                       "lammps": lam, "warpgran": wg}, fh, indent=1)
 
 
 if __name__ == "__main__":

@@ -139,7 +139,8 @@ def main(argv=None):
         print(f"{wg['code']:<18} {wg['N']:>8} {wg['grain_steps_per_s']:>14.3e} "
               f"{wg['grain_steps_per_s'] / ex['grain_steps_per_s']:>6.2f}")
     if a.json:
-        Path(a.json).write_text(json.dumps(rows, indent=1))
+        Path(a.json).write_text(json.dumps({"device": dev.name, "date": datetime.date.today().isoformat(),
+                                            "warp": wp.__version__, "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@ and other runs (more JSON files, labelled by file name) overlaid for comparison.
 
     python docs/figures/plot_headline.py docs/results/lease_2026-12-14b_h100/headline_mixed.json \
         docs/figures/headline_vbar_h100.png docs/results/lease_2026-12-14b_h100/headline_float64.json \
-        docs/results/lease_2026-12-14_h100/headline.json docs/results/lease_2026-12-14b_h100/headline_mixed_float32_velocities.json
+        docs/results/lease_2026-12-14_h100/headline.json docs/results/lease_2026-12-14b_h100/superseded_headline_mixed_float32_velocities.json
 """
 
 import json

@@ -1,0 +1,51 @@
+"""benchmarks/targets.py, the table of issue 5's targets, on synthetic benchmark outputs (no timing here)."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _targets():
+    spec = importlib.util.spec_from_file_location("targets", ROOT / "benchmarks" / "targets.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _bench(n, dim, prec, gs, us, ke=1e-6):
+    return {"N": n, "dim": dim, "precision": prec, "features": "hertz_mindlin+history+rotation", "scheme": "two_pass",
+            "grain_steps_per_s": gs, "us_per_step": us, "ke_over_mgd": ke}
+
+
+def test_targets_table_meets_a_target_only_when_the_figure_reaches_the_goal(tmp_path):
+    card = {"device": "card", "date": "2026-12-14"}
+    (tmp_path / "bench2d.json").write_text(json.dumps({**card, "rows": [
+        _bench(1_000_000, 2, "mixed", 6e9, 160.0),
+        _bench(1_000_000, 2, "mixed", 9e9, 110.0, ke=0.5),  # not settled: does not count
+        _bench(10_000, 2, "mixed", 9e9, 1.0)]}))  # too small: does not count
+    (tmp_path / "bench_prec.json").write_text(json.dumps({**card, "rows": [
+        _bench(1_000_000, 3, "float32", 1.9e9, 500.0), _bench(1_000_000, 3, "float64", 1e9, 1000.0)]}))
+    (tmp_path / "vs_warp.json").write_text(json.dumps({**card, "rows": [
+        {"code": "warp example_dem", "N": 65536, "grain_steps_per_s": 1e8},
+        {"code": "warpgran", "N": 69000, "grain_steps_per_s": 8e8},
+        {"code": "warp example_dem", "N": 589824, "grain_steps_per_s": 2e8},
+        {"code": "warpgran", "N": 600000, "grain_steps_per_s": 9e8}]}))  # 4.5x: the worst size decides
+    (tmp_path / "latency_probe.json").write_text(json.dumps({**card, "rows": [
+        {"name": "drift kernel, graph", "us": 2.0},  # not a whole step: does not count
+        {"name": "Solver.step per step, segment 1024, per_contact", "us": 6.7},
+        {"name": "Solver.step per step, segment 64, two_pass", "us": 11.0}]}))
+    (tmp_path / "headline_mixed.json").write_text(json.dumps({**card, "steps": 36625674, "wall_s": 288.8,
+                                                              "precision": "mixed", "scheme": "per_contact",
+                                                              "v_final": 8.97}))
+    (tmp_path / "headline_short.json").write_text(json.dumps({**card, "steps": 1000, "wall_s": 1.0,
+                                                              "scheme": "two_pass", "v_final": 0.1}))
+    t12, t13, t2, t3, t4, t5, t6 = _targets().target_rows([tmp_path])  # in the issue's order
+    assert t12["met"] is True and t12["value"] == 6e9
+    assert t13["met"] is False and t13["value"] == 1.9e9  # bench_prec's 3D bed: below 2e9
+    assert t2["met"] is False and abs(t2["value"] - 4.5) < 1e-12
+    assert t3["met"] is False and t3["value"] == 6.7
+    assert t4["met"] is True and t4["value"] == 288.8
+    assert t5["met"] is None and t5["figure"] == "not measured"
+    assert abs(t6["value"] - 2.0) < 1e-12
