@@ -8,8 +8,10 @@ Knobs, each varied alone around the paper's defaults:
   steps one simulated second costs;
 * material.youngs_modulus (softened grains): overlap of a settled 12 d layer (max xi/d) and steps per simulated
   second at the paper's dt_factor;
-* neighbors.skin: neighbour rebuilds and grain-steps/s on the demo flow.
-Precision (float32 / mixed / float64) is measured by benchmarks/precision_settle.py.
+* neighbors.skin: neighbour rebuilds and grain-steps/s on the demo flow;
+* scene.precision: velocity gained in free flight down a 17 deg slope at the paper's dt against g sin(theta) t, at
+  1 and 9 m/s (the rounding bias of float32 velocities), and grain-steps/s on the demo flow. Settling to rest in
+  each precision: benchmarks/precision_settle.py.
 """
 
 from __future__ import annotations
@@ -102,13 +104,36 @@ def skin_rows(device):
     return rows
 
 
+def precision_rows(device):
+    from warpgran import scene as sc
+    from warpgran import verify
+    from warpgran.simulation import Simulation
+
+    rows = []
+    for prec in ("float32", "mixed", "float64"):
+        row = {"precision": prec}
+        for v0 in (1.0, 9.0):
+            gain, exact = verify.free_flight(prec, v0=v0, device=device)
+            row[f"free_flight_error_at_{v0:g}_m_s"] = gain / exact - 1.0
+        s = sc.load(ROOT / "warpgran" / "scenes" / "demo.toml").replace(scene={"precision": prec},
+                                                                          time={"check_every": 1000})
+        sim = Simulation(s, device=device, keep_last_good=False)
+        sim.run(1000, output_every=1000)
+        t0 = time.perf_counter()
+        sim.run(5000, output_every=5000)
+        row["grain_steps_per_s"] = sim.model.n * 5000 / (time.perf_counter() - t0)
+        rows.append(row)
+    return rows
+
+
 def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--device", default="cpu")
     p.add_argument("--json")
     a = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
-    out = {"dt_factor": dt_rows(a.device), "youngs_modulus": stiffness_rows(a.device), "skin": skin_rows(a.device)}
+    out = {"dt_factor": dt_rows(a.device), "youngs_modulus": stiffness_rows(a.device), "skin": skin_rows(a.device),
+           "precision": precision_rows(a.device)}
     for name, rows in out.items():
         print(f"\n{name}")
         keys = list(rows[0])
