@@ -39,7 +39,6 @@ def main(argv=None):
     p.add_argument("--scheme", help="Solver.scheme (default: the solver's choice)")
     p.add_argument("--cell-list", type=int, choices=(0, 1), help="Solver.cell_list (default: the solver's choice)")
     p.add_argument("--shear", type=int, choices=(0, 1), default=1, help="Solver.shear_reference")
-    p.add_argument("--contact-rows", type=int, help="Solver.contact_rows (per_contact; default: one per slot)")
     p.add_argument("--precision", choices=("float64", "mixed", "float32"),
                    help="scene.precision (default: the scene file's, float64)")
     p.add_argument("--json")
@@ -74,7 +73,6 @@ def main(argv=None):
     if a.cell_list is not None:
         sol.cell_list = bool(a.cell_list)
     sol.shear_reference = bool(a.shear)
-    sol.contact_rows = a.contact_rows
     every = max(1, round(a.every / sim.model.dt))
     total = round(a.duration / sim.model.dt)
     times, vbar = [0.0], [chute.mean_velocity(sim)]
@@ -103,7 +101,7 @@ def main(argv=None):
     date = datetime.date.today().isoformat()
     row = {"device": card, "date": date, "warp": wp.__version__, "grains": sim.model.n, "dt": sim.model.dt,
            "precision": precision, "steps": steps, "wall_s": wall, "us_per_step": wall / steps * 1e6, "scheme": sol.scheme,
-           "shear_reference": sol.shear_reference, "cell_list": sol.cell_list, "contact_rows": sol.contact_rows, "steps_per_rebuild": steps / max(1, sol.rebuilds - r0),
+           "shear_reference": sol.shear_reference, "cell_list": sol.cell_list, "steps_per_rebuild": steps / max(1, sol.rebuilds - r0),
            "undone": sol.redone_launches - u0, "v_final": v_end, "t_1_minus_1_over_e": t_e,
            "times": times.tolist(), "mean_velocity": vbar.tolist(), "prepare_s": prep_s}
     if a.json:
