@@ -87,13 +87,7 @@ def main(argv=None):
         k.contact_forces, (md.max_neighbors, md.n),
         inputs=[st.position, st.position_lo, st.velocity_half, st.angular_velocity_half, md.radius, md.inv_mass,
                 st.nbr_count, st.nbr_index, st.nbr_hist, sol._box, k.F(0.0), *sol._coef, k.F(md.max_overlap), sf, stq,
-                sol.status, md.max_neighbors], device=md.device), small))
-    for nr in (8, 6, 4):
-        add(f"contact_forces kernel, {nr} rows, graph", graph_time(dev, lambda nr=nr: wp.launch(
-            k.contact_forces, (nr, md.n),
-            inputs=[st.position, st.position_lo, st.velocity_half, st.angular_velocity_half, md.radius, md.inv_mass,
-                    st.nbr_count, st.nbr_index, st.nbr_hist, sol._box, k.F(0.0), *sol._coef, k.F(md.max_overlap), sf,
-                    stq, sol.status, nr], device=md.device), small))
+                sol.status], device=md.device), small))
     add("rebuild (4 launches + HashGrid.build), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
     add("HashGrid.build, graph", graph_time(dev, lambda: sol.grid.build(sol.points, sol.cell), small // 4))
     cells_ok = True
@@ -110,20 +104,16 @@ def main(argv=None):
     add("flag read-back (.numpy())", host_time(dev, lambda: sol.rebuild_flag.numpy(), 200))
     backup = st.clone()
     add("state copy (undo backup), host calls", host_time(dev, lambda: backup.assign(st), 50))
-    for scheme, cells, nr in (("per_contact", False, None), ("per_contact", True, None), ("per_contact", True, 8),
-                                ("per_contact", True, 6), ("per_contact", True, 4), ("fused", False, None),
-                                ("two_pass", False, None)):
+    for scheme, cells in (("per_contact", False), ("per_contact", True), ("fused", False), ("two_pass", False)):
         if cells and not cells_ok:
             continue
         sol.scheme = scheme
         sol.cell_list = cells
-        sol.contact_rows = nr
-        for seg in ((4, 16, 64, 256, 1024) if nr is None else (64, 1024)):
+        for seg in (4, 16, 64, 256, 1024):
             sol.segment = sol.max_segment = seg
             n = max(4096, 4 * seg) if dev.is_cuda else max(256, seg)
             sol.step(st, ct, n)  # capture
-            add(f"Solver.step per step, segment {seg}, {scheme}{', cell list' if cells else ''}"
-                f"{f', {nr} rows' if nr else ''}",
+            add(f"Solver.step per step, segment {seg}, {scheme}{', cell list' if cells else ''}",
                 host_time(dev, lambda: sol.step(st, ct, n), 3) / n)
     print(f"\n{card}, {datetime.date.today().isoformat()}, warp {wp.__version__}, {md.n} grains, {a.precision}")
     for name, us in rows:

@@ -152,26 +152,6 @@ def test_kernel_schemes_change_no_bit_of_the_trajectory(dim, precision, device):
         sim.solver.scheme = "threaded"
 
 
-def test_contact_rows_change_no_bit_of_the_trajectory(device):
-    """per_contact's contact_forces with fewer threads per grain than slots (each thread takes slots r, r + rows,
-    ...) computes every slot with the same arithmetic: the same trajectory bit for bit as one thread per slot."""
-    scene = sc.load(DEMO).replace(scene={"precision": "mixed"})
-    out = {}
-    for rows in (None, 3, 1):
-        sim = Simulation(scene, device=device, keep_last_good=False)
-        sim.solver.scheme = "per_contact"
-        sim.solver.contact_rows = rows
-        sim.run(300, output_every=300)
-        fr = sim.numpy()
-        out[rows] = (fr["position"], fr["velocity"], fr["angular_velocity"])
-    assert sim.solver.contact_rows == 1
-    for rows in (3, 1):
-        for a, b in zip(out[None], out[rows]):
-            assert np.array_equal(a, b), rows
-    with pytest.raises(ValueError, match="max_neighbors"):
-        sim.solver.contact_rows = 0
-
-
 def test_shear_referenced_rebuilds_are_fewer_in_a_shear_flow_and_miss_no_contact():
     """Displacements measured against the layer's mean flow v_x(y) (Solver.shear_reference) let a sheared
     layer go longer between neighbour rebuilds than the classic max-displacement test, and the trajectory

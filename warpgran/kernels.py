@@ -734,18 +734,14 @@ def build_kernels(features: Features) -> SimpleNamespace:
         slot_force: wp.array2d(dtype=vec),
         slot_torque: wp.array2d(dtype=ang),
         status: wp.array(dtype=wp.int32),
-        rows: int,
     ):
-        """Force and torque on grain i from its listed neighbours r, r + rows, r + 2 rows, ... into their slots
-        (k, i); history updated. rows = the slot count: one thread per slot; fewer: fewer idle threads, and
-        the threads of grains with more than ``rows`` neighbours take their slots in turn (the same arithmetic
-        per slot, so the same result bit for bit)."""
-        r, i = wp.tid()
-        # two memory latencies: the count with the index (in bounds for any r, used only if r < count), then the
+        """Force and torque on grain i from its k-th listed neighbour into slot (k, i); history updated."""
+        k, i = wp.tid()
+        # two memory latencies: the count with the index (in bounds for any k, used only if k < count), then the
         # data of both grains together (most threads of the launch have no contact and load nothing else)
         cnt = nbr_count[i]  # 0 for glued grains
-        j = nbr_index[r, i]
-        if r >= cnt:
+        j = nbr_index[k, i]
+        if k >= cnt:
             return
         xi_ = x[i]
         loi = vec()
@@ -757,29 +753,24 @@ def build_kernels(features: Features) -> SimpleNamespace:
         vi = v_half[i]
         ri = radius[i]
         imi = inv_mass[i]
-        k = r
-        while k < cnt:
-            s = nbr_hist[k, i]
-            xj = x[j]
-            loj = vec()
-            wj = ang_zero()
-            if wp.static(COMP):
-                loj = x_lo[j]
-            if wp.static(ROTATION):
-                wj = w_half[j]
-            rj = radius[j]
-            m_eff = F(1.0) / (imi + inv_mass[j])
-            fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, vi, v_half[j], wi, wj, ri, rj, m_eff,
-                                                   s, dt, kn, kt, cn, mu, ct, box)
-            slot_force[k, i] = fo
-            if wp.static(ROTATION):
-                slot_torque[k, i] = to
-            if wp.static(TANGENTIAL == "history"):
-                nbr_hist[k, i] = s_new
-            flag_overlap(i, j, xi, ri, rj, max_overlap, status)
-            k = k + rows
-            if k < cnt:
-                j = nbr_index[k, i]
+        s = nbr_hist[k, i]
+        xj = x[j]
+        loj = vec()
+        wj = ang_zero()
+        if wp.static(COMP):
+            loj = x_lo[j]
+        if wp.static(ROTATION):
+            wj = w_half[j]
+        rj = radius[j]
+        m_eff = F(1.0) / (imi + inv_mass[j])
+        fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, vi, v_half[j], wi, wj, ri, rj, m_eff,
+                                               s, dt, kn, kt, cn, mu, ct, box)
+        slot_force[k, i] = fo
+        if wp.static(ROTATION):
+            slot_torque[k, i] = to
+        if wp.static(TANGENTIAL == "history"):
+            nbr_hist[k, i] = s_new
+        flag_overlap(i, j, xi, ri, rj, max_overlap, status)
 
     @func
     def add_slots(fsum: vec, tsum: ang, b: int, cnt: int, i: int, slot_force: wp.array2d(dtype=vec),

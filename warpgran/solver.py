@@ -107,7 +107,6 @@ class Solver:
         self.use_graph = use_graph and os.environ.get("WARPGRAN_GRAPH", "1") != "0"
         # how a step is split into kernels (SCHEMES, see Solver.scheme): WARPGRAN_SCHEME=two_pass|fused|per_contact
         self.scheme = os.environ.get("WARPGRAN_SCHEME") or None
-        self._contact_rows = None
         self._slots = None  # per-contact force and torque slots [padded slot, grain] (per_contact only)
         self._pong = None
         self._pong_of = None
@@ -151,19 +150,6 @@ class Solver:
             raise ValueError(f"scheme {name!r} (Solver.scheme, WARPGRAN_SCHEME): expected one of "
                              f"{', '.join(SCHEMES)} or None")
         self._scheme = name
-
-    @property
-    def contact_rows(self) -> int:
-        """Threads per grain in ``per_contact``'s contact_forces launch (rows x grains); a grain's thread r takes
-        its slots r, r + rows, ... Default (None): one per slot (``max_neighbors``). Fewer rows launch fewer
-        idle threads; the result is the same bit for bit (test)."""
-        return self._contact_rows or self.model.max_neighbors
-
-    @contact_rows.setter
-    def contact_rows(self, rows: int | None) -> None:
-        if rows is not None and not 1 <= int(rows) <= self.model.max_neighbors:
-            raise ValueError(f"contact_rows {rows}: expected 1 .. max_neighbors ({self.model.max_neighbors}) or None")
-        self._contact_rows = None if rows is None else int(rows)
 
     @property
     def cell_list(self) -> bool:
@@ -306,12 +292,11 @@ class Solver:
             self._slots = (wp.zeros((rows, md.n), dtype=k.vec, device=md.device),
                            wp.zeros((rows, md.n) if md.features.rotation else (1, 1), dtype=k.ang, device=md.device))
         sf, st = self._slots
-        rows = self.contact_rows
         wp.launch(
-            k.contact_forces, (rows, md.n),
+            k.contact_forces, (md.max_neighbors, md.n),
             inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half, md.radius,
                     md.inv_mass, state.nbr_count, state.nbr_index, state.nbr_hist, self._box, dt, *self._coef,
-                    k.F(md.max_overlap), sf, st, self.status, rows],
+                    k.F(md.max_overlap), sf, st, self.status],
             device=md.device,
         )
         wp.launch(
@@ -373,7 +358,7 @@ class Solver:
                 self._backup.assign(state)
             body()
             return
-        key = (id(state), id(control), steps, count, self.scheme, self.cell_list, self.contact_rows)
+        key = (id(state), id(control), steps, count, self.scheme, self.cell_list)
         entry = self._graphs.pop(key, None)
         if entry is None:
             if not dev.is_cuda:
