@@ -83,6 +83,7 @@ def min_bytes_per_grain(sim) -> float:
     per += nb * (4 + 2 * fb * (1 if d == 2 else 3))
     if md.features.precision == "mixed":  # low parts of positions: read + write once, read per neighbour
         per += 2 * fb * d + nb * fb * d
+        per += 4 * 3 * d  # velocities are float64 in mixed: v read, v_h and v written at 8 B, not 4
     return per
 
 

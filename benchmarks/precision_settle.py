@@ -5,7 +5,8 @@
 A 2D layer, h = 10 d, 24 d long, d = 0.1 m, E = 1.31e10 Pa, dt = 0.1 d sqrt(rho/E), sediments from the loose
 lattice; prints KE / (M g d) every 20000 steps and the wall time, for float32, mixed and float64.
 In float32 a position of ~1 m carries ~1e-7 m of rounding per step, a few % of the overlaps (~7e-5 m), and the
-pile keeps "breathing"; compensated positions (mixed) remove that noise at float32 cost.
+pile keeps "breathing"; compensated positions (mixed: float32 forces, float64 velocities) remove that noise at
+close to float32 cost.
 """
 
 import argparse

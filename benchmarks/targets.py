@@ -14,7 +14,9 @@ import json
 import sys
 from pathlib import Path
 
-SETTLED = 1e-3  # KE/(M g d) below which a bed counts as settled (target 1 asks for a settled dense bed)
+# KE/(M g d) below which a bed counts as settled (target 1 asks for a settled dense bed); a float32 bed of 1M grains
+# stays at its rounding floor (~2.5e-2 in bench.py's bed, chute.float32_ke_floor) and does not count
+SETTLED = 1e-3
 
 
 def _load(folders):
@@ -80,7 +82,8 @@ def target_rows(folders) -> list[dict]:
     for path, data in found.get("latency_probe.json", []):
         for r in data.get("rows", []):
             if r["name"].startswith("Solver.step per step"):
-                steps.append((r["us"], path, data, r["name"].replace("Solver.step per step, ", "")))
+                name = r["name"].replace("Solver.step per step, ", "")
+                steps.append((r["us"], path, data, f"{data.get('grains', '?')} grains, {data.get('precision', '?')}, {name}"))
     add("3. 10^4-grain 2D layer (the paper's 96 d)", "<= 4 us/step", best_of(steps, key=min),
         lambda v, name: f"{v:.2f} us/step ({name})", lambda v: v <= 4.0)
 
@@ -88,7 +91,8 @@ def target_rows(folders) -> list[dict]:
     for name, items in found.items():
         if name.startswith("headline"):
             for path, data in items:
-                if data.get("steps", 0) >= 3.6e7:
+                # float32 velocities bias this run's flow (README, "Precision"): not a figure for the target
+                if data.get("steps", 0) >= 3.6e7 and data.get("precision") != "float32":
                     runs.append((data["wall_s"], path, data, data))
     add("4. the paper's headline run (160 s, 3.7e7 steps)", "<= 300 s", best_of(runs, key=min),
         lambda v, d: f"{v:.1f} s ({d.get('precision', 'float64')}, {d['scheme']}, v_inf = {d['v_final']:.2f} m/s)",
@@ -98,16 +102,21 @@ def target_rows(folders) -> list[dict]:
     for path, data in found.get("vs_lammps.json", []):
         lam, wg = data.get("lammps", {}), data.get("warpgran", {})
         if "grain_steps_per_s" in lam and "grain_steps_per_s" in wg:
-            cpu.append((wg["grain_steps_per_s"] / lam["grain_steps_per_s"], path, data, (wg, lam)))
+            # warpgran's mobile grains only (its 40 glued base grains stand for LAMMPS's wall)
+            mine = wg.get("mobile_grain_steps_per_s", wg["grain_steps_per_s"])
+            cpu.append((mine / lam["grain_steps_per_s"], path, data, (mine, lam["grain_steps_per_s"])))
     add("5. CPU, one core, against LAMMPS on its settled bed", ">= 1x LAMMPS", best_of(cpu),
-        lambda v, x: f"{v:.2f}x ({x[0]['grain_steps_per_s']:.3g} against {x[1]['grain_steps_per_s']:.3g})",
-        lambda v: v >= 1.0)
+        lambda v, x: f"{v:.2f}x ({x[0]:.3g} mobile-grain-steps/s against {x[1]:.3g})", lambda v: v >= 1.0)
 
-    prec = {}
-    for p, d, r in _bench_rows(found):
-        prec.setdefault((r["N"], r["dim"]), {})[r["precision"]] = (r["us_per_step"], p, d)
-    cost = [(v["float64"][0] / v["float32"][0], v["float64"][1], v["float64"][2], n) for n, v in prec.items()
-            if "float64" in v and "float32" in v]
+    cost = []  # float64 against float32 within one file (one card, one run), the same bed and scheme
+    for name in ("bench2d.json", "bench3d.json", "bench_prec.json", "bench_schemes.json"):
+        for path, data in found.get(name, []):
+            by = {}
+            for r in data.get("rows", []):
+                by.setdefault((r["N"], r["dim"], r["scheme"]), {})[r["precision"]] = r["us_per_step"]
+            for (n, dim, _), us in by.items():
+                if "float64" in us and "float32" in us:
+                    cost.append((us["float64"] / us["float32"], path, data, (n, dim)))
     largest = max(cost, key=lambda c: c[3][0]) if cost else None  # the largest bed measured in both
     add("6. float64 against float32 on the GPU", "reported", largest,
         lambda v, n: f"{v:.2f}x the time ({n[0]} grains, {n[1]}D)", lambda v: True)

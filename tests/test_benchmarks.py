@@ -39,13 +39,26 @@ def test_targets_table_meets_a_target_only_when_the_figure_reaches_the_goal(tmp_
     (tmp_path / "headline_mixed.json").write_text(json.dumps({**card, "steps": 36625674, "wall_s": 288.8,
                                                               "precision": "mixed", "scheme": "per_contact",
                                                               "v_final": 8.97}))
+    (tmp_path / "headline.json").write_text(json.dumps({**card, "steps": 36625674, "wall_s": 328.2,
+                                                        "precision": "float64", "scheme": "per_contact",
+                                                        "v_final": 9.05}))
+    (tmp_path / "headline_f32.json").write_text(json.dumps({**card, "steps": 36625674, "wall_s": 250.0,
+                                                            "precision": "float32", "scheme": "per_contact",
+                                                            "v_final": 9.5}))  # biased velocities: not counted
     (tmp_path / "headline_short.json").write_text(json.dumps({**card, "steps": 1000, "wall_s": 1.0,
                                                               "scheme": "two_pass", "v_final": 0.1}))
-    t12, t13, t2, t3, t4, t5, t6 = _targets().target_rows([tmp_path])  # in the order
+    (tmp_path / "vs_lammps.json").write_text(json.dumps({**card, "lammps": {"grain_steps_per_s": 1e7},
+                                                         "warpgran": {"grain_steps_per_s": 1.05e7,
+                                                                      "mobile_grain_steps_per_s": 0.98e7}}))
+    other = tmp_path / "other_card"  # a float32 row on another card must not pair with this card's float64
+    other.mkdir()
+    (other / "bench_prec.json").write_text(json.dumps({"device": "other", "date": "2026-12-14", "rows": [
+        _bench(1_000_000, 3, "float32", 4e9, 250.0)]}))
+    t12, t13, t2, t3, t4, t5, t6 = _targets().target_rows([tmp_path, other])  # in the order
     assert t12["met"] is True and t12["value"] == 6e9
-    assert t13["met"] is False and t13["value"] == 1.9e9  # bench_prec's 3D bed: below 2e9
     assert t2["met"] is False and abs(t2["value"] - 4.5) < 1e-12
     assert t3["met"] is False and t3["value"] == 6.7
     assert t4["met"] is True and t4["value"] == 288.8
-    assert t5["met"] is None and t5["figure"] == "not measured"
-    assert abs(t6["value"] - 2.0) < 1e-12
+    assert t5["met"] is False and abs(t5["value"] - 0.98) < 1e-12  # mobile grains only
+    assert abs(t6["value"] - 2.0) < 1e-12 and "other" not in t6["source"]
+    assert t13["value"] == 4e9 and t13["met"] is True  # the other card's 3D bed counts for target 1

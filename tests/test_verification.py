@@ -28,3 +28,21 @@ def test_float32_velocities_bias_free_flight_at_the_papers_time_step():
     assert 0.03 < gain / exact - 1 < 0.1
     gain, exact = verify.free_flight("mixed")
     assert abs(gain / exact - 1) < 1e-6
+
+
+def test_float32_scene_with_the_papers_time_step_warns_of_biased_kicks():
+    """The bias above is announced: a float32 scene at the paper's dt on its 17 deg slope warns (the along-slope
+    kick is resolved to 1 % only below ~1 m/s); mixed does not."""
+    import warnings
+    from pathlib import Path
+
+    from warpgran import scene as sc
+    from warpgran.model import make_model
+
+    paper = sc.load(Path(verify.__file__).parent / "scenes" / "paper_fig4_accel.toml")
+    assert paper.gravity.theta == 17.0
+    with pytest.warns(UserWarning, match="rounding bias"):
+        make_model(paper.replace(scene={"precision": "float32"}), radius=[0.05], fixed=[False])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        make_model(paper.replace(scene={"precision": "mixed"}), radius=[0.05], fixed=[False])

@@ -100,9 +100,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # position of 10 m keeps ~1e-12 m resolution and float32 overlaps of 1e-4 d stay exact
     COMP = features.precision == "mixed"
     # velocities (and their arrays) are float64 in "mixed" too: a float32 velocity of 9 m/s moves in steps of
-    # 9.5e-7 m/s, and the half kick g dt/2 of the paper's dt (6e-6 m/s) rounds to a whole number of them,
-    # a bias of up to ~7 % on the acceleration of a grain (verify.free_flight, tests/test_verification.py); forces
-    # stay float32
+    # 9.5e-7 m/s, and the half kick g sin(17 deg) dt/2 of the paper's dt (6.3e-6 m/s) rounds to a whole number
+    # of them, a bias of up to ~7 % on the acceleration of a grain (verify.free_flight,
+    # tests/test_verification.py); forces stay float32
     V = wp.float64 if features.precision in ("float64", "mixed") else F
     vel = wp.types.vector(length=DIM, dtype=V)
     kernel, func = feature_module("warpgran.kernels", features)

@@ -140,12 +140,15 @@ def make_model(scene, *, radius, fixed, device: str = "cpu") -> Model:
     k = build_kernels(features)
     F = np.float64 if features.precision == "float64" else np.float32
     if features.precision == "float32":
-        # a float32 velocity v moves in steps of up to v 2^-23: the half kick g dt/2 is resolved to 1 % only below
-        # v_1 = 0.01 (g dt/2) 2^24 (tests/test_verification.py: 6.5 % too fast at 9 m/s with the paper's dt)
-        v_1 = 0.01 * 0.5 * scene.gravity.g * scene.dt * 2.0**24
+        # a float32 velocity v moves in steps of up to v 2^-23: a kick g_c dt/2 of a component g_c of gravity is
+        # resolved to 1 % only below v_1 = 0.01 (g_c dt/2) 2^24 (tests/test_verification.py: 6.5 % too fast at
+        # 9 m/s down 17 deg with the paper's dt); the smaller component of the scene's initial slope decides
+        th = math.radians(scene.gravity.theta)
+        comps = [c for c in (abs(math.sin(th)), abs(math.cos(th))) if c > 1e-12]
+        v_1 = 0.01 * 0.5 * scene.gravity.g * min(comps) * scene.dt * 2.0**24
         if 0.0 < v_1 < 10.0 * math.sqrt(scene.gravity.g * scene.diameter):
             warnings.warn(f"precision = 'float32' with dt = {scene.dt:.3g} s: velocities above {v_1:.3g} m/s take "
-                          "the gravity kick with more than 1 % rounding bias (use 'mixed' or 'float64')")
+                          "the gravity kick with over 1 % rounding bias (use 'mixed' or 'float64')", stacklevel=2)
     radius = np.asarray(radius, dtype=np.float64)
     fixed = np.asarray(fixed, dtype=bool)
     g = scene.grains
