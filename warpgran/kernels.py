@@ -314,8 +314,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # --------------------------------------------------------------- kernels
 
     @func
-    def kick_values(fsum: vec, tsum: ang, vi: vel, wi: ang, im: F, ii: F, g: vec, dt: F):
-        """Second half kick: v = v_half + dt/2 (F/m + g), omega = omega_half + dt/2 T/I."""
+    def half_kick(fsum: vec, tsum: ang, vi: vel, wi: ang, im: F, ii: F, g: vec, dt: F):
+        """A half kick of velocity Verlet: v + dt/2 (F/m + g), omega + dt/2 T/I (the first, to v_half, in the
+        drift; the second, from v_half, after the forces)."""
         h = F(0.5) * dt
         vn = vi + vel(h * (fsum * im + g))
         wn = wi
@@ -381,8 +382,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     ):
         """Half kick and drift of grain i from its velocity vi, force fi, spin wi, torque ti and ``drift_inputs``:
         v_half = v + dt/2 a, x_out = x + dt v_half; flags a displacement near or past its allowance."""
-        h = F(0.5) * dt
-        vh = vi + vel(h * (fi * im + g))
+        vh, wh = half_kick(fi, ti, vi, wi, im, ii, g, dt)
         if wp.static(COMP):
             inc = dt * vec(vh) + lo
             xn = wrap(xo + inc, box)
@@ -409,7 +409,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         x_out[i] = xn
         v_half[i] = vh
         if wp.static(ROTATION):
-            w_half[i] = wi + h * ii * ti
+            w_half[i] = wh
         if lim2 <= F(0.0) or d2 > F(0.25) * lim2 * lim2:
             rebuild[0] = 1  # twice this segment would use more than half its allowance: do not lengthen it
         if lim <= F(0.0) or d2 > lim * lim:
@@ -639,7 +639,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         g = gravity[0]
         fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
                                        box, dt, kn, kt, cn, mu, ct, max_overlap, status)
-        vn, wn = kick_values(fsum, tsum, vi, wi, im, ii, g, dt)
+        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, dt)
         store_kick(i, fsum, tsum, vn, wn, f, tq, v, w)
 
     @kernel
@@ -703,7 +703,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         g = gravity[0]
         fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
                                        box, dt, kn, kt, cn, mu, ct, max_overlap, status)
-        vn, wn = kick_values(fsum, tsum, vi, wi, im, ii, g, dt)
+        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, dt)
         drift_grain(i, vn, fsum, wn, tsum, x, x_lo, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g,
                     reach, skin, x_out, x_lo_out, v_half_out, w_half_out, rebuild, status)
         store_kick(i, fsum, tsum, vn, wn, f, tq, v, w)
@@ -835,7 +835,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
                 return
         for b in range(1, (cnt + 7) // 8):
             fsum, tsum = add_slots(fsum, tsum, b, cnt, i, slot_force, slot_torque)
-        vn, wn = kick_values(fsum, tsum, vi, wi, im, ii, g, dt)
+        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, dt)
         if drift_next != 0:
             drift_apply(i, vn, fsum, wn, tsum, im, xo, lo, xb, ui, ii, g, gref, box, dt, tau, reach, skin, x, x_lo,
                         v_half, w_half, rebuild, status)
@@ -978,8 +978,8 @@ def build_kernels(features: Features) -> SimpleNamespace:
         finish_row(i, n, overflow, old_count, old_index, old_hist, new_count, new_index, new_hist, status)
 
     # Cell list by counting sort (``Solver.cell_list``): the same rows as the hash grid's (rows are sorted by j),
-    # in four short launches instead of Warp's radix sort. Cells: nx x ny (x nz) of the grid's width; x (and z)
-    # periodic, y clamped into [0, ny) (monotone, so grains less than a cell apart stay in adjacent cells).
+    # in a memset and three short launches instead of Warp's radix sort. Cells: nx x ny (x nz) of the grid's
+    # width; x (and z) periodic, y clamped into [0, ny) (monotone, so grains less than a cell apart stay in adjacent cells).
 
     @func
     def cell_of(p: vec3, inv_cell: F, nx: int, ny: int, nz: int):
@@ -991,10 +991,6 @@ def build_kernels(features: Features) -> SimpleNamespace:
             cz = int(wp.floor(p[2] * inv_cell))
             cz = ((cz % nz) + nz) % nz
         return cx, cy, cz
-
-    @kernel
-    def cell_zero(cell_count: wp.array(dtype=wp.int32)):
-        cell_count[wp.tid()] = 0
 
     @kernel
     def cell_bin(points: wp.array(dtype=vec3), inv_cell: F, nx: int, ny: int, nz: int,
@@ -1153,7 +1149,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         drift=drift, force_kick=force_kick, step_fused=step_fused, contact_forces=contact_forces,
         kick_drift=kick_drift, grid_points=grid_points,
         ref_accumulate=ref_accumulate, ref_finalize=ref_finalize, ref_assign=ref_assign,
-        build_neighbors=build_neighbors, copy_neighbors=copy_neighbors, cell_zero=cell_zero, cell_bin=cell_bin,
+        build_neighbors=build_neighbors, copy_neighbors=copy_neighbors, cell_bin=cell_bin,
         cell_fill=cell_fill, build_neighbors_cells=build_neighbors_cells,
         contact_stress=contact_stress, pair_force=pair_force, contact_on=contact_on,
         separation=separation,

@@ -182,7 +182,7 @@ def make_model(scene, *, radius, fixed, device: str = "cpu") -> Model:
 
 def make_state(model: Model, *, position, velocity=None, angular_velocity=None) -> State:
     k = model.kernels
-    F = np.float64 if model.features.precision == "float64" else np.float32
+    F = wp.dtype_to_numpy(k.F)
     n, dim, dev = model.n, model.dim, model.device
     pos = np.asarray(position, dtype=np.float64).reshape(n, dim)
     vel = np.zeros((n, dim)) if velocity is None else np.asarray(velocity, dtype=np.float64).reshape(n, dim)
@@ -198,7 +198,7 @@ def make_state(model: Model, *, position, velocity=None, angular_velocity=None) 
     def arr(a, dtype, np_dtype=F):
         return wp.array(np.ascontiguousarray(a, dtype=np_dtype), dtype=dtype, device=dev)
 
-    V = np.float64 if k.V == wp.float64 else np.float32  # velocities are float64 in "mixed" too (kernels.py)
+    V = wp.dtype_to_numpy(k.V)  # velocities are float64 in "mixed" too (kernels.py)
 
     m = model.max_neighbors
     hi = pos.astype(F)

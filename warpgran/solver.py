@@ -153,20 +153,19 @@ class Solver:
 
     @property
     def cell_list(self) -> bool:
-        """Find neighbours in a counting-sort cell list (four short launches: zero, bin with an atomic rank,
-        exclusive scan, fill) instead of Warp's ``HashGrid.build`` (a radix sort): the same neighbour rows, so
-        the same trajectory bit for bit (also on an H100). Default (None): on up to ``CELL_LIST_MAX_GRAINS``
-        grains, where it was measured faster (H100, benchmarks/latency_probe.py, 2026-12-14: rebuild 65 against
-        116 µs at 9328 grains; docs/benchmarks.md);
-        larger systems keep the hash grid of the measured throughput figures."""
+        """Find neighbours in a counting-sort cell list (a memset of the counts, then three short launches: bin
+        with an atomic rank, exclusive scan, fill) instead of Warp's ``HashGrid.build`` (a radix sort): the same
+        neighbour rows, so the same trajectory bit for bit (also on an H100). Default (None): on up to
+        ``CELL_LIST_MAX_GRAINS`` grains, where it was measured faster (H100, benchmarks/latency_probe.py,
+        2026-12-14: rebuild 65 against 116 µs at 9328 grains; docs/benchmarks.md); larger systems keep the hash
+        grid of the measured throughput figures."""
         if self._cell_list is None:
             return self.model.n <= CELL_LIST_MAX_GRAINS
         return self._cell_list
 
     @cell_list.setter
     def cell_list(self, on: bool | None) -> None:
-        self._cell_list = None if on is None else bool(on)
-        self._graphs.clear()
+        self._cell_list = None if on is None else bool(on)  # captured graphs are keyed by it
 
     @property
     def shear_reference(self) -> bool:
@@ -227,7 +226,7 @@ class Solver:
             z = lambda m: wp.zeros(m, dtype=wp.int32, device=md.device)  # noqa: E731
             self._cells = SimpleNamespace(count=z(nc), start=z(nc), grain_cell=z(n), grain_rank=z(n), grains=z(n))
         c = self._cells
-        wp.launch(k.cell_zero, nx * ny * nz, inputs=[c.count], device=md.device)
+        c.count.zero_()
         wp.launch(k.cell_bin, md.n, inputs=[self.points, k.F(1.0 / self.cell), nx, ny, nz, c.count, c.grain_cell,
                                             c.grain_rank], device=md.device)
         wp.utils.array_scan(c.count, c.start, inclusive=False)

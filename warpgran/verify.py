@@ -369,26 +369,32 @@ def precision_cases(device="cpu"):
 
 
 def free_flight(precision: str, *, v0: float = 9.0, theta: float = 17.0, steps: int = 100000,
-                dt: float = 4.37e-6, device="cpu") -> tuple[float, float]:
-    """A grain in free flight down a slope at the paper's dt (E = 1.31e10 Pa, d = 0.1 m), starting at v0 along it:
-    (simulated, exact) gain of velocity along the slope, g sin(theta) t, after ``steps`` steps."""
-    scene = impact_scene({"density": 2600.0, "youngs_modulus": 1.31e10, "poisson_ratio": 0.25}, radius=0.05, dim=2,
-                         dt=dt, precision=precision)
-    model, state = from_grains(scene, position=[[0.0, 50.0], [50.0, 50.0]], radius=[0.05, 0.05],
+                device="cpu") -> tuple[float, float]:
+    """A grain in free flight down a slope with the paper's grains and dt (the scene defaults: quartz, d = 0.1 m,
+    dt = 0.1 d sqrt(rho/E)), starting at v0 along it: (simulated, exact) gain of velocity along the slope,
+    g sin(theta) t, after ``steps`` steps."""
+    paper = sc.from_dict({})
+    mat = {"density": paper.grains.density, "youngs_modulus": paper.material.youngs_modulus,
+           "poisson_ratio": paper.material.poisson_ratio}
+    r = 0.5 * paper.diameter
+    scene = impact_scene(mat, radius=r, dim=2, dt=paper.dt, precision=precision)
+    model, state = from_grains(scene, position=[[0.0, 50.0], [50.0, 50.0]], radius=[r, r],
                                velocity=[[v0, 0.0], [v0, 0.0]], device=device)
     control = make_control(model)
-    control.set_gravity(9.81, theta, 2)
-    solver = Solver(model, height_hint=0.2)
+    g = paper.gravity.g
+    control.set_gravity(g, theta, 2)
+    solver = Solver(model, height_hint=4.0 * r)
     solver.initialize(state, control)
     solver.step(state, control, steps)
     solver.check(state)
     gain = float(state.velocity.numpy()[0, 0]) - v0
-    return gain, 9.81 * math.sin(math.radians(theta)) * steps * dt
+    return gain, g * math.sin(math.radians(theta)) * steps * paper.dt
 
 
 def free_flight_cases(device="cpu"):
-    """Free flight at 9 m/s with the paper's dt: velocities accumulate half kicks of g dt/2 = 6e-6 m/s without bias
-    (float64, and "mixed", whose velocities are float64; float32 velocities round each to whole ulps of 9.5e-7)."""
+    """Free flight at 9 m/s with the paper's dt: velocities accumulate half kicks of g sin(17 deg) dt/2 = 6.3e-6 m/s
+    without bias (float64, and "mixed", whose velocities are float64; float32 velocities round each to whole ulps
+    of 9.5e-7)."""
     rows = []
     for prec in ("mixed", "float64"):
         sim, exact = free_flight(prec, device=device)
