@@ -54,6 +54,9 @@ class Features:
     tangential: str = "history"  # "history" | "viscous" | "none"
     rotation: bool = True
     fixed: bool = True  # some grains are glued (infinite mass)
+    # several independent scenes in one model (warpgran.batch): gravity per grain (each scene its own slope) and
+    # grid points offset in y by scene (neighbour search never pairs grains of different scenes)
+    batched: bool = False
 
     @classmethod
     def from_scene(cls, scene) -> "Features":
@@ -96,6 +99,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     TANGENTIAL = features.tangential
     ROTATION = features.rotation
     FIXED = features.fixed
+    BATCHED = features.batched
     # "mixed": positions are carried as float32 pairs hi + lo (compensated summation), so that a
     # position of 10 m keeps ~1e-12 m resolution and float32 overlaps of 1e-4 d stay exact
     COMP = features.precision == "mixed"
@@ -334,6 +338,13 @@ def build_kernels(features: Features) -> SimpleNamespace:
             w[i] = wn
 
     @func
+    def gravity_of(gravity: wp.array(dtype=vec), i: int):
+        """Gravity on grain i [m/s^2]: one vector for the model, or one per grain in a batch of scenes."""
+        if wp.static(BATCHED):
+            return gravity[i]
+        return gravity[0]
+
+    @func
     def allowance(tau_g: F, skin: F, reach: F):
         """Largest safe displacement relative to the reference flow after a time tau whose profile shear times tau
         is tau_g: (skin - 2 r_max G tau) / (2 (1 + G tau)) (derivation in Solver.step); skin/2 at rest."""
@@ -351,7 +362,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ii = F(0.0)
         if wp.static(ROTATION):
             ii = inv_inertia[i]
-        return inv_mass[i], x[i], lo, x_build[i], u_ref[i], ii, gravity[0], ref_g[0]
+        return inv_mass[i], x[i], lo, x_build[i], u_ref[i], ii, gravity_of(gravity, i), ref_g[0]
 
     @func
     def drift_apply(
@@ -636,7 +647,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ii = F(0.0)
         if wp.static(ROTATION):
             ii = inv_inertia[i]
-        g = gravity[0]
+        g = gravity_of(gravity, i)
         fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
                                        box, dt, kn, kt, cn, mu, ct, max_overlap, status)
         vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, dt)
@@ -700,7 +711,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ii = F(0.0)
         if wp.static(ROTATION):
             ii = inv_inertia[i]
-        g = gravity[0]
+        g = gravity_of(gravity, i)
         fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
                                        box, dt, kn, kt, cn, mu, ct, max_overlap, status)
         vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, dt)
@@ -844,58 +855,76 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # ------------------------------------------------------------ neighbours
 
     @kernel
-    def grid_points(x: wp.array(dtype=vec), z_scale: F, points: wp.array(dtype=vec3), x_build: wp.array(dtype=vec),
-                    rebuild_count: wp.array(dtype=wp.int32)):
+    def grid_points(x: wp.array(dtype=vec), z_scale: F, grid_offset: wp.array(dtype=F), points: wp.array(dtype=vec3),
+                    x_build: wp.array(dtype=vec), rebuild_count: wp.array(dtype=wp.int32)):
+        """Grid points of the neighbour search; in a batch, scene k's grains are lifted by k times the scene span
+        (``grid_offset``, a whole number of cells above twice the cutoff), so no cell or query mixes scenes."""
         i = wp.tid()
         if i == 0:
             rebuild_count[0] = rebuild_count[0] + 1
-        points[i] = to_grid_point(x[i], z_scale)
+        p = to_grid_point(x[i], z_scale)
+        if wp.static(BATCHED):
+            p[1] = p[1] + grid_offset[i]
+        points[i] = p
         x_build[i] = x[i]
 
     @kernel
-    def ref_accumulate(x: wp.array(dtype=vec), v: wp.array(dtype=vel), inv_mass: wp.array(dtype=F), cell: F,
-                       sum_v: wp.array(dtype=F), count: wp.array(dtype=F)):
-        """Sums of v_x and of mobile grains per horizontal bin (height ``cell``) for the reference flow."""
+    def ref_accumulate(x: wp.array(dtype=vec), v: wp.array(dtype=vel), inv_mass: wp.array(dtype=F),
+                       scene: wp.array(dtype=wp.int32), cell: F, nb: int, sum_v: wp.array(dtype=F),
+                       count: wp.array(dtype=F)):
+        """Sums of v_x and of mobile grains per horizontal bin (height ``cell``) for the reference flow: ``nb``
+        bins per scene (a batch: scene k's bins from k nb)."""
         i = wp.tid()
         if inv_mass[i] == F(0.0):
             return
-        nb = sum_v.shape[0]
-        b = wp.clamp(int(wp.floor(x[i][1] / cell)), 0, nb - 1)
+        k = int(0)
+        if wp.static(BATCHED):
+            k = scene[i]
+        b = k * nb + wp.clamp(int(wp.floor(x[i][1] / cell)), 0, nb - 1)
         wp.atomic_add(sum_v, b, F(v[i][0]))
         wp.atomic_add(count, b, F(1.0))
 
     @kernel
-    def ref_finalize(sum_v: wp.array(dtype=F), count: wp.array(dtype=F), cell: F, ref_v: wp.array(dtype=F),
+    def ref_finalize(sum_v: wp.array(dtype=F), count: wp.array(dtype=F), cell: F, nb: int, ref_v: wp.array(dtype=F),
                      ref_g: wp.array(dtype=F)):
         """Mean v_x per bin (an empty bin takes the value below it) and the largest slope between bin centres
-        (the Lipschitz constant of the piecewise-linear profile); clears the sums. One thread."""
-        nb = sum_v.shape[0]
+        (the Lipschitz constant of the piecewise-linear profile); clears the sums. One thread per scene; in a
+        batch G is the largest over scenes (``ref_g`` zeroed before)."""
+        s = wp.tid()
         prev = F(0.0)
         g = F(0.0)
-        for b in range(nb):
+        for b in range(s * nb, (s + 1) * nb):
             m = prev
             if count[b] > F(0.0):
                 m = sum_v[b] / count[b]
-            if b > 0:
+            if b > s * nb:
                 g = wp.max(g, wp.abs(m - prev) / cell)
             ref_v[b] = m
             prev = m
             sum_v[b] = F(0.0)
             count[b] = F(0.0)
-        ref_g[0] = g
+        if wp.static(BATCHED):
+            wp.atomic_max(ref_g, 0, g)
+        else:
+            ref_g[0] = g
 
     @kernel
-    def ref_assign(x_build: wp.array(dtype=vec), ref_v: wp.array(dtype=F), cell: F, u_ref: wp.array(dtype=F)):
-        """u_ref[i]: the reference profile, interpolated linearly between bin centres, at the grain's height."""
+    def ref_assign(x_build: wp.array(dtype=vec), scene: wp.array(dtype=wp.int32), ref_v: wp.array(dtype=F), cell: F,
+                   nb: int, u_ref: wp.array(dtype=F)):
+        """u_ref[i]: the reference profile of the grain's scene, interpolated linearly between bin centres, at the
+        grain's height at the rebuild."""
         i = wp.tid()
-        nb = ref_v.shape[0]
-        t = wp.clamp(x_build[i][1] / cell - F(0.5), F(0.0), F(nb - 1))
-        b = wp.min(int(wp.floor(t)), nb - 2)
+        y = x_build[i][1]
+        k = int(0)
+        if wp.static(BATCHED):
+            k = scene[i]
         if nb < 2:
-            u_ref[i] = ref_v[0]
+            u_ref[i] = ref_v[k * nb]
             return
+        t = wp.clamp(y / cell - F(0.5), F(0.0), F(nb - 1))
+        b = wp.min(int(wp.floor(t)), nb - 2)
         a = t - F(b)
-        u_ref[i] = (F(1.0) - a) * ref_v[b] + a * ref_v[b + 1]
+        u_ref[i] = (F(1.0) - a) * ref_v[k * nb + b] + a * ref_v[k * nb + b + 1]
 
     @func
     def list_candidate(i: int, j: int, xi_: vec, ri: F, x: wp.array(dtype=vec), radius: wp.array(dtype=F), skin: F,

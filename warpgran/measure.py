@@ -188,13 +188,14 @@ def _measure_kernels(features):
         cn: F,
         mu: F,
         ct: F,
+        mass: wp.array(dtype=wp.float64),  # the profiler's: 0 for glued grains and grains not measured
         y_hi: wp.float64,
         dy: wp.float64,
         acc: wp.array2d(dtype=wp.float64),
     ):
         i = wp.tid()
         imi = inv_mass[i]
-        if imi == F(0.0):
+        if imi == F(0.0) or mass[i] == f64(0.0):
             return  # glued grains have no list; their contacts are in the mobile partner's list
         xi_ = x[i]
         ri = radius[i]
@@ -314,7 +315,9 @@ class SlabProfiler:
     """
 
     def __init__(self, sim, *, dy: float | None = None, n_above: int | None = None, n_bins: int | None = None,
-                 fine: float | None = None):
+                 fine: float | None = None, grains=None):
+        """``grains`` (bool per grain, default all): the grains measured, e.g. one scene of a batch
+        (``warpgran.batch``); the base level and the 2D stress thickness are those of these grains."""
         self.sim = sim
         md = sim.model
         self.model = md
@@ -327,17 +330,23 @@ class SlabProfiler:
         self._grain, self._contact, self._top = _measure_kernels(md.features)
         dev = md.device
         self._radius = wp.array(md.radius_np.astype(np.float64), dtype=wp.float64, device=dev)
-        self.mass_np = np.where(md.fixed_np, 0.0, md.mass_np)
+        mask = np.ones(md.n, bool) if grains is None else np.asarray(grains, bool)
+        self.mass_np = np.where(md.fixed_np | ~mask, 0.0, md.mass_np)
         self._mass = wp.array(self.mass_np, dtype=wp.float64, device=dev)
         self._top_buf = wp.zeros(1, dtype=wp.float64, device=dev)
         self._acc: dict[int, wp.array] = {}
         # slab "area" (2D: L * 1, for the area fraction) and stress volume per unit height
         L = float(md.box[0])
         self.cross = L if self.dim == 2 else L * float(md.box[2])  # m (2D) or m^2 (3D)
-        self.stress_cross = L * md.thickness_2d if self.dim == 2 else self.cross  # m^2
+        thickness = md.thickness_2d
+        mob = mask & ~md.fixed_np
+        if grains is not None and mob.any():
+            thickness = float(np.sum(md.mass_np[mob]) / (self.rho * math.pi * np.sum(md.radius_np[mob] ** 2)))
+        self.stress_cross = L * thickness if self.dim == 2 else self.cross  # m^2
         pos = sim.state.numpy()["position"].astype(np.float64)  # hi + lo with "mixed" precision
-        if md.fixed_np.any():
-            tops = pos[md.fixed_np, 1] + md.radius_np[md.fixed_np]
+        glued = md.fixed_np & mask
+        if glued.any():
+            tops = pos[glued, 1] + md.radius_np[glued]
             self.base_level = float(np.mean(tops[tops >= tops.max() - 0.5 * self.d]))
         else:
             self.base_level = 0.0
@@ -368,7 +377,7 @@ class SlabProfiler:
                       inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half,
                               md.radius,
                               md.inv_mass, state.nbr_count, state.nbr_index, state.nbr_hist, sol._box, *sol._coef,
-                              y_hi, dy, acc], device=md.device)
+                              self._mass, y_hi, dy, acc], device=md.device)
         return acc.numpy()
 
     def top(self, state) -> float:

@@ -69,6 +69,10 @@ class Model:
     radius_np: np.ndarray = field(repr=False)
     mass_np: np.ndarray = field(repr=False)
     fixed_np: np.ndarray = field(repr=False)
+    # a batch of independent scenes (warpgran.batch): scene index per grain and each scene's first grain
+    n_scenes: int = 1
+    scene_index_np: np.ndarray | None = field(default=None, repr=False)
+    scene_start: tuple = ()
 
     @property
     def dim(self) -> int:
@@ -124,19 +128,40 @@ class State:
 
 @dataclass
 class Control:
-    """Inputs changed between steps: the gravity vector (one element, on the device)."""
+    """Inputs changed between steps: the gravity vector on the device (one element; in a batch of scenes one per
+    grain, set scene by scene with ``set_scene_gravity``)."""
 
     gravity: wp.array
+    scene_start: tuple = ()  # a batch: first grain of each scene, and the grain count at the end
 
     def set_gravity(self, g: float, theta_deg: float, dim: int) -> None:
-        self.gravity.assign(gravity_vector(g, theta_deg, dim)[None, :])
+        rows = self.gravity.shape[0]
+        self.gravity.assign(np.repeat(gravity_vector(g, theta_deg, dim)[None, :], rows, axis=0))
+
+    def set_scene_gravity(self, scene: int, g: float, theta_deg: float, dim: int) -> None:
+        """Gravity [m/s^2] of one scene of a batch (its grains' rows)."""
+        a, b = self.scene_start[scene], self.scene_start[scene + 1]
+        host = self.gravity.numpy()
+        host[a:b] = gravity_vector(g, theta_deg, dim)[None, :]
+        self.gravity.assign(host)
 
 
-def make_model(scene, *, radius, fixed, device: str = "cpu") -> Model:
-    """A Model from a scene and per-grain radii [m] and glued flags."""
+def make_model(scene, *, radius, fixed, device: str = "cpu", scene_index=None) -> Model:
+    """A Model from a scene and per-grain radii [m] and glued flags. ``scene_index`` (per grain, 0..K-1,
+    contiguous and ascending) makes it a batch of K scenes that share ``scene``'s material, box and time step
+    (``warpgran.batch``)."""
     features = Features.from_scene(scene)
     if not features.fixed and np.any(fixed):
         features = Features(**{**features.__dict__, "fixed": True})
+    batch = {}
+    if scene_index is not None:
+        idx = np.asarray(scene_index, dtype=np.int64)
+        if len(idx) != len(radius) or (len(idx) and (idx[0] != 0 or np.any(np.diff(idx) < 0) or np.any(np.diff(idx) > 1))):
+            raise ValueError("scene_index: one index per grain, 0, 1, ... K-1 in ascending contiguous runs")
+        k_scenes = int(idx[-1]) + 1 if len(idx) else 0
+        starts = tuple(int(a) for a in np.searchsorted(idx, np.arange(k_scenes))) + (len(idx),)
+        batch = dict(n_scenes=k_scenes, scene_index_np=idx, scene_start=starts)
+        features = Features(**{**features.__dict__, "batched": True})
     k = build_kernels(features)
     F = np.float64 if features.precision == "float64" else np.float32
     if features.precision == "float32":
@@ -176,7 +201,7 @@ def make_model(scene, *, radius, fixed, device: str = "cpu") -> Model:
         max_neighbors=scene.max_neighbors, max_overlap=scene.safety.max_overlap,
         kn=kn, kt=kt, cn=cn, mu=mu, ct=scene.contact.viscous_friction,
         thickness_2d=thickness,
-        radius_np=radius, mass_np=np.where(fixed, np.inf, mass), fixed_np=fixed,
+        radius_np=radius, mass_np=np.where(fixed, np.inf, mass), fixed_np=fixed, **batch,
     )
 
 
@@ -216,7 +241,8 @@ def make_state(model: Model, *, position, velocity=None, angular_velocity=None) 
 
 
 def make_control(model: Model) -> Control:
-    c = Control(gravity=wp.zeros(1, dtype=model.kernels.vec, device=model.device))
+    rows = model.n if model.features.batched else 1
+    c = Control(gravity=wp.zeros(rows, dtype=model.kernels.vec, device=model.device), scene_start=model.scene_start)
     g = model.scene.gravity
     c.set_gravity(g.g, g.theta, model.dim)
     return c

@@ -68,6 +68,21 @@ class Solver:
             self.z_scale = self.cell / (Lz / nz)
         height = height_hint if height_hint is not None else 1.5 * Lx
         ny = max(1, min(int(math.ceil(height / self.cell)), max(1, 2**26 // (nx * nz))))
+        # a batch of scenes (warpgran.batch): scene k's grid points are lifted by k * span + 2 cells, span a whole
+        # number of cells above the tallest scene plus two cutoffs, so that cells never hold two scenes' grains
+        # (grains flying above their scene's span only cost search time: their physical distance keeps them
+        # unlisted); the reference flow has ``ref_bins`` bins per scene
+        self.n_scenes = int(getattr(model, "n_scenes", 1))
+        self.ref_bins = ny
+        offset = np.zeros(1)
+        if model.features.batched:
+            self.ref_bins = int(math.ceil(height / self.cell)) + 4
+            self.scene_span = self.ref_bins * self.cell
+            ny = self.n_scenes * self.ref_bins
+            if nx * ny * nz > 2**28:
+                raise ValueError(f"a batch of {self.n_scenes} scenes needs {nx * ny * nz} neighbour cells (> 2^28): "
+                                 "split it into smaller batches")
+            offset = model.scene_index_np * self.scene_span + 2.0 * self.cell
         self.grid = wp.HashGrid(nx, ny, nz, device=dev, dtype=k.F)
         self.grid.reserve(n)
         self.grid_dims = (nx, ny, nz)
@@ -77,6 +92,9 @@ class Solver:
         self._cell_list = None if env is None else env == "1"
         self._cells = None
         self.points = wp.zeros(n, dtype=k.vec3, device=dev)
+        self.grid_offset = wp.array(offset.astype(wp.dtype_to_numpy(k.F)), dtype=k.F, device=dev)
+        index = model.scene_index_np if model.features.batched else np.zeros(1)
+        self.scene_index = wp.array(np.asarray(index, dtype=np.int32), dtype=wp.int32, device=dev)
         self.new_count = wp.zeros(n, dtype=wp.int32, device=dev)
         self.new_index = wp.zeros((m, n), dtype=wp.int32, device=dev)
         self.new_hist = wp.zeros((m, n), dtype=k.hist, device=dev)
@@ -115,7 +133,7 @@ class Solver:
         self._skin = F(model.skin)
         self._reach = F(2.0 * model.r_max)
         # reference shear flow for the rebuild criterion: mean v_x in bins of one cell height, set at each rebuild
-        nb = self.grid_dims[1]
+        nb = self.ref_bins * self.n_scenes
         self._ref_sum = wp.zeros(nb, dtype=F, device=dev)
         self._ref_count = wp.zeros(nb, dtype=F, device=dev)
         self._ref_v = wp.zeros(nb, dtype=F, device=dev)
@@ -187,8 +205,8 @@ class Solver:
         """Rebuild the neighbour list from the current positions, keeping the shear history of listed pairs."""
         k, md = self.k, self.model
         n = md.n
-        wp.launch(k.grid_points, n, inputs=[state.position, k.F(self.z_scale), self.points, state.x_build,
-                                            self.rebuild_count], device=md.device)
+        wp.launch(k.grid_points, n, inputs=[state.position, k.F(self.z_scale), self.grid_offset, self.points,
+                                            state.x_build, self.rebuild_count], device=md.device)
         cells = self.cell_list
         if cells:
             self._bin_cells()
@@ -196,11 +214,15 @@ class Solver:
             self.grid.build(self.points, self.cell)
         if self.shear_reference:
             cell = k.F(self.cell)
-            wp.launch(k.ref_accumulate, n, inputs=[state.position, state.velocity, md.inv_mass, cell, self._ref_sum,
-                                                   self._ref_count], device=md.device)
-            wp.launch(k.ref_finalize, 1, inputs=[self._ref_sum, self._ref_count, cell, self._ref_v, self._ref_g],
+            nb = self.ref_bins
+            wp.launch(k.ref_accumulate, n, inputs=[state.position, state.velocity, md.inv_mass, self.scene_index, cell,
+                                                   nb, self._ref_sum, self._ref_count], device=md.device)
+            if md.features.batched:
+                self._ref_g.zero_()
+            wp.launch(k.ref_finalize, self.n_scenes, inputs=[self._ref_sum, self._ref_count, cell, nb, self._ref_v,
+                                                             self._ref_g], device=md.device)
+            wp.launch(k.ref_assign, n, inputs=[state.x_build, self.scene_index, self._ref_v, cell, nb, self.u_ref],
                       device=md.device)
-            wp.launch(k.ref_assign, n, inputs=[state.x_build, self._ref_v, cell, self.u_ref], device=md.device)
         rows = [state.nbr_count, state.nbr_index, state.nbr_hist, self.new_count, self.new_index, self.new_hist,
                 self.status]
         if cells:

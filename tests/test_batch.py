@@ -1,0 +1,93 @@
+"""Batched scenes (warpgran.batch): a scene inside a batch is the same scene, bit for bit."""
+
+import numpy as np
+import pytest
+
+from warpgran import scene as sc
+from warpgran.batch import Batch
+from warpgran.simulation import Simulation
+
+SCENE = "warpgran/scenes/chute_small.toml"
+
+
+def _scene(**over):
+    base = {"scene": {"precision": "float64", "seed": 1}, "box": {"length": 12.0}, "packing": {"height": 5.0},
+            "gravity": {"theta": 22.0, "schedule": "constant"}}
+    for k, v in over.items():
+        base.setdefault(k, {}).update(v)
+    return sc.load(SCENE).replace(**base)
+
+
+def _alone(scene, steps):
+    sim = Simulation(scene, device="cpu")
+    sim.run(steps, output_every=steps)
+    return sim.numpy()
+
+
+@pytest.mark.parametrize("precision", ["float64", "mixed"])
+def test_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit(precision):
+    a = _scene(scene={"precision": precision, "seed": 3}, gravity={"theta": 25.0})
+    b = _scene(scene={"precision": precision, "seed": 4}, packing={"height": 8.0}, gravity={"theta": 18.0})
+    steps = 600
+    dt = a.dt
+    batch = Batch.from_scenes([a, b], device="cpu", durations=[steps * dt, steps * dt], every=[100 * dt] * 2)
+    batch.run()
+    assert [m.status for m in batch.members] == ["done", "done"]
+    x = batch.state.numpy()
+    for k, s in enumerate((a, b)):
+        ref = _alone(s, steps)
+        m = batch.members[k]
+        for key in ("position", "velocity", "angular_velocity"):
+            np.testing.assert_array_equal(x[key][m.start:m.stop], ref[key], err_msg=f"scene {k} {key}")
+
+
+def test_two_scenes_of_different_size_and_slope_never_interact():
+    # the same seed: the two scenes' grains start at the same places, overlapping in space
+    a = _scene(gravity={"theta": 30.0})
+    b = _scene(packing={"height": 7.0}, gravity={"theta": 0.0})
+    batch = Batch.from_scenes([a, b, a], device="cpu", durations=[300 * a.dt] * 3, every=[50 * a.dt] * 3)
+    batch.run()
+    idx = batch.model.scene_index_np
+    pairs = batch.solver.neighbor_pairs(batch.state)
+    assert pairs and all(idx[i] == idx[j] for i, j in pairs)
+    x = batch.state.numpy()["position"]
+    m0, m2 = batch.members[0], batch.members[2]
+    np.testing.assert_array_equal(x[m0.start:m0.stop], x[m2.start:m2.stop])  # copies of one scene stay copies
+    v = batch.members
+    assert v[0].vbar[-1] > 0.05 and abs(v[1].vbar[-1]) < 1e-3  # the tilted one flows, the flat one does not
+
+
+def test_a_failing_scene_leaves_the_batch_named_and_the_others_go_on():
+    a = _scene()
+    bad = _scene(scene={"seed": 2, "name": "too_soft"}, material={"youngs_modulus": 2.0e7})
+    batch = Batch.from_scenes([a, bad], device="cpu", durations=[400 * a.dt] * 2, every=[100 * a.dt] * 2,
+                              names=["good", "too_soft"])
+    # inject a blow-up into the second scene: a grain thrown into its neighbour at an absurd speed
+    m = batch.members[1]
+    v = batch.state.velocity.numpy()
+    v[m.stop - 1] = [0.0, -1.0e6]
+    batch.state.velocity.assign(v)
+    batch.state.velocity_half.assign(v)
+    batch.run()
+    assert batch.members[0].status == "done"
+    assert batch.members[1].status == "failed" and "too_soft" in batch.members[1].message
+    ref = _alone(a, 400)
+    np.testing.assert_array_equal(batch.state.numpy()["position"][:batch.members[0].stop], ref["position"])
+
+
+def test_a_batch_resumed_from_its_checkpoint_is_bit_identical(tmp_path):
+    a = _scene(scene={"seed": 5})
+    b = _scene(scene={"seed": 6}, packing={"height": 6.0}, gravity={"theta": 20.0})
+    kw = dict(device="cpu", durations=[500 * a.dt] * 2, every=[100 * a.dt] * 2, profile_every=1)
+    full = Batch.from_scenes([a, b], **kw)
+    full.run()
+    part = Batch.from_scenes([a, b], **kw)
+    part.run(max_steps=250)
+    ck = part.write_checkpoint(tmp_path / "b.ckpt.npz")
+    again = Batch.from_scenes([a, b], **kw)
+    again.restore(ck)
+    again.run()
+    np.testing.assert_array_equal(again.state.numpy()["position"], full.state.numpy()["position"])
+    for m1, m2 in zip(full.members, again.members):
+        assert m1.times == m2.times and m1.vbar == m2.vbar
+        assert len(m1.profiles) == len(m2.profiles) == 6

@@ -1,0 +1,474 @@
+"""Many independent scenes in one model, advanced by the same kernels in the same launches.
+
+A 10^4-grain scene at the paper's stiffness is launch-bound on a GPU (a few µs per step whatever the card);
+K such scenes in one model cost little more per step than one. ``Batch`` concatenates the grains of K scenes
+(scene k's grains are a contiguous block, ``Model.scene_start``), and
+
+* each grain takes its own scene's gravity (``Control.gravity`` has one row per grain in a batch), so every
+  scene keeps its own slope and slope schedule;
+* the neighbour search lifts scene k's grid points by k times a span (a whole number of cells taller than any
+  scene plus two cutoffs): no cell holds grains of two scenes and no grain is ever listed with a grain of
+  another scene, although the scenes overlap in space (``Solver``);
+* the reference flow of the rebuild test has its own bins per scene.
+
+Scenes in one batch share what one time step and one set of compiled kernels fix: dimension, precision,
+contact law and coefficients (material), grain sizes, time step, box (periodic lengths), neighbour settings
+(``batch_key``). They differ in packing height, base (seed), seed, slope and schedule, duration and sampling.
+
+A scene run inside a batch follows the same trajectory, bit for bit, as the same scene run alone (float64 and
+mixed on the CPU, tested: the same neighbour rows, sorted, and the same arithmetic per grain). A scene that
+reaches its duration, or fails (non-finite position, overlap above the cap, neighbour overflow), leaves the
+batch: its grains are frozen (glued, at rest, at their last good positions), so the kernels skip them, and
+the failure is recorded with the scene's name; the others go on.
+
+Per-scene measurement runs on the device: the depth-averaged velocity sum(m v_x)/sum(m) of each scene every
+sample (one launch for all scenes), and depth profiles (``measure.SlabProfiler`` restricted to the scene's
+grains) every ``profile_every`` samples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time as _time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from . import measure as ms
+from .build import build
+from .contact import contact_coefficients
+from .kernels import STATUS_OK, Features, feature_module
+from .model import Control, State, make_control, make_model, make_state
+from .solver import SimulationError, Solver
+
+BATCH_FORMAT = "warpgran-batch-checkpoint/1"
+
+
+def batch_key(scene) -> tuple:
+    """What scenes of one batch must share (one time step, one set of kernels, one box): two scenes with equal
+    keys can be batched."""
+    g = scene.grains
+    return (Features.from_scene(scene), round(scene.dt, 18), tuple(np.round(contact_coefficients(scene), 12)),
+            float(scene.box.length), float(getattr(scene.box, "width", 0.0)), float(g.diameter), float(g.density),
+            g.inertia, json.dumps(dataclasses.asdict(scene.neighbors), sort_keys=True), int(scene.max_neighbors),
+            float(scene.safety.max_overlap), float(scene.contact.viscous_friction))
+
+
+@dataclasses.dataclass
+class Member:
+    """One scene of a batch and what was measured on it."""
+
+    name: str
+    scene: object
+    start: int  # first grain
+    stop: int  # one past the last grain
+    end_step: int  # the step at which it leaves the batch
+    every: int  # steps between samples of v(t)
+    profile_every: int  # samples between profiles (0: none)
+    status: str = "running"  # "running" | "done" | "failed"
+    message: str = ""
+    times: list = dataclasses.field(default_factory=list)  # s
+    vbar: list = dataclasses.field(default_factory=list)  # m/s, sum(m v_x) / sum(m) of its mobile grains
+    profiles: list = dataclasses.field(default_factory=list)  # measure.Profile
+    profiler: object = None
+    slope: float = float("nan")
+
+    @property
+    def n(self) -> int:
+        return self.stop - self.start
+
+
+class _MemberView:
+    """What ``measure.SlabProfiler`` reads of a simulation, for one member of a batch."""
+
+    def __init__(self, batch: "Batch", member: Member):
+        self._b, self._m = batch, member
+        self.scene = member.scene
+        self.model = batch.model
+        self.solver = batch.solver
+
+    @property
+    def state(self):
+        return self._b.state
+
+    @property
+    def time(self) -> float:
+        return self._b.time
+
+    @property
+    def step_count(self) -> int:
+        return self._b.step_count
+
+    @property
+    def slope(self) -> float:
+        return self._m.slope
+
+
+def _batch_kernels(features: Features):
+    kernel, _ = feature_module("warpgran.batch", features)
+    from .kernels import build_kernels
+
+    k = build_kernels(features)
+
+    @kernel
+    def scene_momentum(v: wp.array(dtype=k.vel), inv_mass: wp.array(dtype=k.F), mass: wp.array(dtype=wp.float64),
+                       scene: wp.array(dtype=wp.int32), out: wp.array2d(dtype=wp.float64)):
+        """Per scene: sum of m v_x and of m over its mobile grains."""
+        i = wp.tid()
+        if inv_mass[i] == k.F(0.0):
+            return
+        m = mass[i]
+        s = scene[i]
+        wp.atomic_add(out, s, 0, m * wp.float64(v[i][0]))
+        wp.atomic_add(out, s, 1, m)
+
+    return scene_momentum
+
+
+class Batch:
+    """K scenes in one Model/State/Control/Solver on one device (module docstring).
+
+    ``grains``: one dict per scene with ``position`` (N, dim) [m], ``radius`` (N,) [m], ``fixed`` (N,) bool and
+    optionally ``velocity``, ``angular_velocity``, and the neighbour arrays of a prepared file (``nbr_count``,
+    ``nbr_index``, ``nbr_hist``). ``durations`` [s] per scene (default: the scene's ``time.steps``), ``every``
+    [s] between samples of v(t) per scene, ``profile_every`` samples between depth profiles (0: none),
+    ``dy`` [m] profile bin height (default d).
+    """
+
+    def __init__(self, scenes, grains, *, device: str = "cpu", names=None, durations=None, every=None,
+                 profile_every: int = 0, dy: float | None = None, state: State | None = None):
+        scenes = list(scenes)
+        if not scenes:
+            raise ValueError("a batch needs at least one scene")
+        keys = [batch_key(s) for s in scenes]
+        for i, key in enumerate(keys):
+            if key != keys[0]:
+                raise ValueError(f"scene {i} ({names[i] if names else scenes[i].scene.name}) cannot share a batch "
+                                 "with scene 0: batches share dimension, precision, material, grain sizes, time "
+                                 "step, box and neighbour settings (warpgran.batch.batch_key)")
+        self.device = device
+        self.scenes = scenes
+        ref = scenes[0]
+        sizes = [len(g["radius"]) for g in grains]
+        index = np.repeat(np.arange(len(scenes)), sizes)
+        cat = lambda key: np.concatenate([np.asarray(g[key], dtype=np.float64) for g in grains])  # noqa: E731
+        fixed = np.concatenate([np.asarray(g["fixed"], bool) for g in grains])
+        self.model = make_model(ref, radius=cat("radius"), fixed=fixed, device=device, scene_index=index)
+        md = self.model
+        dt = md.dt
+        if state is None:
+            vel = [g.get("velocity") for g in grains]
+            ang = [g.get("angular_velocity") for g in grains]
+            velocity = None if all(v is None for v in vel) else np.concatenate(
+                [np.zeros((n, md.dim)) if v is None else np.asarray(v) for v, n in zip(vel, sizes)])
+            shape = (lambda n: (n,)) if md.dim == 2 else (lambda n: (n, 3))
+            angular = None if all(a is None for a in ang) else np.concatenate(
+                [np.zeros(shape(n)) if a is None else np.asarray(a) for a, n in zip(ang, sizes)])
+            state = make_state(md, position=cat("position"), velocity=velocity, angular_velocity=angular)
+            self._restore_lists(state, grains, sizes)
+            initialize = True
+        else:
+            initialize = False
+        self.state = state
+        self.control: Control = make_control(md)
+        tops = [float(np.max(np.asarray(g["position"])[:, 1] + np.asarray(g["radius"]))) for g in grains]
+        self.solver = Solver(md, height_hint=1.2 * max(tops) + 4.0 * md.r_max)
+        durations = durations or [s.time.steps * dt for s in scenes]
+        every = every or [max(dt, (s.time.output_every or max(1, s.time.steps // 20)) * dt) for s in scenes]
+        self.members = []
+        for k, s in enumerate(scenes):
+            name = names[k] if names else f"{k}:{s.scene.name}"
+            m = Member(name=name, scene=s, start=md.scene_start[k], stop=md.scene_start[k + 1],
+                       end_step=int(round(durations[k] / dt)), every=max(1, int(round(every[k] / dt))),
+                       profile_every=int(profile_every))
+            self.members.append(m)
+        self._step = int(self.state.step.numpy()[0])
+        for k, m in enumerate(self.members):
+            self._set_slope(k, m.scene.slope_at(self.time))
+        if initialize:
+            self.solver.initialize(self.state, self.control)
+        self._scene_idx = self.solver.scene_index
+        self._mass = wp.array(np.where(md.fixed_np, 0.0, md.mass_np), dtype=wp.float64, device=device)
+        self._mom = wp.zeros((len(scenes), 2), dtype=wp.float64, device=device)
+        self._momentum = _batch_kernels(md.features)
+        self.last_good = self.state.clone()
+        self._dy = dy
+        self.wall_s = 0.0
+        self.check()
+
+    # ------------------------------------------------------------ set-up helpers
+    def _restore_lists(self, state, grains, sizes) -> None:
+        """Neighbour rows and shear history of prepared files (indices shifted to the batch's numbering)."""
+        if not all("nbr_index" in g for g in grains):
+            return
+        m = self.model.max_neighbors
+        cnt = state.nbr_count.numpy()
+        idx = state.nbr_index.numpy()
+        hist = state.nbr_hist.numpy()
+        a = 0
+        for g, n in zip(grains, sizes):
+            gi = np.asarray(g["nbr_index"])
+            if gi.shape != (m, n):
+                return  # other neighbour settings: rebuilt from scratch
+            cnt[a:a + n] = g["nbr_count"]
+            idx[:, a:a + n] = gi + a
+            hist[:, a:a + n] = np.asarray(g["nbr_hist"]).astype(hist.dtype)
+            a += n
+        state.nbr_count.assign(cnt)
+        state.nbr_index.assign(idx)
+        state.nbr_hist.assign(hist)
+
+    @classmethod
+    def from_scenes(cls, scenes, *, device: str = "cpu", **kw) -> "Batch":
+        """A batch of the scenes' own initial grains (``build``: base and loose layer)."""
+        grains = []
+        for s in scenes:
+            md, st = build(s, device="cpu")
+            h = st.numpy()
+            grains.append(dict(position=h["position"], radius=md.radius_np, fixed=md.fixed_np))
+        return cls(scenes, grains, device=device, **kw)
+
+    @classmethod
+    def from_prepared(cls, paths, scenes, *, device: str = "cpu", **kw) -> "Batch":
+        """A batch starting at rest from prepared files (``chute.prepare``/``save_prepared``), one per scene."""
+        from .chute import load_prepared
+
+        grains = []
+        for p in paths:
+            z = load_prepared(p)
+            grains.append({k: z[k] for k in ("position", "radius", "fixed", "velocity", "angular_velocity",
+                                              "nbr_count", "nbr_index", "nbr_hist")})
+        return cls(scenes, grains, device=device, **kw)
+
+    # ------------------------------------------------------------------- clock
+    @property
+    def step_count(self) -> int:
+        return self._step
+
+    @property
+    def time(self) -> float:
+        return self._step * self.model.dt
+
+    @property
+    def running(self) -> list[int]:
+        return [k for k, m in enumerate(self.members) if m.status == "running"]
+
+    # ------------------------------------------------------------------ control
+    def _set_slope(self, k: int, theta: float) -> None:
+        m = self.members[k]
+        if theta != m.slope:
+            self.control.set_scene_gravity(k, m.scene.gravity.g, theta, self.model.dim)
+            m.slope = float(theta)
+
+    def _switch_steps(self, m: Member) -> list[int]:
+        g = m.scene.gravity
+        if g.schedule == "constant":
+            return []
+        return [int(math.ceil(g.t_switch / self.model.dt - 1e-9))]
+
+    def _next_stop(self, check_every: int) -> int:
+        """Steps to the next event: a sample, a member's end, a slope switch, or ``check_every``."""
+        n = check_every
+        s = self._step
+        for k in self.running:
+            m = self.members[k]
+            n = min(n, m.every - (s % m.every), m.end_step - s)
+            for t in self._switch_steps(m):
+                if t > s:
+                    n = min(n, t - s)
+        return max(1, n)
+
+    # --------------------------------------------------------------------- run
+    def run(self, *, max_steps: int | None = None, wall_limit: float | None = None, progress=None,
+            checkpoint=None, checkpoint_every: float = 60.0) -> None:
+        """Advance until every member is done or failed (or ``max_steps`` more steps, or ``wall_limit`` [s]
+        of wall time). ``progress(batch)`` after every chunk; ``checkpoint`` a path written every
+        ``checkpoint_every`` s of wall time and at the end."""
+        check = self.scenes[0].time.check_every
+        t0 = _time.perf_counter()
+        last_ck = t0
+        stop_at = None if max_steps is None else self._step + int(max_steps)
+        if self._step == 0:
+            self._sample()
+        while self.running:
+            n = self._next_stop(check)
+            if stop_at is not None:
+                if self._step >= stop_at:
+                    break
+                n = min(n, stop_at - self._step)
+            for k in self.running:
+                self._set_slope(k, self.members[k].scene.slope_at(self.time))
+            try:
+                self.solver.step(self.state, self.control, n)
+            except SimulationError as err:  # a grain moved past half the skin in one step: find its scene
+                self._fail_fastest(str(err))
+                continue
+            self._step += n
+            if not self.check():
+                continue
+            self.last_good.assign(self.state)
+            if any(self._step % self.members[k].every == 0 for k in self.running):
+                self._sample()
+            for k in self.running:
+                m = self.members[k]
+                if self._step >= m.end_step:
+                    m.status = "done"
+                    self._freeze(k)
+            now = _time.perf_counter()
+            if progress is not None:
+                progress(self)
+            if checkpoint is not None and now - last_ck > checkpoint_every:
+                self.write_checkpoint(checkpoint)
+                last_ck = now
+            if wall_limit is not None and now - t0 > wall_limit:
+                break
+        wp.synchronize_device(self.device)
+        self.wall_s += _time.perf_counter() - t0
+        if checkpoint is not None:
+            self.write_checkpoint(checkpoint)
+
+    # ------------------------------------------------------------------ checks
+    def member_of(self, grain: int) -> int:
+        return int(np.searchsorted(np.asarray(self.model.scene_start), grain, side="right") - 1)
+
+    def check(self) -> bool:
+        """Read the device status; a failure freezes the failing scene at its last good state and records why.
+        Returns True when nothing failed."""
+        sol = self.solver
+        s = sol._read(sol.status, sol._status_host)
+        if s[0] == STATUS_OK:
+            return True
+        k = self.member_of(int(s[1]))
+        try:
+            sol.check(self.state)
+        except SimulationError as err:
+            msg = str(err)
+        else:  # pragma: no cover - check() raises on every non-OK code
+            msg = f"failure code {int(s[0])}"
+        self._fail(k, msg)
+        return False
+
+    def _fail(self, k: int, msg: str) -> None:
+        m = self.members[k]
+        m.status, m.message = "failed", f"scene {m.name}: {msg}"
+        # the others restart from their last good state too: the failed launch's steps are redone
+        self.state.assign(self.last_good)
+        self._step = int(self.state.step.numpy()[0])
+        self._freeze(k)
+        self.solver.status.zero_()
+
+    def _fail_fastest(self, msg: str) -> None:
+        v = self.state.velocity.numpy()
+        speed = np.where(np.isfinite(v).all(axis=1), np.linalg.norm(v, axis=1), np.inf)
+        run = self.running
+        worst = max(run, key=lambda k: float(np.max(speed[self.members[k].start:self.members[k].stop], initial=0)))
+        self._fail(worst, msg)
+
+    def _freeze(self, k: int) -> None:
+        """Glue scene k's grains where they are (infinite mass: the kernels skip them from now on); their
+        velocities stay those of the scene's last step."""
+        m, md = self.members[k], self.model
+        a, b = m.start, m.stop
+        for arr in (md.inv_mass, md.inv_inertia):
+            h = arr.numpy()
+            h[a:b] = 0.0
+            arr.assign(h)
+        self.last_good.assign(self.state)
+
+    # ------------------------------------------------------------- measurement
+    def scene_velocity(self) -> np.ndarray:
+        """Depth-averaged velocity sum(m v_x)/sum(m) [m/s] of each scene's mobile grains (frozen scenes: nan)."""
+        self._mom.zero_()
+        wp.launch(self._momentum, self.model.n, inputs=[self.state.velocity, self.model.inv_mass, self._mass,
+                                                        self._scene_idx, self._mom], device=self.device)
+        s = self._mom.numpy()
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(s[:, 1] > 0, s[:, 0] / s[:, 1], np.nan)
+
+    def profiler(self, k: int):
+        m = self.members[k]
+        if m.profiler is None:
+            mask = np.zeros(self.model.n, bool)
+            mask[m.start:m.stop] = True
+            m.profiler = ms.SlabProfiler(_MemberView(self, m), dy=self._dy, grains=mask)
+        return m.profiler
+
+    def _sample(self) -> None:
+        v = self.scene_velocity()
+        for k in self.running:
+            m = self.members[k]
+            if self._step % m.every:
+                continue
+            m.times.append(self.time)
+            m.vbar.append(float(v[k]))
+            if m.profile_every and (len(m.times) - 1) % m.profile_every == 0:
+                m.profiles.append(self.profiler(k).profile(self.state, time=self.time, step=self._step,
+                                                           slope=m.slope))
+
+    # -------------------------------------------------------------- checkpoints
+    def write_checkpoint(self, path) -> Path:
+        """Everything a bit-identical continuation needs (state, segment length, members' records), atomically."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        st = self.last_good
+        arrays = {f"state_{k}": v.numpy() for k, v in st.__dict__.items()}
+        arrays["inv_mass"] = self.model.inv_mass.numpy()
+        arrays["inv_inertia"] = self.model.inv_inertia.numpy()
+        members = []
+        for k, m in enumerate(self.members):
+            members.append(dict(name=m.name, status=m.status, message=m.message, slope=m.slope,
+                                times=m.times, vbar=m.vbar))
+            if m.profiles:
+                for f in ("velocity", "solid_fraction", "normal_stress", "shear_stress", "inertial_number",
+                          "friction", "mass", "normal_stress_kinetic", "shear_stress_kinetic", "shear_rate"):
+                    arrays[f"p{k}_{f}"] = np.stack([getattr(p, f) for p in m.profiles])
+                for f in ("time", "step", "slope", "surface"):
+                    arrays[f"p{k}_{f}"] = np.array([getattr(p, f) for p in m.profiles])
+        meta = dict(format=BATCH_FORMAT, step=int(self._step), segment=self.solver.segment_state(),
+                    members=members, scenes=[s.to_json() for s in self.scenes], wall_s=self.wall_s)
+        tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, meta=json.dumps(meta), **arrays)
+        os.replace(tmp, path)
+        return path
+
+    def restore(self, path) -> None:
+        """Continue from a checkpoint of this same batch (same scenes and grains)."""
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta.get("format") != BATCH_FORMAT:
+                raise ValueError(f"{path}: not a {BATCH_FORMAT} file")
+            if meta["scenes"] != [s.to_json() for s in self.scenes]:
+                raise ValueError(f"{path}: a checkpoint of other scenes")
+            for k, v in self.state.__dict__.items():
+                v.assign(z[f"state_{k}"])
+            self.model.inv_mass.assign(z["inv_mass"])
+            self.model.inv_inertia.assign(z["inv_inertia"])
+            for k, (m, d) in enumerate(zip(self.members, meta["members"])):
+                m.status, m.message, m.times, m.vbar = d["status"], d["message"], list(d["times"]), list(d["vbar"])
+                if d["slope"] == d["slope"]:
+                    self.control.set_scene_gravity(k, m.scene.gravity.g, d["slope"], self.model.dim)
+                    m.slope = float(d["slope"])
+                m.profiles = []
+                if f"p{k}_time" in z.files:
+                    pr = self.profiler(k)
+                    for i in range(len(z[f"p{k}_time"])):
+                        f = {f: z[f"p{k}_{f}"][i] for f in ("velocity", "solid_fraction", "normal_stress",
+                                                             "shear_stress", "inertial_number", "friction", "mass",
+                                                             "normal_stress_kinetic", "shear_stress_kinetic",
+                                                             "shear_rate")}
+                        m.profiles.append(ms.Profile(time=float(z[f"p{k}_time"][i]), step=int(z[f"p{k}_step"][i]),
+                                                     slope=float(z[f"p{k}_slope"][i]),
+                                                     surface=float(z[f"p{k}_surface"][i]), base_level=pr.base_level,
+                                                     depth=pr.depth.copy(), d=pr.d, rho=pr.rho, **f))
+        self._step = int(meta["step"])
+        self.wall_s = float(meta.get("wall_s", 0.0))
+        self.solver.set_segment_state(meta["segment"])
+        self.last_good.assign(self.state)
+
+
+__all__ = ["Batch", "Member", "batch_key"]
