@@ -91,3 +91,19 @@ def test_a_batch_resumed_from_its_checkpoint_is_bit_identical(tmp_path):
     for m1, m2 in zip(full.members, again.members):
         assert m1.times == m2.times and m1.vbar == m2.vbar
         assert len(m1.profiles) == len(m2.profiles) == 6
+
+
+def test_run_batch_prepares_runs_and_resumes_study_cases(tmp_path):
+    from warpgran.batch import run_batch
+
+    cases = [dict(h=4, d=0.1, theta=t, seed=s, youngs_modulus=2.0e7, precision="mixed", duration=0.3, every=0.05,
+                  box_length=12, run_dir=tmp_path / f"r{t}_{s}") for t, s in ((22, 1), (18, 2))]
+    rows = run_batch(cases, device="cpu", workdir=tmp_path / "w", wall_limit=0.0)
+    assert [r["status"] for r in rows] == ["incomplete", "incomplete"]
+    rows = run_batch(cases, device="cpu", workdir=tmp_path / "w")  # continues from its checkpoint
+    assert [r["status"] for r in rows] == ["done", "done"]
+    for r, c in zip(rows, cases):
+        assert np.allclose(r["times"], np.arange(7) * 0.05, atol=2 * r["dt"])
+        assert (c["run_dir"] / "profiles.h5").exists() and (c["run_dir"] / "vbar.npz").exists()
+        assert r["vbar"][-1] > r["vbar"][1] > 0.0  # accelerating down the slope from rest
+    assert rows[0]["vbar"][-1] > rows[1]["vbar"][-1]  # steeper is faster

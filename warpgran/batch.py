@@ -472,3 +472,170 @@ class Batch:
 
 
 __all__ = ["Batch", "Member", "batch_key"]
+
+
+# ----------------------------------------------------------------------------- batched chute runs
+
+def _ke_per_scene(batch: "Batch") -> np.ndarray:
+    """K = KE / (M g d) per scene (translational + rotational, mobile grains), from one host copy."""
+    md, st = batch.model, batch.state
+    v = st.velocity.numpy().astype(np.float64)
+    w = st.angular_velocity.numpy().astype(np.float64)
+    im = md.inv_mass.numpy().astype(np.float64)
+    ii = md.inv_inertia.numpy().astype(np.float64)
+    mob = im > 0
+    m = np.where(mob, 1.0 / np.where(mob, im, 1.0), 0.0)
+    inertia = np.where(ii > 0, 1.0 / np.where(ii > 0, ii, 1.0), 0.0)
+    w2 = w**2 if w.ndim == 1 else np.sum(w**2, axis=1)
+    ke = 0.5 * m * np.sum(v**2, axis=1) + 0.5 * inertia * w2
+    out = np.zeros(len(batch.members))
+    for k, mem in enumerate(batch.members):
+        sl = slice(mem.start, mem.stop)
+        g, d = mem.scene.gravity.g, mem.scene.diameter
+        out[k] = float(np.sum(ke[sl]) / (np.sum(m[sl]) * g * d)) if np.sum(m[sl]) > 0 else 0.0
+    return out
+
+
+def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rate: float = 1.0,
+                  relax_time: float | None = None, max_time: float | None = None, progress=None) -> list[dict]:
+    """Sediment the scenes' loose layers together under vertical gravity (``chute.prepare``'s criterion, met by
+    every scene: a drag of rate ``drag_rate`` sqrt(g/d) on every grain until K = KE/(M g d) < ``ke_tol`` in
+    every scene, then ``relax_time`` without drag, repeated until K < ``ke_tol`` after the relaxation).
+    Returns per scene the grains dict of a prepared state (``Batch(grains=...)``) with ``ke_ratio`` and
+    ``sediment_time`` [s]."""
+    from .chute import _chute_kernels, rest_scene
+
+    rest = [rest_scene(s) for s in scenes]
+    b = Batch.from_scenes(rest, device=device, durations=[1e30] * len(rest), every=[1e30] * len(rest))
+    s0 = scenes[0]
+    g, d = s0.gravity.g, s0.diameter
+    tg = math.sqrt(d / g)
+    relax_time = 20.0 * tg if relax_time is None else relax_time
+    h = max(s.packing.height for s in scenes) * d
+    max_time = 200.0 * tg + 10.0 * math.sqrt(2.0 * 1.6 * h / g) if max_time is None else max_time
+    dt = b.model.dt
+    c = drag_rate * math.sqrt(g / d)
+    chunk = max(1, min(s0.time.check_every, int(0.05 / max(c * dt, 1e-300))))
+    factor = b.model.kernels.F(math.exp(-c * chunk * dt))
+    per_check = max(1, int(round(0.5 * tg / dt)) // chunk)
+    drag, _ = _chute_kernels(b.model.features)
+    K = np.full(len(scenes), np.inf)
+    while True:
+        while b.time < max_time:
+            for _ in range(per_check):
+                b.run(max_steps=chunk)
+                wp.launch(drag, b.model.n, inputs=[b.state.velocity, b.state.angular_velocity, b.model.inv_mass,
+                                                   factor], device=device)
+            K = _ke_per_scene(b)
+            if progress:
+                progress(f"prepare: t = {b.time:.3f} s, max K = {K.max():.3e} (drag on)")
+            if np.all(K < ke_tol):
+                break
+        if b.time >= max_time:
+            raise RuntimeError(f"prepare_batch: not at rest after {b.time:.3g} s (K = {np.array2string(K, precision=2)}"
+                               f" > {ke_tol:g})")
+        b.run(max_steps=max(1, int(round(relax_time / dt))))
+        K = _ke_per_scene(b)
+        if progress:
+            progress(f"prepare: t = {b.time:.3f} s, max K = {K.max():.3e} (drag off)")
+        if np.all(K < ke_tol):
+            break
+    if any(m.status == "failed" for m in b.members):
+        bad = [m.message for m in b.members if m.status == "failed"]
+        raise RuntimeError("prepare_batch: " + "; ".join(bad))
+    st = b.state
+    host = st.numpy()
+    cnt, idx, hist = st.nbr_count.numpy(), st.nbr_index.numpy(), st.nbr_hist.numpy()
+    out = []
+    for k, m in enumerate(b.members):
+        sl = slice(m.start, m.stop)
+        out.append(dict(position=host["position"][sl], velocity=host["velocity"][sl],
+                        angular_velocity=host["angular_velocity"][sl], radius=b.model.radius_np[sl],
+                        fixed=b.model.fixed_np[sl], nbr_count=cnt[sl], nbr_index=idx[:, sl] - m.start,
+                        nbr_hist=hist[:, sl], ke_ratio=float(K[k]), sediment_time=b.time))
+    return out
+
+
+CASE_SCENE = Path(__file__).resolve().parent / "scenes" / "paper_fig2.toml"
+
+
+def case_scene(case: dict):
+    """The scene of one study case: the paper's grains and 96 d periodic box (``scenes/paper_fig2.toml``) with
+    ``packing.height = h`` [d], ``grains.diameter = d`` [m], a constant slope ``theta`` [deg], ``seed``, and
+    optionally ``youngs_modulus`` [Pa] (default: quartz, 1.31e10), ``precision`` (default "mixed"),
+    ``box_length`` [d]."""
+    from . import scene as sc
+
+    s = sc.load(case.get("scene") or CASE_SCENE)
+    over = {"scene": {"seed": int(case["seed"]), "precision": case.get("precision") or "mixed",
+                      "name": case_name(case)},
+            "grains": {"diameter": float(case.get("d", 0.1))}, "packing": {"height": float(case["h"])},
+            "gravity": {"theta": float(case["theta"]), "schedule": "constant"}}
+    if case.get("youngs_modulus"):
+        over["material"] = {"youngs_modulus": float(case["youngs_modulus"])}
+    if case.get("box_length"):
+        over["box"] = {"length": float(case["box_length"])}
+    return s.replace(**over)
+
+
+def case_name(case: dict) -> str:
+    return (f"h{float(case['h']):g}_d{float(case.get('d', 0.1)):g}_th{float(case['theta']):g}"
+            f"_s{int(case['seed'])}")
+
+
+def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None, wall_limit: float | None = None,
+              profile_every: int = 1, dy: float | None = None) -> list[dict]:
+    """Run study cases as one batch: sedimentation together (``prepare_batch``), then the flows together.
+
+    Each case: h [d], d [m], theta [deg], seed, youngs_modulus [Pa] or None, precision, duration [s], every [s]
+    (sampling of v(t); a profile every ``profile_every`` samples, bins ``dy`` [m], default d), run_dir. Writes
+    per case ``run_dir/prepared.npz``, ``vbar.npz`` (times [s], vbar [m/s]), ``profiles.h5`` and returns one
+    dict per case: status ("done" | "failed" | "incomplete": ``wall_limit`` [s] reached; rerun to continue from
+    ``workdir/batch.ckpt.npz``), message, times, vbar, n_grains, steps, wall_s, dt, h_base [m] (top of the glued
+    base), surface [m] (last profile)."""
+    from .chute import save_prepared  # noqa: F401  (format shared with chute.prepare's files)
+
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    scenes = [case_scene(c) for c in cases]
+    dirs = [Path(c["run_dir"]) for c in cases]
+    for p in dirs:
+        p.mkdir(parents=True, exist_ok=True)
+    say = progress or (lambda msg: None)
+    t0 = _time.perf_counter()
+    prep_paths = [p / "prepared.npz" for p in dirs]
+    if not all(p.exists() for p in prep_paths):
+        prepared = prepare_batch(scenes, device=device, progress=say)
+        for p, s, g in zip(prep_paths, scenes, prepared):
+            np.savez_compressed(p, format="warpgran-prepared/1", scene=s.to_json(),
+                                meta=json.dumps(dict(ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"])),
+                                **{k: g[k] for k in ("position", "velocity", "angular_velocity", "radius", "fixed",
+                                                     "nbr_count", "nbr_index", "nbr_hist")})
+    prep_wall = _time.perf_counter() - t0
+    b = Batch.from_prepared(prep_paths, scenes, device=device, names=[case_name(c) for c in cases],
+                            durations=[float(c["duration"]) for c in cases], every=[float(c["every"]) for c in cases],
+                            profile_every=profile_every, dy=dy)
+    ck = workdir / "batch.ckpt.npz"
+    if ck.exists():
+        b.restore(ck)
+        say(f"resumed at t = {b.time:.4g} s")
+
+    def report(batch):
+        if progress is not None:
+            progress(batch)
+
+    b.run(progress=report, checkpoint=ck, wall_limit=wall_limit)
+    rows = []
+    for c, m, p in zip(cases, b.members, dirs):
+        status = m.status if m.status != "running" else "incomplete"
+        np.savez(p / "vbar.npz", times=np.asarray(m.times), vbar=np.asarray(m.vbar))
+        if m.profiles:
+            ms.save_profiles(p / "profiles.h5", m.profiles, profiler=b.profiler(b.members.index(m)),
+                             sim=_MemberView(b, m))
+        pr = b.profiler(b.members.index(m))
+        rows.append(dict(status=status, message=m.message, times=list(m.times), vbar=list(m.vbar), n_grains=m.n,
+                         n_mobile=int(np.sum(~b.model.fixed_np[m.start:m.stop])), steps=int(b.step_count),
+                         wall_s=float(b.wall_s + prep_wall), dt=float(b.model.dt), h_base=float(pr.base_level),
+                         surface=float(m.profiles[-1].surface) if m.profiles else float("nan"), name=m.name,
+                         device=device, batch_size=len(cases), batch_grains=int(b.model.n)))
+    return rows
