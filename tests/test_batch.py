@@ -41,11 +41,13 @@ def test_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit(precision):
             np.testing.assert_array_equal(x[key][m.start:m.stop], ref[key], err_msg=f"scene {k} {key}")
 
 
-def test_two_scenes_of_different_size_and_slope_never_interact():
+@pytest.mark.parametrize("cell_list", [True, False], ids=["cell_list", "hash_grid"])
+def test_two_scenes_of_different_size_and_slope_never_interact(cell_list):
     # the same seed: the two scenes' grains start at the same places, overlapping in space
     a = _scene(gravity={"theta": 30.0})
     b = _scene(packing={"height": 7.0}, gravity={"theta": 0.0})
-    batch = Batch.from_scenes([a, b, a], device="cpu", durations=[300 * a.dt] * 3, every=[50 * a.dt] * 3)
+    batch = Batch.from_scenes([a, b, a], device="cpu", durations=[300 * a.dt] * 3, every=[50 * a.dt] * 3,
+                              cell_list=cell_list)
     batch.run()
     idx = batch.model.scene_index_np
     pairs = batch.solver.neighbor_pairs(batch.state)

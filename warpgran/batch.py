@@ -136,11 +136,12 @@ class Batch:
     optionally ``velocity``, ``angular_velocity``, and the neighbour arrays of a prepared file (``nbr_count``,
     ``nbr_index``, ``nbr_hist``). ``durations`` [s] per scene (default: the scene's ``time.steps``), ``every``
     [s] between samples of v(t) per scene, ``profile_every`` samples between depth profiles (0: none),
-    ``dy`` [m] profile bin height (default d).
+    ``dy`` [m] profile bin height (default d), ``cell_list`` the neighbour search (``Solver.cell_list``).
     """
 
     def __init__(self, scenes, grains, *, device: str = "cpu", names=None, durations=None, every=None,
-                 profile_every: int = 0, dy: float | None = None, state: State | None = None):
+                 profile_every: int = 0, dy: float | None = None, state: State | None = None,
+                 cell_list: bool | None = None):
         scenes = list(scenes)
         if not scenes:
             raise ValueError("a batch needs at least one scene")
@@ -177,6 +178,7 @@ class Batch:
         self.control: Control = make_control(md)
         tops = [float(np.max(np.asarray(g["position"])[:, 1] + np.asarray(g["radius"]))) for g in grains]
         self.solver = Solver(md, height_hint=1.2 * max(tops) + 4.0 * md.r_max)
+        self.solver.cell_list = cell_list  # None: Solver's default by size
         durations = durations or [s.time.steps * dt for s in scenes]
         every = every or [max(dt, (s.time.output_every or max(1, s.time.steps // 20)) * dt) for s in scenes]
         self.members = []

@@ -970,6 +970,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     @kernel
     def build_neighbors(
         grid: wp.uint64,
+        points: wp.array(dtype=vec3),
         x: wp.array(dtype=vec),
         radius: wp.array(dtype=F),
         inv_mass: wp.array(dtype=F),
@@ -997,7 +998,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         n = int(0)
         overflow = int(0)
         # a sphere of radius R in space spans R * z_scale in grid z: enlarge the query when z_scale > 1
-        query = wp.hash_grid_query(grid, to_grid_point(xi_, z_scale), (ri + r_max + skin) * wp.max(z_scale, F(1.0)))
+        query = wp.hash_grid_query(grid, points[i], (ri + r_max + skin) * wp.max(z_scale, F(1.0)))
         j = int(0)
         while wp.hash_grid_query_next(query, j):
             if j == i:

@@ -233,7 +233,7 @@ class Solver:
                       device=md.device)
         else:
             wp.launch(k.build_neighbors, n,
-                      inputs=[self.grid.id, state.position, md.radius, md.inv_mass, k.F(md.r_max), k.F(md.skin),
+                      inputs=[self.grid.id, self.points, state.position, md.radius, md.inv_mass, k.F(md.r_max), k.F(md.skin),
                               k.F(self.z_scale), self._box, *rows],
                       device=md.device)
         wp.launch(k.copy_neighbors, n, inputs=[self.new_count, self.new_index, self.new_hist,

@@ -1,0 +1,106 @@
+"""Batched scenes against one scene at a time (issue 13's batching targets).
+
+    python benchmarks/batch_bench.py --device cuda:0 [--steps 4000] [--copies 64] [--small 256] [--serial 8]
+
+On the paper's grains at quartz stiffness (scenes/paper_fig2.toml, mixed precision, constant 17 deg slope),
+each from its loose initial lattice, timed over the same ``--steps`` steps after ``--warm`` steps (the layer falls
+and starts to flow; rebuilds included):
+
+1. the 96 d layer alone (``Simulation``) and as a batch of one (``Batch``): us/step;
+2. ``--copies`` seeds of the 96 d layer in one batch: aggregate grain-steps/s;
+3. ``--small`` scenes of h = 12 d in one batch against ``--serial`` of them run one after another (each its own
+   Simulation), grain-steps/s and the ratio.
+Prints a table last; ``--json PATH`` writes the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--warm", type=int, default=1000)
+    ap.add_argument("--copies", type=int, default=64)
+    ap.add_argument("--small", type=int, default=256)
+    ap.add_argument("--serial", type=int, default=8)
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args(argv)
+    import warp as wp
+
+    wp.config.quiet = True
+    from warpgran import scene as sc
+    from warpgran.batch import Batch
+    from warpgran.simulation import Simulation
+
+    base = sc.load(ROOT / "warpgran/scenes/paper_fig2.toml").replace(
+        scene={"precision": "mixed"}, gravity={"theta": 17.0, "schedule": "constant"})
+
+    def scene(h, seed):
+        return base.replace(scene={"seed": seed}, packing={"height": float(h)})
+
+    def timed(step):
+        step(a.warm)
+        wp.synchronize_device(a.device)
+        t = time.perf_counter()
+        step(a.steps)
+        wp.synchronize_device(a.device)
+        return time.perf_counter() - t
+
+    def batch_rate(scenes):
+        dt = scenes[0].dt
+        b = Batch.from_scenes(scenes, device=a.device, durations=[1e9 * dt] * len(scenes),
+                              every=[1e8 * dt] * len(scenes))
+        s = timed(lambda n: b.run(max_steps=n))
+        assert all(m.status == "running" for m in b.members), [m.message for m in b.members if m.message]
+        return s, b.model.n
+
+    def alone(sc_):
+        sim = Simulation(sc_, device=a.device, keep_last_good=False)
+        return timed(lambda n: sim.run(n, output_every=n)), sim.model.n
+
+    out = {"device": a.device, "steps": a.steps, "warm": a.warm, "date": time.strftime("%Y-%m-%d")}
+    if a.device.startswith("cuda"):
+        out["card"] = wp.get_device(a.device).name
+    s1, n1 = alone(scene(96, 1))
+    sb, nb = batch_rate([scene(96, 1)])
+    out["single_us_per_step"] = 1e6 * s1 / a.steps
+    out["batch_of_one_us_per_step"] = 1e6 * sb / a.steps
+    out["grains_96d"] = n1
+    sc_, nc = batch_rate([scene(96, 1 + k) for k in range(a.copies)])
+    out.update(copies=a.copies, copies_grains=nc, copies_us_per_step=1e6 * sc_ / a.steps,
+               copies_grain_steps_per_s=nc * a.steps / sc_)
+    ss, ns = batch_rate([scene(12, 1 + k) for k in range(a.small)])
+    serial_t, serial_n = 0.0, 0
+    for k in range(a.serial):
+        t, n = alone(scene(12, 1 + k))
+        serial_t += t
+        serial_n += n
+    out.update(small=a.small, small_grains=ns, small_batch_grain_steps_per_s=ns * a.steps / ss,
+               serial_runs=a.serial, serial_grain_steps_per_s=serial_n * a.steps / serial_t)
+    out["small_speedup"] = out["small_batch_grain_steps_per_s"] / out["serial_grain_steps_per_s"]
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(out, indent=1))
+    print(f"| measure | value |\n|---|---|")
+    print(f"| 96 d layer alone ({n1} grains) | {out['single_us_per_step']:.2f} us/step |")
+    print(f"| 96 d layer as a batch of one | {out['batch_of_one_us_per_step']:.2f} us/step |")
+    print(f"| {a.copies} x 96 d ({nc} grains) | {out['copies_grain_steps_per_s']:.3g} grain-steps/s "
+          f"({out['copies_us_per_step']:.1f} us/step) |")
+    print(f"| {a.small} x 12 d ({ns} grains) batched | {out['small_batch_grain_steps_per_s']:.3g} grain-steps/s |")
+    print(f"| {a.serial} x 12 d one after another | {out['serial_grain_steps_per_s']:.3g} grain-steps/s |")
+    print(f"| speed-up of the batch | {out['small_speedup']:.1f}x |")
+    print(f"{out.get('card', 'cpu')} {out['date']}")
+
+
+if __name__ == "__main__":
+    main()
