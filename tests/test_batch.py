@@ -92,7 +92,7 @@ def test_a_batch_resumed_from_its_checkpoint_is_bit_identical(tmp_path):
     np.testing.assert_array_equal(again.state.numpy()["position"], full.state.numpy()["position"])
     for m1, m2 in zip(full.members, again.members):
         assert m1.times == m2.times and m1.vbar == m2.vbar
-        assert len(m1.profiles) == len(m2.profiles) == 6
+        assert len(m1.profiles) == len(m2.profiles) == m1.end_step // m1.every + 1
 
 
 def test_run_batch_prepares_runs_and_resumes_study_cases(tmp_path):
@@ -105,7 +105,9 @@ def test_run_batch_prepares_runs_and_resumes_study_cases(tmp_path):
     rows = run_batch(cases, device="cpu", workdir=tmp_path / "w")  # continues from its checkpoint
     assert [r["status"] for r in rows] == ["done", "done"]
     for r, c in zip(rows, cases):
-        assert np.allclose(r["times"], np.arange(7) * 0.05, atol=2 * r["dt"])
+        t = np.asarray(r["times"])  # samples on whole multiples of time.check_every steps, ~every apart
+        assert t[0] == 0.0 and np.allclose(np.diff(t), t[1]) and abs(t[1] - 0.05) < 200 * r["dt"]
+        assert c["duration"] <= t[-1] < c["duration"] + t[1]
         assert (c["run_dir"] / "profiles.h5").exists() and (c["run_dir"] / "vbar.npz").exists()
         assert r["vbar"][-1] > r["vbar"][1] > 0.0  # accelerating down the slope from rest
     assert rows[0]["vbar"][-1] > rows[1]["vbar"][-1]  # steeper is faster

@@ -182,10 +182,20 @@ class Batch:
         durations = durations or [s.time.steps * dt for s in scenes]
         every = every or [max(dt, (s.time.output_every or max(1, s.time.steps // 20)) * dt) for s in scenes]
         self.members = []
+        check = ref.time.check_every
+
+        def whole(steps: float, up: bool = False) -> int:
+            # sampling and ends on multiples of time.check_every where longer: chunks keep one length (one graph);
+            # an end is rounded up (a run lasts at least its duration)
+            n = max(1, int(round(steps)))
+            if n <= check:
+                return n
+            return check * max(1, int(math.ceil(n / check)) if up else int(round(n / check)))
+
         for k, s in enumerate(scenes):
             name = names[k] if names else f"{k}:{s.scene.name}"
             m = Member(name=name, scene=s, start=md.scene_start[k], stop=md.scene_start[k + 1],
-                       end_step=int(round(durations[k] / dt)), every=max(1, int(round(every[k] / dt))),
+                       end_step=whole(durations[k] / dt, up=True), every=whole(every[k] / dt),
                        profile_every=int(profile_every))
             self.members.append(m)
         self._step = int(self.state.step.numpy()[0])
