@@ -175,17 +175,9 @@ def cmd_prepare(args, scene, dflt, p, res):
 
 
 def _save_profiles(path, profiles, profiler, sim):
-    """HDF5 profiles (warpgran.measure layout), or an npz of the same arrays where h5py is missing."""
+    """HDF5 profiles (the layout of warpgran.profiles)."""
     from warpgran import measure as ms
 
-    try:
-        import h5py  # noqa: F401 (optional)
-    except ImportError:
-        arrays = {f: np.stack([getattr(q, f) for q in profiles]) for f in ms.FIELDS + ("mass",)}
-        arrays.update(time=np.array([q.time for q in profiles]), surface=np.array([q.surface for q in profiles]),
-                      depth=profiler.depth)
-        np.savez_compressed(Path(path).with_suffix(".npz"), **arrays)
-        return
     ms.save_profiles(path, profiles, profiler=profiler, sim=sim)
 
 
@@ -329,7 +321,16 @@ def transient_fit(profiles, t_steady, every: float, smooth: int):
 
     t_to = t_steady if t_steady is not None else profiles[-1].time
     flowing = [q for q in profiles if every <= q.time <= t_to]
-    return chute.fit_mu_of_I_profiles(flowing, smooth=smooth, I_min=1e-4)
+    return chute.fit_mu_of_I_profiles(flowing, mode="per_depth", smooth=smooth, I_min=1e-4)
+
+
+def pooled_fit(profiles, t_steady, every: float, smooth: int):
+    """The pooled estimator (all (I, mu) points of all depths and instants) over the same transient."""
+    from warpgran import chute
+
+    t_to = t_steady if t_steady is not None else profiles[-1].time
+    flowing = [q for q in profiles if every <= q.time <= t_to]
+    return chute.fit_mu_of_I_profiles(flowing, mode="pooled", smooth=smooth, I_min=1e-4)
 
 
 def analyse_accel(args, scene, dflt, res, profiles):
@@ -348,8 +349,9 @@ def analyse_accel(args, scene, dflt, res, profiles):
     I_inf, mu_inf, s_b, slip, n_ratio, w_ratio = m["I"], m["mu"], m["s"], m["slip"], m["n_lit"], m["n_weight"]
     try:
         fit = transient_fit(profiles, t_st, every, args.smooth or dflt["smooth"])
+        pooled = pooled_fit(profiles, t_st, every, args.smooth or dflt["smooth"])
     except ValueError as e:
-        fit = None
+        fit = pooled = None
         log(f"accel: mu(I) fit failed: {e}")
     small = args.small
     row(res, "accel: steady state reached", measured=t_st, paper=None, passed=t_st is not None, unit="s",
@@ -369,21 +371,22 @@ def analyse_accel(args, scene, dflt, res, profiles):
     if fit is not None:
         row(res, "accel: tan(theta_r) from mu(I) fit", measured=fit.tan_theta_r, err=fit.tan_theta_r_err, paper=0.26,
             tol=0.01, note=f"{fit.n_depths} depths, {fit.n_points} points; +/- std over depths (sem "
-                           f"{fit.tan_theta_r_sem:.3g}); pooled {fit.pooled[0]:.3f}", small=small)
+                           f"{fit.tan_theta_r_sem:.3g}); pooled estimator {pooled.tan_theta_r:.3f}", small=small)
         row(res, "accel: beta from mu(I) fit", measured=fit.beta, err=fit.beta_err, paper=1.35, tol=0.08,
-            note=f"sem {fit.beta_sem:.3g}; pooled {fit.pooled[1]:.3f}", small=small)
-        # Bagnold with the fitted rheology (Eq. 12) above the lowest 3 d
-        tr = math.degrees(math.atan(fit.tan_theta_r))
-        if fit.beta > 0 and theta > tr:
-            vb = chute.bagnold_profile(st.depth, h=st.thickness, theta=theta, theta_r=tr, beta=fit.beta, s=s_b, d=d,
-                                       g=scene.gravity.g)
-            sel = (st.depth > 0) & (st.depth < st.thickness - 3 * d)
-            dev = float(np.max(np.abs(st.velocity[sel] / vb[sel] - 1)))
-            row(res, "accel: steady v vs Bagnold (Eq. 11a/12, fitted rheology)", measured=dev, paper=0.0, tol=0.10,
-                note="max |v/v_B - 1| above the lowest 3 d", small=small)
-    bf = chute.bagnold_fit(st)
-    row(res, "accel: steady v vs best (h^1.5 - y^1.5) shape", measured=bf["max_rel_dev"], paper=0.0, tol=0.10,
-        note=f"amplitude fit, b* = {bf['b_star']:.3g} m^-1/2 s^-1", small=small)
+            note=f"sem {fit.beta_sem:.3g}; pooled estimator {pooled.beta:.3f}", small=small)
+    # the steady profile against Bagnold: v = A (H^alpha - y^alpha), H (no-slip depth) and alpha free
+    try:
+        bf = chute.bagnold_fit(st)
+    except (ValueError, RuntimeError) as e:
+        bf = None
+        log(f"accel: Bagnold fit failed: {e}")
+    if bf is not None:
+        row(res, "accel: steady Bagnold exponent alpha (H, alpha free)", measured=bf["alpha"], err=bf["alpha_err"],
+            paper=1.5, tol=0.1, note=f"v = A (H^alpha - y^alpha) over {bf['bulk'][0]:.3g}-{bf['bulk'][1]:.3g} m; "
+                                     f"H = {bf['H']:.3g} +/- {bf['H_err']:.2g} m", small=small)
+        row(res, "accel: steady rms(v - Bagnold fit) / v_surface (bulk)", measured=bf["rms_dev"], paper=0.0,
+            tol=0.02, note=f"top {bf['bulk'][0]:.3g} m and lowest 2 d excluded; bulk I = {bf['I_mean']:.4f} +/- {bf['I_std']:.4f} "
+                           "(std over depth)", small=small)
     # solid fraction in time: at flow onset, mid-acceleration, steady
     marks = {"onset": every, "mid": 0.5 * (t_st or t_end), "steady": t_end}
     sf = {}
@@ -398,7 +401,9 @@ def analyse_accel(args, scene, dflt, res, profiles):
         paper=0.80, tol=0.02, note="+/-: std over depth", small=small)
     res["details"]["accel"] = dict(steps=steps, wall=wall, steps_per_s=steps / wall, t_steady=t_st, t_end=t_end,
                                    steady_from=steady_from, n_steady_profiles=n_avg,
-                                   fit=fit.as_dict() if fit else None, slip=slip, solid_fraction=sf,
+                                   fit=fit.as_dict() if fit else None,
+                                   pooled_fit=pooled.as_dict() if pooled else None, bagnold=bf, slip=slip,
+                                   solid_fraction=sf,
                                    times=list(ts), mean_velocity=list(vs), steady_depth=st.depth.tolist(),
                                    steady_velocity=st.velocity.tolist(), steady_I=st.inertial_number.tolist(),
                                    steady_mu=st.friction.tolist())

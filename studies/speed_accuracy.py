@@ -35,7 +35,8 @@ def dt_rows(device):
     mat = dict(youngs_modulus=1.31e10, poisson_ratio=0.235, density=2500.0)
     R, v = 0.05, 1.0
     m = 4 / 3 * math.pi * R**3 * mat["density"]
-    ref = ct.hertz_impact(m_eff=m / 2, r_eff=R / 2, e_eff=mat["youngs_modulus"] / (2 * (1 - 0.235**2)), v=v)
+    estar = ct.effective_modulus(mat["youngs_modulus"], mat["poisson_ratio"])
+    ref = ct.hertz_impact(m_eff=m / 2, r_eff=R / 2, e_eff=estar, v=v)
     unit = 2 * R * math.sqrt(mat["density"] / mat["youngs_modulus"])
     rows, e_ref = [], None
     for f in (0.0125, 0.05, 0.1, 0.2, 0.4):

@@ -150,7 +150,7 @@ def run_case(case: dict) -> dict:
     s_meas = float(np.nanmean(sf))
     # mu(I) over the transient
     flowing = [q for q in profiles if q.time >= every - 1e-12 and q.time <= (t_st if t_st is not None else t_end)]
-    fit = chute.fit_mu_of_I_profiles(flowing, smooth=smooth, I_min=1e-4)
+    fit = chute.fit_mu_of_I_profiles(flowing, mode="per_depth", smooth=smooth, I_min=1e-4)
     beta, beta_err = float(fit.beta), float(fit.beta_err)
     if not (beta > 0 and 0 < fit.tan_theta_r):
         raise RuntimeError(f"{tag}: mu(I) fit gives beta = {beta:.3g}, tan(theta_r) = {fit.tan_theta_r:.3g}")

@@ -460,7 +460,7 @@ def test_missing_profiles_errors_name_what_is_missing(demo, synth, tmp_path):
     with pytest.raises(VizError, match=r"/profiles/shear_stress is missing"):
         F.fig3_stress(p)
     with pytest.raises(VizError, match="no such run file"):
-        F.load_profiles(tmp_path / "nope.h5")
+        F.load_run(tmp_path / "nope.h5")
 
 
 # ------------------------------------------------------------------------------------ CLI
@@ -524,7 +524,7 @@ def test_with_warpgran_measure_profiles(tmp_path):
     e = RW.read_rrd(tmp_path / "m.rrd")["entities"]
     assert len(e["/series/stress/N"]["step"]) == 7 and len(e["/series/stress/tau"]["step"]) == 7
     assert np.concatenate(e["/series/stress/N"]["Scalars:scalars"])[-1] > 1e3  # settled by then
-    run = F.load_profiles(tmp_path / "prof.h5")
+    run = F.load_run(tmp_path / "prof.h5")
     with h5py.File(tmp_path / "prof.h5", "r") as f:
         h = np.mean(f["profiles/surface"][()] - f["profiles"].attrs["base_level"])
     assert run.h == pytest.approx(h) and run.d == pytest.approx(0.1)

@@ -31,9 +31,12 @@ Conventions
   ``theta`` on [0, t_switch), ``theta_end`` after; ``ramp`` is treated as one phase at the
   initial ``theta`` (the figures assume piecewise-constant slopes).  A phase accelerates if
   theta > theta_r.
-* theta_r and beta: given, or fitted to Eq. (4), mu = tan(theta_r) + beta I, on the depth-averaged
-  (core of the layer) mu and I of the first phase (Fig. 3b).  The fit uncertainty is the standard
-  error from the residuals of those points.
+* theta_r and beta: given, or fitted to Eq. (4), mu = tan(theta_r) + beta I, by
+  :func:`warpgran.analysis.fit_mu_of_I` with the estimator "depth_averaged": one point per instant of
+  the first phase, mu and I averaged over the core of the layer (what Fig. 3b draws); the fit
+  uncertainty is the standard error from the residuals of those points.  The paper's numbers
+  (0.26 +/- 0.01, 1.35 +/- 0.08, with a spread "among values for different y") are those of the
+  "per_depth" estimator (see :mod:`warpgran.analysis`), which ``fit_mu_of_i(..., mode=...)`` also gives.
 * Theory: :func:`warpgran.theory.solve` (truncation tol 1e-3) with the measured DEM profile at the
   start of each phase as v0 (none, i.e. rest, if it is zero), so that the deceleration starts
   from the DEM's flow.
@@ -41,9 +44,9 @@ Conventions
   acceleration, end of the first phase and mid deceleration (halfway to the stop: max v < 2 %
   of its value at the switch); Fig. 4 0.3, 0.8, 1.6 T1 into an acceleration and 4 instants from
   the switch to the stop in a deceleration; Fig. 5 depths 0.03, 0.34, 0.59, 0.84, 0.97 h.
-* Fig. 6: T1 measured by fitting v(y, t) - v(y, inf) ~ A exp(-t/T1)
+* Fig. 6: T1 measured by fitting v(y, t) = v(y, inf) + A(y) exp(-t/T1)
   (:func:`warpgran.theory.fit_exponential_t1`) on the core depths over the acceleration phase,
-  v(y, inf) being the mean over its last 20 %, and only t >= 0.25 T1(predicted) used; predicted
+  v(y, inf) free (one per depth), over the window 0.25 T1(predicted) <= t <= end of the phase; predicted
   T1 from Eq. (13) (:func:`warpgran.theory.t1`) with the fitted beta (error bar from beta's).
   Study tables (``.json``, ``.csv`` or ``.h5``) can add points: rows/columns ``t1_measured``,
   ``t1_predicted`` and optionally ``t1_measured_err``, ``t1_predicted_err``, ``group`` (JSON: a list of
@@ -69,8 +72,7 @@ __all__ = [
     "VizError",
     "RunProfiles",
     "Phase",
-    "MuFit",
-    "load_profiles",
+    "load_run",
     "combine",
     "phases",
     "fit_mu_of_i",
@@ -129,16 +131,12 @@ class Phase:
 
 
 def phases(scene, t_end: float) -> list[Phase]:
-    """Constant-slope phases of a scene's gravity schedule up to t_end [s] (see module doc)."""
-    sc = scene_dict(scene)
-    theta = float(_sc(sc, "gravity", "theta", 0.0))
-    if _sc(sc, "gravity", "schedule", "constant") == "step":
-        ts = float(_sc(sc, "gravity", "t_switch", 0.0))
-        if 0.0 < ts < t_end:
-            return [Phase(0, 0.0, ts, theta), Phase(1, ts, float(t_end), float(_sc(sc, "gravity", "theta_end")))]
-        if ts <= 0.0:
-            return [Phase(0, 0.0, float(t_end), float(_sc(sc, "gravity", "theta_end")))]
-    return [Phase(0, 0.0, float(t_end), theta)]
+    """Constant-slope phases of a scene's gravity schedule up to t_end [s]
+    (:func:`warpgran.scene.slope_phases`, the one definition of the schedule)."""
+    from warpgran.scene import slope_phases
+
+    return [Phase(i, t0, t1, th) for i, (t0, t1, th) in enumerate(slope_phases(scene_dict(scene).get("gravity", {}),
+                                                                                t_end))]
 
 
 # --------------------------------------------------------------------------------------------
@@ -222,67 +220,53 @@ class RunProfiles:
 
 
 def _open(path):
+    from warpgran.profiles import ProfilesError, _open as open_h5
+
     try:
-        return h5py.File(path, "r", swmr=True)
-    except (OSError, ValueError):
-        try:
-            return h5py.File(path, "r")
-        except OSError as e:
-            raise VizError(f"{path}: not a readable HDF5 run file ({e})") from None
+        return open_h5(path)
+    except ProfilesError as e:
+        raise VizError(str(e)) from None
 
 
-def load_profiles(path, *, label: str | None = None) -> RunProfiles:
-    """Read ``/profiles`` and the scene of a run file; :class:`VizError` if it has none."""
+def load_run(path, *, label: str | None = None) -> RunProfiles:
+    """``/profiles`` and the scene of a run file as :class:`RunProfiles`, read by
+    :func:`warpgran.profiles.read_profiles` (the one reader); :class:`VizError` if it has none."""
+    from warpgran.profiles import ProfilesError, read_profiles, thickness
+
     path = str(path)
-    if not Path(path).exists():
-        raise VizError(f"{path}: no such run file")
-    with _open(path) as f:
-        if "profiles" not in f:
-            raise VizError(f"{path}: no /profiles group (coarse-grained profiles, written by "
-                           f"warpgran.measure): the figures need /profiles/time, /profiles/depth and "
-                           f"/profiles/<field> (T, B)")
-        g = f["profiles"]
-        for req in ("time", "depth"):
-            if req not in g:
-                raise VizError(f"{path}: /profiles/{req} is missing")
-        time = np.asarray(g["time"][()], dtype=float).ravel()
-        depth = np.asarray(g["depth"][()], dtype=float).ravel()
-        fields, errors = {}, {}
-        for k in PROFILE_FIELDS:
-            if k in g:
-                a = np.asarray(g[k][()], dtype=float)
-                if a.shape != (time.size, depth.size):
-                    raise VizError(f"{path}: /profiles/{k} has shape {a.shape}, expected "
-                                   f"(T, B) = ({time.size}, {depth.size})")
-                fields[k] = a
-                for suf in ("_err", "_std"):
-                    if k + suf in g:
-                        errors[k] = np.asarray(g[k + suf][()], dtype=float).reshape(a.shape)
-                        break
-        src = f.attrs["scene"] if "scene" in f.attrs else g.attrs.get("scene")
-        scene = json.loads(src) if src is not None else {}
-        attrs = {k: g.attrs[k] for k in ("h", "d", "rho", "base_level") if k in g.attrs}
-        h = attrs.get("h")
-        if h is None and "surface" in g and "base_level" in attrs:  # warpgran.measure: h(t) = y_s - base
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                h = float(np.nanmean(np.asarray(g["surface"][()], dtype=float) - float(attrs["base_level"])))
-            h = h if math.isfinite(h) and h > 0 else None
+    try:
+        r = read_profiles(path)
+    except ProfilesError as e:
+        raise VizError(str(e)) from None
+    time, depth = r["time"], r["depth"]
+    fields, errors = {}, {}
+    for k in PROFILE_FIELDS:
+        if k in r:
+            a = np.asarray(r[k], dtype=float)
+            if a.shape != (time.size, depth.size):
+                raise VizError(f"{path}: /profiles/{k} has shape {a.shape}, expected "
+                               f"(T, B) = ({time.size}, {depth.size})")
+            fields[k] = a
+            for suf in ("_err", "_std"):
+                if k + suf in r:
+                    errors[k] = np.asarray(r[k + suf], dtype=float).reshape(a.shape)
+                    break
+    scene, attrs = r["scene"], r["attrs"]
     if "d" in attrs and "diameter" not in scene.get("grains", {}):
         scene = {**scene, "grains": {**scene.get("grains", {}), "diameter": float(attrs["d"])}}
     if "rho" in attrs and "density" not in scene.get("grains", {}):
         scene = {**scene, "grains": {**scene.get("grains", {}), "density": float(attrs["rho"])}}
+    h = thickness(r)
     if h is None:
         hh, dd = _sc(scene, "packing", "height"), _sc(scene, "grains", "diameter")
         h = hh * dd if hh and dd else (float(depth.max()) if depth.size else 1.0)
-    return RunProfiles(path=path, time=time, depth=depth, fields=fields, errors=errors, scene=scene,
-                       h=float(h))
+    return RunProfiles(path=path, time=time, depth=depth, fields=fields, errors=errors, scene=scene, h=float(h))
 
 
 def _as_runs(runs) -> list[RunProfiles]:
     if isinstance(runs, (str, Path, RunProfiles)):
         runs = [runs]
-    out = [r if isinstance(r, RunProfiles) else load_profiles(r) for r in runs]
+    out = [r if isinstance(r, RunProfiles) else load_run(r) for r in runs]
     if not out:
         raise VizError("no run file given (--run RUN.h5)")
     return out
@@ -320,53 +304,28 @@ def combine(runs) -> RunProfiles:
 # --------------------------------------------------------------------------------------------
 # Rheology fit and theory
 # --------------------------------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class MuFit:
-    """Fit of Eq. (4) mu = tan(theta_r) + beta I to depth-averaged points (t [s], I, mu)."""
-
-    tan_theta_r: float
-    tan_theta_r_err: float
-    beta: float
-    beta_err: float
-    t: np.ndarray
-    inertial_number: np.ndarray
-    friction: np.ndarray
-
-    @property
-    def theta_r_deg(self) -> float:
-        return math.degrees(math.atan(self.tan_theta_r))
-
-
-def _friction(run: RunProfiles, lo, hi):
+def _friction(run: RunProfiles) -> np.ndarray:
+    """mu (T, B): /profiles/friction, else tau/N of the shear and normal stress fields."""
     if run.has("friction"):
-        return run.depth_average("friction", lo, hi)[0]
-    tau = run.depth_average("shear_stress", lo, hi)[0]
-    n = run.depth_average("normal_stress", lo, hi)[0]
+        return run.field("friction")
     with np.errstate(invalid="ignore", divide="ignore"):
-        return tau / n
+        return run.field("shear_stress") / run.field("normal_stress")
 
 
-def fit_mu_of_i(run, *, t_range=None, depth_range=CORE) -> MuFit:
-    """Fit Eq. (4) to the depth-averaged (over ``depth_range`` x h) mu(t), I(t) for t in t_range."""
+def fit_mu_of_i(run, *, t_range=None, depth_range=CORE, mode: str = "depth_averaged"):
+    """Fit Eq. (4) by :func:`warpgran.analysis.fit_mu_of_I` (the one mu(I) fit) with the estimator ``mode``
+    (default "depth_averaged": one point per instant, mu and I averaged over ``depth_range`` x h; its errors
+    from the residuals), for t in t_range; a :class:`warpgran.analysis.MuIFit`."""
+    from warpgran.analysis import fit_mu_of_I
+
     run = combine(run)
     lo, hi = depth_range
-    I = run.depth_average("inertial_number", lo, hi)[0]
-    mu = _friction(run, lo, hi)
-    t = run.time
-    keep = np.isfinite(I) & np.isfinite(mu) & (I > 0)
-    if t_range is not None:
-        keep &= (t >= t_range[0]) & (t <= t_range[1])
-    if keep.sum() < 3:
-        raise VizError(f"{run.path}: fewer than 3 instants with finite mu and I > 0 to fit Eq. (4); "
-                       f"give theta_r and beta (--theta-r, --beta)")
-    x, y = I[keep], mu[keep]
-    A = np.column_stack([np.ones_like(x), x])
-    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-    dof = max(x.size - 2, 1)
-    s2 = float(np.sum((y - A @ coef) ** 2)) / dof
-    cov = s2 * np.linalg.pinv(A.T @ A)
-    return MuFit(float(coef[0]), float(math.sqrt(max(cov[0, 0], 0.0))), float(coef[1]),
-                 float(math.sqrt(max(cov[1, 1], 0.0))), t[keep], x, y)
+    t0, t1 = t_range if t_range is not None else (-math.inf, math.inf)
+    try:
+        return fit_mu_of_I(run.field("inertial_number"), _friction(run), run.depth, mode=mode, time=run.time,
+                           depth_range=(lo * run.h - 1e-12, hi * run.h + 1e-12), t_min=t0, t_max=t1)
+    except ValueError as e:
+        raise VizError(f"{run.path}: fit of Eq. (4): {e}; give theta_r and beta (--theta-r, --beta)") from None
 
 
 def _solid_fraction(run: RunProfiles) -> float:
@@ -384,7 +343,7 @@ def _solid_fraction(run: RunProfiles) -> float:
 
 def flow_params(run, theta_deg: float, *, theta_r=None, beta=None, s=None, h=None, mu_fit=None):
     """:class:`warpgran.theory.FlowParams` of a run at slope theta [deg]; theta_r [deg] and beta
-    given or from ``mu_fit`` (a :class:`MuFit`, fitted on the first phase if None)."""
+    given or from ``mu_fit`` (a :class:`warpgran.analysis.MuIFit`, fitted on the first phase if None)."""
     from warpgran.theory import FlowParams
 
     run = combine(run)
@@ -497,7 +456,7 @@ class PhasedTheory:
 
 
 def _run_theory(run: RunProfiles, *, theta_r=None, beta=None, s=None, h=None):
-    """(PhasedTheory with DEM initial profiles per phase, MuFit or None, theta_r [deg])."""
+    """(PhasedTheory with DEM initial profiles per phase, MuIFit or None, theta_r [deg])."""
     ph = phases(run.scene, run.t_end)
     fit = None
     if theta_r is None or beta is None:
@@ -652,8 +611,8 @@ def fig3_stress(runs, *, out=None):
     fig.colorbar(sc, ax=b, label="t [s]")
     xs = np.linspace(0.0, float(np.max(fit.inertial_number)) * 1.05, 50)
     b.plot(xs, fit.tan_theta_r + fit.beta * xs, "k-",
-           label=(f"Eq. (4): tan theta_r = {fit.tan_theta_r:.3g} +/- {fit.tan_theta_r_err:.2g}, "
-                  f"beta = {fit.beta:.3g} +/- {fit.beta_err:.2g}"))
+           label=(f"Eq. (4), depth-averaged fit: tan theta_r = {fit.tan_theta_r:.3g} +/- "
+                  f"{fit.tan_theta_r_err:.2g}, beta = {fit.beta:.3g} +/- {fit.beta_err:.2g}"))
     if fit.t.size >= 2:
         i0, i1 = int(np.argmin(fit.t)), int(np.argmax(fit.t))
         b.annotate("", xy=(fit.inertial_number[i1], fit.friction[i1]),
@@ -785,13 +744,12 @@ def measured_t1(run, *, theta_r=None, beta=None, s=None, h=None) -> dict:
     v = v[:, ok]
     if v.shape[1] == 0 or t.size < 5:
         raise VizError(f"{run.path}: too few velocity samples in the acceleration phase to fit T1")
-    tail = t >= t[0] + 0.8 * (t[-1] - t[0])
-    v_inf = v[tail].mean(axis=0)
     try:
-        ef = fit_exponential_t1(t, v, v_inf, t_min=0.25 * pred)
+        ef = fit_exponential_t1(t, v, None, t_min=0.25 * pred, t_max=float(t[-1]))
     except ValueError as e:
         raise VizError(f"{run.path}: T1 fit: {e}") from None
-    return dict(t1_measured=float(ef.t1), t1_measured_err=float(ef.t1_err), t1_predicted=float(pred),
+    return dict(t1_measured=float(ef.t1), t1_measured_err=float(ef.t1_err), t1_window=(ef.t_min, ef.t_max),
+                t1_predicted=float(pred),
                 t1_predicted_err=float(pred * beta_err / p.beta), theta=ph.theta, h=p.h, d=p.d, beta=p.beta,
                 path=run.path)
 

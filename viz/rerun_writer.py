@@ -490,12 +490,10 @@ class RerunWriter:
         p = s["contact_pressure"] if "contact_pressure" in s else sim.contact_pressure()[0]
         self.readbacks += 1
         mob = self._rec.mob
-        v = s["velocity"][mob].astype(np.float64)
-        ke = 0.5 * float(np.sum(self._mass * np.sum(v * v, axis=1)))
-        if self._inertia is not None:
-            w = s["angular_velocity"][mob].astype(np.float64)
-            w2 = w * w if w.ndim == 1 else np.sum(w * w, axis=1)
-            ke += 0.5 * float(np.sum(self._inertia * w2))
+        from warpgran.contact import kinetic_energy
+
+        ke = kinetic_energy(self._mass, s["velocity"][mob], inertia=self._inertia,
+                            angular_velocity=s["angular_velocity"][mob] if self._inertia is not None else None)
         prof = _profile_dict(self.profiles, sim)
         self._rec.frame(sim.step_count, sim.time, s["position"], s["velocity"], p, ke=ke,
                         slope=getattr(sim, "slope", None), profile=prof)
@@ -522,7 +520,7 @@ def rrd_from_run(run_path, rrd_path, *, every: int = 1, force: bool = False, the
     :class:`RerunWriter`; its ``/profiles`` (if any) give the profile view and the N, tau, mu, I
     series at their own times.  theta_r/beta: "fit" to fit Eq. (4) on the profiles (needs
     /profiles), numbers [deg, -], or None (no theory curve).  Returns the .rrd path."""
-    from .figures import _open, _run_theory, load_profiles
+    from .figures import _open, _run_theory, load_run
 
     run_path = str(run_path)
     if not Path(run_path).exists():
@@ -550,7 +548,7 @@ def rrd_from_run(run_path, rrd_path, *, every: int = 1, force: bool = False, the
         box = [L, 1.0] if dim == 2 else [L, 1.0, W]
     has_prof = False
     try:
-        prof = load_profiles(run_path)
+        prof = load_run(run_path)
         has_prof = True
     except VizError:
         prof = None
@@ -586,11 +584,11 @@ def rrd_from_run(run_path, rrd_path, *, every: int = 1, force: bool = False, the
             pr = fr["contact_pressure"][i] if "contact_pressure" in fr else np.zeros(len(radius))
             ke = None
             if mass is not None:
-                v = vel[mob].astype(np.float64)
-                ke = 0.5 * float(np.sum(mass[mob] * np.sum(v * v, axis=1)))
-                if "angular_velocity" in fr and inertia is not None:
-                    w = fr["angular_velocity"][i][mob].astype(np.float64)
-                    ke += 0.5 * float(np.sum(inertia * (w * w if w.ndim == 1 else np.sum(w * w, axis=1))))
+                from warpgran.contact import kinetic_energy
+
+                rot = "angular_velocity" in fr and inertia is not None
+                ke = kinetic_energy(mass[mob], vel[mob], inertia=inertia if rot else None,
+                                    angular_velocity=fr["angular_velocity"][i][mob] if rot else None)
             slope = sobj.slope_at(t) if sobj is not None else None
             profile = None
             if has_prof and pt.size:

@@ -54,17 +54,15 @@ Base slip (:func:`base_slip`)
     0.095 (+0.035); 1.5 / 0.3: 0.02 (-0.04, no slip; grains sit in the 0.5 d gaps). The paper
     and chute scenes use spacing 1.5, jitter 0.3, one layer (0.006 at h = 24 d, 17 deg).
 
-mu(I) fits (Eq. 4: mu = tan(theta_r) + beta I)
-    :func:`fit_mu_of_I` fits mu(t) against I(t) at each depth over the instants of an
-    accelerating transient at one slope (paper Fig. 3b) and reports the mean over depths with
-    the standard deviation over depths as the uncertainty (the paper's "deviation among
-    values for different y"; neighbouring depths are correlated, so this is the conservative
-    choice; ``*_sem`` gives std / sqrt(n_depths)). :func:`fit_mu_of_I_steady` fits the
-    steady-state (I, tan(theta)) of runs at several slopes. One steady run alone is degenerate:
-    in steady uniform flow the momentum balance (Eq. 1 with dv/dt = 0) gives
-    tau = s rho g sin(theta) y and N = s rho g cos(theta) y, so mu = tan(theta) at every depth,
-    and the Bagnold profile makes I uniform in depth (I = (tan theta - tan theta_r)/beta): every
-    depth gives the same single point (I_inf, tan theta), through which any line passes.
+mu(I) fits, Bagnold fit, T1 (Eq. 4, Eq. 11a, Eq. 13)
+    The estimators live in :mod:`warpgran.analysis` (warp-free, shared with ``viz``): one
+    :func:`~warpgran.analysis.fit_mu_of_I` with a ``mode`` ("per_depth", the paper's Fig. 3b; "depth_averaged";
+    "pooled"; "steady"), :func:`~warpgran.analysis.bagnold_fit` (alpha and H free) and the T1 fits. Here
+    :func:`fit_mu_of_I_profiles` (optionally smoothing consecutive profiles first) and :func:`bagnold_fit`
+    apply them to the profiles of a run. One steady run alone is degenerate for mu(I): in steady uniform
+    flow the momentum balance (Eq. 1 with dv/dt = 0) gives tau = s rho g sin(theta) y and
+    N = s rho g cos(theta) y, so mu = tan(theta) at every depth, and the Bagnold profile makes I uniform in
+    depth (I = (tan theta - tan theta_r)/beta): every depth gives the same single point (I_inf, tan theta).
 """
 
 import dataclasses
@@ -77,7 +75,9 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
+from . import analysis as an
 from . import measure as ms
+from .analysis import MuIFit, fit_mu_of_I, fit_mu_of_I_steady  # noqa: F401  (the one mu(I) fit)
 from .build import from_grains
 from .simulation import Simulation
 
@@ -344,18 +344,36 @@ class FlowRun:
 
 
 def record(sim, duration: float, every: float, *, profiler=None, profiles: list | None = None,
-           callback=None) -> list:
-    """Run ``duration`` s and take a profile every ``every`` s (and at t = now). ``callback(sim, profile)``
-    after each sample may return True to stop early."""
+           callback=None, sample_every: int | None = None) -> list:
+    """Run ``duration`` s and take a profile every ``every`` s (and a snapshot at t = now). ``callback(sim,
+    profile)`` after each profile may return True to stop early.
+
+    ``sample_every`` [steps]: None (default) takes snapshots; an integer k makes each profile the mean of
+    the samples taken every k steps over its interval (:meth:`~warpgran.measure.SlabProfiler.accumulate`,
+    ``flush``; LAMMPS ``ave/chunk``); k must divide the interval's steps (``every`` rounded by
+    :func:`_steps`). k = the interval's steps gives one sample per interval: the snapshots."""
     profiler = profiler or ms.SlabProfiler(sim)
     profiles = [] if profiles is None else profiles
     n = _steps(sim, every)
+    if sample_every is not None:
+        k = int(sample_every)
+        if k < 1 or n % k != 0:
+            raise ValueError(f"record: sample_every = {sample_every!r} steps must be >= 1 and divide the {n} steps "
+                             f"of an output interval (every = {every:g} s); e.g. sample_every = {math.gcd(n, max(k, 1))}")
     end = sim.step_count + _steps(sim, duration)
     if not profiles or profiles[-1].step != sim.step_count:
         profiles.append(profiler.profile())
     while sim.step_count < end:
-        _advance(sim, min(n, end - sim.step_count))
-        profiles.append(profiler.profile())
+        m = min(n, end - sim.step_count)
+        if sample_every is None:
+            _advance(sim, m)
+            profiles.append(profiler.profile())
+        else:
+            while m > 0:
+                _advance(sim, min(k, m))
+                m -= min(k, m)
+                profiler.accumulate(sim)
+            profiles.append(profiler.flush())
         if callback is not None and callback(sim, profiles[-1]):
             break
     return profiles
@@ -384,9 +402,11 @@ def steady_time(times, vbar, window: float, tol: float, v_min: float = 0.0) -> f
 
 
 def run_until_steady(sim, *, window: float, tol: float = 0.02, every: float | None = None,
-                     max_time: float = 1e9, v_min: float | None = None, profiler=None) -> FlowRun:
-    """Run an accelerating flow, a profile every ``every`` s (default window/10), until steady
-    (:func:`is_steady` of the depth-averaged velocity) or ``max_time`` s of run."""
+                     max_time: float = 1e9, v_min: float | None = None, profiler=None,
+                     sample_every: int | None = None) -> FlowRun:
+    """Run an accelerating flow, a profile every ``every`` s (default window/10; time-averaged over samples
+    every ``sample_every`` steps if given, see :func:`record`), until steady (:func:`is_steady` of the
+    depth-averaged velocity) or ``max_time`` s of run."""
     every = window / 10.0 if every is None else every
     v_min = 0.05 * math.sqrt(sim.scene.gravity.g * sim.scene.diameter) if v_min is None else v_min
     ts, vs = [sim.time], [mean_velocity(sim)]
@@ -402,14 +422,14 @@ def run_until_steady(sim, *, window: float, tol: float = 0.02, every: float | No
         return s.time >= t_end
 
     profiler = profiler or ms.SlabProfiler(sim)
-    profiles = record(sim, max_time, every, profiler=profiler, callback=cb)
+    profiles = record(sim, max_time, every, profiler=profiler, callback=cb, sample_every=sample_every)
     return FlowRun(profiles=profiles, times=np.array(ts), mean_velocity=np.array(vs), t_event=found["t"],
                    profiler=profiler)
 
 
 def surface_velocity(profile) -> float:
     """Velocity [m/s] of the top bin below the free surface."""
-    return float(profile.velocity[int(np.argmax(profile.depth > 0))])
+    return an.surface_velocity(profile.depth, profile.velocity)
 
 
 def default_v_stop(profile, sim=None) -> float:
@@ -480,7 +500,7 @@ def base_slip(profile) -> dict:
         np.interp(h - 0.5 * d, profile.depth[np.isfinite(profile.velocity)],
                   profile.velocity[np.isfinite(profile.velocity)]))
     top = int(np.argmax(profile.depth > 0))
-    v_surf = float(profile.velocity[top])
+    v_surf = surface_velocity(profile)
     y = profile.depth[top]
     bagnold = (h**1.5 - (h - 0.5 * d) ** 1.5) / max(h**1.5 - max(y, 0.0) ** 1.5, 1e-300)
     slip = v_base / v_surf if v_surf != 0 else float("nan")
@@ -492,142 +512,47 @@ def bagnold_profile(depth, *, h: float, theta: float, theta_r: float, beta: floa
                     g: float = 9.81) -> np.ndarray:
     """Steady Bagnold velocity (2/3) b* (h^1.5 - y^1.5) [m/s] (Eq. 11a first term, b* of Eq. 12), via
     :mod:`warpgran.theory`; depth y [m]; angles in degrees."""
+    from .theory import FlowParams, steady_velocity
+
     y = np.clip(np.asarray(depth, float), 0.0, h)
-    try:
-        from .theory import FlowParams, steady_velocity
-    except ImportError:  # theory needs scipy; Eq. 12 and the first term of Eq. 11a directly
-        b = math.sqrt(s * g * math.cos(math.radians(theta))) * (
-            math.tan(math.radians(theta)) - math.tan(math.radians(theta_r))) / (beta * d)
-        return (2.0 / 3.0) * max(b, 0.0) * (h**1.5 - y**1.5)
     p = FlowParams.from_degrees(h=h, d=d, theta=theta, theta_r=theta_r, beta=beta, s=s, g=g)
     return steady_velocity(p, y)
 
 
-def bagnold_fit(profile, *, exclude_bottom: float | None = None, exclude_top: float = 0.0) -> dict:
-    """Least-squares amplitude A of v = A (h^1.5 - y^1.5) over depths in [exclude_top, h - exclude_bottom]
-    (default: the lowest 3 d excluded), with the max relative deviation of the data from it there."""
-    d, h = profile.d, profile.thickness
-    exclude_bottom = 3.0 * d if exclude_bottom is None else exclude_bottom
-    y, v = profile.depth, profile.velocity
-    sel = (y >= exclude_top) & (y <= h - exclude_bottom) & np.isfinite(v)
-    shape = h**1.5 - np.clip(y[sel], 0, None) ** 1.5
-    A = float(np.sum(shape * v[sel]) / np.sum(shape**2))
-    dev = np.abs(v[sel] - A * shape) / np.abs(A * shape)
-    return {"amplitude": A, "b_star": 1.5 * A, "max_rel_dev": float(dev.max()), "depth": y[sel], "velocity": v[sel],
-            "model": A * shape}
+def bagnold_fit(profile, **kw) -> dict:
+    """:func:`warpgran.analysis.bagnold_fit` of a profile (Profile or time average): v = A (H^alpha - y^alpha)
+    with H and alpha free over the bulk, rms deviation / v_surface, I(depth). ``kw``: exclude_top [m],
+    exclude_bottom [m], sigma."""
+    if "sigma" not in kw and isinstance(profile, ms.Averaged) and profile.n > 2:
+        kw["sigma"] = profile.err["velocity"]
+    return an.bagnold_fit(profile.depth, profile.velocity, thickness=profile.thickness, d=profile.d,
+                          inertial_number=profile.inertial_number, **kw)
 
 
 # ----------------------------------------------------------------------------- mu(I) fits
 
 
-@dataclasses.dataclass
-class MuIFit:
-    """Result of a fit of Eq. 4, mu = tan(theta_r) + beta I."""
-
-    tan_theta_r: float
-    beta: float
-    tan_theta_r_err: float
-    beta_err: float
-    tan_theta_r_sem: float = float("nan")
-    beta_sem: float = float("nan")
-    n_depths: int = 0
-    n_points: int = 0
-    per_depth: dict = dataclasses.field(default_factory=dict)  # depth -> (a, b)
-    pooled: tuple = ()  # (a, b) of one fit to all points
-
-    @property
-    def theta_r(self) -> float:
-        """Dynamic angle of repose [deg]."""
-        return math.degrees(math.atan(self.tan_theta_r))
-
-    def as_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["theta_r"] = self.theta_r
-        d["per_depth"] = {f"{k:.4g}": list(v) for k, v in self.per_depth.items()}
-        return d
-
-
-def _line(x, y):
-    A = np.stack([np.ones_like(x), x], 1)
-    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-    return float(coef[0]), float(coef[1])
-
-
-def fit_mu_of_I(I, mu, depth, *, depth_range=None, I_min: float = 0.0, min_points: int = 4) -> MuIFit:
-    """Fit Eq. 4 at each depth over the instants of a transient. I, mu: (T, B) arrays; depth (B,) [m].
-    Depth bins outside ``depth_range`` = (top, bottom) [m] (default: all) or with fewer than
-    ``min_points`` finite samples with I > I_min are skipped. Result: mean over depths, uncertainty the
-    standard deviation over depths (``*_sem``: divided by sqrt(n_depths))."""
-    I, mu, depth = np.asarray(I, float), np.asarray(mu, float), np.asarray(depth, float)
-    lo, hi = depth_range if depth_range is not None else (-np.inf, np.inf)
-    per = {}
-    xs, ys = [], []
-    for b in range(I.shape[1]):
-        if not (lo <= depth[b] <= hi):
-            continue
-        ok = np.isfinite(I[:, b]) & np.isfinite(mu[:, b]) & (I[:, b] > I_min)
-        if ok.sum() < min_points or np.ptp(I[ok, b]) <= 0:
-            continue
-        per[float(depth[b])] = _line(I[ok, b], mu[ok, b])
-        xs.append(I[ok, b])
-        ys.append(mu[ok, b])
-    if len(per) == 0:
-        raise ValueError("fit_mu_of_I: no depth with enough points")
-    a = np.array([v[0] for v in per.values()])
-    b = np.array([v[1] for v in per.values()])
-    n = len(per)
-    sa = float(a.std(ddof=1)) if n > 1 else float("nan")
-    sb = float(b.std(ddof=1)) if n > 1 else float("nan")
-    pooled = _line(np.concatenate(xs), np.concatenate(ys))
-    return MuIFit(tan_theta_r=float(a.mean()), beta=float(b.mean()), tan_theta_r_err=sa, beta_err=sb,
-                  tan_theta_r_sem=sa / math.sqrt(n), beta_sem=sb / math.sqrt(n), n_depths=n,
-                  n_points=int(sum(len(x) for x in xs)), per_depth=per, pooled=pooled)
-
-
 def smooth_profiles(profiles, n: int) -> list:
-    """Averages of ``n`` consecutive profiles (derived fields recomputed), as Averaged objects with a time."""
+    """Averages of ``n`` consecutive profiles (derived fields recomputed), as Averaged objects."""
     out = []
     for i in range(0, len(profiles) - n + 1, n):
         out.append(ms.average(profiles[i:i + n]))
     return out
 
 
-def fit_mu_of_I_profiles(profiles, *, depth_range=None, t_range=(-np.inf, np.inf), smooth: int = 1,
+def fit_mu_of_I_profiles(profiles, *, mode: str, depth_range=None, t_range=(-np.inf, np.inf), smooth: int = 1,
                          I_min: float = 0.0) -> MuIFit:
-    """:func:`fit_mu_of_I` on a list of profiles of one run (the acceleration transient), optionally
-    averaging ``smooth`` consecutive profiles first. Default depth range: 2 d below the surface to
-    3 d above the base (the paper: Eq. 4 holds except close to the ground)."""
+    """:func:`warpgran.analysis.fit_mu_of_I` (estimator ``mode``) on the profiles of one run with
+    t_range[0] <= t <= t_range[1], optionally averaging ``smooth`` consecutive profiles first. Default depth
+    range: 2 d below the surface to 3 d above the base."""
     sel = [p for p in profiles if t_range[0] <= p.time <= t_range[1]]
     groups = smooth_profiles(sel, smooth) if smooth > 1 else sel
     p0 = sel[0]
     if depth_range is None:
         depth_range = (2.0 * p0.d, p0.thickness - 3.0 * p0.d)
-    get = (lambda p, f: p.mean[f]) if smooth > 1 else (lambda p, f: getattr(p, f))
-    I = np.stack([get(p, "inertial_number") for p in groups])
-    mu = np.stack([get(p, "friction") for p in groups])
-    return fit_mu_of_I(I, mu, p0.depth, depth_range=depth_range, I_min=I_min)
-
-
-def fit_mu_of_I_steady(theta_deg, I, I_err=None) -> MuIFit:
-    """Fit tan(theta_j) = tan(theta_r) + beta I_j over steady runs at several slopes theta_j [deg]
-    (I_j: the depth-averaged steady inertial number). Uncertainties from the residual scatter
-    (needs >= 3 slopes; with 2 they are NaN)."""
-    x = np.asarray(I, float)
-    y = np.tan(np.radians(np.asarray(theta_deg, float)))
-    if len(x) < 2:
-        raise ValueError("fit_mu_of_I_steady: one steady run is degenerate (mu = tan(theta) at every depth); "
-                         "give runs at two or more slopes")
-    a, b = _line(x, y)
-    if len(x) >= 3:
-        res = y - (a + b * x)
-        s2 = float(np.sum(res**2) / (len(x) - 2))
-        X = np.stack([np.ones_like(x), x], 1)
-        cov = s2 * np.linalg.inv(X.T @ X)
-        ea, eb = math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1])
-    else:
-        ea = eb = float("nan")
-    return MuIFit(tan_theta_r=a, beta=b, tan_theta_r_err=ea, beta_err=eb, tan_theta_r_sem=ea, beta_sem=eb,
-                  n_depths=0, n_points=len(x), pooled=(a, b))
+    t = np.array([float(np.mean(g.times)) if isinstance(g, ms.Averaged) else g.time for g in groups])
+    return fit_mu_of_I(an.stack(groups, "inertial_number"), an.stack(groups, "friction"), p0.depth, mode=mode,
+                       time=t, depth_range=depth_range, I_min=I_min)
 
 
 # ----------------------------------------------------------------------------- angle of repose
@@ -727,11 +652,12 @@ def angle_of_repose(sim, *, theta_start: float = 10.0, theta_max: float = 30.0, 
 
 def t1_estimate(scene, theta: float, *, theta_r: float = 14.0, beta: float = 1.35, s: float = 0.8) -> float:
     """T1 [s] of Eq. 13 for the scene's h and d with the paper's rheology (for choosing windows)."""
-    d, g = scene.diameter, scene.gravity.g
-    h = scene.packing.height * d
-    th = math.radians(max(theta, 1e-6))
-    # Eq. 13 with kappa_1 = 1.86635 (Table I: 1.87; warpgran.theory.t1 computes it exactly)
-    return 16.0 * math.sqrt(s) * h**1.5 / (9.0 * 1.86635**2 * beta * d * math.sqrt(g * math.cos(th)))
+    from .theory import FlowParams, t1
+
+    d = scene.diameter
+    p = FlowParams.from_degrees(h=scene.packing.height * d, d=d, theta=max(theta, 0.0), theta_r=theta_r, beta=beta,
+                                s=s, g=scene.gravity.g)
+    return t1(p)
 
 
 __all__ = ["prepare", "Prepared", "save_prepared", "load_prepared", "from_prepared", "rest_scene", "ke_ratio",

@@ -38,8 +38,15 @@ import math
 import numpy as np
 
 
+def effective_modulus(youngs_modulus: float, poisson_ratio: float) -> float:
+    """Hertz's E* [Pa] of two grains of one material: E / (2 (1 - nu^2)), from
+    1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2 (Eq. 16's k_n = (2 sqrt(2)/3) E*: :func:`hertz_normal_coefficient`)."""
+    return youngs_modulus / (2.0 * (1.0 - poisson_ratio**2))
+
+
 def hertz_normal_coefficient(youngs_modulus: float, poisson_ratio: float) -> float:
-    """k of F_n = k sqrt(R xi) xi [Pa], Eq. 16: sqrt(2) E / (3 (1 - nu^2))."""
+    """k of F_n = k sqrt(R xi) xi [Pa], Eq. 16: sqrt(2) E / (3 (1 - nu^2)) (= (2 sqrt(2)/3) E*, written in the
+    paper's form so that the kernels' coefficient keeps its bits)."""
     return math.sqrt(2.0) * youngs_modulus / (3.0 * (1.0 - poisson_ratio**2))
 
 
@@ -70,6 +77,20 @@ def grain_mass(radius, density, *, dim: int, inertia: str = "sphere", thickness:
         raise ValueError("disk inertia is a 2D option")
     m = math.pi * r**2 * thickness * density
     return m, 0.5 * m * r**2
+
+
+def kinetic_energy(mass, velocity, *, inertia=None, angular_velocity=None) -> float:
+    """Translational + rotational kinetic energy [J]: sum m v^2 / 2 + sum I w^2 / 2 (float64), for grains of
+    mass (N,) [kg] and velocity (N, dim) [m/s]; inertia (N,) [kg m^2] with angular_velocity (N,) in 2D (about
+    z) or (N, 3) [rad/s], if given."""
+    m = np.asarray(mass, dtype=np.float64)
+    v = np.asarray(velocity, dtype=np.float64)
+    ke = 0.5 * float(np.sum(m * np.sum(v * v, axis=1)))
+    if inertia is not None and angular_velocity is not None:
+        w = np.asarray(angular_velocity, dtype=np.float64)
+        w2 = w * w if w.ndim == 1 else np.sum(w * w, axis=1)
+        ke += 0.5 * float(np.sum(np.asarray(inertia, dtype=np.float64) * w2))
+    return ke
 
 
 def contact_coefficients(scene) -> tuple[float, float, float, float]:

@@ -45,27 +45,22 @@ of the top base layer (those within 0.5 d of the highest top). Flow thickness h 
 Depth bins: bin k spans depths [(k - n_above) dy, (k + 1 - n_above) dy] below the surface of
 the frame (the first ``n_above`` bins lie above the surface and hold the dilute top).
 
-HDF5 layout written by :class:`ProfileWriter` and :func:`save_profiles` (group ``/profiles`` of its
-own file, or of an open ``h5py`` file/group given to it; every dataset has a ``unit`` attribute).
-The run file of :class:`warpgran.io.H5Writer` is in SWMR mode, where no group can be added while
-it is open: give the writer its own path beside it (e.g. ``run.profiles.h5``)::
+Time-averaged profiles (as LAMMPS ``ave/chunk`` or MercuryCG): :meth:`SlabProfiler.accumulate` adds one
+sample of the per-slab sums into a device array (no copy to the host), :meth:`SlabProfiler.flush` returns the
+mean of the samples since the last flush as a :class:`Profile` with ``n_samples`` and ``sample_every``
+recorded. The slabs of one interval are fixed in space: they are placed below the free surface found at the
+interval's first sample (one small readback per interval). Over an interval the mean of each sum is taken:
+velocity = sum(m v) / sum(m) over all samples (mass-weighted), solid fraction and contact stress the means of
+the samples, and the kinetic stress the mean of each sample's sum m v' v' about that sample's slab
+velocity (so a slab velocity varying in time does not count as kinetic stress). The derived fields (gdot, I,
+mu) are those of the mean v, N and tau (ratios of means; the mean of per-sample ratios is not formed).
+With one sample per interval (``sample_every`` = interval) the profile equals the snapshot :meth:`profile`.
+``chute.record(..., sample_every=k)`` and ``ProfileWriter(average=n)`` use it.
 
-    /profiles               attrs: format "warpgran-profiles/1", dy [m], n_above, d [m], rho [kg/m^3],
-                                   dim, thickness_2d [m], base_level [m], scene (JSON)
-    /profiles/depth         (B,)    m     depth of the bin centres below the free surface
-    /profiles/time          (T,)    s
-    /profiles/step          (T,)    1
-    /profiles/surface       (T,)    m     free-surface height y_s above y = 0
-    /profiles/slope         (T,)    deg   slope at the frame
-    /profiles/velocity      (T, B)  m/s   mass-weighted v_x (NaN in slabs without mobile grains)
-    /profiles/solid_fraction (T, B) 1
-    /profiles/normal_stress (T, B)  Pa    N = -sigma_yy (kinetic + contact)
-    /profiles/shear_stress  (T, B)  Pa    tau = sigma_xy (kinetic + contact)
-    /profiles/normal_stress_kinetic, shear_stress_kinetic (T, B)  Pa  (kinetic parts alone)
-    /profiles/shear_rate    (T, B)  1/s   -dv/dy
-    /profiles/inertial_number (T, B) 1
-    /profiles/friction      (T, B)  1     tau / N
-    /profiles/mass          (T, B)  kg    mobile mass in the slab (2D: of the spheres)
+HDF5 layout: :mod:`warpgran.profiles` (the one reader/writer of ``/profiles``), written here by
+:class:`ProfileWriter` and :func:`save_profiles`. The run file of :class:`warpgran.io.H5Writer` is in SWMR
+mode, where no group can be added while it is open: give the writer its own path beside it (e.g.
+``run.profiles.h5``).
 
 Averages: :func:`time_average` (frames of one run in a time window) and
 :func:`ensemble_average` (runs / seeds); both return the mean profile and the standard error
@@ -74,32 +69,25 @@ error of a time average is a lower bound; the ensemble error over independent se
 honest one.
 """
 
-import dataclasses
 import functools
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 import warp as wp
 
+from . import profiles as _pf
 from .kernels import build_kernels, feature_module
+from .profiles import (DERIVED, FIELDS, FORMAT, PRIMARY, UNITS, Averaged, Profile, average, depth_average,  # noqa: F401
+                       derived_fields, ensemble_average, lithostatic, load_profiles, read_profiles, time_average,
+                       weight_above)
 
 wp.set_module_options({"enable_backward": False})  # nothing here is differentiated: no adjoint code
-
-FORMAT = "warpgran-profiles/1"
 
 # columns of the per-slab accumulator
 C_MEASURE, C_MASS, C_PX, C_PY, C_PZ, C_KXX, C_KXY, C_KYY, C_CXX, C_CXY, C_CYX, C_CYY, C_COUNT = range(13)
 NF = 13
 
-PRIMARY = ("velocity", "solid_fraction", "normal_stress", "shear_stress", "normal_stress_kinetic",
-           "shear_stress_kinetic")
-DERIVED = ("shear_rate", "inertial_number", "friction")
-FIELDS = PRIMARY + DERIVED
-UNITS = {"velocity": "m/s", "solid_fraction": "1", "normal_stress": "Pa", "shear_stress": "Pa",
-         "normal_stress_kinetic": "Pa", "shear_stress_kinetic": "Pa", "shear_rate": "1/s",
-         "inertial_number": "1", "friction": "1"}
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -249,60 +237,27 @@ def _measure_kernels(features):
         if mass[i] > f64(0.0):
             wp.atomic_max(out, 0, f64(x[i][1]) + f64(x_lo[i][1]) + radius[i])
 
-    return grain_slabs, contact_slabs, top_of_grains
+    @kernel
+    def fold_sample(sample: wp.array2d(dtype=wp.float64), total: wp.array2d(dtype=wp.float64)):
+        """total += one sample's per-slab sums, with the kinetic columns taken about that sample's slab
+        velocity: sum m v'_a v'_b = sum m v_a v_b - P_a P_b / M (one thread per slab)."""
+        k = wp.tid()
+        M = sample[k, 1]
+        for c in range(13):
+            val = sample[k, c]
+            if M > f64(0.0):
+                if c == 5:
+                    val = val - sample[k, 2] * sample[k, 2] / M
+                elif c == 6:
+                    val = val - sample[k, 2] * sample[k, 3] / M
+                elif c == 7:
+                    val = val - sample[k, 3] * sample[k, 3] / M
+            total[k, c] = total[k, c] + val
+
+    return grain_slabs, contact_slabs, top_of_grains, fold_sample
 
 
 # ----------------------------------------------------------------------------- profiles
-
-
-@dataclasses.dataclass
-class Profile:
-    """One depth profile (SI units). Arrays have one value per depth bin (B,)."""
-
-    time: float  # s
-    step: int
-    slope: float  # deg
-    surface: float  # m, free-surface height y_s
-    base_level: float  # m
-    depth: np.ndarray  # m, bin centres below the free surface
-    velocity: np.ndarray  # m/s
-    solid_fraction: np.ndarray
-    normal_stress: np.ndarray  # Pa
-    shear_stress: np.ndarray  # Pa
-    normal_stress_kinetic: np.ndarray  # Pa
-    shear_stress_kinetic: np.ndarray  # Pa
-    shear_rate: np.ndarray  # 1/s
-    inertial_number: np.ndarray
-    friction: np.ndarray
-    mass: np.ndarray  # kg per bin (2D: mass of the spheres)
-    d: float = 0.1
-    rho: float = 2500.0
-
-    @property
-    def thickness(self) -> float:
-        """Flow thickness h = y_s - base level [m]."""
-        return self.surface - self.base_level
-
-    def at_height(self, field: str, height_above_base: float) -> float:
-        """Linear interpolation of a field at a height [m] above the base level."""
-        depth = self.thickness - height_above_base
-        val = getattr(self, field)
-        ok = np.isfinite(val)
-        return float(np.interp(depth, self.depth[ok], val[ok]))
-
-
-def derived_fields(depth, velocity, normal_stress, shear_stress, *, d: float, rho: float) -> dict:
-    """gdot = -dv/dy (Eq. 3, y the depth), I = gdot d / sqrt(N/rho) (Eq. 2), mu = tau/N (Eq. 4)."""
-    v = np.asarray(velocity, float)
-    gdot = np.full_like(v, np.nan)
-    ok = np.isfinite(v)
-    if ok.sum() >= 2:
-        gdot[ok] = -np.gradient(v[ok], np.asarray(depth, float)[ok])
-    N = np.asarray(normal_stress, float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        I = np.where(N > 0.0, gdot * d / np.sqrt(np.abs(N) / rho), np.nan)
-        mu = np.where(N > 0.0, np.asarray(shear_stress, float) / N, np.nan)
-    return {"shear_rate": gdot, "inertial_number": I, "friction": mu}
 
 
 class SlabProfiler:
@@ -324,7 +279,7 @@ class SlabProfiler:
         self.dy = float(dy if dy is not None else self.d)
         self.fine = float(fine if fine is not None else 0.25 * self.d)
         self.n_above = int(n_above if n_above is not None else math.ceil(3.0 * self.d / self.dy))
-        self._grain, self._contact, self._top = _measure_kernels(md.features)
+        self._grain, self._contact, self._top, self._fold = _measure_kernels(md.features)
         dev = md.device
         self._radius = wp.array(md.radius_np.astype(np.float64), dtype=wp.float64, device=dev)
         self.mass_np = np.where(md.fixed_np, 0.0, md.mass_np)
@@ -346,6 +301,12 @@ class SlabProfiler:
             n_bins = self.n_above + int(math.ceil((ys + 2.0 * self.d) / self.dy))
         self.n_bins = int(n_bins)
         self.depth = (np.arange(self.n_bins) + 0.5 - self.n_above) * self.dy
+        # time averaging (accumulate / flush): one sample buffer and one running sum on the device
+        self._sample = wp.zeros((self.n_bins, NF), dtype=wp.float64, device=dev)
+        self._total = wp.zeros((self.n_bins, NF), dtype=wp.float64, device=dev)
+        self.n_samples = 0  # samples in the running sum since the last flush
+        self._frame_surface = float("nan")
+        self._sample_steps: list[int] = []
 
     # --- raw sums
     def _buffer(self, n: int) -> wp.array:
@@ -357,8 +318,13 @@ class SlabProfiler:
 
     def sums(self, state, y_hi: float, dy: float, n_bins: int, *, contacts: bool = True) -> np.ndarray:
         """Per-slab sums (n_bins, NF) [SI] for slabs [y_hi - (k+1) dy, y_hi - k dy], k = 0..n_bins-1."""
-        md = self.model
         acc = self._buffer(int(n_bins))
+        self._launch_sums(state, y_hi, dy, acc, contacts=contacts)
+        return acc.numpy()
+
+    def _launch_sums(self, state, y_hi: float, dy: float, acc, *, contacts: bool = True) -> None:
+        """Add the per-slab sums of ``state`` into the device array ``acc`` (n_bins, NF) (no zeroing, no copy)."""
+        md = self.model
         y_hi, dy = wp.float64(y_hi), wp.float64(dy)
         wp.launch(self._grain, md.n, inputs=[state.position, state.position_lo, state.velocity, self._radius,
                                              self._mass, y_hi, dy, acc], device=md.device)
@@ -369,7 +335,6 @@ class SlabProfiler:
                               md.radius,
                               md.inv_mass, state.nbr_count, state.nbr_index, state.nbr_hist, sol._box, *sol._coef,
                               y_hi, dy, acc], device=md.device)
-        return acc.numpy()
 
     def top(self, state) -> float:
         """Highest top (y + r) of a mobile grain [m]."""
@@ -402,14 +367,55 @@ class SlabProfiler:
                                        step=sim.step_count if step is None else step,
                                        slope=sim.slope if slope is None else slope)
 
-    def _profile_from_sums(self, acc, ys, *, time, step, slope) -> Profile:
+    # --- time averaging
+    def accumulate(self, sim=None, *, state=None, step: int | None = None) -> None:
+        """Add one sample of the state to the running sums on the device (module docstring: time averaging).
+        ``sim``: the Simulation (default: the profiler's); or give ``state`` (a State of the same model) and
+        ``step``. The first sample after a flush places the interval's slabs below its free surface (one small
+        readback); later samples only launch kernels."""
+        src = sim if sim is not None else self.sim
+        state = state if state is not None else src.state
+        step = int(src.step_count if step is None else step)
+        if self.n_samples == 0:
+            self._frame_surface = self.surface(state)
+            self._total.zero_()
+            self._sample_steps = []
+        self._sample.zero_()
+        self._launch_sums(state, self._frame_surface + self.n_above * self.dy, self.dy, self._sample)
+        wp.launch(self._fold, self.n_bins, inputs=[self._sample, self._total], device=self.model.device)
+        self.n_samples += 1
+        self._sample_steps.append(step)
+
+    def flush(self, time: float | None = None, *, step: int | None = None, slope: float | None = None) -> Profile:
+        """The mean of the samples accumulated since the last flush, as a Profile (time, step, slope default to
+        the simulation's now: the end of the interval); resets the running sums."""
+        if self.n_samples == 0:
+            raise ValueError("SlabProfiler.flush: no sample since the last flush (call accumulate(sim) first)")
+        sim = self.sim
+        n = self.n_samples
+        mean = self._total.numpy() / n
+        steps = self._sample_steps
+        every = int(round((steps[-1] - steps[0]) / (n - 1))) if n > 1 else 0
+        self.n_samples = 0
+        return self._profile_from_sums(mean, self._frame_surface, time=sim.time if time is None else time,
+                                       step=sim.step_count if step is None else step,
+                                       slope=sim.slope if slope is None else slope, about_slab_velocity=True,
+                                       n_samples=n, sample_every=every)
+
+    def _profile_from_sums(self, acc, ys, *, time, step, slope, about_slab_velocity: bool = False,
+                           n_samples: int = 1, sample_every: int = 0) -> Profile:
+        """Profile from per-slab sums; ``about_slab_velocity``: the kinetic columns are already sums of
+        m v' v' (time averages: :meth:`flush`), else sums of m v v (one state)."""
         M = acc[:, C_MASS]
         with np.errstate(invalid="ignore", divide="ignore"):
             u = np.stack([acc[:, C_PX], acc[:, C_PY], acc[:, C_PZ]], 1) / M[:, None]
         u0 = np.where(M[:, None] > 0, u, 0.0)
         V = self.stress_cross * self.dy
-        kxy = acc[:, C_KXY] - M * u0[:, 0] * u0[:, 1]
-        kyy = acc[:, C_KYY] - M * u0[:, 1] ** 2
+        if about_slab_velocity:
+            kxy, kyy = acc[:, C_KXY], acc[:, C_KYY]
+        else:
+            kxy = acc[:, C_KXY] - M * u0[:, 0] * u0[:, 1]
+            kyy = acc[:, C_KYY] - M * u0[:, 1] ** 2
         N_kin = kyy / V
         tau_kin = -kxy / V
         N = N_kin + acc[:, C_CYY] / V
@@ -420,7 +426,8 @@ class SlabProfiler:
         return Profile(time=float(time), step=int(step), slope=float(slope), surface=float(ys),
                        base_level=self.base_level, depth=self.depth.copy(), velocity=v, solid_fraction=s,
                        normal_stress=N, shear_stress=tau, normal_stress_kinetic=N_kin, shear_stress_kinetic=tau_kin,
-                       mass=M, d=self.d, rho=self.rho, **der)
+                       mass=M, d=self.d, rho=self.rho, n_samples=int(n_samples), sample_every=int(sample_every),
+                       **der)
 
 
 def surface_from_fraction(s: np.ndarray, y_top: float, dy: float) -> float:
@@ -440,132 +447,7 @@ def surface_from_fraction(s: np.ndarray, y_top: float, dy: float) -> float:
     return float(yc[k - 1] + (half - s[k - 1]) / (s[k] - s[k - 1]) * (yc[k] - yc[k - 1]))
 
 
-# ----------------------------------------------------------------------------- averages
-
-
-@dataclasses.dataclass
-class Averaged:
-    """Mean profile and standard errors (``err[field]``) over n profiles."""
-
-    depth: np.ndarray
-    mean: dict
-    err: dict
-    n: int
-    surface: float
-    base_level: float
-    d: float
-    rho: float
-    times: tuple = ()
-
-    @property
-    def thickness(self) -> float:
-        return self.surface - self.base_level
-
-    def __getattr__(self, name):
-        if name in FIELDS:
-            return self.mean[name]
-        raise AttributeError(name)
-
-
-def _sem(stack: np.ndarray) -> np.ndarray:
-    n = np.sum(np.isfinite(stack), axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sd = np.nanstd(stack, axis=0, ddof=1) if stack.shape[0] > 1 else np.full(stack.shape[1:], np.nan)
-        return sd / np.sqrt(np.maximum(n, 1))
-
-
-def average(profiles) -> Averaged:
-    """Mean and standard error of each field over profiles on the same depth bins. Primary fields are
-    averaged; derived fields (gdot, I, mu) are recomputed from the mean v, N, tau (their errors are the
-    standard errors of the per-profile derived values)."""
-    profiles = list(profiles)
-    if not profiles:
-        raise ValueError("no profiles to average")
-    p0 = profiles[0]
-    if any(p.depth.shape != p0.depth.shape or not np.allclose(p.depth, p0.depth) for p in profiles):
-        raise ValueError("average: profiles on different depth bins (use one SlabProfiler for a run)")
-    mean, err = {}, {}
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        for f in FIELDS:
-            st = np.stack([getattr(p, f) if isinstance(p, Profile) else p.mean[f] for p in profiles])
-            mean[f] = np.nanmean(st, axis=0)
-            err[f] = _sem(st)
-    mean.update(derived_fields(p0.depth, mean["velocity"], mean["normal_stress"], mean["shear_stress"], d=p0.d,
-                               rho=p0.rho))
-    times = tuple(getattr(p, "time", np.nan) for p in profiles)
-    return Averaged(depth=p0.depth.copy(), mean=mean, err=err, n=len(profiles),
-                    surface=float(np.mean([p.surface for p in profiles])),
-                    base_level=float(np.mean([p.base_level for p in profiles])), d=p0.d, rho=p0.rho, times=times)
-
-
-def time_average(profiles, t0: float = -np.inf, t1: float = np.inf) -> Averaged:
-    """Average of the profiles of one run with t0 <= time <= t1 [s]."""
-    sel = [p for p in profiles if t0 <= p.time <= t1]
-    return average(sel)
-
-
-def ensemble_average(runs) -> Averaged:
-    """Average over runs (seeds): each element is an :class:`Averaged` or a :class:`Profile`;
-    the standard error is over the runs."""
-    return average(list(runs))
-
-
-def depth_average(profile, field: str, *, top: float = 0.0, bottom: float | None = None) -> float:
-    """Mean of a field over bins with top <= depth <= bottom [m] (default bottom: the base level)."""
-    bottom = profile.thickness if bottom is None else bottom
-    val = profile.mean[field] if isinstance(profile, Averaged) else getattr(profile, field)
-    sel = (profile.depth >= top) & (profile.depth <= bottom) & np.isfinite(val)
-    return float(np.mean(val[sel])) if sel.any() else float("nan")
-
-
-def lithostatic(depth, solid_fraction: float, *, rho: float, g: float, theta_deg: float) -> np.ndarray:
-    """N = s rho g cos(theta) y [Pa] (Sec. II), y the depth [m]."""
-    return solid_fraction * rho * g * math.cos(math.radians(theta_deg)) * np.asarray(depth, float)
-
-
-def weight_above(depth, solid_fraction, *, rho: float, g: float, theta_deg: float) -> np.ndarray:
-    """rho g cos(theta) int_0^y s(y') dy' [Pa] at the bin centres ``depth`` (uniform bins), with the measured
-    solid-fraction profile s: the weight of the grains above each depth, which N equals at rest and in steady
-    flow (momentum balance, Sec. II); :func:`lithostatic` is its constant-s form."""
-    depth = np.asarray(depth, float)
-    s = np.asarray(solid_fraction, float)
-    dy = float(np.mean(np.diff(depth))) if len(depth) > 1 else 0.0
-    return rho * g * math.cos(math.radians(theta_deg)) * (np.cumsum(s) - 0.5 * s) * dy
-
-
 # ----------------------------------------------------------------------------- writer
-
-
-_SCALARS = (("time", "s", np.float64), ("step", "1", np.int64), ("surface", "m", np.float64),
-            ("slope", "deg", np.float64))
-
-
-def _create_group(parent, name: str, *, depth, attrs: dict):
-    g = parent.create_group(name)
-    g.attrs.update(format=FORMAT, **attrs)
-    ds = g.create_dataset("depth", data=np.asarray(depth, float))
-    ds.attrs["unit"] = "m"
-    B = len(depth)
-    for n, unit, dtype in _SCALARS:
-        ds = g.create_dataset(n, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(256,))
-        ds.attrs["unit"] = unit
-    for f in FIELDS + ("mass",):
-        ds = g.create_dataset(f, shape=(0, B), maxshape=(None, B), dtype=np.float64, chunks=(16, B))
-        ds.attrs["unit"] = UNITS.get(f, "kg")
-    return g
-
-
-def _append(g, p: "Profile") -> None:
-    t = g["time"].shape[0]
-    for n, _, _ in _SCALARS:
-        g[n].resize(t + 1, axis=0)
-        g[n][t] = getattr(p, n)
-    for f in FIELDS + ("mass",):
-        g[f].resize(t + 1, axis=0)
-        g[f][t] = getattr(p, f)
 
 
 def _attrs(profiler: "SlabProfiler", sim) -> dict:
@@ -574,8 +456,13 @@ def _attrs(profiler: "SlabProfiler", sim) -> dict:
 
 
 class ProfileWriter:
-    """Writer (``write(sim)``, ``close()``): a profile per call, kept in ``self.profiles`` and, if a
-    target is given, appended to HDF5 group ``/profiles`` (layout in the module docstring).
+    """Writer (``write(sim)``, ``close()``): a profile per ``average`` calls, kept in ``self.profiles`` and, if
+    a target is given, appended to HDF5 group ``/profiles`` (layout in :mod:`warpgran.profiles`).
+
+    ``average`` = 1 (default): each call writes a snapshot. ``average`` = n > 1: each call adds a sample
+    (:meth:`SlabProfiler.accumulate`) and every n-th call writes their mean (:meth:`SlabProfiler.flush`); with
+    ``sim.run(steps, output_every=k)`` that is a profile every n k steps averaged over samples every k steps.
+    ``close`` writes the mean of a last, incomplete interval (its ``n_samples`` says so).
 
     ``target``: a path (a new file; refuses to overwrite unless ``force``), an open ``h5py.File`` or
     ``h5py.Group`` (not in SWMR mode), or None (memory only). ``profiler``: an existing
@@ -583,14 +470,18 @@ class ProfileWriter:
     ``n_above``, ``n_bins``)."""
 
     def __init__(self, target=None, *, dy: float | None = None, n_above: int | None = None,
-                 n_bins: int | None = None, force: bool = False, group: str = "profiles", profiler=None):
+                 n_bins: int | None = None, force: bool = False, group: str = "profiles", profiler=None,
+                 average: int = 1):
+        if int(average) < 1:
+            raise ValueError(f"ProfileWriter: average = {average!r}: the number of samples per profile is >= 1")
         self.target, self.dy, self.n_above, self.n_bins = target, dy, n_above, n_bins
-        self.force, self.group_name = force, group
+        self.force, self.group_name, self.average = force, group, int(average)
         self.profiler: SlabProfiler | None = profiler
         self.profiles: list[Profile] = []
         self._file = None
         self._group = None
         self._opened = False
+        self._sim = None
 
     def _open(self, sim) -> None:
         import h5py
@@ -610,63 +501,40 @@ class ProfileWriter:
             parent = self._file
         else:
             parent = self.target
-        self._group = _create_group(parent, self.group_name, depth=self.profiler.depth,
-                                    attrs=_attrs(self.profiler, sim))
+        self._group = _pf.create_group(parent, self.group_name, depth=self.profiler.depth,
+                                       attrs=_attrs(self.profiler, sim))
+
+    def _emit(self, p: Profile) -> None:
+        self.profiles.append(p)
+        if self._group is not None:
+            _pf.append(self._group, p)
+            (self._file or self._group.file).flush()
 
     def write(self, sim) -> None:
         if not self._opened:
             self._open(sim)
-        p = self.profiler.profile(sim.state)
-        self.profiles.append(p)
-        if self._group is not None:
-            _append(self._group, p)
-            (self._file or self._group.file).flush()
+        self._sim = sim
+        if self.average == 1:
+            self._emit(self.profiler.profile(sim.state))
+            return
+        self.profiler.accumulate(sim)
+        if self.profiler.n_samples >= self.average:
+            self._emit(self.profiler.flush())
 
     def close(self, status: str = "complete") -> None:
+        if self.profiler is not None and self.profiler.n_samples > 0 and self._sim is not None:
+            self._emit(self.profiler.flush())
         if self._file is not None:
             self._file.close()
             self._file = None
 
 
 def save_profiles(path, profiles, *, profiler: "SlabProfiler", sim, group: str = "profiles") -> Path:
-    """Write a list of profiles (one run, one profiler) to a new HDF5 file in the layout above."""
-    import h5py
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with h5py.File(path, "w") as f:
-        g = _create_group(f, group, depth=profiler.depth, attrs=_attrs(profiler, sim))
-        for p in profiles:
-            _append(g, p)
-    return path
-
-
-def read_profiles(path, group: str = "profiles") -> dict:
-    """The datasets and attributes of a profiles group as numpy arrays / a dict."""
-    import h5py
-
-    with h5py.File(path, "r") as f:
-        g = f[group]
-        out = {k: g[k][()] for k in g}
-        out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in g.attrs.items()}
-        out["scene"] = json.loads(out["attrs"]["scene"])
-    return out
-
-
-def load_profiles(path, group: str = "profiles") -> list:
-    """The profiles of a file written by :class:`ProfileWriter` or :func:`save_profiles`, as Profile objects."""
-    r = read_profiles(path, group)
-    a = r["attrs"]
-    out = []
-    for t in range(len(r["time"])):
-        fields = {f: r[f][t] for f in FIELDS}
-        out.append(Profile(time=float(r["time"][t]), step=int(r["step"][t]), slope=float(r["slope"][t]),
-                           surface=float(r["surface"][t]), base_level=float(a["base_level"]), depth=r["depth"],
-                           mass=r["mass"][t] if "mass" in r else np.full(len(r["depth"]), np.nan),
-                           d=float(a["d"]), rho=float(a["rho"]), **fields))
-    return out
+    """Write a list of profiles (one run, one profiler) to a new HDF5 file in the layout of
+    :mod:`warpgran.profiles` (overwrites)."""
+    return _pf.write_profiles(path, profiles, attrs=_attrs(profiler, sim), group=group, force=True)
 
 
 __all__ = ["SlabProfiler", "Profile", "Averaged", "ProfileWriter", "average", "time_average", "ensemble_average",
            "depth_average", "lithostatic", "weight_above", "derived_fields", "surface_from_fraction", "read_profiles",
-           "save_profiles", "load_profiles", "FIELDS"]
+           "save_profiles", "load_profiles", "FIELDS", "PRIMARY", "DERIVED", "UNITS", "FORMAT"]

@@ -188,15 +188,8 @@ class Scene:
         return self.neighbors.max_neighbors or (16 if self.dim == 2 else 48)
 
     def slope_at(self, t: float) -> float:
-        """Slope theta(t) [deg] of the gravity schedule at time t [s]."""
-        g = self.gravity
-        if g.schedule == "constant":
-            return float(g.theta)
-        if g.schedule == "step":
-            return float(g.theta if t < g.t_switch else g.theta_end)
-        sign = 1.0 if g.theta_end >= g.theta else -1.0
-        theta = g.theta + sign * g.ramp_rate * max(0.0, t - g.t_switch)
-        return float(min(theta, g.theta_end) if sign > 0 else max(theta, g.theta_end))
+        """Slope theta(t) [deg] of the gravity schedule at time t [s] (:func:`slope_at`)."""
+        return slope_at(self.gravity, t)
 
     def to_dict(self) -> dict:
         return {name: dataclasses.asdict(getattr(self, name)) for name in SCHEMA}
@@ -303,3 +296,41 @@ def schema_markdown() -> str:
             lines.append(f"| `{k}` | `{spec.default!r}` | {spec.unit} | {spec.allowed()} | {spec.doc} |")
         lines.append("")
     return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- the slope schedule
+
+
+def _gravity_key(gravity, key: str):
+    """A [gravity] key of a Scene's section, or of a (partial) dict such as a scene's JSON, with the SCHEMA default."""
+    if isinstance(gravity, dict):
+        return gravity.get(key, SCHEMA["gravity"][key].default)
+    return getattr(gravity, key)
+
+
+def slope_at(gravity, t: float) -> float:
+    """Slope theta(t) [deg] at time t [s] of a gravity schedule (``Scene.gravity`` or the [gravity] dict of a
+    scene's JSON; missing keys take their defaults): ``constant`` theta; ``step`` theta before t_switch,
+    theta_end from it; ``ramp`` from theta at t_switch towards theta_end at ramp_rate [deg/s], then theta_end."""
+    theta, end = float(_gravity_key(gravity, "theta")), float(_gravity_key(gravity, "theta_end"))
+    kind, ts = _gravity_key(gravity, "schedule"), float(_gravity_key(gravity, "t_switch"))
+    if kind == "constant":
+        return theta
+    if kind == "step":
+        return theta if t < ts else end
+    sign = 1.0 if end >= theta else -1.0
+    th = theta + sign * float(_gravity_key(gravity, "ramp_rate")) * max(0.0, t - ts)
+    return min(th, end) if sign > 0 else max(th, end)
+
+
+def slope_phases(gravity, t_end: float) -> list:
+    """Constant-slope phases (t0, t1, theta) [s, s, deg] of a gravity schedule up to t_end [s], the slopes from
+    :func:`slope_at`: ``constant`` one phase; ``step`` [0, t_switch) and [t_switch, t_end] (one phase when
+    t_switch is outside (0, t_end)); ``ramp`` is not piecewise constant: one phase at its initial slope."""
+    t_end = float(t_end)
+    if _gravity_key(gravity, "schedule") == "step":
+        ts = float(_gravity_key(gravity, "t_switch"))
+        if 0.0 < ts < t_end:
+            return [(0.0, ts, slope_at(gravity, 0.0)), (ts, t_end, slope_at(gravity, ts))]
+        return [(0.0, t_end, slope_at(gravity, 0.0))]
+    return [(0.0, t_end, slope_at(gravity, 0.0))]

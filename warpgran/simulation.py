@@ -176,18 +176,17 @@ class Simulation:
         return p.numpy(), c.numpy()
 
     def kinetic_energy(self) -> float:
-        """Translational + rotational kinetic energy of the mobile grains [J]."""
+        """Translational + rotational kinetic energy of the mobile grains [J] (``contact.kinetic_energy``)."""
+        from .contact import kinetic_energy
+
         s = self.numpy()
         md = self.model
         mob = ~md.fixed_np
-        m = md.mass_np[mob]
-        ke = 0.5 * float(np.sum(m * np.sum(s["velocity"][mob] ** 2, axis=1)))
+        inertia = w = None
         if md.features.rotation:
             inertia = 1.0 / np.maximum(md.inv_inertia.numpy()[mob].astype(np.float64), 1e-300)
             w = s["angular_velocity"][mob]
-            w2 = w**2 if w.ndim == 1 else np.sum(w**2, axis=1)
-            ke += 0.5 * float(np.sum(inertia * w2))
-        return ke
+        return kinetic_energy(md.mass_np[mob], s["velocity"][mob], inertia=inertia, angular_velocity=w)
 
     def set_slope(self, theta_deg: float, *, override: bool = True) -> None:
         """Tilt gravity to theta [deg] from the base normal (takes effect at the next step).

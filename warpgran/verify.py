@@ -7,7 +7,7 @@ Particle-impact benchmarks follow Chung & Ooi (2011, Granular Matter 13:643),
 tests 1-4, with their materials; the analytic values are Hertz theory
 (Johnson 1985) for the simulated material pair and the rigid-body impulse
 result. A "wall" is a glued grain of radius 1e4 R (a flat of the same
-material: Hertz's E* = E / (2 (1 - nu^2)) for that pair).
+material: Hertz's E* = E / (2 (1 - nu^2)) for that pair, ``contact.effective_modulus``).
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def hertz_pair_cases(device="cpu"):
     ]
     for name, mat, R, v, wall in setups:
         m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
-        estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
+        estar = ct.effective_modulus(mat["youngs_modulus"], mat["poisson_ratio"])
         if wall:
             Rw = WALL * R
             ref = ct.hertz_impact(m_eff=m, r_eff=R * Rw / (R + Rw), e_eff=estar, v=v)
@@ -146,7 +146,7 @@ def hertz_restitution_curve(speeds=(0.01, 0.1, 1.0, 10.0), *, mat=None, radius=0
     mat = mat or dict(youngs_modulus=1.31e10, poisson_ratio=0.235, density=2500.0)
     out = []
     m = 4.0 / 3.0 * math.pi * radius**3 * mat["density"]
-    estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
+    estar = ct.effective_modulus(mat["youngs_modulus"], mat["poisson_ratio"])
     for v in speeds:
         ref = ct.hertz_impact(m_eff=m / 2.0, r_eff=radius / 2.0, e_eff=estar, v=v)
         dt = ref["duration"] / 1000.0
@@ -177,7 +177,7 @@ def oblique_cases(device="cpu"):
     rows = []
     mat, R, v, mu = ALUMINA, 0.0025, 3.9, 0.092
     m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
-    estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
+    estar = ct.effective_modulus(mat["youngs_modulus"], mat["poisson_ratio"])
     Rw = WALL * R
     ref = ct.hertz_impact(m_eff=m, r_eff=R * Rw / (R + Rw), e_eff=estar, v=v)
     dt = ref["duration"] / 1500.0
@@ -287,7 +287,8 @@ def conservation_cases(device="cpu"):
     # --- angular momentum: oblique frictional collision of two spinning spheres (3D), away from walls
     mat, R = GLASS, 0.01
     m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
-    ref = ct.hertz_impact(m_eff=m / 2, r_eff=R / 2, e_eff=mat["youngs_modulus"] / (2 * (1 - 0.04)), v=2.0)
+    ref = ct.hertz_impact(m_eff=m / 2, r_eff=R / 2, e_eff=ct.effective_modulus(mat["youngs_modulus"], mat["poisson_ratio"]),
+                          v=2.0)
     scene = impact_scene(mat, radius=R, dt=ref["duration"] / 500, friction=0.3, damping=0.8)
     pos = np.array([[0.0, 0.0, 0.0], [2 * R + 1e-5, 0.8 * R, 0.3 * R]])
     vel = np.array([[1.0, 0.2, 0.0], [-1.0, 0.0, 0.1]])

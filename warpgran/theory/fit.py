@@ -4,7 +4,9 @@ Two estimators:
 
 * :func:`fit_t1` fits the full series solution Eqs. (9)-(14) (or the first-order form, Eq. 15)
   to v(y, t) with ``scipy.optimize.least_squares``.
-* :func:`fit_exponential_t1` fits v(t) - v_inf ~ A exp(-t/T1), as done for Fig. 6 of the paper.
+* :func:`fit_exponential_t1` fits v(t) - v_inf ~ A exp(-t/T1), as done for Fig. 6 of the paper, with v_inf
+  given or a free parameter (``v_inf=None``), over a stated window t_min <= t <= t_max;
+  :func:`fit_exponential_t1_per_depth` does it for each depth separately (T1(y)).
 
 Uncertainties are standard errors from the least-squares Jacobian J at the optimum:
 cov = (J^T J)^-1 * chi2/(m - p) (scaled by the residual variance, as scipy's curve_fit does with
@@ -21,7 +23,7 @@ from scipy.optimize import least_squares
 
 from .solution import FlowParams, solve, t1 as _t1_of, velocity_first_order
 
-__all__ = ["T1Fit", "ExponentialFit", "fit_t1", "fit_exponential_t1"]
+__all__ = ["T1Fit", "ExponentialFit", "fit_t1", "fit_exponential_t1", "fit_exponential_t1_per_depth"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,7 +58,9 @@ class T1Fit:
 @dataclasses.dataclass(frozen=True)
 class ExponentialFit:
     """Result of :func:`fit_exponential_t1`: t1, t1_err [s]; amplitude(_err) [m/s] (one per
-    column of v); residual_rms [m/s]; dof; covariance of (t1, amplitudes...)."""
+    column of v, at t = 0: v - v_inf = A exp(-t/T1), negative for an acceleration); residual_rms [m/s]; dof; covariance of (t1, amplitudes..., v_inf...);
+    v_inf, v_inf_err [m/s] (the given value with error 0, or the fitted one); the window
+    [t_min, t_max] [s] of the data used and n_samples (times in it)."""
 
     t1: float
     t1_err: float
@@ -66,6 +70,12 @@ class ExponentialFit:
     dof: int
     covariance: np.ndarray
     success: bool
+    v_inf: np.ndarray = dataclasses.field(default_factory=lambda: np.array(np.nan))
+    v_inf_err: np.ndarray = dataclasses.field(default_factory=lambda: np.array(0.0))
+    v_inf_free: bool = False
+    t_min: float = float("nan")
+    t_max: float = float("nan")
+    n_samples: int = 0
 
 
 def _covariance(res, dof: int, absolute_sigma: bool) -> np.ndarray:
@@ -181,27 +191,39 @@ def fit_t1(y, t, v, *, params_guess: FlowParams, fit_beta: bool = False,
                  n_modes=n_fixed if model == "series" else None)
 
 
-def fit_exponential_t1(t, v, v_inf, *, t_min: float = 0.0, t1_guess: float | None = None
-                       ) -> ExponentialFit:
-    """Fit v(t) - v_inf = A exp(-t/T1) (one T1 shared by all columns) and return T1 [s].
+def fit_exponential_t1(t, v, v_inf=None, *, t_min: float = 0.0, t_max: float = math.inf,
+                       t1_guess: float | None = None) -> ExponentialFit:
+    """Fit v(t) = v_inf + A exp(-t/T1) (one T1 shared by all columns) and return T1 [s].
 
-    t: times [s] (nt,).  v: velocities [m/s], (nt,) or (nt, m) for m depths.  v_inf: the final
-    (steady) velocity, scalar or (m,).  Only t >= t_min is used (skip the early stage where the
-    faster modes n > 1 matter).  Uncertainties from the Jacobian scaled by the residual variance.
+    t: times [s] (nt,).  v: velocities [m/s], (nt,) or (nt, m) for m depths.  v_inf: the final (steady)
+    velocity, scalar or (m,), or None: a free parameter per column (fitted with T1 and A; its error is in
+    ``v_inf_err``). Only t_min <= t <= t_max is used (skip the early stage where the faster modes n > 1
+    matter: t_min ~ 0.25 T1; stop at the end of the acceleration phase). Uncertainties from the Jacobian
+    scaled by the residual variance (samples assumed independent: for correlated samples they are lower
+    bounds).
     """
     t = np.asarray(t, dtype=float).ravel()
     v = np.asarray(v, dtype=float)
     one_d = v.ndim == 1
     v = v.reshape(t.size, -1)
-    dv = v - np.broadcast_to(np.asarray(v_inf, dtype=float), (v.shape[1],))[None, :]
-    keep = t >= t_min
-    t, dv = t[keep], dv[keep]
-    m = dv.shape[1]
-    if t.size < 3:
-        raise ValueError("need at least 3 samples with t >= t_min")
+    m = v.shape[1]
+    free = v_inf is None
+    keep = (t >= t_min) & (t <= t_max) & np.all(np.isfinite(v), axis=1)
+    t, v = t[keep], v[keep]
+    if t.size < (4 if free else 3):
+        raise ValueError(f"need at least {4 if free else 3} samples with t_min <= t <= t_max "
+                         f"(t_min = {t_min:g} s, t_max = {t_max:g} s); got {t.size}")
+    if free:
+        tail = t >= t.min() + 0.8 * (t.max() - t.min())
+        vinf0 = v[tail].mean(axis=0)
+    else:
+        vinf0 = np.broadcast_to(np.asarray(v_inf, dtype=float), (m,)).astype(float)
+    dv = v - vinf0[None, :]
     if t1_guess is None:  # log-linear regression on the strongest column
         j = int(np.argmax(np.abs(dv).max(axis=0)))
         good = np.abs(dv[:, j]) > 1e-3 * np.abs(dv[:, j]).max()
+        if free:  # the tail itself defines v_inf0: leave it out
+            good &= t < t.min() + 0.6 * (t.max() - t.min())
         if good.sum() >= 2:
             slope = np.polyfit(t[good], np.log(np.abs(dv[good, j])), 1)[0]
             t1_guess = -1.0 / slope if slope < 0 else (t.max() - t.min())
@@ -209,43 +231,74 @@ def fit_exponential_t1(t, v, v_inf, *, t_min: float = 0.0, t1_guess: float | Non
             t1_guess = t.max() - t.min()
     t1_guess = float(t1_guess) if t1_guess > 0 else 1.0
     tref = t.min()
-    a_guess = dv[np.argmin(t)] if t.size else np.ones(m)
+    a_guess = dv[np.argmin(t)]
+    vscale = max(float(np.abs(v).max()), 1e-300)
+    npar = 1 + m + (m if free else 0)
+
+    def unpack(x):
+        T1, A = x[0] * t1_guess, x[1:1 + m]
+        vi = vinf0 + (x[1 + m:] * vscale if free else 0.0)
+        return T1, A, vi
 
     def model(x):
-        T1, A = x[0] * t1_guess, x[1:]
-        return A[None, :] * np.exp(-(t[:, None] - tref) / T1)
+        T1, A, vi = unpack(x)
+        return vi[None, :] + A[None, :] * np.exp(-(t[:, None] - tref) / T1)
 
     def resid(x):
-        return (model(x) - dv).ravel()
+        return (model(x) - v).ravel()
 
     def jac(x):
-        T1, A = x[0] * t1_guess, x[1:]
+        T1, A, _ = unpack(x)
         e = np.broadcast_to(np.exp(-(t[:, None] - tref) / T1), (t.size, m))
-        J = np.zeros((t.size, m, 1 + m))
+        J = np.zeros((t.size, m, npar))
         J[:, :, 0] = A[None, :] * e * (t[:, None] - tref) / T1 ** 2 * t1_guess
         for k in range(m):
             J[:, k, 1 + k] = e[:, k]
-        return J.reshape(t.size * m, 1 + m)
+            if free:
+                J[:, k, 1 + m + k] = vscale
+        return J.reshape(t.size * m, npar)
 
-    x0 = np.r_[1.0, a_guess]
+    x0 = np.r_[1.0, a_guess, np.zeros(m if free else 0)]
     res = least_squares(resid, x0, jac=jac, x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14)
-    dof = dv.size - res.x.size
+    dof = v.size - res.x.size
     cov_x = _covariance(res, dof, absolute_sigma=False)
-    T1 = res.x[0] * t1_guess
-    # amplitudes refer to t = tref; convert to t = 0: A0 = A exp(tref/T1)
+    T1, A, vi = unpack(res.x)
+    # to physical units; amplitudes refer to t = tref: A0 = A exp(tref/T1) at t = 0
     fac = np.exp(tref / T1)
-    A0 = res.x[1:] * fac
-    # d A0 / d x0 = A * fac * (-tref / T1^2) * t1_guess ; d A0/ d A = fac
-    G = np.zeros((1 + m, 1 + m))
+    G = np.zeros((npar, npar))
     G[0, 0] = t1_guess
-    G[1:, 0] = -res.x[1:] * fac * tref / T1 ** 2 * t1_guess
-    G[1:, 1:] = np.eye(m) * fac
+    G[1:1 + m, 0] = -A * fac * tref / T1 ** 2 * t1_guess
+    G[1:1 + m, 1:1 + m] = np.eye(m) * fac
+    if free:
+        G[1 + m:, 1 + m:] = np.eye(m) * vscale
     cov = G @ cov_x @ G.T
     err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     rms = float(np.sqrt(np.mean(res.fun ** 2)))
-    amp, amp_err = A0, err[1:]
+    amp, amp_err = A * fac, err[1:1 + m]
+    vi_err = err[1 + m:] if free else np.zeros(m)
     if one_d:
-        amp, amp_err = amp.reshape(()), amp_err.reshape(())
+        amp, amp_err, vi, vi_err = (a.reshape(()) for a in (amp, amp_err, vi, vi_err))
     return ExponentialFit(t1=float(T1), t1_err=float(err[0]), amplitude=np.asarray(amp),
                           amplitude_err=np.asarray(amp_err), residual_rms=rms, dof=int(dof),
-                          covariance=cov, success=bool(res.success))
+                          covariance=cov, success=bool(res.success), v_inf=np.asarray(vi),
+                          v_inf_err=np.asarray(vi_err), v_inf_free=free, t_min=float(t.min()),
+                          t_max=float(t.max()), n_samples=int(t.size))
+
+
+def fit_exponential_t1_per_depth(t, v, v_inf=None, *, t_min: float = 0.0, t_max: float = math.inf,
+                                 t1_guess: float | None = None) -> dict:
+    """T1(y): :func:`fit_exponential_t1` on each column of v (nt, m) separately (v_inf given per column, or
+    free). Returns dict(t1, t1_err, v_inf, v_inf_err) of (m,) arrays (NaN where a column's fit failed)."""
+    v = np.asarray(v, dtype=float)
+    m = v.shape[1]
+    vi = [None] * m if v_inf is None else list(np.broadcast_to(np.asarray(v_inf, float), (m,)))
+    out = {k: np.full(m, np.nan) for k in ("t1", "t1_err", "v_inf", "v_inf_err")}
+    for j in range(m):
+        try:
+            f = fit_exponential_t1(t, v[:, j], vi[j], t_min=t_min, t_max=t_max, t1_guess=t1_guess)
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        if f.success and f.t1 > 0:
+            out["t1"][j], out["t1_err"][j] = f.t1, f.t1_err
+            out["v_inf"][j], out["v_inf_err"][j] = float(f.v_inf), float(f.v_inf_err)
+    return out

@@ -1,0 +1,713 @@
+"""Estimators of the paper's rheology and flow numbers from depth profiles, and run summaries.
+
+Parez, Aharonov & Toussaint, PRE 93, 042902 (2016). numpy/scipy only (no Warp): used by
+:mod:`warpgran.chute`, :mod:`viz.figures` and the studies on the files of runs. SI units; slopes in degrees.
+
+Each estimator is named for what it computes.
+
+mu(I) (Eq. 4, mu = tan(theta_r) + beta I): :func:`fit_mu_of_I` with ``mode``
+
+* ``"per_depth"``: one straight line mu(t) vs I(t) per depth bin over the instants of the accelerating
+  transient (instants before ``t_min``, default 0.1 T1 in :func:`summarize_run`, excluded: the first
+  instants are not in the liquid regime); the result is the mean over depths, the spread the standard
+  deviation over depths (``*_sem``: / sqrt(n_depths); neighbouring bins are correlated, so the standard
+  deviation is the conservative choice). The slope and intercept of a line through a short range of I are
+  anti-correlated: ``correlation`` is the correlation of (tan theta_r, beta) over the depths and
+  ``covariance`` their covariance; ``fit_correlation`` the median of the per-line correlations from the
+  residuals (-<I>/sqrt(<I^2>) for a line).
+* ``"depth_averaged"``: one line through (depth-averaged I(t), depth-averaged mu(t)), one point per
+  instant (what ``viz.figures`` used to call a "pooled core-depth fit": it is not pooled); errors from the
+  residuals of those points.
+* ``"pooled"``: one line through all (I, mu) points of all depths and instants; errors from the residuals
+  (the points are correlated in depth and time: a lower bound).
+* ``"steady"``: one line through the steady (I_inf, tan(theta)) of flows at several slopes
+  (:func:`fit_mu_of_I_steady`; one steady run is degenerate: mu = tan(theta) at every depth).
+
+beta implied by a measured T1 (:func:`beta_from_t1`): Eq. 13 inverted, T1 is proportional to 1/beta, with
+the flow thickness taken as the fitted no-slip depth H of :func:`bagnold_fit`.
+
+**Which is the paper's Fig. 3b.** The caption reads: "Points are simulation data at a series of time instants
+during the acceleration. The course of time is indicated by the arrow. The solid line is a fit to Eq. (4),
+resulting in tan theta_r = 0.26 +/- 0.01 and beta = 1.35 +/- 0.08, where the uncertainty of the fit was
+calculated based on the deviation among values for different y." An uncertainty from "the deviation among
+values for different y" exists only if a value was fitted at each depth y: that is ``"per_depth"``, and the
+text says why it is meaningful ("The rheological parameters theta_r and beta are independent of depth except
+for close to the ground surface y = h, so Eq. (4) holds locally"). The points drawn, one per instant along
+one arrow of time on an I axis of 0-0.04, look like depth-averaged values (``"depth_averaged"``), and the
+figure's line may be that fit; the numbers with their +/- are those of ``"per_depth"``, which is therefore
+the estimator compared with 0.26 +/- 0.01 and 1.35 +/- 0.08 (:data:`PAPER`).
+
+Steady profile against Bagnold (:func:`bagnold_fit`): v = A (H^alpha - y^alpha) with y the depth below the
+free surface, H the depth of the no-slip level and alpha free (Eq. 11a has alpha = 1.5), by
+``scipy.optimize.curve_fit``; the rms deviation over the bulk (default: excluding the top 1 m and the lowest
+2 d) normalised by the surface velocity. It replaces the maximum of |v/v_B - 1|, which diverges where
+v_B -> 0 at the base.
+
+T1 (:func:`fit_t1`): v(t) = v_inf + A exp(-t/T1) with v_inf free, over a stated window
+(``warpgran.theory.fit_exponential_t1``), of the mean velocity and per depth.
+
+Summaries: :func:`summarize_run` turns one run's profiles and v(t) into a JSON-able dict (estimators with
+values and spreads, Bagnold alpha, N / weight above over whole breathing periods, s, I_inf, v_surface);
+:func:`combine_seeds` gives mean +/- standard deviation over seeds; :func:`paper_table` a markdown table of
+the paper's numbers against the measured ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from . import profiles as pf
+
+SUMMARY_FORMAT = "warpgran-summary/1"
+
+#: The paper's numbers: value, uncertainty (None where the paper gives none), where they are stated.
+PAPER = {
+    "tan_theta_r": (0.26, 0.01, "Fig. 3b caption"),
+    "beta": (1.35, 0.08, "Fig. 3b caption"),
+    "I_inf": (0.041, None, "Sec. IV.B"),
+    "s": (0.80, None, "Fig. 2 caption"),
+    "T1": (33.0, None, "Sec. IV.C (h = 96 d, 17 deg)"),
+    "theta_sr": (17.0, None, "Sec. III (tilt)"),
+    "theta_r": (14.0, None, "Sec. III (tilt)"),
+}
+
+MODES = ("per_depth", "depth_averaged", "pooled", "steady")
+
+
+# ----------------------------------------------------------------------------- mu(I)
+
+
+@dataclasses.dataclass
+class MuIFit:
+    """A fit of Eq. 4, mu = tan(theta_r) + beta I, by the estimator ``mode`` (module docstring).
+
+    ``*_err``: the spread that mode reports (per_depth: standard deviation over depths; the others:
+    standard error from the residuals); ``*_sem``: standard error of the mean (per_depth: / sqrt(n_depths)).
+    ``covariance``: 2x2 of (tan theta_r, beta) (per_depth: over depths; others: of the fit);
+    ``correlation``: its correlation coefficient. ``t``, ``inertial_number``, ``friction``: the points used
+    (per instant for depth_averaged; all points for per_depth and pooled; per slope for steady)."""
+
+    mode: str
+    tan_theta_r: float
+    beta: float
+    tan_theta_r_err: float
+    beta_err: float
+    tan_theta_r_sem: float = float("nan")
+    beta_sem: float = float("nan")
+    n_depths: int = 0
+    n_points: int = 0
+    covariance: np.ndarray = dataclasses.field(default_factory=lambda: np.full((2, 2), np.nan))
+    correlation: float = float("nan")
+    fit_correlation: float = float("nan")
+    per_depth: dict = dataclasses.field(default_factory=dict)  # depth [m] -> (tan theta_r, beta)
+    t_min: float = -math.inf
+    t_max: float = math.inf
+    depth_range: tuple = (-math.inf, math.inf)
+    t: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    inertial_number: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    friction: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def theta_r(self) -> float:
+        """Dynamic angle of repose [deg], atan(tan theta_r)."""
+        return math.degrees(math.atan(self.tan_theta_r))
+
+    theta_r_deg = theta_r
+
+    def as_dict(self) -> dict:
+        """JSON-able: values, spreads, counts, window (not the points)."""
+        return {"mode": self.mode, "tan_theta_r": self.tan_theta_r, "tan_theta_r_err": self.tan_theta_r_err,
+                "tan_theta_r_sem": self.tan_theta_r_sem, "beta": self.beta, "beta_err": self.beta_err,
+                "beta_sem": self.beta_sem, "theta_r": self.theta_r, "n_depths": self.n_depths,
+                "n_points": self.n_points, "covariance": np.asarray(self.covariance, float).tolist(),
+                "correlation": self.correlation, "fit_correlation": self.fit_correlation,
+                "t_min": _finite_or_none(self.t_min), "t_max": _finite_or_none(self.t_max),
+                "depth_range": [_finite_or_none(x) for x in self.depth_range],
+                "per_depth": {f"{k:.4g}": list(v) for k, v in self.per_depth.items()}}
+
+
+def _finite_or_none(x):
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def line_fit(x, y) -> tuple:
+    """Least-squares line y = a + b x: (a, b, cov) with cov the 2x2 covariance from the residual variance
+    (NaN with fewer than 3 points)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    A = np.stack([np.ones_like(x), x], 1)
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    if x.size > 2:
+        s2 = float(np.sum((y - A @ coef) ** 2)) / (x.size - 2)
+        cov = s2 * np.linalg.pinv(A.T @ A)
+    else:
+        cov = np.full((2, 2), np.nan)
+    return float(coef[0]), float(coef[1]), cov
+
+
+def _corr(cov) -> float:
+    c = np.asarray(cov, float)
+    den = math.sqrt(c[0, 0] * c[1, 1]) if c[0, 0] > 0 and c[1, 1] > 0 else float("nan")
+    return float(c[0, 1] / den) if math.isfinite(den) else float("nan")
+
+
+def _sd(c) -> tuple:
+    return tuple(math.sqrt(max(float(c[k, k]), 0.0)) if math.isfinite(c[k, k]) else float("nan") for k in (0, 1))
+
+
+def fit_mu_of_I(I, mu, depth=None, *, mode: str, time=None, depth_range=None, t_min: float = -math.inf,
+                t_max: float = math.inf, I_min: float = 0.0, min_points: int = 4) -> MuIFit:
+    """Fit Eq. 4 by the estimator ``mode`` ("per_depth", "depth_averaged", "pooled", "steady"; module
+    docstring). Transient modes: I, mu (T, B) arrays over instants ``time`` (T,) [s] and depth bins ``depth``
+    (B,) [m]; bins outside ``depth_range`` = (top, bottom) [m] and instants outside [t_min, t_max] are left
+    out, as are points with I <= I_min; per_depth skips bins with fewer than ``min_points`` points. "steady":
+    I and mu (n,) of steady flows (mu = tan(theta) there)."""
+    if mode not in MODES:
+        raise ValueError(f"fit_mu_of_I: mode = {mode!r}: one of {', '.join(MODES)}")
+    I, mu = np.asarray(I, float), np.asarray(mu, float)
+    if mode == "steady":
+        return _fit_steady(I.ravel(), mu.ravel())
+    if I.ndim != 2 or I.shape != mu.shape:
+        raise ValueError(f"fit_mu_of_I: I and mu must be (T, B) arrays of the same shape; got {I.shape}, {mu.shape}")
+    T, B = I.shape
+    depth = np.arange(B, dtype=float) if depth is None else np.asarray(depth, float)
+    time = np.arange(T, dtype=float) if time is None else np.asarray(time, float)
+    lo, hi = depth_range if depth_range is not None else (-math.inf, math.inf)
+    cols = (depth >= lo) & (depth <= hi)
+    rows = (time >= t_min) & (time <= t_max)
+    common = dict(mode=mode, t_min=float(t_min), t_max=float(t_max), depth_range=(float(lo), float(hi)))
+    if mode == "depth_averaged":
+        if not cols.any():
+            raise ValueError(f"fit_mu_of_I: no depth bin in depth_range = ({lo:g}, {hi:g}) m")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            Ib = np.nanmean(I[:, cols], axis=1)
+            mb = np.nanmean(mu[:, cols], axis=1)
+        keep = rows & np.isfinite(Ib) & np.isfinite(mb) & (Ib > I_min)
+        if keep.sum() < 3:
+            raise ValueError(f"fit_mu_of_I (depth_averaged): fewer than 3 instants with finite mu and I > {I_min:g} "
+                             f"in t = [{t_min:g}, {t_max:g}] s")
+        a, b, cov = line_fit(Ib[keep], mb[keep])
+        ea, eb = _sd(cov)
+        return MuIFit(tan_theta_r=a, beta=b, tan_theta_r_err=ea, beta_err=eb, tan_theta_r_sem=ea, beta_sem=eb,
+                      n_depths=int(cols.sum()), n_points=int(keep.sum()), covariance=cov, correlation=_corr(cov),
+                      fit_correlation=_corr(cov), t=time[keep], inertial_number=Ib[keep], friction=mb[keep],
+                      **common)
+    ok = np.isfinite(I) & np.isfinite(mu) & (I > I_min) & rows[:, None] & cols[None, :]
+    tt = np.broadcast_to(time[:, None], I.shape)
+    if mode == "pooled":
+        if ok.sum() < 3:
+            raise ValueError("fit_mu_of_I (pooled): fewer than 3 points")
+        a, b, cov = line_fit(I[ok], mu[ok])
+        ea, eb = _sd(cov)
+        return MuIFit(tan_theta_r=a, beta=b, tan_theta_r_err=ea, beta_err=eb, tan_theta_r_sem=ea, beta_sem=eb,
+                      n_depths=int(np.any(ok, axis=0).sum()), n_points=int(ok.sum()), covariance=cov,
+                      correlation=_corr(cov), fit_correlation=_corr(cov), t=tt[ok], inertial_number=I[ok],
+                      friction=mu[ok], **common)
+    # per_depth
+    per, fit_corrs = {}, []
+    for k in np.nonzero(cols)[0]:
+        sel = ok[:, k]
+        if sel.sum() < min_points or np.ptp(I[sel, k]) <= 0:
+            continue
+        a, b, cov = line_fit(I[sel, k], mu[sel, k])
+        per[float(depth[k])] = (a, b)
+        fit_corrs.append(_corr(cov))
+    if not per:
+        raise ValueError("fit_mu_of_I (per_depth): no depth with enough points")
+    a = np.array([v[0] for v in per.values()])
+    b = np.array([v[1] for v in per.values()])
+    n = len(per)
+    cov = np.cov(np.stack([a, b])) if n > 1 else np.full((2, 2), np.nan)
+    sa, sb = _sd(cov)
+    used = ok & np.isin(depth, list(per))[None, :]
+    return MuIFit(tan_theta_r=float(a.mean()), beta=float(b.mean()), tan_theta_r_err=sa, beta_err=sb,
+                  tan_theta_r_sem=sa / math.sqrt(n), beta_sem=sb / math.sqrt(n), n_depths=n, n_points=int(used.sum()),
+                  covariance=cov, correlation=_corr(cov), per_depth=per,
+                  fit_correlation=float(np.nanmedian(fit_corrs)) if fit_corrs else float("nan"),
+                  t=tt[used], inertial_number=I[used], friction=mu[used], **common)
+
+
+def _fit_steady(I, mu) -> MuIFit:
+    if I.size < 2:
+        raise ValueError("fit_mu_of_I (steady): one steady run is degenerate (mu = tan(theta) at every depth); "
+                         "give runs at two or more slopes")
+    a, b, cov = line_fit(I, mu)
+    ea, eb = _sd(cov)
+    return MuIFit(mode="steady", tan_theta_r=a, beta=b, tan_theta_r_err=ea, beta_err=eb, tan_theta_r_sem=ea,
+                  beta_sem=eb, n_points=int(I.size), covariance=cov, correlation=_corr(cov),
+                  fit_correlation=_corr(cov), inertial_number=I, friction=mu)
+
+
+def fit_mu_of_I_steady(theta_deg, I) -> MuIFit:
+    """Mode "steady": tan(theta_j) = tan(theta_r) + beta I_j over steady flows at slopes theta_j [deg] (I_j the
+    bulk steady inertial number). Errors from the residuals (NaN with 2 slopes)."""
+    return fit_mu_of_I(np.asarray(I, float), np.tan(np.radians(np.asarray(theta_deg, float))), mode="steady")
+
+
+def stack(profiles, field: str) -> np.ndarray:
+    """(T, B) array of a field over a list of :class:`~warpgran.profiles.Profile` (or Averaged)."""
+    return np.stack([p.mean[field] if isinstance(p, pf.Averaged) else getattr(p, field) for p in profiles])
+
+
+def fit_mu_of_I_profiles(profiles, *, mode: str, depth_range=None, t_min: float = -math.inf,
+                         t_max: float = math.inf, I_min: float = 0.0, min_points: int = 4) -> MuIFit:
+    """:func:`fit_mu_of_I` on the profiles of one run (the acceleration transient). Default depth range: 2 d
+    below the surface to 3 d above the base of the first profile (Eq. 4 holds "except for close to the
+    ground surface y = h")."""
+    p0 = profiles[0]
+    if depth_range is None:
+        depth_range = (2.0 * p0.d, p0.thickness - 3.0 * p0.d)
+    t = np.array([getattr(p, "time", np.mean(getattr(p, "times", (np.nan,)))) for p in profiles], float)
+    return fit_mu_of_I(stack(profiles, "inertial_number"), stack(profiles, "friction"), p0.depth, mode=mode,
+                       time=t, depth_range=depth_range, t_min=t_min, t_max=t_max, I_min=I_min,
+                       min_points=min_points)
+
+
+def beta_from_t1(t1: float, *, h: float, d: float, theta: float, s: float, g: float = 9.81, t1_err: float = 0.0,
+                 h_err: float = 0.0) -> dict:
+    """beta [-] that makes Eq. 13 (``warpgran.theory.t1``) give the measured T1 [s] for a layer of thickness h
+    [m] (the fitted no-slip depth), grains d [m], slope theta [deg], solid fraction s. T1 is proportional to
+    h^1.5 / beta, so beta_err / beta = sqrt((t1_err/T1)^2 + (1.5 h_err/h)^2). theta_r does not enter T1."""
+    from .theory import FlowParams, t1 as t1_eq13
+
+    if not (t1 > 0 and h > 0):
+        raise ValueError(f"beta_from_t1: T1 = {t1!r} s and h = {h!r} m must be > 0")
+    p = FlowParams.from_degrees(h=h, d=d, theta=theta, theta_r=max(0.5 * theta, 1.0), beta=1.0, s=s, g=g)
+    beta = t1_eq13(p) / t1
+    rel = math.hypot(t1_err / t1, 1.5 * h_err / h)
+    return {"beta": float(beta), "beta_err": float(beta * rel), "t1": float(t1), "t1_err": float(t1_err),
+            "h": float(h), "h_err": float(h_err), "estimator": "Eq. 13 inverted with the measured T1 and the "
+            "fitted no-slip depth H"}
+
+
+# ----------------------------------------------------------------------------- Bagnold
+
+
+def bagnold_shape(depth, H: float, alpha: float) -> np.ndarray:
+    """H^alpha - y^alpha (y the depth below the free surface [m], clipped at 0)."""
+    y = np.clip(np.asarray(depth, float), 0.0, None)
+    return H ** alpha - y ** alpha
+
+
+def surface_velocity(depth, velocity) -> float:
+    """Velocity of the top bin below the free surface (the first bin with depth > 0) [m/s]."""
+    depth, velocity = np.asarray(depth, float), np.asarray(velocity, float)
+    return float(velocity[int(np.argmax(depth > 0))])
+
+
+def bagnold_fit(depth, velocity, *, thickness: float, d: float, sigma=None, exclude_top: float | None = None,
+                exclude_bottom: float | None = None, inertial_number=None) -> dict:
+    """Fit v = A (H^alpha - y^alpha) (y the depth [m]; H the depth of the no-slip level; alpha, A free;
+    Eq. 11a: alpha = 1.5, A = 2 b*/3) over the bulk exclude_top <= y <= thickness - exclude_bottom (default:
+    the top min(1 m, h/10) (the paper's 1 m of 9.6 m, scaled down for thinner layers) and the lowest 2 d left
+    out) with ``scipy.optimize.curve_fit`` (``sigma``: per-bin
+    uncertainties of v, else unweighted; errors scaled by the residuals). Returns alpha, H, A with errors,
+    ``rms_dev`` = rms(v - fit) / v_surface over the same bulk (v_surface: the top bin below the surface), and
+    I(depth) over the bulk (mean and std) when ``inertial_number`` is given."""
+    from scipy.optimize import curve_fit
+
+    y, v = np.asarray(depth, float), np.asarray(velocity, float)
+    exclude_bottom = 2.0 * d if exclude_bottom is None else exclude_bottom
+    exclude_top = min(1.0, 0.1 * thickness) if exclude_top is None else exclude_top
+    sel = (y >= exclude_top) & (y <= thickness - exclude_bottom) & np.isfinite(v)
+    if sigma is not None:
+        sig = np.asarray(sigma, float)
+        sel &= np.isfinite(sig) & (sig > 0)
+    if sel.sum() < 4:
+        raise ValueError(f"bagnold_fit: fewer than 4 bins in the bulk {exclude_top:g} m <= y <= "
+                         f"{thickness - exclude_bottom:g} m")
+    ys, vs = y[sel], v[sel]
+
+    def model(yy, A, H, alpha):
+        return A * (H ** alpha - np.clip(yy, 0.0, None) ** alpha)
+
+    H0 = float(thickness)
+    A0 = float(np.sum(bagnold_shape(ys, H0, 1.5) * vs) / np.sum(bagnold_shape(ys, H0, 1.5) ** 2))
+    popt, pcov = curve_fit(model, ys, vs, p0=(A0, H0, 1.5), sigma=None if sigma is None else sig[sel],
+                           absolute_sigma=False, bounds=([-np.inf, 1e-6 * H0, 0.05], [np.inf, 10.0 * H0, 10.0]),
+                           maxfev=20000)
+    err = np.sqrt(np.clip(np.diag(pcov), 0.0, None))
+    A, H, alpha = (float(x) for x in popt)
+    v_s = surface_velocity(y, v)
+    fit = model(ys, *popt)
+    rms = float(np.sqrt(np.mean((vs - fit) ** 2)))
+    out = {"alpha": alpha, "alpha_err": float(err[2]), "H": H, "H_err": float(err[1]), "A": A, "A_err": float(err[0]),
+           "v_surface": v_s, "rms_dev": rms / abs(v_s) if v_s != 0 else float("nan"), "rms": rms,
+           "n_bins": int(sel.sum()), "bulk": [float(exclude_top), float(thickness - exclude_bottom)],
+           "no_slip_height": float(thickness - H), "depth": ys.tolist(), "velocity": vs.tolist(),
+           "model": fit.tolist()}
+    if inertial_number is not None:
+        Ib = np.asarray(inertial_number, float)[sel]
+        out["I_depth"] = Ib.tolist()
+        out["I_mean"] = float(np.nanmean(Ib))
+        out["I_std"] = float(np.nanstd(Ib, ddof=1)) if np.isfinite(Ib).sum() > 1 else float("nan")
+    return out
+
+
+# ----------------------------------------------------------------------------- T1
+
+
+def fit_t1(t, v, *, t_min: float, t_max: float, v_inf=None) -> dict:
+    """T1 [s] of v(t) = v_inf + A exp(-t/T1) over the window t_min <= t <= t_max [s], v_inf free (default) or
+    given: ``warpgran.theory.fit_exponential_t1``; v (T,) (the mean velocity) or (T, m) (one T1 shared)."""
+    from .theory import fit_exponential_t1
+
+    f = fit_exponential_t1(t, v, v_inf, t_min=t_min, t_max=t_max)
+    vi, ve = np.asarray(f.v_inf, float), np.asarray(f.v_inf_err, float)
+    return {"t1": f.t1, "t1_err": f.t1_err, "v_inf": vi.tolist() if vi.ndim else float(vi),
+            "v_inf_err": ve.tolist() if ve.ndim else float(ve), "v_inf_free": f.v_inf_free, "t_min": f.t_min,
+            "t_max": f.t_max, "n_samples": f.n_samples, "residual_rms": f.residual_rms}
+
+
+def fit_t1_two_pass(t, v, *, t_end: float, start_fraction: float = 0.25) -> dict:
+    """:func:`fit_t1` with the window [start_fraction T1, t_end]: T1 from a first fit over [0, t_end], then
+    refitted from start_fraction x that T1 (the faster modes n > 1 of Eq. 11 have decayed by then:
+    T2 = T1 / 7.1, Table I)."""
+    first = fit_t1(t, v, t_min=0.0, t_max=t_end)
+    out = fit_t1(t, v, t_min=start_fraction * first["t1"], t_max=t_end)
+    out["window_rule"] = f"t >= {start_fraction:g} T1 (T1 of a first fit from t = 0), t <= end of the phase"
+    return out
+
+
+# ----------------------------------------------------------------------------- breathing
+
+
+def breathing_period(t, x) -> float | None:
+    """Period [s] of the strongest oscillation of a uniformly sampled series x(t) (linear trend removed), or
+    None when it is not resolved: the peak at the lowest non-zero frequency (no whole period in the record)
+    or above 0.9 of the Nyquist frequency."""
+    t, x = np.asarray(t, float), np.asarray(x, float)
+    ok = np.isfinite(x)
+    t, x = t[ok], x[ok]
+    if t.size < 8:
+        return None
+    dt = np.diff(t)
+    if np.ptp(dt) > 0.01 * np.mean(dt):
+        return None
+    x = x - np.polyval(np.polyfit(t, x, 1), t)
+    f = np.fft.rfftfreq(t.size, float(np.mean(dt)))
+    p = np.abs(np.fft.rfft(x)) ** 2
+    k = int(np.argmax(p[1:])) + 1
+    if k <= 1 or f[k] > 0.9 * f[-1]:
+        return None
+    return float(1.0 / f[k])
+
+
+def whole_periods_window(t_start: float, t_end: float, period: float | None) -> tuple:
+    """The window ending at t_end holding the largest whole number of periods within [t_start, t_end] (the
+    whole window when the period is None or longer than it); (t0, t_end, n_periods or None)."""
+    span = t_end - t_start
+    if period is None or not period > 0 or period > span:
+        return float(t_start), float(t_end), None
+    n = int(math.floor(span / period + 1e-9))
+    return float(t_end - n * period), float(t_end), n
+
+
+# ----------------------------------------------------------------------------- summaries
+
+
+def _phase_end(profiles) -> float:
+    """End [s] of the first constant-slope phase of a record (the last profile at the first profile's slope)."""
+    s0 = profiles[0].slope
+    end = profiles[0].time
+    for p in profiles:
+        if abs(p.slope - s0) > 1e-9:
+            break
+        end = p.time
+    return end
+
+
+def mean_velocity(profiles) -> np.ndarray:
+    """Mass-weighted mean velocity of each profile [m/s] (sum m v / sum m over the bins below the surface)."""
+    out = []
+    for p in profiles:
+        ok = np.isfinite(p.velocity) & np.isfinite(p.mass) & (p.mass > 0)
+        out.append(float(np.sum(p.mass[ok] * p.velocity[ok]) / np.sum(p.mass[ok])) if ok.any() else np.nan)
+    return np.array(out)
+
+
+def _safe(fn, *a, **k):
+    try:
+        return fn(*a, **k), None
+    except (ValueError, RuntimeError, np.linalg.LinAlgError) as e:
+        return None, str(e)
+
+
+def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float = 9.81, label: str = "",
+                  steady_fraction: float = 0.25, t1_start_fraction: float = 0.25, mu_t_min_fraction: float = 0.1,
+                  mu_t_max_t1: float = 4.0, exclude_top: float | None = None) -> dict:
+    """JSON-able summary of one run accelerating from rest at the slope of its first profile (the first
+    constant-slope phase of the record is used; a later phase, e.g. the deceleration of paper_fig2, is ignored).
+
+    * ``t1``: :func:`fit_t1_two_pass` of v(t) (``times``, ``mean_velocity_series`` [s, m/s], e.g. the device's
+      depth-averaged velocity; default the mass-weighted mean of the profiles), v_inf free, window
+      [t1_start_fraction T1, end of phase]; ``t1_per_depth``: the same window per bulk depth bin.
+    * ``mu_of_I``: per_depth, depth_averaged, pooled (instants mu_t_min_fraction T1 <= t <= min(end,
+      mu_t_max_t1 T1); depths 2 d to h - 3 d), and ``beta_from_t1`` (Eq. 13 with H of the Bagnold fit).
+    * ``steady``: the time average over the last ``steady_fraction`` of the phase, trimmed to whole breathing
+      periods of the depth-averaged N when the profile sampling resolves them (:func:`breathing_period`; else
+      the whole window, each profile then being its own time average): I_inf and s (bulk means, +/- std over
+      depth), v_surface, N / weight above (bulk N over rho g cos(theta) int s dy'), mu_inf = sum tau / sum N.
+    * ``bagnold``: :func:`bagnold_fit` of that steady profile (alpha, H, rms_dev, I(depth)).
+    """
+    profiles = list(profiles)
+    if len(profiles) < 5:
+        raise ValueError(f"summarize_run: {len(profiles)} profiles; need at least 5")
+    p0 = profiles[0]
+    d, rho, theta = p0.d, p0.rho, float(p0.slope)
+    t_end = _phase_end(profiles)
+    acc = [p for p in profiles if p.time <= t_end]
+    tp = np.array([p.time for p in acc])
+    if times is None:
+        ts, vs = tp, mean_velocity(acc)
+    else:
+        ts, vs = np.asarray(times, float), np.asarray(mean_velocity_series, float)
+        keep = ts <= t_end
+        ts, vs = ts[keep], vs[keep]
+    notes = []
+    n_samples = [int(getattr(p, "n_samples", 1)) for p in acc]
+    out = {"format": SUMMARY_FORMAT, "label": label, "theta": theta, "d": d, "rho": rho, "g": g,
+           "n_profiles": len(acc), "t_end": float(t_end),
+           "sampling": {"interval": float(np.median(np.diff(tp))) if tp.size > 1 else float("nan"),
+                        "n_samples": int(np.median(n_samples)),
+                        "sample_every": int(np.median([getattr(p, "sample_every", 0) for p in acc]))}}
+    # T1 of the mean velocity
+    t1, err = _safe(fit_t1_two_pass, ts, vs, t_end=t_end, start_fraction=t1_start_fraction)
+    if err:
+        notes.append(f"T1 fit failed: {err}")
+    out["t1"] = t1
+    # steady window, breathing periods
+    t_st0 = t_end - steady_fraction * (t_end - tp[0])
+    win = [p for p in acc if p.time >= t_st0]
+    core = lambda p: (p.depth > 2 * d) & (p.depth < p.thickness - 2 * d)  # noqa: E731
+    Nt = np.array([np.nanmean(p.normal_stress[core(p)]) for p in win])
+    period = breathing_period([p.time for p in win], Nt)
+    w0, w1, n_per = whole_periods_window(win[0].time, win[-1].time, period)
+    win = [p for p in win if p.time >= w0 - 1e-9 * max(1.0, abs(w0))]
+    st = pf.average(win)
+    h = st.thickness
+    bulk = (st.depth > 2 * d) & (st.depth < h - 2 * d)
+    wa = pf.weight_above(st.depth, st.solid_fraction, rho=rho, g=g, theta_deg=theta)
+    steady = {"window": [float(w0), float(w1)], "n_profiles": len(win), "breathing_period": period,
+              "n_periods": n_per, "breathing_resolved": period is not None,
+              "I_inf": float(np.nanmean(st.inertial_number[bulk])),
+              "I_inf_spread": float(np.nanstd(st.inertial_number[bulk], ddof=1)),
+              "s": float(np.nanmean(st.solid_fraction[bulk])),
+              "s_spread": float(np.nanstd(st.solid_fraction[bulk], ddof=1)),
+              "v_surface": surface_velocity(st.depth, st.velocity), "thickness": float(h),
+              "N_over_weight": float(np.nanmean(st.normal_stress[bulk]) / np.nanmean(wa[bulk])),
+              "mu_inf": float(np.nansum(st.shear_stress[bulk]) / np.nansum(st.normal_stress[bulk])),
+              "N_std_over_mean": float(np.nanstd(Nt, ddof=1) / np.nanmean(Nt)) if len(Nt) > 1 else float("nan")}
+    if period is None:
+        steady["breathing_note"] = ("breathing not resolved by the profile sampling: the whole window is used; "
+                                    f"each profile averages {out['sampling']['n_samples']} samples")
+    out["steady"] = steady
+    bag, err = _safe(bagnold_fit, st.depth, st.velocity, thickness=h, d=d, exclude_top=exclude_top,
+                     inertial_number=st.inertial_number)
+    if err:
+        notes.append(f"Bagnold fit failed: {err}")
+    out["bagnold"] = bag
+    # T1 per depth
+    if t1 is not None:
+        cols = (p0.depth > 2 * d) & (p0.depth < p0.thickness - 2 * d)
+        V = stack(acc, "velocity")[:, cols]
+        from .theory import fit_exponential_t1_per_depth
+
+        per = fit_exponential_t1_per_depth(tp, V, None, t_min=t1["t_min"], t_max=t_end)
+        out["t1_per_depth"] = {"depth": p0.depth[cols].tolist(), "t1": per["t1"].tolist(),
+                               "t1_err": per["t1_err"].tolist(), "median": float(np.nanmedian(per["t1"])),
+                               "spread": float(np.nanstd(per["t1"], ddof=1)) if np.isfinite(per["t1"]).sum() > 1
+                               else float("nan"), "t_min": t1["t_min"], "t_max": float(t_end)}
+    # mu(I) estimators
+    T1v = t1["t1"] if t1 is not None else float("nan")
+    tmin = mu_t_min_fraction * T1v if math.isfinite(T1v) else -math.inf
+    tmax = min(t_end, mu_t_max_t1 * T1v) if math.isfinite(T1v) else t_end
+    mus = {}
+    for mode in ("per_depth", "depth_averaged", "pooled"):
+        f, err = _safe(fit_mu_of_I_profiles, acc, mode=mode, t_min=tmin, t_max=tmax, I_min=1e-4)
+        mus[mode] = f.as_dict() if f is not None else None
+        if err:
+            notes.append(f"mu(I) {mode}: {err}")
+    if t1 is not None and bag is not None:
+        b, err = _safe(beta_from_t1, t1["t1"], h=bag["H"], d=d, theta=theta, s=steady["s"], g=g,
+                       t1_err=t1["t1_err"], h_err=bag["H_err"])
+        mus["beta_from_t1"] = b
+        if err:
+            notes.append(f"beta from T1: {err}")
+    out["mu_of_I"] = mus
+    out["notes"] = notes
+    return out
+
+
+def steady_estimator(summaries) -> dict | None:
+    """Mode "steady" over the summaries of steady runs at several slopes: (theta, steady I_inf) of each."""
+    pts = [(s["theta"], s["steady"]["I_inf"]) for s in summaries if s.get("steady")]
+    if len({p[0] for p in pts}) < 2:
+        return None
+    f = fit_mu_of_I_steady([p[0] for p in pts], [p[1] for p in pts])
+    out = f.as_dict()
+    out["slopes"] = [p[0] for p in pts]
+    out["I_inf"] = [p[1] for p in pts]
+    return out
+
+
+def _combine(values):
+    """Mean/std/n over seeds of one leaf: numbers -> dict; equal-length numeric lists -> element-wise."""
+    if all(isinstance(v, bool) for v in values) or any(v is None for v in values):
+        return values[0] if len(set(map(repr, values))) == 1 else values
+    if all(isinstance(v, (int, float)) for v in values):
+        a = np.array(values, float)
+        return {"mean": float(np.nanmean(a)), "std": float(np.nanstd(a, ddof=1)) if len(a) > 1 else float("nan"),
+                "n": int(np.isfinite(a).sum()), "values": [float(x) for x in a]}
+    if all(isinstance(v, list) for v in values) and len({len(v) for v in values}) == 1 and all(
+            all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) for v in values):
+        a = np.array(values, float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return {"mean": np.nanmean(a, 0).tolist(), "std": np.nanstd(a, 0, ddof=1).tolist(), "n": len(values)}
+    return values[0] if len(set(map(repr, values))) == 1 else values
+
+
+def combine_seeds(summaries) -> dict:
+    """Mean +/- standard deviation over seeds of every number of :func:`summarize_run` summaries (same
+    structure; each numeric leaf becomes {"mean", "std", "n", "values"}); ``n_seeds``."""
+    summaries = list(summaries)
+    if not summaries:
+        raise ValueError("combine_seeds: no summary")
+
+    def walk(items):
+        if all(isinstance(x, dict) for x in items):
+            keys = [k for k in items[0] if all(k in x for x in items)]
+            return {k: walk([x[k] for x in items]) for k in keys}
+        return _combine(items)
+
+    out = walk(summaries)
+    out["n_seeds"] = len(summaries)
+    out["combined"] = True
+    return out
+
+
+def write_summary(path, summary: dict) -> Path:
+    """Write a summary (or combined summary) as indented JSON (NaN written as null)."""
+    def clean(x):
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        if isinstance(x, (float, np.floating)):
+            return float(x) if math.isfinite(x) else None
+        if isinstance(x, np.integer):
+            return int(x)
+        return x
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(clean(summary), indent=1, allow_nan=False))
+    return path
+
+
+# ----------------------------------------------------------------------------- the paper's table
+
+
+def _get(summary, *keys):
+    x = summary
+    for k in keys:
+        if not isinstance(x, dict) or x.get(k) is None:
+            return None
+        x = x[k]
+    return x
+
+
+def _value(summary, keys, spread_key=None, spread_label=""):
+    """(value, spread, how the spread is taken) of a summary leaf; combined summaries: std over seeds."""
+    x = _get(summary, *keys)
+    if x is None:
+        return None, None, ""
+    if isinstance(x, dict) and "mean" in x:
+        return x["mean"], x["std"], f"std over {x['n']} seeds"
+    sp = _get(summary, *keys[:-1], spread_key) if spread_key else None
+    if isinstance(sp, dict):
+        sp = sp.get("mean")
+    return x, sp, spread_label if sp is not None else ""
+
+
+def _fmt(v, e=None, digits=3):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "not measured"
+    s = f"{v:.{digits}g}"
+    if e is not None and isinstance(e, (int, float)) and math.isfinite(e):
+        s += f" +/- {e:.2g}"
+    return s
+
+
+def paper_table(summary: dict, *, steady: dict | None = None, repose: dict | None = None) -> str:
+    """Markdown table of every paper number (:data:`PAPER`) against the measured one, with the estimator and its
+    spread. ``summary``: :func:`summarize_run` or :func:`combine_seeds`; ``steady``: :func:`steady_estimator`;
+    ``repose``: {"theta_static", "theta_dynamic"} [deg] of the tilt protocol (``chute.angle_of_repose``) or
+    their combined form."""
+    rows = []
+    paper_est = {"per_depth": " (the paper's Fig. 3b estimator)"}
+
+    def add(name, key, value, spread, how, estimator):
+        pv, pe, where = PAPER[key] if key in PAPER else (None, None, "")
+        paper = "-" if pv is None else (f"{pv:g}" + (f" +/- {pe:g}" if pe is not None else "")
+                                         + (f" ({where})" if where else ""))
+        delta = ""
+        if pv is not None and value is not None and math.isfinite(value):
+            delta = f"{value - pv:+.3g}"
+            if pe is not None:
+                delta += f" ({(value - pv) / pe:+.1f} paper sigma)"
+        rows.append(f"| {name} | {paper} | {_fmt(value, spread)} | {delta} | {estimator} | {how} |")
+
+    for mode in ("per_depth", "depth_averaged", "pooled"):
+        how_self = "std over depths" if mode == "per_depth" else "standard error from the residuals"
+        v, e, how = _value(summary, ("mu_of_I", mode, "tan_theta_r"), "tan_theta_r_err", how_self)
+        add("tan theta_r", "tan_theta_r", v, e, how, f"mu(I) fit, {mode}{paper_est.get(mode, '')}")
+    if steady is not None:
+        add("tan theta_r", "tan_theta_r", steady.get("tan_theta_r"), steady.get("tan_theta_r_err"),
+            "standard error from the residuals", f"mu(I) fit, steady ({len(steady.get('slopes', []))} slopes)")
+    for mode in ("per_depth", "depth_averaged", "pooled"):
+        how_self = "std over depths" if mode == "per_depth" else "standard error from the residuals"
+        v, e, how = _value(summary, ("mu_of_I", mode, "beta"), "beta_err", how_self)
+        add("beta", "beta", v, e, how, f"mu(I) fit, {mode}{paper_est.get(mode, '')}")
+    if steady is not None:
+        add("beta", "beta", steady.get("beta"), steady.get("beta_err"), "standard error from the residuals",
+            f"mu(I) fit, steady ({len(steady.get('slopes', []))} slopes)")
+    v, e, how = _value(summary, ("mu_of_I", "beta_from_t1", "beta"), "beta_err", "from the errors of T1 and H")
+    add("beta", "beta", v, e, how, "Eq. 13 inverted: measured T1, fitted no-slip depth H")
+    v, e, how = _value(summary, ("steady", "I_inf"), "I_inf_spread", "std over depth")
+    add("I_inf", "I_inf", v, e, how, "steady bulk mean of I (2 d below the surface to 2 d above the base)")
+    v, e, how = _value(summary, ("steady", "s"), "s_spread", "std over depth")
+    add("s", "s", v, e, how, "steady bulk mean solid fraction")
+    v, e, how = _value(summary, ("t1", "t1"), "t1_err", "fit standard error")
+    add("T1 [s]", "T1", v, e, how, "exponential fit of the mean velocity, v_inf free")
+    v, e, how = _value(summary, ("t1_per_depth", "median"), "spread", "std over depths")
+    add("T1 [s]", "T1", v, e, how, "exponential fit per depth bin, v_inf free (median)")
+    for key, name, rk in (("theta_sr", "theta_sr [deg]", "theta_static"), ("theta_r", "theta_r [deg]",
+                                                                            "theta_dynamic")):
+        v, e, how = _value(repose or {}, (rk,))
+        add(name, key, v, e, how, "tilt protocol (chute.angle_of_repose)")
+    v, e, how = _value(summary, ("bagnold", "alpha"), "alpha_err", "fit standard error")
+    rows.append(f"| Bagnold exponent alpha | 1.5 (Eq. 11a) | {_fmt(v, e)} | "
+                f"{'' if v is None else f'{v - 1.5:+.3g}'} | fit of A (H^alpha - y^alpha), H and alpha free | {how} |")
+    v, e, how = _value(summary, ("bagnold", "rms_dev"))
+    rows.append(f"| rms deviation from the Bagnold fit / v_surface | 0 | {_fmt(v, e)} |  | bulk: top min(1 m, h/10) "
+                f"and lowest 2 d excluded | {how} |")
+    v, e, how = _value(summary, ("steady", "N_over_weight"))
+    rows.append(f"| N / weight above (steady) | 1 (momentum balance) | {_fmt(v, e, 4)} | "
+                f"{'' if v is None else f'{v - 1:+.3g}'} | bulk, over whole breathing periods where resolved | {how} |")
+    head = ("| quantity | paper | measured | measured - paper | estimator | spread |\n"
+            "|---|---|---|---|---|---|")
+    return head + "\n" + "\n".join(rows) + "\n"
+
+
+__all__ = ["PAPER", "MODES", "MuIFit", "line_fit", "fit_mu_of_I", "fit_mu_of_I_steady", "fit_mu_of_I_profiles",
+           "stack", "beta_from_t1", "bagnold_shape", "bagnold_fit", "surface_velocity", "fit_t1", "fit_t1_two_pass",
+           "breathing_period", "whole_periods_window", "mean_velocity", "summarize_run", "steady_estimator",
+           "combine_seeds", "write_summary", "paper_table", "SUMMARY_FORMAT"]
