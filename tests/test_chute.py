@@ -110,7 +110,7 @@ def _synthetic(tan_r, beta, *, n_depth=20, n_t=30, noise=0.01, seed=0):
 
 
 def test_mu_I_fit_recovers_known_parameters_from_synthetic_data():
-    fits = [chute.fit_mu_of_I(*_synthetic(0.26, 1.35, seed=k)) for k in range(40)]
+    fits = [chute.fit_mu_of_I(*_synthetic(0.26, 1.35, seed=k), mode="per_depth") for k in range(40)]
     f = fits[0]
     assert f.n_depths == 20 and f.n_points == 600
     assert f.tan_theta_r == pytest.approx(0.26, abs=3 * f.tan_theta_r_sem)
@@ -122,10 +122,10 @@ def test_mu_I_fit_recovers_known_parameters_from_synthetic_data():
     assert np.mean([x.beta_sem for x in fits]) == pytest.approx(est_b.std(ddof=1), rel=0.35)
     assert f.beta_err == pytest.approx(f.beta_sem * math.sqrt(20))
     # more noise: a larger uncertainty that still covers the truth
-    g = chute.fit_mu_of_I(*_synthetic(0.26, 1.35, noise=0.05, seed=1))
+    g = chute.fit_mu_of_I(*_synthetic(0.26, 1.35, noise=0.05, seed=1), mode="per_depth")
     assert g.beta_err > 3 * f.beta_err and abs(g.beta - 1.35) < 3 * g.beta_sem
     # a depth range selects bins
-    h = chute.fit_mu_of_I(*_synthetic(0.26, 1.35), depth_range=(0.5, 1.5))
+    h = chute.fit_mu_of_I(*_synthetic(0.26, 1.35), mode="per_depth", depth_range=(0.5, 1.5))
     assert 0 < h.n_depths < 20
 
 

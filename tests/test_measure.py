@@ -173,3 +173,62 @@ def test_time_and_ensemble_averages_report_standard_errors():
     assert np.allclose(ens.velocity, 2.0 - depth, atol=0.03)
     assert np.allclose(ens.shear_rate, 1.0, atol=0.1)  # gdot = -dv/dy
     assert np.allclose(ens.friction, 0.3, atol=0.02)
+
+
+def _depth_averaged_N(p):
+    d = p.d
+    return ms.depth_average(p, "normal_stress", top=2 * d, bottom=p.thickness - 2 * d)
+
+
+def test_time_averaged_profiles_remove_the_breathing_noise_of_the_depth_averaged_normal_stress(prepared, small_scene):
+    """The tilted soft layer breathes (depth-averaged N swings by ~20 % over ~0.2 s): the mean of 100 samples
+    over each 0.5 s interval scatters much less from interval to interval than one snapshot per interval."""
+    sim = chute.from_prepared(prepared.path, small_scene.replace(gravity={"theta": 24.0}))
+    sim.run(chute._steps(sim, 1.0))
+    pr = ms.SlabProfiler(sim)
+    every, n_int = 44, 100  # 100 samples 44 steps apart: 4400 steps = 0.49 s per interval
+    snap, avg = [], []
+    for _ in range(6):
+        for _ in range(n_int):
+            sim.run(every, output_every=every)
+            pr.accumulate(sim)
+        avg.append(pr.flush())
+        snap.append(pr.profile())  # the snapshot at the same instant, the interval's end
+    assert all(p.n_samples == n_int and p.sample_every == every for p in avg)
+    assert all(a.time == s.time and a.step == s.step for a, s in zip(avg, snap))
+    n_snap = np.array([_depth_averaged_N(p) for p in snap])
+    n_avg = np.array([_depth_averaged_N(p) for p in avg])
+    cv_snap, cv_avg = n_snap.std(ddof=1) / n_snap.mean(), n_avg.std(ddof=1) / n_avg.mean()
+    assert cv_snap > 0.05  # the breathing is there in snapshots
+    assert cv_avg < 0.7 * cv_snap, (cv_snap, cv_avg)
+    # the time average still balances the weight of the layer (the breathing averages out)
+    assert np.mean(n_avg) == pytest.approx(np.mean(n_snap), rel=0.15)
+    with pytest.raises(ValueError, match="accumulate"):
+        pr.flush()
+
+
+def test_one_sample_per_interval_equals_the_snapshot_profiles(prepared, small_scene, tmp_path):
+    scene = small_scene.replace(gravity={"theta": 24.0})
+    a, b = (chute.from_prepared(prepared.path, scene) for _ in range(2))  # bit-identical runs on the CPU
+    n = chute._steps(a, 0.05)
+    snap = chute.record(a, 0.15, 0.05)
+    one = chute.record(b, 0.15, 0.05, sample_every=n)
+    assert len(snap) == len(one) >= 4
+    for p, q in zip(snap[1:], one[1:]):
+        assert q.n_samples == 1 and q.time == p.time
+        for f in ms.FIELDS:
+            np.testing.assert_allclose(getattr(q, f), getattr(p, f), rtol=1e-11, atol=1e-9, equal_nan=True)
+    with pytest.raises(ValueError, match="divide"):
+        chute.record(b, 0.05, 0.05, sample_every=n + 1)
+    # the writer's averaging mode: a profile every 3 writes, the count recorded in the file and read back
+    w = ms.ProfileWriter(tmp_path / "avg.h5", average=3)
+    b.writers.append(w)
+    try:
+        b.run(7 * 50, output_every=50)
+    finally:
+        b.writers.remove(w)
+        w.close()
+    back = ms.load_profiles(tmp_path / "avg.h5")
+    assert [p.n_samples for p in back] == [3, 3, 1]  # the last, incomplete interval written at close
+    assert [p.sample_every for p in back] == [50, 50, 0]
+    assert back[1].step - back[0].step == 150

@@ -305,7 +305,7 @@ def bagnold_fit(depth, velocity, *, thickness: float, d: float, sigma=None, excl
                 exclude_bottom: float | None = None, inertial_number=None) -> dict:
     """Fit v = A (H^alpha - y^alpha) (y the depth [m]; H the depth of the no-slip level; alpha, A free;
     Eq. 11a: alpha = 1.5, A = 2 b*/3) over the bulk exclude_top <= y <= thickness - exclude_bottom (default:
-    the top min(1 m, h/10) (the paper's 1 m of 9.6 m, scaled down for thinner layers) and the lowest 2 d left
+    the top min(1 m, h/9.6) (1 m of the paper's 9.6 m layer, scaled down for thinner ones) and the lowest 2 d left
     out) with ``scipy.optimize.curve_fit`` (``sigma``: per-bin
     uncertainties of v, else unweighted; errors scaled by the residuals). Returns alpha, H, A with errors,
     ``rms_dev`` = rms(v - fit) / v_surface over the same bulk (v_surface: the top bin below the surface), and
@@ -314,7 +314,7 @@ def bagnold_fit(depth, velocity, *, thickness: float, d: float, sigma=None, excl
 
     y, v = np.asarray(depth, float), np.asarray(velocity, float)
     exclude_bottom = 2.0 * d if exclude_bottom is None else exclude_bottom
-    exclude_top = min(1.0, 0.1 * thickness) if exclude_top is None else exclude_top
+    exclude_top = min(1.0, thickness / 9.6) if exclude_top is None else exclude_top
     sel = (y >= exclude_top) & (y <= thickness - exclude_bottom) & np.isfinite(v)
     if sigma is not None:
         sig = np.asarray(sigma, float)
@@ -380,8 +380,10 @@ def fit_t1_two_pass(t, v, *, t_end: float, start_fraction: float = 0.25) -> dict
 
 def breathing_period(t, x) -> float | None:
     """Period [s] of the strongest oscillation of a uniformly sampled series x(t) (linear trend removed), or
-    None when it is not resolved: the peak at the lowest non-zero frequency (no whole period in the record)
-    or above 0.9 of the Nyquist frequency."""
+    None when there is none to resolve: no spectral peak 10 times above the median power (noise), the peak at
+    the lowest non-zero frequency (no whole period in the record) or above 0.9 of the Nyquist frequency.
+    An oscillation faster than the sampling is seen at its alias frequency: on snapshots this is the period
+    of the alias (time-averaged profiles suppress it, their averaging being a low-pass filter)."""
     t, x = np.asarray(t, float), np.asarray(x, float)
     ok = np.isfinite(x)
     t, x = t[ok], x[ok]
@@ -394,7 +396,7 @@ def breathing_period(t, x) -> float | None:
     f = np.fft.rfftfreq(t.size, float(np.mean(dt)))
     p = np.abs(np.fft.rfft(x)) ** 2
     k = int(np.argmax(p[1:])) + 1
-    if k <= 1 or f[k] > 0.9 * f[-1]:
+    if k <= 1 or f[k] > 0.9 * f[-1] or p[k] < 10.0 * np.median(p[1:]):
         return None
     return float(1.0 / f[k])
 
@@ -697,7 +699,7 @@ def paper_table(summary: dict, *, steady: dict | None = None, repose: dict | Non
     rows.append(f"| Bagnold exponent alpha | 1.5 (Eq. 11a) | {_fmt(v, e)} | "
                 f"{'' if v is None else f'{v - 1.5:+.3g}'} | fit of A (H^alpha - y^alpha), H and alpha free | {how} |")
     v, e, how = _value(summary, ("bagnold", "rms_dev"))
-    rows.append(f"| rms deviation from the Bagnold fit / v_surface | 0 | {_fmt(v, e)} |  | bulk: top min(1 m, h/10) "
+    rows.append(f"| rms deviation from the Bagnold fit / v_surface | 0 | {_fmt(v, e)} |  | bulk: top min(1 m, h/9.6) "
                 f"and lowest 2 d excluded | {how} |")
     v, e, how = _value(summary, ("steady", "N_over_weight"))
     rows.append(f"| N / weight above (steady) | 1 (momentum balance) | {_fmt(v, e, 4)} | "

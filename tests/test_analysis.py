@@ -1,0 +1,219 @@
+"""Estimators and run summaries (warpgran.analysis) on synthetic data with known answers (no Warp, fast)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from warpgran import analysis as an
+from warpgran import profiles as pf
+from warpgran.theory import FlowParams, fit_exponential_t1_per_depth, solve, t1
+
+TAN_R, BETA = 0.26, 1.35
+
+
+def _transient(*, n_depth=20, n_t=40, noise=0.01, seed=0, early_bias=0.0):
+    """mu(t, y) = tan_r + beta I(t, y) + noise, I rising from 0 to ~0.05 along an acceleration; the first
+    10% of the instants are shifted by ``early_bias`` (a start that is not on the liquid branch)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.05, 3.0, n_t)
+    depth = np.linspace(0.2, 2.0, n_depth)
+    I = 0.05 * (1 - np.exp(-t[:, None] / 1.0)) * (1 + 0.1 * np.sin(depth))[None, :]
+    mu = TAN_R + BETA * I + noise * rng.normal(size=I.shape)
+    mu[t < 0.1 * 3.0] += early_bias
+    return I, mu, depth, t
+
+
+def test_per_depth_fit_recovers_the_line_and_reports_the_slope_intercept_anticorrelation():
+    I, mu, depth, t = _transient()
+    f = an.fit_mu_of_I(I, mu, depth, mode="per_depth", time=t)
+    assert f.mode == "per_depth" and f.n_depths == 20 and f.n_points == I.size
+    assert f.tan_theta_r == pytest.approx(TAN_R, abs=3 * f.tan_theta_r_sem)
+    assert f.beta == pytest.approx(BETA, abs=3 * f.beta_sem)
+    assert f.beta_err == pytest.approx(f.beta_sem * math.sqrt(20))
+    # a line through I > 0 only: noise that raises the slope lowers the intercept
+    assert f.correlation < -0.5 and f.fit_correlation < -0.5
+    assert f.covariance[0, 1] < 0
+    # the per-line correlation of a straight-line fit is -<I>/sqrt(<I^2>) (depth 0 as the example)
+    x = I[:, 0]
+    assert f.fit_correlation == pytest.approx(-x.mean() / math.sqrt(np.mean(x**2)), abs=0.02)
+    d = f.as_dict()
+    assert d["mode"] == "per_depth" and len(d["per_depth"]) == 20 and d["correlation"] == f.correlation
+
+
+def test_excluding_early_instants_removes_a_start_off_the_liquid_branch():
+    I, mu, depth, t = _transient(early_bias=0.05)
+    biased = an.fit_mu_of_I(I, mu, depth, mode="per_depth", time=t)
+    clean = an.fit_mu_of_I(I, mu, depth, mode="per_depth", time=t, t_min=0.3)
+    assert abs(biased.beta - BETA) > 5 * biased.beta_sem
+    assert clean.beta == pytest.approx(BETA, abs=3 * clean.beta_sem)
+    assert clean.t_min == 0.3 and clean.n_points < biased.n_points
+
+
+def test_depth_averaged_fit_has_one_point_per_instant_and_pooled_fit_all_points():
+    I, mu, depth, t = _transient(noise=0.005)
+    da = an.fit_mu_of_I(I, mu, depth, mode="depth_averaged", time=t, depth_range=(0.5, 1.5))
+    assert da.n_points == len(t) and da.n_depths == int(np.sum((depth >= 0.5) & (depth <= 1.5)))
+    np.testing.assert_allclose(da.inertial_number, I[:, (depth >= 0.5) & (depth <= 1.5)].mean(axis=1))
+    assert da.tan_theta_r == pytest.approx(TAN_R, abs=4 * da.tan_theta_r_err)
+    assert da.beta == pytest.approx(BETA, abs=4 * da.beta_err)
+    po = an.fit_mu_of_I(I, mu, depth, mode="pooled", time=t)
+    assert po.n_points == I.size and po.beta == pytest.approx(BETA, abs=4 * po.beta_err)
+    assert po.beta_err < da.beta_err  # more (correlated) points: a smaller, optimistic error
+    with pytest.raises(ValueError, match="per_depth, depth_averaged, pooled, steady"):
+        an.fit_mu_of_I(I, mu, depth, mode="core")
+
+
+def test_steady_mode_needs_two_slopes_and_recovers_the_line():
+    with pytest.raises(ValueError, match="degenerate"):
+        an.fit_mu_of_I_steady([17.0], [0.041])
+    theta = np.array([17.0, 18.0, 19.0, 20.0])
+    tan_r = math.tan(math.radians(14.0))
+    I = (np.tan(np.radians(theta)) - tan_r) / BETA
+    f = an.fit_mu_of_I_steady(theta, I)
+    assert f.mode == "steady" and f.n_points == 4
+    assert f.tan_theta_r == pytest.approx(tan_r, abs=1e-12) and f.beta == pytest.approx(BETA, rel=1e-10)
+
+
+def test_beta_from_t1_inverts_eq13():
+    p = FlowParams.from_degrees(h=9.6, d=0.1, theta=17.0, theta_r=14.0, beta=1.35, s=0.8)
+    T = t1(p)
+    b = an.beta_from_t1(T, h=9.6, d=0.1, theta=17.0, s=0.8, t1_err=0.02 * T, h_err=0.01 * 9.6)
+    assert b["beta"] == pytest.approx(1.35, rel=1e-12)
+    assert b["beta_err"] == pytest.approx(1.35 * math.hypot(0.02, 0.015), rel=1e-12)
+    # T1 ~ h^1.5 / beta: a thinner no-slip depth for the same T1 means a smaller beta
+    assert an.beta_from_t1(T, h=9.0, d=0.1, theta=17.0, s=0.8)["beta"] == pytest.approx(1.35 * (9.0 / 9.6) ** 1.5)
+
+
+@pytest.mark.parametrize("alpha", [1.5, 1.2])
+def test_bagnold_fit_recovers_exponent_and_no_slip_depth_from_noisy_data(alpha):
+    rng = np.random.default_rng(4)
+    d, h, H, A = 0.1, 9.6, 9.4, 0.7
+    depth = (np.arange(-2, 48) + 0.5) * 0.2
+    v = A * an.bagnold_shape(depth, H, alpha)
+    v_s = A * H**alpha
+    noisy = v + 0.005 * v_s * rng.normal(size=v.size)
+    f = an.bagnold_fit(depth, noisy, thickness=h, d=d, inertial_number=np.full(depth.size, 0.04))
+    assert f["alpha"] == pytest.approx(alpha, abs=max(3 * f["alpha_err"], 1e-3)) and f["alpha_err"] < 0.05
+    assert f["H"] == pytest.approx(H, abs=max(3 * f["H_err"], 1e-3))
+    assert f["rms_dev"] == pytest.approx(0.005, rel=0.3)  # the noise, normalised by the surface velocity
+    assert f["bulk"] == [1.0, pytest.approx(h - 2 * d)]
+    assert f["I_mean"] == pytest.approx(0.04) and f["I_std"] == 0.0
+    # a Bagnold shape with the wrong exponent: the rms deviation says so, it does not diverge at the base
+    lin = A * (H - depth) * H**0.5
+    g = an.bagnold_fit(depth, lin, thickness=h, d=d)
+    assert g["alpha"] == pytest.approx(1.0, abs=1e-3) and g["rms_dev"] < 1e-6
+
+
+def test_t1_fit_with_free_final_velocity_recovers_T1_and_v_inf_from_noisy_data():
+    rng = np.random.default_rng(7)
+    T1, t = 33.0, np.arange(0.0, 160.0, 1.0)
+    v_inf = np.array([20.0, 12.0, 3.0])
+    v = v_inf[None, :] * (1 - np.exp(-t[:, None] / T1)) + 0.1 * rng.normal(size=(t.size, 3))
+    f = an.fit_t1(t, v[:, 0], t_min=8.0, t_max=160.0)
+    assert f["v_inf_free"] and f["t_min"] == 8.0 and f["t_max"] == 159.0
+    assert f["t1"] == pytest.approx(T1, abs=3 * f["t1_err"]) and f["t1_err"] < 1.0
+    assert f["v_inf"] == pytest.approx(20.0, abs=3 * f["v_inf_err"])
+    per = fit_exponential_t1_per_depth(t, v, None, t_min=8.0)
+    assert np.all(np.abs(per["t1"] - T1) < 3 * per["t1_err"]) and np.all(np.abs(per["v_inf"] - v_inf) < 3 * per["v_inf_err"])
+    # a wrong fixed v_inf (5% low) biases T1; leaving it free does not
+    low = an.fit_t1(t, v[:, 0], t_min=8.0, t_max=160.0, v_inf=19.0)
+    assert abs(low["t1"] - T1) > 5 * f["t1_err"]
+
+
+def test_breathing_period_and_window_of_whole_periods():
+    t = np.arange(0.0, 40.0, 0.5)
+    x = 1.0 + 0.2 * np.sin(2 * math.pi * t / 3.0) + 0.01 * t
+    P = an.breathing_period(t, x)
+    assert P == pytest.approx(3.0, rel=0.05)
+    w0, w1, n = an.whole_periods_window(10.0, 39.5, P)
+    assert n == 9 and w1 == 39.5 and w0 == pytest.approx(39.5 - 9 * P)
+    # noise without an oscillation: no period, the whole window
+    assert an.breathing_period(t, 1.0 + 0.01 * t + 0.05 * np.random.default_rng(1).normal(size=t.size)) is None
+    assert an.whole_periods_window(10.0, 39.5, None) == (10.0, 39.5, None)
+
+
+def _synthetic_run(breathing=0.1, period=3.0):
+    """Profiles of the paper's flow (h = 96 d, 17 deg) from Eq. 11, every 1 s for 160 s, with mu = tan_r + beta I
+    exactly in every bin and a normal stress that breathes by +/- ``breathing`` with ``period`` [s]."""
+    d, h, rho, g, s, theta = 0.1, 9.6, 2500.0, 9.81, 0.8, 17.0
+    p = FlowParams.from_degrees(h=h, d=d, theta=theta, theta_r=math.degrees(math.atan(TAN_R)), beta=BETA, s=s, g=g)
+    sol = solve(p, tol=1e-5)
+    dy = 2 * d
+    depth = (np.arange(-2, 48) + 0.5) * dy
+    inside = (depth > 0) & (depth < h)
+    sf = np.where(inside, s, 0.0)
+    out = []
+    for tt in np.arange(0.0, 161.0, 1.0):
+        v = np.where(inside, sol.velocity(np.clip(depth, 0, h), tt), np.nan)
+        lit = pf.weight_above(depth, sf, rho=rho, g=g, theta_deg=theta)
+        N = np.where(inside, lit * (1 + breathing * math.sin(2 * math.pi * tt / period)), 0.0)
+        I = pf.derived_fields(depth, v, N, np.zeros_like(N), d=d, rho=rho)["inertial_number"]
+        tau = np.where(inside, (TAN_R + BETA * np.nan_to_num(I)) * N, 0.0)
+        der = pf.derived_fields(depth, v, N, tau, d=d, rho=rho)
+        zero = np.zeros_like(depth)
+        out.append(pf.Profile(time=float(tt), step=int(tt * 1000), slope=theta, surface=h, base_level=0.0, depth=depth,
+                              velocity=v, solid_fraction=sf, normal_stress=N, shear_stress=tau,
+                              normal_stress_kinetic=zero, shear_stress_kinetic=zero, mass=sf * dy, d=d, rho=rho,
+                              n_samples=100, sample_every=2289, **der))
+    return out, p
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    profiles, p = _synthetic_run()
+    return profiles, p, an.summarize_run(profiles, label="synthetic")
+
+
+def test_summary_of_a_synthetic_paper_run_recovers_its_rheology_T1_and_steady_state(synthetic):
+    profiles, p, sm = synthetic
+    assert sm["format"] == an.SUMMARY_FORMAT and sm["n_profiles"] == 161 and sm["sampling"]["n_samples"] == 100
+    assert sm["t1"]["t1"] == pytest.approx(t1(p), rel=0.03) and sm["t1"]["v_inf_free"]
+    assert sm["t1"]["t_min"] == pytest.approx(0.25 * t1(p), abs=1.5)  # the stated window
+    assert sm["t1_per_depth"]["median"] == pytest.approx(t1(p), rel=0.05)
+    mu = sm["mu_of_I"]
+    for mode in ("per_depth", "depth_averaged", "pooled"):
+        assert mu[mode]["tan_theta_r"] == pytest.approx(TAN_R, abs=2e-3), mode
+        assert mu[mode]["beta"] == pytest.approx(BETA, rel=0.02), mode
+        assert mu[mode]["t_min"] == pytest.approx(0.1 * sm["t1"]["t1"])
+    assert mu["beta_from_t1"]["beta"] == pytest.approx(BETA, rel=0.05)
+    st = sm["steady"]
+    assert st["breathing_period"] == pytest.approx(3.0, rel=0.05) and st["n_periods"] >= 10
+    assert st["N_over_weight"] == pytest.approx(1.0, abs=0.005)  # over whole periods of the +/-10 % breathing
+    assert st["s"] == pytest.approx(0.8) and st["mu_inf"] == pytest.approx(math.tan(math.radians(17.0)), rel=0.02)
+    I_inf = (math.tan(math.radians(17.0)) - TAN_R) / BETA
+    assert st["I_inf"] == pytest.approx(I_inf, rel=0.03)
+    bag = sm["bagnold"]
+    assert bag["alpha"] == pytest.approx(1.5, abs=0.05) and bag["H"] == pytest.approx(9.6, abs=0.2)
+    assert bag["rms_dev"] < 0.01 and st["v_surface"] == pytest.approx(bag["v_surface"])
+    assert sm["notes"] == []
+
+
+def test_seed_combination_and_the_paper_table(synthetic, tmp_path):
+    import copy
+
+    a = synthetic[2]
+    b = copy.deepcopy(a)  # a second "seed": other numbers in the same structure
+    b["mu_of_I"]["per_depth"]["beta"] *= 1.1
+    b["t1"]["t1"] += 2.0
+    both = an.combine_seeds([a, b])
+    assert both["n_seeds"] == 2
+    x = both["mu_of_I"]["per_depth"]["beta"]
+    assert x["mean"] == pytest.approx(0.5 * (a["mu_of_I"]["per_depth"]["beta"] + b["mu_of_I"]["per_depth"]["beta"]))
+    assert x["std"] == pytest.approx(np.std([a["mu_of_I"]["per_depth"]["beta"], b["mu_of_I"]["per_depth"]["beta"]],
+                                            ddof=1)) and x["n"] == 2
+    assert both["t1"]["t1"]["std"] == pytest.approx(math.sqrt(2.0)) and both["steady"]["s"]["std"] == 0.0
+    assert both["bagnold"]["depth"]["n"] == 2  # equal-length lists element-wise
+    path = an.write_summary(tmp_path / "s.json", both)
+    assert path.read_text().count("NaN") == 0
+    steady = {"tan_theta_r": 0.25, "tan_theta_r_err": 0.01, "beta": 1.3, "beta_err": 0.1, "slopes": [17, 18, 19, 20]}
+    table = an.paper_table(both, steady=steady, repose={"theta_static": 16.5})
+    lines = table.strip().splitlines()
+    assert lines[0].startswith("| quantity | paper | measured")
+    for paper_number in ("0.26 +/- 0.01", "1.35 +/- 0.08", "0.041", "0.8", "33", "17", "14"):
+        assert paper_number in table
+    assert "(the paper's Fig. 3b estimator)" in table and "std over 2 seeds" in table
+    theta_r_row = next(r for r in lines if r.startswith("| theta_r [deg]"))
+    assert "not measured" in theta_r_row  # no tilt-down result given
+    sr = next(r for r in lines if r.startswith("| theta_sr [deg]"))
+    assert "16.5" in sr and "-0.5" in sr
