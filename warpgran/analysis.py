@@ -39,8 +39,8 @@ the estimator compared with 0.26 +/- 0.01 and 1.35 +/- 0.08 (:data:`PAPER`).
 
 Steady profile against Bagnold (:func:`bagnold_fit`): v = A (H^alpha - y^alpha) with y the depth below the
 free surface, H the depth of the no-slip level and alpha free (Eq. 11a has alpha = 1.5), by
-``scipy.optimize.curve_fit``; the rms deviation over the bulk (default: excluding the top 1 m and the lowest
-2 d) normalised by the surface velocity. It replaces the maximum of |v/v_B - 1|, which diverges where
+``scipy.optimize.curve_fit``; the rms deviation over the bulk (default: excluding the top 1 m, at most h/4,
+and the lowest 2 d) normalised by the surface velocity. It replaces the maximum of |v/v_B - 1|, which diverges where
 v_B -> 0 at the base.
 
 T1 (:func:`fit_t1`): v(t) = v_inf + A exp(-t/T1) with v_inf free, over a stated window
@@ -305,7 +305,7 @@ def bagnold_fit(depth, velocity, *, thickness: float, d: float, sigma=None, excl
                 exclude_bottom: float | None = None, inertial_number=None) -> dict:
     """Fit v = A (H^alpha - y^alpha) (y the depth [m]; H the depth of the no-slip level; alpha, A free;
     Eq. 11a: alpha = 1.5, A = 2 b*/3) over the bulk exclude_top <= y <= thickness - exclude_bottom (default:
-    the top min(1 m, h/9.6) (1 m of the paper's 9.6 m layer, scaled down for thinner ones) and the lowest 2 d left
+    the top 1 m (at most h/4, for thin layers) and the lowest 2 d left
     out) with ``scipy.optimize.curve_fit`` (``sigma``: per-bin
     uncertainties of v, else unweighted; errors scaled by the residuals). Returns alpha, H, A with errors,
     ``rms_dev`` = rms(v - fit) / v_surface over the same bulk (v_surface: the top bin below the surface), and
@@ -314,7 +314,7 @@ def bagnold_fit(depth, velocity, *, thickness: float, d: float, sigma=None, excl
 
     y, v = np.asarray(depth, float), np.asarray(velocity, float)
     exclude_bottom = 2.0 * d if exclude_bottom is None else exclude_bottom
-    exclude_top = min(1.0, thickness / 9.6) if exclude_top is None else exclude_top
+    exclude_top = min(1.0, 0.25 * thickness) if exclude_top is None else exclude_top
     sel = (y >= exclude_top) & (y <= thickness - exclude_bottom) & np.isfinite(v)
     if sigma is not None:
         sig = np.asarray(sigma, float)
@@ -699,7 +699,7 @@ def paper_table(summary: dict, *, steady: dict | None = None, repose: dict | Non
     rows.append(f"| Bagnold exponent alpha | 1.5 (Eq. 11a) | {_fmt(v, e)} | "
                 f"{'' if v is None else f'{v - 1.5:+.3g}'} | fit of A (H^alpha - y^alpha), H and alpha free | {how} |")
     v, e, how = _value(summary, ("bagnold", "rms_dev"))
-    rows.append(f"| rms deviation from the Bagnold fit / v_surface | 0 | {_fmt(v, e)} |  | bulk: top min(1 m, h/9.6) "
+    rows.append(f"| rms deviation from the Bagnold fit / v_surface | 0 | {_fmt(v, e)} |  | bulk: top 1 m (at most h/4) "
                 f"and lowest 2 d excluded | {how} |")
     v, e, how = _value(summary, ("steady", "N_over_weight"))
     rows.append(f"| N / weight above (steady) | 1 (momentum balance) | {_fmt(v, e, 4)} | "
