@@ -72,9 +72,9 @@ PAPER = {
     "beta": (1.35, 0.08, "Fig. 3b caption"),
     "I_inf": (0.041, None, "Sec. IV.B"),
     "s": (0.80, None, "Fig. 2 caption"),
-    "T1": (33.0, None, "Sec. IV.C (h = 96 d, 17 deg)"),
-    "theta_sr": (17.0, None, "Sec. III (tilt)"),
-    "theta_r": (14.0, None, "Sec. III (tilt)"),
+    "T1": (33.0, None, "Sec. IV.C, h = 96 d, 17 deg"),
+    "theta_sr": (17.0, None, "Sec. III, tilt"),
+    "theta_r": (14.0, None, "Sec. III, tilt"),
 }
 
 MODES = ("per_depth", "depth_averaged", "pooled", "steady")

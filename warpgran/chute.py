@@ -358,8 +358,9 @@ def record(sim, duration: float, every: float, *, profiler=None, profiles: list 
     if sample_every is not None:
         k = int(sample_every)
         if k < 1 or n % k != 0:
+            near = min((q for q in range(1, n + 1) if n % q == 0), key=lambda q: abs(q - k))
             raise ValueError(f"record: sample_every = {sample_every!r} steps must be >= 1 and divide the {n} steps "
-                             f"of an output interval (every = {every:g} s); e.g. sample_every = {math.gcd(n, max(k, 1))}")
+                             f"of an output interval (every = {every:g} s); the nearest divisor is {near}")
     end = sim.step_count + _steps(sim, duration)
     if not profiles or profiles[-1].step != sim.step_count:
         profiles.append(profiler.profile())

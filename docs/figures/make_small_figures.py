@@ -4,8 +4,11 @@ The small scenes run on the CPU (chute_small: h = 12 d, E = 2e7 Pa, 22 deg; chut
 E = 1e8 Pa, 20 deg); the paper's h = 96 d scene on a GPU (``--scene paper_fig2 --device cuda:0
 --youngs-modulus 1e8 --t-accel 160 --t-decel 15 --every 1 --dy 2``). Each is sedimented at rest, then one run with a step slope schedule: theta from rest for
 ``--t-accel`` s (acceleration to the steady state), then 0 deg for ``--t-decel`` s (deceleration
-to a stop), profiles every ``--every`` s, written to one HDF5 file with a /profiles group
-(warpgran.measure layout, scene JSON with the step schedule, so viz.figures sees two phases).
+to a stop), profiles every ``--every`` s (snapshots, or with ``--sample-every K`` the mean of samples every K steps over
+each interval), written to one HDF5 file with a /profiles group
+(warpgran.profiles layout, scene JSON with the step schedule, so viz.figures sees two phases), and the
+device's mean velocity at each profile to ``<h5>.json`` (``times``, ``mean_velocity``, for
+``studies/paper_flow.py summarize``).
 
     python docs/figures/make_small_figures.py run --scene chute_small --t-accel 12 --t-decel 3 \
         --h5 /tmp/wg_small.h5
@@ -58,14 +61,18 @@ def cmd_run(a):
     pr = ms.SlabProfiler(sim, dy=a.dy * s.diameter)
     t0 = time.perf_counter()
     last = {"t": t0}
+    series = {"times": [sim.time], "mean_velocity": [chute.mean_velocity(sim)]}
 
     def cb(sm, p):
+        series["times"].append(sm.time)
+        series["mean_velocity"].append(chute.mean_velocity(sm))
         if time.perf_counter() - last["t"] > 20:
             last["t"] = time.perf_counter()
             log(f"  t = {sm.time:.2f} s, slope {sm.slope:g} deg, vbar = {chute.mean_velocity(sm):.3f} m/s")
         return False
 
-    profiles = chute.record(sim, a.t_accel + a.t_decel, a.every, profiler=pr, callback=cb)
+    profiles = chute.record(sim, a.t_accel + a.t_decel, a.every, profiler=pr, callback=cb,
+                            sample_every=a.sample_every)
     t_run = time.perf_counter() - t0
     out = Path(a.h5)
     if out.exists():
@@ -73,7 +80,8 @@ def cmd_run(a):
     ms.save_profiles(out, profiles, profiler=pr, sim=sim)
     info = dict(scene=a.scene, device=a.device, card=wp.get_device(a.device).name, precision=s.scene.precision, grains=sim.model.n, dt=s.dt, E=s.material.youngs_modulus, h_d=s.packing.height,
                 theta=theta, t_accel=a.t_accel, t_decel=a.t_decel, every=a.every, dy_d=a.dy, steps=sim.step_count,
-                prepare_wall_s=t_prep, run_wall_s=t_run, n_profiles=len(profiles))
+                prepare_wall_s=t_prep, run_wall_s=t_run, n_profiles=len(profiles), sample_every=a.sample_every,
+                **series)
     Path(a.h5).with_suffix(".json").write_text(json.dumps(info, indent=1))
     log(f"run: {sim.step_count:,} steps ({sim.time:.2f} s) in {t_run:.1f} s wall -> {out}; {info}")
 
@@ -117,6 +125,9 @@ def main():
     r = sub.add_parser("run")
     r.add_argument("--scene", default="chute_small")
     r.add_argument("--seed", type=int, default=None)
+    r.add_argument("--sample-every", type=int, default=None,
+                   help="steps between samples of a time-averaged profile (default: snapshots); must divide the "
+                        "steps of --every")
     r.add_argument("--t-accel", type=float, default=12.0)
     r.add_argument("--t-decel", type=float, default=3.0)
     r.add_argument("--every", type=float, default=0.1)
