@@ -385,7 +385,8 @@ def analyse_accel(args, scene, dflt, res, profiles):
             paper=1.5, tol=0.1, note=f"v = A (H^alpha - y^alpha) over {bf['bulk'][0]:.3g}-{bf['bulk'][1]:.3g} m; "
                                      f"H = {bf['H']:.3g} +/- {bf['H_err']:.2g} m", small=small)
         row(res, "accel: steady rms(v - Bagnold fit) / v_surface (bulk)", measured=bf["rms_dev"], paper=0.0,
-            tol=0.02, note=f"top {bf['bulk'][0]:.3g} m and lowest 2 d excluded; bulk I = {bf['I_mean']:.4f} +/- {bf['I_std']:.4f} "
+            tol=0.02, note=f"top {bf['bulk'][0]:.3g} m and lowest 2 d excluded; bulk I = {bf['I_mean']:.4f} +/- "
+                           f"{bf['I_std']:.4f} "
                            "(std over depth)", small=small)
     # solid fraction in time: at flow onset, mid-acceleration, steady
     marks = {"onset": every, "mid": 0.5 * (t_st or t_end), "steady": t_end}

@@ -115,7 +115,8 @@ def test_t1_fit_with_free_final_velocity_recovers_T1_and_v_inf_from_noisy_data()
     assert f["t1"] == pytest.approx(T1, abs=3 * f["t1_err"]) and f["t1_err"] < 1.0
     assert f["v_inf"] == pytest.approx(20.0, abs=3 * f["v_inf_err"])
     per = fit_exponential_t1_per_depth(t, v, None, t_min=8.0)
-    assert np.all(np.abs(per["t1"] - T1) < 3 * per["t1_err"]) and np.all(np.abs(per["v_inf"] - v_inf) < 3 * per["v_inf_err"])
+    assert np.all(np.abs(per["t1"] - T1) < 3 * per["t1_err"])
+    assert np.all(np.abs(per["v_inf"] - v_inf) < 3 * per["v_inf_err"])
     # a wrong fixed v_inf (5% low) biases T1; leaving it free does not
     low = an.fit_t1(t, v[:, 0], t_min=8.0, t_max=160.0, v_inf=19.0)
     assert abs(low["t1"] - T1) > 5 * f["t1_err"]

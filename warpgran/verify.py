@@ -287,8 +287,8 @@ def conservation_cases(device="cpu"):
     # --- angular momentum: oblique frictional collision of two spinning spheres (3D), away from walls
     mat, R = GLASS, 0.01
     m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
-    ref = ct.hertz_impact(m_eff=m / 2, r_eff=R / 2, e_eff=ct.effective_modulus(mat["youngs_modulus"], mat["poisson_ratio"]),
-                          v=2.0)
+    estar = ct.effective_modulus(mat["youngs_modulus"], mat["poisson_ratio"])
+    ref = ct.hertz_impact(m_eff=m / 2, r_eff=R / 2, e_eff=estar, v=2.0)
     scene = impact_scene(mat, radius=R, dt=ref["duration"] / 500, friction=0.3, damping=0.8)
     pos = np.array([[0.0, 0.0, 0.0], [2 * R + 1e-5, 0.8 * R, 0.3 * R]])
     vel = np.array([[1.0, 0.2, 0.0], [-1.0, 0.0, 0.1]])

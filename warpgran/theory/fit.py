@@ -58,7 +58,8 @@ class T1Fit:
 @dataclasses.dataclass(frozen=True)
 class ExponentialFit:
     """Result of :func:`fit_exponential_t1`: t1, t1_err [s]; amplitude(_err) [m/s] (one per
-    column of v, at t = 0: v - v_inf = A exp(-t/T1), negative for an acceleration); residual_rms [m/s]; dof; covariance of (t1, amplitudes..., v_inf...);
+    column of v, at t = 0: v - v_inf = A exp(-t/T1), negative for an acceleration); residual_rms [m/s];
+    dof; covariance of (t1, amplitudes..., v_inf...);
     v_inf, v_inf_err [m/s] (the given value with error 0, or the fitted one); the window
     [t_min, t_max] [s] of the data used and n_samples (times in it)."""
 
