@@ -47,7 +47,9 @@ Conventions
   T1 from Eq. (13) (:func:`warpgran.theory.t1`) with the fitted beta (error bar from beta's).
   Study tables (``.json``, ``.csv`` or ``.h5``) can add points: rows/columns ``t1_measured``,
   ``t1_predicted`` and optionally ``t1_measured_err``, ``t1_predicted_err``, ``group`` (JSON: a list of
-  objects, or ``{"runs": [...]}``; HDF5: one 1D dataset per column, ``group`` as bytes).
+  objects, or ``{"runs": [...]}`` / ``{"rows": [...]}``; HDF5: one 1D dataset per column, ``group`` as
+  bytes). Rows with ``fitted`` false are left out; a JSON row with a list ``groups`` is drawn once per
+  group (``studies/t1_analysis.py`` writes such tables: ``t1_study.json``).
 
 Every ``fig*`` function returns the :class:`matplotlib.figure.Figure` (built without pyplot, Agg
 canvas) and writes it as PNG to ``out`` when given.  matplotlib is imported on first use.
@@ -820,13 +822,17 @@ def read_study(path) -> list[dict]:
         raise VizError(f"{path}: study tables are .json, .csv or .h5")
     out = []
     for r in rows:
+        if r.get("fitted") in (False, "False", "false", 0):  # a run a study did not fit (not steady, failed)
+            continue
         for req in ("t1_measured", "t1_predicted"):
             if req not in r or r[req] in ("", None):
                 raise VizError(f"{path}: column {req} is missing")
-        out.append(dict(t1_measured=float(r["t1_measured"]), t1_predicted=float(r["t1_predicted"]),
-                        t1_measured_err=float(r.get("t1_measured_err") or 0.0),
-                        t1_predicted_err=float(r.get("t1_predicted_err") or 0.0),
-                        group=str(r.get("group") or path.stem)))
+        groups = r.get("groups") if isinstance(r.get("groups"), list) and r.get("groups") else [r.get("group")]
+        for g in groups:  # a run in several groups of a study (e.g. variable h and variable d) is drawn in each
+            out.append(dict(t1_measured=float(r["t1_measured"]), t1_predicted=float(r["t1_predicted"]),
+                            t1_measured_err=float(r.get("t1_measured_err") or 0.0),
+                            t1_predicted_err=float(r.get("t1_predicted_err") or 0.0),
+                            group=str(g or path.stem)))
     return out
 
 

@@ -1,4 +1,4 @@
-"""Command line: ``warpgran run | verify | theory | scene-doc | bench``.
+"""Command line: ``warpgran run | verify | theory | scene-doc | bench | study``.
 
 Exit status: 0 success, 2 invalid input (scene, arguments, existing output),
 3 the simulation failed (blow-up, neighbour overflow), 130 interrupted.
@@ -227,6 +227,11 @@ def make_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("scene-doc", help="print the scene reference (every key, default, unit, range)")
     d.set_defaults(func=cmd_scene_doc)
+
+    st = sub.add_parser("study", add_help=False, prefix_chars="+",  # its options: studies.sweep (imported on use)
+                        help="run a sweep of chute flows from a TOML spec and analyse it (warpgran study --help)")
+    st.add_argument("args", nargs="*")
+    st.set_defaults(func=lambda a: __import__("studies.sweep", fromlist=["main"]).main(a.args))
 
     from .theory import cli as theory_cli
 

@@ -9,7 +9,7 @@ Pure numpy/scipy (no warp).  Submodules:
 """
 
 from .fd import FDResult, solve_fd
-from .fit import ExponentialFit, T1Fit, fit_exponential_t1, fit_t1
+from .fit import ExponentialFit, ExponentialFreeFit, T1Fit, fit_exponential_t1, fit_exponential_t1_free, fit_t1
 from .solution import (
     FlowParams,
     Solution,
@@ -42,8 +42,10 @@ __all__ = [
     "velocity_first_order",
     "fit_t1",
     "fit_exponential_t1",
+    "fit_exponential_t1_free",
     "T1Fit",
     "ExponentialFit",
+    "ExponentialFreeFit",
     "solve_fd",
     "FDResult",
 ]

@@ -4,7 +4,10 @@ Two estimators:
 
 * :func:`fit_t1` fits the full series solution Eqs. (9)-(14) (or the first-order form, Eq. 15)
   to v(y, t) with ``scipy.optimize.least_squares``.
-* :func:`fit_exponential_t1` fits v(t) - v_inf ~ A exp(-t/T1), as done for Fig. 6 of the paper.
+* :func:`fit_exponential_t1` fits v(t) - v_inf ~ A exp(-t/T1), as done for Fig. 6 of the paper,
+  with v_inf given.
+* :func:`fit_exponential_t1_free` fits v(t) = v_inf - A exp(-t/T1) with v_inf a free parameter
+  (fixing v_inf at a late mean of a record that has not quite converged biases T1 low).
 
 Uncertainties are standard errors from the least-squares Jacobian J at the optimum:
 cov = (J^T J)^-1 * chi2/(m - p) (scaled by the residual variance, as scipy's curve_fit does with
@@ -21,7 +24,8 @@ from scipy.optimize import least_squares
 
 from .solution import FlowParams, solve, t1 as _t1_of, velocity_first_order
 
-__all__ = ["T1Fit", "ExponentialFit", "fit_t1", "fit_exponential_t1"]
+__all__ = ["T1Fit", "ExponentialFit", "ExponentialFreeFit", "fit_t1", "fit_exponential_t1",
+           "fit_exponential_t1_free"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -249,3 +253,116 @@ def fit_exponential_t1(t, v, v_inf, *, t_min: float = 0.0, t1_guess: float | Non
     return ExponentialFit(t1=float(T1), t1_err=float(err[0]), amplitude=np.asarray(amp),
                           amplitude_err=np.asarray(amp_err), residual_rms=rms, dof=int(dof),
                           covariance=cov, success=bool(res.success))
+
+
+@dataclasses.dataclass(frozen=True)
+class ExponentialFreeFit:
+    """Result of :func:`fit_exponential_t1_free`: t1, t1_err [s]; v_inf, v_inf_err [m/s] and
+    amplitude, amplitude_err [m/s] (A at t = 0; one per column of v, scalars for a 1-D v);
+    residual_rms [m/s]; dof; covariance of (t1, v_inf..., amplitude...) [SI]; t_min, t_max [s]: the
+    fit window actually used (first and last sample); n_samples: times in it."""
+
+    t1: float
+    t1_err: float
+    v_inf: np.ndarray
+    v_inf_err: np.ndarray
+    amplitude: np.ndarray
+    amplitude_err: np.ndarray
+    residual_rms: float
+    dof: int
+    covariance: np.ndarray
+    success: bool
+    t_min: float
+    t_max: float
+    n_samples: int
+
+
+def fit_exponential_t1_free(t, v, *, t_min: float = 0.0, t_max: float = np.inf, t1_guess: float | None = None
+                            ) -> ExponentialFreeFit:
+    """Fit v(t) = v_inf - A exp(-t/T1) with T1 [s] shared by all columns and v_inf, A [m/s] free per column.
+
+    t: times [s] (nt,).  v: velocities [m/s], (nt,) or (nt, m) for m depths; non-finite samples are
+    dropped.  Only t_min <= t <= t_max is used (skip the early stage where the faster modes n > 1
+    matter).  For a fixed T1 the model is linear in (v_inf, A) (variable projection): T1 minimises the
+    residual of that linear fit, found by a scan over a logarithmic grid (from 1/4 of the smallest sample
+    spacing to 20 times the window; ``t1_guess`` [s] adds a point) refined by a bounded scalar search
+    between the grid neighbours of the best point.  Uncertainties from the Jacobian of all parameters at
+    the optimum, scaled by the residual variance (white-noise errors: for autocorrelated fluctuations
+    they are lower bounds).  Raises ValueError with fewer than 4 samples per column in the window.
+    """
+    from scipy.optimize import minimize_scalar
+
+    t = np.asarray(t, dtype=float).ravel()
+    v = np.asarray(v, dtype=float)
+    one_d = v.ndim == 1
+    v = v.reshape(t.size, -1)
+    keep = (t >= t_min) & (t <= t_max) & np.isfinite(t)
+    t, v = t[keep], v[keep]
+    good = np.isfinite(v)
+    m = v.shape[1]
+    if t.size < 4 or m == 0 or np.any(good.sum(axis=0) < 4):
+        raise ValueError(f"fit_exponential_t1_free: need at least 4 finite samples per column with "
+                         f"{t_min:g} <= t <= {t_max:g} s; got {int(good.sum(axis=0).min()) if m and t.size else 0}")
+    tref = float(t.min())
+    span = float(t.max() - tref)
+    if span <= 0:
+        raise ValueError("fit_exponential_t1_free: all samples at one time")
+    full = np.all(good, axis=0)  # columns without a missing sample: one least-squares solve for all
+
+    def linear(T1):
+        """Best (v_inf, A) per column for this T1 (A referred to t = tref), and the residual sum of squares."""
+        e = np.exp(-(t - tref) / T1)
+        X = np.stack([np.ones(t.size), -e], 1)
+        coef = np.zeros((m, 2))
+        ss = 0.0
+        if full.any():
+            c, *_ = np.linalg.lstsq(X, v[:, full], rcond=None)
+            coef[full] = c.T
+            ss += float(np.sum((X @ c - v[:, full]) ** 2))
+        for k in np.flatnonzero(~full):
+            g = good[:, k]
+            c, *_ = np.linalg.lstsq(X[g], v[g, k], rcond=None)
+            coef[k] = c
+            ss += float(np.sum((X[g] @ c - v[g, k]) ** 2))
+        return coef, ss
+
+    dts = np.diff(np.unique(t))
+    grid = np.geomspace(max(0.25 * float(dts.min()), 1e-12), 20.0 * span, 121)
+    if t1_guess is not None and t1_guess > 0:
+        grid = np.unique(np.r_[grid, float(t1_guess)])
+    ss = np.array([linear(T)[1] for T in grid])
+    j = int(np.argmin(ss))
+    lo, hi = math.log(grid[max(j - 1, 0)]), math.log(grid[min(j + 1, grid.size - 1)])
+    if hi > lo:
+        opt = minimize_scalar(lambda x: linear(math.exp(x))[1], bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-10})
+        T1 = math.exp(opt.x) if opt.fun <= ss[j] else float(grid[j])
+        success = bool(opt.success) and 0 < j < grid.size - 1
+    else:
+        T1, success = float(grid[j]), False
+    coef, rss = linear(T1)
+    vi, A = coef[:, 0], coef[:, 1]
+    # Jacobian of the residuals in (T1, v_inf_1..m, A_1..m) at the optimum
+    e = np.exp(-(t - tref) / T1)
+    J = np.zeros((t.size, m, 1 + 2 * m))
+    J[:, :, 0] = -A[None, :] * (e * (t - tref) / T1 ** 2)[:, None]
+    for k in range(m):
+        J[:, k, 1 + k] = 1.0
+        J[:, k, 1 + m + k] = -e
+    J = J[good]
+    n_data = int(good.sum())
+    dof = n_data - (1 + 2 * m)
+    cov_t = np.linalg.pinv(J.T @ J) * (rss / max(dof, 1))
+    # A(0) = A(tref) exp(tref / T1)
+    fac = math.exp(tref / T1)
+    G = np.eye(1 + 2 * m)
+    G[1 + m:, 0] = -A * fac * tref / T1 ** 2
+    G[1 + m:, 1 + m:] *= fac
+    cov = G @ cov_t @ G.T
+    err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    shape = (lambda a: np.asarray(a).reshape(())) if one_d else np.asarray
+    return ExponentialFreeFit(t1=float(T1), t1_err=float(err[0]), v_inf=shape(vi.copy()),
+                              v_inf_err=shape(err[1:1 + m]), amplitude=shape(A * fac),
+                              amplitude_err=shape(err[1 + m:]), residual_rms=float(math.sqrt(rss / n_data)),
+                              dof=int(dof), covariance=cov, success=success, t_min=tref, t_max=float(t.max()),
+                              n_samples=int(t.size))

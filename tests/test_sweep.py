@@ -1,0 +1,258 @@
+"""The sweep (studies/sweep.py, ``warpgran study``): spec checks, expansion in units of Eq. (13), packing into
+batches, the local and Dask executors (same results), resume of an interrupted sweep without rerunning finished
+runs (a fake runner that takes no time), and one tiny sweep end to end with the serial reference runner
+(studies/serial_runner.py) through the command, including a run cut by its wall limit that resumes from its
+checkpoint bit for bit."""
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from studies import sweep
+from warpgran.theory import FlowParams, t1
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def fake_runner(cases, *, device, workdir, progress=None):
+    """A runner that honours the contract in no time: v(t) from the case, a line in run_dir/calls.txt per run."""
+    out = []
+    for i, c in enumerate(cases):
+        rd = Path(c["run_dir"])
+        with open(rd / "calls.txt", "a") as fh:
+            fh.write(f"{device}\n")
+        t = np.arange(0.0, c["duration"] + 1e-9, c["every"])
+        v = 0.1 * c["h"] * (1 + 0.01 * c["seed"]) * (1 - np.exp(-t / c["t1_nominal"]))
+        np.savez(rd / "vbar.npz", times=t, vbar=v)
+        if progress is not None:
+            progress(i + 1, len(cases))
+        failed = c.get("fail_h") == c["h"]
+        out.append(dict(status="failed" if failed else "done", message="blew up" if failed else "", times=t, vbar=v,
+                        n_grains=int(30 * c["h"]), steps=10 * len(t), wall_s=0.0, dt=1e-3, h_base=0.1,
+                        surface=0.1 + c["h"] * c["d"]))
+    return out
+
+
+class Interrupting:
+    """The fake runner, interrupted (KeyboardInterrupt) in the middle of its ``at``-th batch (0-based)."""
+
+    def __init__(self, at: int):
+        self.at, self.n = at, 0
+
+    def __call__(self, cases, **kw):
+        k, self.n = self.n, self.n + 1
+        if k == self.at:
+            fake_runner(cases[:1], **kw)
+            raise KeyboardInterrupt
+        return fake_runner(cases, **kw)
+
+
+def small_spec(**study):
+    data = {"study": {"name": "small", "scene": "chute_small", "youngs_modulus": 1e7, "precision": "float64",
+                      "duration": 3.0, "every": 0.1, "seeds": [1, 2], **study},
+            "batch": {"max_grains": 700},
+            "sets": [{"group": "variable h", "h": [8, 10, 12], "d": [0.1], "theta": [22]},
+                     {"group": "variable theta", "h": [8], "d": [0.1], "theta": [20, 22]}]}
+    return sweep.spec_from_dict(data, base_dir=ROOT)
+
+
+def calls(out) -> dict:
+    return {p.parent.name: p.read_text().count("\n") for p in Path(out).glob("runs/*/calls.txt")}
+
+
+def results(out) -> dict:
+    """What a sweep produced, per run, without what differs between two executions (wall, host, time, batch)."""
+    res = {}
+    for rd in sorted(Path(out).glob("runs/*")):
+        s = json.loads((rd / "summary.json").read_text())
+        for k in ("wall_s", "host", "finished", "batch", "device_name", "runner"):
+            s.pop(k, None)
+        s["case"]["identity"]["scene"] = Path(s["case"]["identity"]["scene"]).name
+        with np.load(rd / "vbar.npz") as z:
+            s["vbar"] = z["vbar"].tolist()
+        res[rd.name] = s
+    return res
+
+
+def test_spec_errors_name_the_key_and_what_is_expected(tmp_path):
+    bad = {"study": {"name": "x", "precison": "mixed"}, "sets": [{"h": [8], "d": [0.1], "theta": [22]}]}
+    with pytest.raises(sweep.SpecError, match="study.precison: unknown key"):
+        sweep.spec_from_dict(bad)
+    bad = {"study": {"name": "x"}, "sets": [{"h": [8], "d": [0.1], "theta": [95]}]}
+    with pytest.raises(sweep.SpecError, match=r"sets\[0\].theta = \[95\]: expected .*\(0, 90\)"):
+        sweep.spec_from_dict(bad)
+    bad = {"study": {"name": "x", "scene": "no_such_scene"}, "sets": [{"h": [8], "d": [0.1], "theta": [22]}]}
+    with pytest.raises(sweep.SpecError, match="scene = 'no_such_scene': no such scene"):
+        sweep.spec_from_dict(bad)
+    bad = {"study": {"name": "x"}, "sets": [{"h": [8], "d": [0.1], "theta": [22]}], "analysis": {"tol": 1}}
+    with pytest.raises(sweep.SpecError, match="analysis.tol: unknown key"):
+        sweep.spec_from_dict(bad)
+    p = tmp_path / "s.toml"
+    p.write_text("[study\nname = 1")
+    with pytest.raises(sweep.SpecError, match="not valid TOML"):
+        sweep.load_spec(p)
+
+
+def test_paper_spec_expands_to_the_papers_set_once_each_in_units_of_eq13(tmp_path):
+    spec = sweep.load_spec(ROOT / "studies" / "specs" / "paper_fig6.toml")
+    cases = sweep.expand(spec, tmp_path)
+    # 7 + 9 + 8 (h, d, theta) triples, two of them in two sets (h = 48 d and 96 d at d = 0.1 m, 17 deg); 3 seeds
+    assert len(cases) == (7 + 9 + 8 - 2) * 3
+    assert len({c["run_id"] for c in cases}) == len(cases)
+    c = next(c for c in cases if (c["h"], c["d"], c["theta"], c["seed"]) == (48, 0.1, 17, 2))
+    assert c["groups"] == ["simulation, variable h", "simulation, variable d"]
+    T1 = t1(FlowParams.from_degrees(h=4.8, d=0.1, theta=17, theta_r=14, beta=1.35, s=0.8))
+    assert c["duration"] == pytest.approx(5 * T1, rel=1e-12) and c["every"] == pytest.approx(0.02 * T1, rel=1e-12)
+    assert c["youngs_modulus"] == 1.31e10 and c["precision"] == "mixed" and c["run_dir"].parent == tmp_path / "runs"
+    assert sweep.case_scene(c).dt == pytest.approx(0.1 * 0.1 * math.sqrt(2500 / 1.31e10))
+    for name in ("t1_beyond", "tiny_cpu"):
+        assert sweep.expand(sweep.load_spec(ROOT / "studies" / "specs" / f"{name}.toml"), tmp_path)
+
+
+def test_pack_keeps_d_youngs_modulus_and_precision_apart_and_fills_to_max_grains():
+    cases = []
+    for i, (d, E, prec) in enumerate([(0.1, 1e7, "mixed")] * 5 + [(0.3, 1e7, "mixed")] * 2 + [(0.1, 2e7, "mixed")]
+                                     + [(0.1, 1e7, "float64")]):
+        cases.append(dict(run_id=f"r{i}", scene="s", d=d, youngs_modulus=E, precision=prec, duration=float(10 - i),
+                          n=400 if i != 2 else 2000))
+    batches = sweep.pack(cases, max_grains=1000, max_scenes=2, grains=lambda c: c["n"])
+    for b in batches:
+        assert len({sweep.batch_key(c) for c in b}) == 1
+        assert len(b) <= 2 and (sum(c["n"] for c in b) <= 1000 or len(b) == 1)
+    assert sorted(c["run_id"] for b in batches for c in b) == sorted(c["run_id"] for c in cases)
+    first = [b for b in batches if sweep.batch_key(b[0]) == ("s", 0.1, 1e7, "mixed")]
+    assert [[c["run_id"] for c in b] for b in first] == [["r0", "r1"], ["r2"], ["r3", "r4"]]  # longest first
+
+
+def test_local_and_dask_executors_give_the_same_results(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = small_spec()
+    seen = []
+    index = sweep.run_sweep(spec, out=tmp_path / "local", runner=fake_runner, progress=seen.append)
+    assert all(r["status"] == "done" for r in index["runs"]) and len(index["runs"]) == 8
+    assert {e["event"] for e in seen} == {"start", "advance", "end"}
+    assert seen[-1]["event"] == "end" and seen[-1]["batch"] == seen[-1]["n_batches"] - 1 > 0
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cl, \
+            distributed.Client(cl) as client:
+        index_d = sweep.run_sweep(spec, out=tmp_path / "dask", runner=fake_runner, client=client)
+    # both executors ran every run exactly once, with the same results
+    assert calls(tmp_path / "local") == calls(tmp_path / "dask") == {r["run_id"]: 1 for r in index["runs"]}
+    assert [r["status"] for r in index_d["runs"]] == [r["status"] for r in index["runs"]]
+    a, b = results(tmp_path / "local"), results(tmp_path / "dask")
+    assert a == b and len(a) == 8
+
+
+def test_interrupted_sweep_resumes_without_rerunning_finished_runs(tmp_path):
+    spec = small_spec()
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(spec, out=tmp_path / "s", runner=Interrupting(at=2))
+    first = calls(tmp_path / "s")
+    done = [c for c in sweep.expand(spec, tmp_path / "s") if sweep.is_done(c)]
+    assert 0 < len(done) < 8
+    index = sweep.run_sweep(spec, out=tmp_path / "s", runner=fake_runner)
+    assert all(r["status"] == "done" for r in index["runs"])
+    again = calls(tmp_path / "s")
+    for c in done:  # finished before the interruption: not run again
+        assert again[c["run_id"]] == first[c["run_id"]] == 1
+    assert sum(again.values()) == 8 + sum(first.values()) - len(done)
+    sweep.run_sweep(spec, out=tmp_path / "s", runner=fake_runner)  # all finished: nothing runs
+    assert calls(tmp_path / "s") == again
+    sweep.run_sweep(spec, out=tmp_path / "ref", runner=fake_runner)
+    assert results(tmp_path / "s") == results(tmp_path / "ref")
+
+
+def test_a_failed_run_is_reported_and_run_again(tmp_path):
+    spec = small_spec()
+    cases = sweep.expand(spec, tmp_path)
+
+    def failing(cs, **kw):
+        return fake_runner([dict(c, fail_h=10.0) for c in cs], **kw)
+
+    index = sweep.run_sweep(spec, out=tmp_path, runner=failing)
+    bad = [r for r in index["runs"] if r["status"] == "failed"]
+    assert {r["run_id"] for r in bad} == {c["run_id"] for c in cases if c["h"] == 10}
+    assert all(r["message"] == "blew up" for r in bad)
+    sweep.run_sweep(spec, out=tmp_path, runner=fake_runner)
+    n = calls(tmp_path)
+    assert all(n[c["run_id"]] == (2 if c["h"] == 10 else 1) for c in cases)
+
+
+TINY = """
+[study]
+name = "tiny"
+scene = "chute_small"
+precision = "float64"
+youngs_modulus = 1.0e7
+duration = 1.25
+every = 0.05
+seeds = [1]
+
+[[sets]]
+group = "tiny"
+h = [8]
+d = [0.1]
+theta = [22]
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    """The tiny spec run by the command (``warpgran study``) with the serial runner: ~1 s of a 278-grain flow."""
+    from warpgran import cli
+
+    tmp = tmp_path_factory.mktemp("tiny")
+    spec = tmp / "tiny.toml"
+    spec.write_text(TINY)
+    out = tmp / "study"
+    rc = cli.main(["study", str(spec), "--out", str(out), "--runner", "serial", "--quiet"])
+    return spec, out, rc
+
+
+def test_study_command_end_to_end_with_the_serial_runner(tiny_study):
+    from warpgran import measure as ms
+
+    spec, out, rc = tiny_study
+    assert rc == 0
+    (rd,) = sorted((out / "runs").iterdir())
+    s = json.loads((rd / "summary.json").read_text())
+    assert s["status"] == "done" and s["runner"] == "studies.serial_runner.run_batch_serial"
+    assert s["n_grains"] > 200 and s["steps"] > 0 and 0 < s["h_base"] < s["surface"]
+    T1n = s["case"]["t1_nominal"]
+    assert s["t_end"] == pytest.approx(1.25 * T1n, abs=0.05 * T1n)
+    with np.load(rd / "vbar.npz") as z:
+        t, v = z["times"], z["vbar"]
+    assert t[0] == 0 and abs(v[0]) < 0.01 and v[-1] > 0.1  # accelerating from rest (at rest: |v| << sqrt(g d))
+    profiles = ms.load_profiles(rd / "profiles.h5")
+    assert len(profiles) == len(t) and profiles[-1].time == pytest.approx(t[-1])
+    assert not (rd / "flow.ckpt.h5").exists() and not (rd / "prepared.npz").exists()
+    study = json.loads((out / "t1_study.json").read_text())
+    (row,) = study["rows"]
+    assert row["status"] == "done" and row["steady"] is False and row["fitted"] is False  # 1.25 T1: not steady
+    assert row["t1_measured"] is None and "not steady" in row["message"]
+    assert row["beta"] > 0 and 0 < row["s"] < 1 and row["h_noslip"] > 0
+    assert "not steady" in (out / "t1_study.md").read_text()
+    # a rerun runs nothing (the finished run keeps its summary) and analyses again
+    assert sweep.main([str(spec), "--out", str(out), "--runner", "serial", "--quiet"]) == 0
+    assert json.loads((rd / "summary.json").read_text())["finished"] == s["finished"]
+
+
+def test_serial_runner_cut_by_its_wall_limit_resumes_bit_for_bit(tiny_study, tmp_path):
+    from studies.serial_runner import run_batch_serial
+
+    spec, out, _ = tiny_study
+    (ref,) = sorted((out / "runs").iterdir())
+    (case,) = sweep.expand(sweep.load_spec(spec), tmp_path)
+    first = run_batch_serial([case], device="cpu", workdir=tmp_path, wall_limit=0.0, checkpoint_wall_s=None)
+    assert first[0]["status"] == "incomplete" and (case["run_dir"] / "flow.ckpt.h5").exists()
+    assert len(first[0]["times"]) == 2  # stopped at its first sample after the limit
+    second = run_batch_serial([case], device="cpu", workdir=tmp_path)
+    assert second[0]["status"] == "done"
+    with np.load(ref / "vbar.npz") as z:
+        assert np.array_equal(second[0]["times"], z["times"]) and np.array_equal(second[0]["vbar"], z["vbar"])
+    third = run_batch_serial([case], device="cpu", workdir=tmp_path)  # finished: the stored result
+    assert third[0]["wall_s"] == 0.0 and np.array_equal(third[0]["vbar"], second[0]["vbar"])
+    shutil.rmtree(case["run_dir"])
