@@ -752,7 +752,13 @@ def main(argv=None) -> int:
                   + ", ".join(c["run_id"] for c in b[:3]) + (" ..." if len(b) > 3 else ""))
         print(f"  total ~{total:.3g} grain-steps")
         return 0
-    logging.basicConfig(level=logging.INFO, format="warpgran study: %(message)s", stream=sys.stderr)
+    handler = logging.StreamHandler(sys.stderr)  # this command's own messages only (not Dask's)
+    handler.setFormatter(logging.Formatter("warpgran study: %(message)s"))
+    studies_log = logging.getLogger("studies")
+    if not any(getattr(h, "_warpgran_study", False) for h in studies_log.handlers):
+        handler._warpgran_study = True
+        studies_log.addHandler(handler)
+    studies_log.setLevel(logging.INFO)
     rc = 0
     if not a.analysis_only:
         client = cluster = None

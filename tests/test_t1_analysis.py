@@ -159,7 +159,8 @@ def _theory_run(tmp_path, *, H=4.8, d=0.1, theta=22.0, theta_r=15.0, beta=0.8, s
                    device="cpu", case=dict(identity=dict(h=H / d, d=d, theta=theta, seed=1, youngs_modulus=1e7,
                                                          precision="float64", duration=times[-1], every=times[1],
                                                          scene="x.toml", length=None),
-                                           groups=["theory"], t1_nominal=T1n, duration_t1=duration_t1))
+                                           groups=["theory", "variable h"], t1_nominal=T1n,
+                                           duration_t1=duration_t1))
     (run / "summary.json").write_text(json.dumps(summary))
     return run, T1
 
@@ -178,6 +179,16 @@ def test_analyse_run_recovers_eq13_t1_beta_and_h_from_the_theorys_own_solution(t
     assert row["fit_t_min_s"] == pytest.approx(0.25 * row["t1_measured"], abs=0.02 * T1)
     assert row["t1_core"] == pytest.approx(T1, rel=0.05)
     assert len(row["t1_depth"]) > 30
+    # the study's files: Fig. 6 reads the table, one point per group of the run
+    study = ta.analyse_study(tmp_path, options={"mu_smooth": 1, "noslip_top": 0.5, "noslip_bottom": 0.0})
+    assert study["n_fitted"] == 1 and study["collapse"]["within"] == 1.0
+    pytest.importorskip("matplotlib")
+    from viz import figures
+
+    paths = ta.write_results(study, tmp_path, command="warpgran study x.toml")
+    pts = figures.read_study(paths["json"])
+    assert [p["group"] for p in pts] == ["theory", "variable h"]
+    assert pts[0]["t1_measured"] == pytest.approx(row["t1_measured"]) and paths["fig6"].stat().st_size > 0
 
 
 def test_a_run_that_is_not_steady_is_reported_and_not_fitted(tmp_path):

@@ -862,11 +862,14 @@ def fig6_t1(runs=(), *, studies=(), theta_r=None, beta=None, out=None):
     fig, (ax,) = _figure(size=(5, 5))
     groups = list(dict.fromkeys(p["group"] for p in points))
     markers = "osv^Dp*"
+    # the paper's symbols: squares variable h, circles variable d, triangles variable theta
+    paper = {"variable h": "s", "variable d": "o", "variable theta": "^"}
     for k, gname in enumerate(groups):
         ps = [p for p in points if p["group"] == gname]
+        mk = next((m for key, m in paper.items() if key in gname.lower()), markers[k % len(markers)])
         ax.errorbar([p["t1_predicted"] for p in ps], [p["t1_measured"] for p in ps],
                     xerr=[p["t1_predicted_err"] for p in ps], yerr=[p["t1_measured_err"] for p in ps],
-                    ls="none", marker=markers[k % len(markers)], mfc="none", capsize=2, label=gname)
+                    ls="none", marker=mk, mfc="none", capsize=2, label=gname)
     hi = 1.1 * max(max(p["t1_predicted"] + p["t1_predicted_err"], p["t1_measured"] + p["t1_measured_err"])
                    for p in points)
     ax.plot([0, hi], [0, hi], "k-", lw=1.0, label="prediction, Eq. (13)")
