@@ -111,3 +111,18 @@ def test_run_batch_prepares_runs_and_resumes_study_cases(tmp_path):
         assert (c["run_dir"] / "profiles.h5").exists() and (c["run_dir"] / "vbar.npz").exists()
         assert r["vbar"][-1] > r["vbar"][1] > 0.0  # accelerating down the slope from rest
     assert rows[0]["vbar"][-1] > rows[1]["vbar"][-1]  # steeper is faster
+
+
+def test_time_averaged_batch_profiles_average_the_chunks_of_each_interval():
+    a = _scene(gravity={"theta": 25.0})
+    kw = dict(device="cpu", durations=[800 * a.dt], every=[400 * a.dt], profile_every=1)
+    snap = Batch.from_scenes([a], **kw)
+    snap.run()
+    avg = Batch.from_scenes([a], average_profiles=True, **kw)
+    avg.run()
+    np.testing.assert_array_equal(avg.state.numpy()["position"], snap.state.numpy()["position"])
+    ps, pa = snap.members[0].profiles, avg.members[0].profiles
+    assert len(ps) == len(pa) == 3
+    assert pa[1].n_samples == 2 and pa[2].n_samples == 2  # two chunks of 200 steps per 400-step interval
+    # the averaged mass profile lies between those of the two sampled instants (bins fixed over an interval)
+    assert np.nansum(pa[2].mass) == pytest.approx(np.nansum(ps[2].mass), rel=0.05)

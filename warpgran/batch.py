@@ -137,11 +137,13 @@ class Batch:
     ``nbr_index``, ``nbr_hist``). ``durations`` [s] per scene (default: the scene's ``time.steps``), ``every``
     [s] between samples of v(t) per scene, ``profile_every`` samples between depth profiles (0: none),
     ``dy`` [m] profile bin height (default d), ``cell_list`` the neighbour search (``Solver.cell_list``).
+    ``average_profiles``: each profile is the mean of samples taken at every chunk (``time.check_every`` steps)
+    since the previous profile (``SlabProfiler.accumulate``/``flush``), not a snapshot.
     """
 
     def __init__(self, scenes, grains, *, device: str = "cpu", names=None, durations=None, every=None,
                  profile_every: int = 0, dy: float | None = None, state: State | None = None,
-                 cell_list: bool | None = None):
+                 cell_list: bool | None = None, average_profiles: bool = False):
         scenes = list(scenes)
         if not scenes:
             raise ValueError("a batch needs at least one scene")
@@ -209,6 +211,7 @@ class Batch:
         self._momentum = _batch_kernels(md.features)
         self.last_good = self.state.clone()
         self._dy = dy
+        self.average_profiles = bool(average_profiles)
         self.wall_s = 0.0
         self.check()
 
@@ -323,6 +326,10 @@ class Batch:
             if not self.check():
                 continue
             self.last_good.assign(self.state)
+            if self.average_profiles:
+                for k in self.running:
+                    if self.members[k].profile_every:
+                        self.profiler(k).accumulate(state=self.state, step=self._step)
             if any(self._step % self.members[k].every == 0 for k in self.running):
                 self._sample()
             for k in self.running:
@@ -418,8 +425,11 @@ class Batch:
             m.times.append(self.time)
             m.vbar.append(float(v[k]))
             if m.profile_every and (len(m.times) - 1) % m.profile_every == 0:
-                m.profiles.append(self.profiler(k).profile(self.state, time=self.time, step=self._step,
-                                                           slope=m.slope))
+                pr = self.profiler(k)
+                if self.average_profiles and pr.n_samples > 0:
+                    m.profiles.append(pr.flush(self.time, step=self._step, slope=m.slope))
+                else:
+                    m.profiles.append(pr.profile(self.state, time=self.time, step=self._step, slope=m.slope))
 
     # -------------------------------------------------------------- checkpoints
     def write_checkpoint(self, path) -> Path:
@@ -596,11 +606,12 @@ def case_name(case: dict) -> str:
 
 
 def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None, wall_limit: float | None = None,
-              profile_every: int = 1, dy: float | None = None) -> list[dict]:
+              profile_every: int = 1, dy: float | None = None, average_profiles: bool = True) -> list[dict]:
     """Run study cases as one batch: sedimentation together (``prepare_batch``), then the flows together.
 
     Each case: h [d], d [m], theta [deg], seed, youngs_modulus [Pa] or None, precision, duration [s], every [s]
-    (sampling of v(t); a profile every ``profile_every`` samples, bins ``dy`` [m], default d), run_dir. Writes
+    (sampling of v(t); a profile every ``profile_every`` samples, bins ``dy`` [m], default d, averaged over the
+    interval's chunks with ``average_profiles``), run_dir. Writes
     per case ``run_dir/prepared.npz``, ``vbar.npz`` (times [s], vbar [m/s]), ``profiles.h5`` and returns one
     dict per case: status ("done" | "failed" | "incomplete": ``wall_limit`` [s] reached; rerun to continue from
     ``workdir/batch.ckpt.npz``), message, times, vbar, n_grains, steps, wall_s, dt, h_base [m] (top of the glued
@@ -626,7 +637,7 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     prep_wall = _time.perf_counter() - t0
     b = Batch.from_prepared(prep_paths, scenes, device=device, names=[case_name(c) for c in cases],
                             durations=[float(c["duration"]) for c in cases], every=[float(c["every"]) for c in cases],
-                            profile_every=profile_every, dy=dy)
+                            profile_every=profile_every, dy=dy, average_profiles=average_profiles)
     ck = workdir / "batch.ckpt.npz"
     if ck.exists():
         b.restore(ck)
