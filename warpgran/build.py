@@ -10,7 +10,10 @@ import math
 
 import numpy as np
 
+from . import warp_setup
 from .model import Model, State, make_model, make_state
+
+warp_setup.init()  # before the first device array: no Warp banner, no CUDA warning on a CPU-only machine
 
 
 def draw_diameters(rng: np.random.Generator, n: int, *, d: float, sigma: float, lo: float, hi: float) -> np.ndarray:

@@ -70,6 +70,7 @@ mu(I) fits (Eq. 4: mu = tan(theta_r) + beta I)
 import dataclasses
 import functools
 import json
+import logging
 import math
 import warnings
 from pathlib import Path
@@ -84,6 +85,9 @@ from .simulation import Simulation
 wp.set_module_options({"enable_backward": False})  # nothing here is differentiated: no adjoint code
 
 PREPARED_FORMAT = "warpgran-prepared/1"
+PREPARED_ARRAYS = ("position", "velocity", "angular_velocity", "radius", "fixed", "nbr_count", "nbr_index", "nbr_hist")
+
+log = logging.getLogger(__name__)
 
 
 # ----------------------------------------------------------------------------- device helpers
@@ -246,6 +250,9 @@ def prepare(scene, *, device: str = "cpu", path=None, ke_tol: float = 1e-6, drag
     factor = math.exp(-c * chunk * sim.model.dt)
     per_check = max(1, _steps(sim, check_time) // chunk)
     K = float("inf")
+    import time as _time
+
+    last_log = _time.perf_counter()
     while True:
         # drag on until K < tol
         while sim.time < max_time:
@@ -253,8 +260,9 @@ def prepare(scene, *, device: str = "cpu", path=None, ke_tol: float = 1e-6, drag
                 _advance(sim, chunk)
                 apply_drag(sim, factor)
             K = ke_ratio(sim)
-            if progress:
-                print(f"prepare: t = {sim.time:.3f} s  K = {K:.3e} (drag on)")
+            if progress and (_time.perf_counter() - last_log > 5.0 or K < ke_tol):
+                last_log = _time.perf_counter()
+                log.info(f"prepare: t = {sim.time:.3f} s  K = {K:.3e} (drag on; at rest below {ke_tol:.3g})")
             if K < ke_tol:
                 break
         if sim.time >= max_time:
@@ -263,7 +271,7 @@ def prepare(scene, *, device: str = "cpu", path=None, ke_tol: float = 1e-6, drag
         _advance(sim, _steps(sim, relax_time))
         K = ke_ratio(sim)
         if progress:
-            print(f"prepare: t = {sim.time:.3f} s  K = {K:.3e} (drag off)")
+            log.info(f"prepare: t = {sim.time:.3f} s  K = {K:.3e} (drag off for {relax_time:.3g} s)")
         if K < ke_tol:
             break
     pr = ms.SlabProfiler(sim)
@@ -273,29 +281,61 @@ def prepare(scene, *, device: str = "cpu", path=None, ke_tol: float = 1e-6, drag
                    ke_ratio=K, ke_tol=ke_tol, thickness=p.thickness,
                    solid_fraction=float(np.mean(p.solid_fraction[bulk])) if bulk.any() else float("nan"))
     if path is not None:
-        save_prepared(sim, path, ke_ratio=K, sediment_time=sim.time)
+        save_prepared(sim, path, ke_ratio=K, sediment_time=sim.time, ke_tol=ke_tol, drag_rate=drag_rate,
+                      relax_time=relax_time, steps=sim.step_count, thickness=out.thickness,
+                      solid_fraction=out.solid_fraction)
     return out
 
 
 def save_prepared(sim, path, **meta) -> Path:
-    """Save the grains and neighbour lists of ``sim`` to an npz file (format warpgran-prepared/1).
-    Positions are hi + lo in float64 with "mixed" precision (``State.numpy``)."""
+    """Save the grains and neighbour lists of ``sim`` (format warpgran-prepared/1): positions, velocities,
+    spins, radii, glued flags, neighbour lists with shear history, the scene (JSON) and ``meta``. A path
+    ending in ``.h5``/``.hdf5`` gets an HDF5 file (root attributes format, scene, meta, code_version; one
+    dataset per array, with a ``unit`` attribute), any other an npz file. Positions are hi + lo in float64
+    with "mixed" precision (``State.numpy``)."""
+    from . import __version__
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     s, md = sim.state, sim.model
-    np.savez_compressed(
-        path, format=PREPARED_FORMAT, scene=sim.scene.to_json(), meta=json.dumps(meta),
-        position=s.numpy()["position"], velocity=s.velocity.numpy(), angular_velocity=s.angular_velocity.numpy(),
-        radius=md.radius_np, fixed=md.fixed_np, nbr_count=s.nbr_count.numpy(), nbr_index=s.nbr_index.numpy(),
-        nbr_hist=s.nbr_hist.numpy())
+    arrays = dict(position=s.numpy()["position"], velocity=s.velocity.numpy(),
+                  angular_velocity=s.angular_velocity.numpy(), radius=md.radius_np, fixed=md.fixed_np,
+                  nbr_count=s.nbr_count.numpy(), nbr_index=s.nbr_index.numpy(), nbr_hist=s.nbr_hist.numpy())
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        import h5py
+
+        units = dict(position="m", velocity="m/s", angular_velocity="rad/s", radius="m", nbr_hist="m")
+        tmp = path.with_name(path.name + ".tmp")
+        with h5py.File(tmp, "w") as f:
+            f.attrs.update(format=PREPARED_FORMAT, scene=sim.scene.to_json(), meta=json.dumps(meta),
+                           code_version=__version__, device=str(md.device))
+            for k, v in arrays.items():
+                f.create_dataset(k, data=v).attrs["unit"] = units.get(k, "1")
+        tmp.replace(path)
+        return path
+    np.savez_compressed(path, format=PREPARED_FORMAT, scene=sim.scene.to_json(), meta=json.dumps(meta), **arrays)
     return path
 
 
 def load_prepared(path) -> dict:
-    """The arrays and the scene dict of a prepared file."""
-    with np.load(path, allow_pickle=False) as z:
-        out = {k: z[k] for k in z.files}
-    if str(out["format"]) != PREPARED_FORMAT:
+    """The arrays and the scene dict of a prepared file (HDF5 or npz, see :func:`save_prepared`);
+    ValueError if it is not one."""
+    import h5py
+
+    path = Path(path)
+    if h5py.is_hdf5(path):
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != PREPARED_FORMAT:
+                raise ValueError(f"{path}: not a {PREPARED_FORMAT} file (format {f.attrs.get('format')!r})")
+            out = {k: f[k][()] for k in PREPARED_ARRAYS}
+            out.update(format=PREPARED_FORMAT, scene=f.attrs["scene"], meta=f.attrs["meta"])
+    else:
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                out = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as e:
+            raise ValueError(f"{path}: not a {PREPARED_FORMAT} file ({e})") from None
+    if str(out.get("format")) != PREPARED_FORMAT:
         raise ValueError(f"{path}: not a {PREPARED_FORMAT} file")
     out["scene"] = json.loads(str(out["scene"]))
     out["meta"] = json.loads(str(out["meta"]))

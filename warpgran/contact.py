@@ -29,6 +29,12 @@ and s the shear displacement accumulated since the contact formed.
   k_t = sqrt(2) E / ((2 - nu)(1 + nu)) sqrt(R xi). The paper prints twice that
   (2 sqrt(2) instead of sqrt(2)). ``contact.tangential_stiffness = "paper"``
   (default) uses the printed factor, ``"mindlin"`` the textbook one.
+* Walls (``base.wall``). Glued grains are of the grains' material by default (``"grain"``): a grain on
+  a glued grain has the E* above. ``"rigid"`` makes them infinitely stiff: the contact compliance
+  1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2 keeps only the mobile grain's term, E* = E / (1 - nu^2), twice
+  the grain-grain value, and likewise G* = G / (2 - nu) (Mindlin, 1/G* = (2 - nu1)/G1 + (2 - nu2)/G2):
+  the kernels multiply k_n and k_t by ``RIGID_WALL_FACTOR`` = 2 in contacts with a glued grain. The
+  geometry (R of the glued grain's own radius) and the damping gamma are unchanged.
 """
 
 from __future__ import annotations
@@ -36,6 +42,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+
+RIGID_WALL_FACTOR = 2.0  # E*(grain, rigid) / E*(grain, grain), = G*(grain, rigid) / G*(grain, grain), for any nu
+
+
+def effective_modulus(e1: float, nu1: float, e2: float = math.inf, nu2: float = 0.0) -> float:
+    """Hertz's contact modulus E* [Pa]: 1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2 (E2 = inf: a rigid body)."""
+    return 1.0 / ((1.0 - nu1**2) / e1 + (0.0 if math.isinf(e2) else (1.0 - nu2**2) / e2))
+
+
+def effective_shear_modulus(e1: float, nu1: float, e2: float = math.inf, nu2: float = 0.0) -> float:
+    """Mindlin's G* [Pa]: 1/G* = (2 - nu1)/G1 + (2 - nu2)/G2 with G = E / (2 (1 + nu)) (E2 = inf: rigid)."""
+    g1 = e1 / (2.0 * (1.0 + nu1))
+    return 1.0 / ((2.0 - nu1) / g1 + (0.0 if math.isinf(e2) else (2.0 - nu2) * 2.0 * (1.0 + nu2) / e2))
 
 
 def hertz_normal_coefficient(youngs_modulus: float, poisson_ratio: float) -> float:
@@ -113,10 +133,20 @@ def stable_dt(scene) -> float:
     omega_n = math.sqrt(k_norm / m_eff)
     zeta = c_norm / (2.0 * math.sqrt(k_norm * m_eff))
     bound = 2.0 * (math.sqrt(1.0 + zeta**2) - zeta) / omega_n
+    if scene.base.wall == "rigid":
+        # the smallest grain on a rigid glued grain: RIGID_WALL_FACTOR k_n, R up to 2 r_min, the grain's own mass
+        a_w = math.sqrt(2.0 * r_min * xi) if scene.contact.law == "hertz_mindlin" else 1.0
+        k_w = RIGID_WALL_FACTOR * (1.5 * kn * a_w if scene.contact.law == "hertz_mindlin" else kn)
+        c_w = cn * a_w
+        zeta_w = c_w / (2.0 * math.sqrt(k_w * m_min))
+        bound = min(bound, 2.0 * (math.sqrt(1.0 + zeta_w**2) - zeta_w) / math.sqrt(k_w / float(m_min)))
     if scene.contact.tangential == "history" and scene.material.friction > 0.0:
         rot = float(m_min) * r_min**2 / float(i_min) if scene.contact.rotation else 0.0
         omega_t = math.sqrt(k_tan * (1.0 + rot) / m_eff)
         bound = min(bound, 2.0 / omega_t)
+        if scene.base.wall == "rigid":
+            k_tw = RIGID_WALL_FACTOR * kt * (math.sqrt(2.0 * r_min * xi) if scene.contact.law == "hertz_mindlin" else 1.0)
+            bound = min(bound, 2.0 / math.sqrt(k_tw * (1.0 + rot) / float(m_min)))
     return bound
 
 

@@ -54,6 +54,7 @@ class Features:
     tangential: str = "history"  # "history" | "viscous" | "none"
     rotation: bool = True
     fixed: bool = True  # some grains are glued (infinite mass)
+    wall: str = "grain"  # glued grains' material in contacts with mobile ones: "grain" or "rigid" (contact.py)
 
     @classmethod
     def from_scene(cls, scene) -> "Features":
@@ -66,6 +67,7 @@ class Features:
             tangential=tangential,
             rotation=bool(c.rotation) and tangential != "none",
             fixed=bool(scene.base.enabled),
+            wall=scene.base.wall,
         )
 
 
@@ -104,6 +106,8 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # of them, a bias of up to ~7 % on the acceleration of a grain (verify.free_flight,
     # tests/test_verification.py); forces stay float32
     V = wp.float64 if features.precision in ("float64", "mixed") else F
+    RIGID = features.wall == "rigid"
+    from .contact import RIGID_WALL_FACTOR  # E* and G* of a grain on a rigid wall over those of two grains
     vel = wp.types.vector(length=DIM, dtype=V)
     kernel, func = feature_module("warpgran.kernels", features)
 
@@ -310,6 +314,15 @@ def build_kernels(features: Features) -> SimpleNamespace:
             dab, sgn * vec(vi - vj), wp.where(swap, wj, wi), wp.where(swap, wi, wj), wp.where(swap, rj, ri),
             wp.where(swap, ri, rj), m_eff, s, dt, kn, kt, cn, mu, ct)
         return sgn * fo, wp.where(swap, tb, ta), s_new, fn, ov, sgn * dab
+
+    @func
+    def pair_scale(im_a: F, im_b: F):
+        """Factor on k_n and k_t of a pair: RIGID_WALL_FACTOR where a glued grain (inverse mass 0) touches a
+        grain and the scene's walls are rigid (base.wall), else 1 (compiled out)."""
+        if wp.static(RIGID):
+            if im_a == F(0.0) or im_b == F(0.0):
+                return F(RIGID_WALL_FACTOR)
+        return F(1.0)
 
     # --------------------------------------------------------------- kernels
 
@@ -544,8 +557,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
             if k + 2 < cnt:
                 j2 = nbr_index[k + 2, i]
             m_eff = F(1.0) / (im + imj)
+            ksc = pair_scale(im, imj)
             fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, vi, vj, wi, wj, ri, rj, m_eff,
-                                                   sj, dt, kn, kt, cn, mu, ct, box)
+                                                   sj, dt, kn * ksc, kt * ksc, cn, mu, ct, box)
             fsum = fsum + fo
             tsum = tsum + to
             if wp.static(TANGENTIAL == "history"):
@@ -763,8 +777,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
             wj = w_half[j]
         rj = radius[j]
         m_eff = F(1.0) / (imi + inv_mass[j])
+        ksc = pair_scale(imi, inv_mass[j])
         fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, vi, v_half[j], wi, wj, ri, rj, m_eff,
-                                               s, dt, kn, kt, cn, mu, ct, box)
+                                               s, dt, kn * ksc, kt * ksc, cn, mu, ct, box)
         slot_force[k, i] = fo
         if wp.static(ROTATION):
             slot_torque[k, i] = to
@@ -1130,13 +1145,15 @@ def build_kernels(features: Features) -> SimpleNamespace:
             if wp.static(ROTATION):
                 wj = w_half[j]
             m_eff = F(1.0) / (inv_mass[i] + inv_mass[j])
+            ksc = pair_scale(inv_mass[i], inv_mass[j])
             loi = vec()
             loj = vec()
             if wp.static(COMP):
                 loi = x_lo[i]
                 loj = x_lo[j]
             fo, to, s_new, fn, xi, d = contact_on(i, j, xi_, x[j], loi, loj, v_half[i], v_half[j], wi, wj, ri,
-                                                  radius[j], m_eff, nbr_hist[k, i], F(0.0), kn, kt, cn, mu, ct, box)
+                                                  radius[j], m_eff, nbr_hist[k, i], F(0.0), kn * ksc, kt * ksc, cn, mu,
+                                                  ct, box)
             if xi > F(0.0):
                 dist = wp.length(d)
                 p = p + (ri - F(0.5) * xi) * wp.dot(fo, d) / dist
@@ -1151,6 +1168,6 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ref_accumulate=ref_accumulate, ref_finalize=ref_finalize, ref_assign=ref_assign,
         build_neighbors=build_neighbors, copy_neighbors=copy_neighbors, cell_bin=cell_bin,
         cell_fill=cell_fill, build_neighbors_cells=build_neighbors_cells,
-        contact_stress=contact_stress, pair_force=pair_force, contact_on=contact_on,
+        contact_stress=contact_stress, pair_force=pair_force, contact_on=contact_on, pair_scale=pair_scale,
         separation=separation,
     )

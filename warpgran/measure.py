@@ -113,6 +113,7 @@ def _measure_kernels(features):
     ang, hist = k.ang, k.hist
     DIM = features.dim
     contact_on = k.contact_on
+    pair_scale = k.pair_scale
     f64 = wp.float64
 
     @func
@@ -208,10 +209,11 @@ def _measure_kernels(features):
             wj = w_half[j]
             rj = radius[j]
             m_eff = F(1.0) / (imi + imj)
+            ksc = pair_scale(imi, imj)
             loi = x_lo[i]
             # force on i from j and the branch vector dx = x_i - x_j, as in force_kick
             fo, to, s_new, fn, ov, dx = contact_on(i, j, xi_, x[j], loi, x_lo[j], v_half[i], v_half[j], wi, wj, ri, rj,
-                                                   m_eff, nbr_hist[s, i], F(0.0), kn, kt, cn, mu, ct, box)
+                                                   m_eff, nbr_hist[s, i], F(0.0), kn * ksc, kt * ksc, cn, mu, ct, box)
             if ov > F(0.0):
                 fx = f64(fo[0])
                 fy = f64(fo[1])

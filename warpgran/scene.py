@@ -41,8 +41,11 @@ class Key:
     lo_open: bool = False  # lower bound exclusive
     choices: tuple | None = None
     optional: bool = False  # None allowed (means "derive it")
+    items: tuple | None = None  # type list: the allowed elements (a non-empty list of distinct ones)
 
     def allowed(self) -> str:
+        if self.items is not None:
+            return "a non-empty list of distinct names from " + ", ".join(repr(c) for c in self.items)
         if self.choices is not None:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         parts = []
@@ -57,6 +60,10 @@ class Key:
 
 
 _NUM = (int, float)
+
+# coarse-grained profile fields (warpgran.measure.FIELDS, checked equal by tests/test_workflow.py)
+PROFILE_FIELDS = ("velocity", "solid_fraction", "normal_stress", "shear_stress", "normal_stress_kinetic",
+                  "shear_stress_kinetic", "shear_rate", "inertial_number", "friction")
 
 # Section -> key -> Key. The paper's quartz (Parez et al. 2016, Sec. III) are the defaults.
 SCHEMA: dict[str, dict[str, Key]] = {
@@ -99,6 +106,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "spacing": Key(_NUM, 1.0, "[-]", "centre spacing of base grains in units of their mean diameter (< 1 overlaps them, > 1 leaves gaps: rougher)", lo=0.5, hi=2.0),
         "layers": Key(int, 1, "", "number of glued layers", lo=1, hi=4),
         "jitter": Key(_NUM, 0.1, "[d]", "random vertical offset of base grains (roughness)", lo=0.0, hi=1.0),
+        "wall": Key(str, "grain", "", "material of the glued grains in a contact with a mobile grain: grain (the grains' own: E* = E / (2 (1 - nu^2)), the paper's rough base); rigid (infinitely stiff: E* = E / (1 - nu^2) from the mobile grain alone, and the same for the Mindlin G*; damping unchanged)", choices=("grain", "rigid")),
     },
     "packing": {
         "height": Key(_NUM, 12.0, "[d]", "target layer thickness h above the base (the number of grains is derived)", lo=0.0),
@@ -120,6 +128,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "steps": Key(int, 1000, "", "steps to run (overridden by --steps/--time)", lo=0),
         "output_every": Key(int, 0, "", "steps between output frames (0: 20 frames per run)", lo=0),
         "check_every": Key(int, 200, "", "steps between blow-up checks (bounds the steps run after a failure)", lo=1, hi=100000),
+    },
+    "profiles": {
+        "every": Key(_NUM, 0.0, "s", "time between the coarse-grained depth profiles that `warpgran run` records into the run file's /profiles group (warpgran.measure; the figures of `warpgran plot` read them); 0: none", lo=0.0),
+        "bin_height": Key(_NUM, 1.0, "[d]", "height of the depth bins (slabs over the whole periodic length)", lo=0.05, hi=20.0),
+        "fields": Key(list, PROFILE_FIELDS, "", "fields recorded (units in docs of warpgran.measure: velocity m/s, stresses Pa, shear_rate 1/s, the others dimensionless); depth, time, step, free surface, slope and mass per bin are always written", items=PROFILE_FIELDS),
     },
     "neighbors": {
         "skin": Key(_NUM, 0.2, "[d]", "Verlet skin: pairs closer than r_i+r_j+skin are listed; rebuild after a displacement of skin/2", lo=0.0, lo_open=True, hi=2.0),
@@ -157,6 +170,7 @@ class Scene:
     packing: Any
     gravity: Any
     time: Any
+    profiles: Any
     neighbors: Any
     safety: Any
 
@@ -219,6 +233,11 @@ def _check_value(key: str, spec: Key, value: Any) -> Any:
         if spec.optional:
             return None
         raise SceneError(key, value, spec.allowed())
+    if spec.items is not None:
+        if (not isinstance(value, (list, tuple)) or not value or len(set(map(str, value))) != len(value)
+                or any(not isinstance(v, str) or v not in spec.items for v in value)):
+            raise SceneError(key, value, spec.allowed())
+        return tuple(value)
     types = spec.type if isinstance(spec.type, tuple) else (spec.type,)
     # bool is a subclass of int: refuse it where a number is wanted, and numbers where a bool is.
     if isinstance(value, bool) != (bool in types) or not isinstance(value, types):
@@ -277,9 +296,30 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError(key, val, f"time step {scene.dt:.3g} s exceeds the stability bound {dt_max:.3g} s of the contact stiffness")
 
 
+SCENES_DIR = Path(__file__).resolve().parent / "scenes"
+
+
+def packaged_scenes() -> list[str]:
+    """Names of the scenes shipped in ``warpgran/scenes`` (``load("paper_fig2")`` reads one)."""
+    return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+
+
+def resolve(path: str | Path) -> Path:
+    """A scene path: the file if it exists, else a packaged scene of that name (``paper_fig2`` or
+    ``paper_fig2.toml`` -> ``warpgran/scenes/paper_fig2.toml``); SceneError naming the packaged ones if neither."""
+    p = Path(path)
+    if p.exists() or len(p.parts) != 1:
+        return p
+    cand = SCENES_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
+    if cand.exists():
+        return cand
+    raise SceneError("<file>", str(path), "a readable scene file or a packaged scene name (one of "
+                     + ", ".join(packaged_scenes()) + ")")
+
+
 def load(path: str | Path) -> Scene:
-    """Read and validate a scene TOML file."""
-    path = Path(path)
+    """Read and validate a scene TOML file, or a packaged scene by name (:func:`resolve`)."""
+    path = resolve(path)
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
@@ -300,6 +340,7 @@ def schema_markdown() -> str:
     for sec, keys in SCHEMA.items():
         lines += [f"## [{sec}]", "", "| key | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
         for k, spec in keys.items():
-            lines.append(f"| `{k}` | `{spec.default!r}` | {spec.unit} | {spec.allowed()} | {spec.doc} |")
+            default = "all" if spec.items is not None and list(spec.default) == list(spec.items) else repr(spec.default)
+            lines.append(f"| `{k}` | `{default}` | {spec.unit} | {spec.allowed()} | {spec.doc} |")
         lines.append("")
     return "\n".join(lines)

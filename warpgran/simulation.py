@@ -15,9 +15,6 @@ writers receive the last good state (kept on the device, copied at each check).
 
 from __future__ import annotations
 
-import sys
-import time as _time
-
 import numpy as np
 import warp as wp
 
@@ -50,6 +47,8 @@ class Simulation:
             self.solver.initialize(state, self.control)
         self.solver.check(state)
         self.writers: list = []
+        self._written: dict = {}  # id(writer) -> step of its last write (a writer writes a step once)
+        self.chunk_hooks: list = []  # hook(sim) after every chunk that passed the checks (e.g. io.ImageTracker)
         self.checkpoint_path = None
         self.checkpoint_every = 0
         self.stop_requested: str | None = None  # set (e.g. by a signal handler) to stop between chunks
@@ -71,9 +70,12 @@ class Simulation:
 
     # ------------------------------------------------------------------ run
     def run(self, steps: int, *, output_every: int | None = None, progress: bool = False, callback=None) -> None:
-        """Advance ``steps`` steps. Writers are called every ``output_every`` steps and at the end;
-        ``callback(sim)`` every ``output_every`` steps; a checkpoint is written every
-        ``checkpoint_every`` steps when ``checkpoint_path`` is set.
+        """Advance ``steps`` steps. Writers are called every ``output_every`` steps and at the end (a writer
+        with an ``every_steps`` attribute > 0 keeps its own interval instead); ``callback(sim)`` every
+        ``output_every`` steps; a checkpoint is written every ``checkpoint_every`` steps when
+        ``checkpoint_path`` is set; ``chunk_hooks`` (callables ``hook(sim)``) run after every chunk of
+        steps that passed the checks. ``progress``: a bar (``warpgran.progress``: tqdm on a terminal,
+        log lines elsewhere).
 
         Raises SimulationError on a failure (writers get ``failure``), and Interrupted when
         ``stop_requested`` is set (after writing a checkpoint and the current frame)."""
@@ -81,51 +83,55 @@ class Simulation:
         ck = self.checkpoint_every if self.checkpoint_path else 0
         check = self.scene.time.check_every
         end = self._step + steps
-        t0, s0 = _time.perf_counter(), self._step
-        last_print = t0
-        while self._step < end:
-            n = min(check, every - (self._step % every), end - self._step)
-            if ck:
-                n = min(n, ck - (self._step % ck))
-            self._apply_schedule()
-            self.solver.step(self.state, self.control, n)
-            try:
-                self.solver.check(self.state)
-            except SimulationError as err:
-                self._fail(err)
-                raise
-            self._step += n
-            if self.last_good is not None:
-                self.last_good.assign(self.state)
-                self.last_good_step = self._step
-            if self._step % every == 0:
-                self.output()
-                if callback is not None:
-                    callback(self)
-            if ck and self._step % ck == 0:
-                self.write_checkpoint()
-            if self.stop_requested:
-                if self._step % every != 0:
-                    self.output()
-                if self.checkpoint_path:
-                    self.write_checkpoint()
-                raise Interrupted(f"{self.stop_requested} at step {self._step} (t = {self.time:.6g} s)"
-                                  + (f"; checkpoint {self.checkpoint_path}" if self.checkpoint_path else ""))
-            if progress:
-                now = _time.perf_counter()
-                if now - last_print > 0.5 or self._step >= end:
-                    last_print = now
-                    rate = (self._step - s0) / max(now - t0, 1e-9)
-                    eta = (end - self._step) / max(rate, 1e-9)
-                    frac = (self._step - s0) / max(steps, 1)
-                    bar = "#" * int(30 * frac)
-                    sys.stderr.write(f"\r[{bar:<30}] {self._step - s0}/{steps} steps  {rate:,.0f} steps/s  "
-                                     f"{rate * self.model.n:.3g} grain-steps/s  ETA {eta:,.1f} s ")
-                    sys.stderr.flush()
-        if steps > 0 and self._step % every != 0:
-            self.output()  # the final state is always a frame
+        s0 = self._step
+        bar = None
         if progress:
-            sys.stderr.write("\n")
+            from .progress import progress_bar
+
+            bar = progress_bar(steps, desc=self.scene.scene.name, unit="steps")
+        try:
+            while self._step < end:
+                n = min(check, every - (self._step % every), end - self._step)
+                for e in self._writer_intervals():
+                    n = min(n, e - (self._step % e))
+                if ck:
+                    n = min(n, ck - (self._step % ck))
+                self._apply_schedule()
+                self.solver.step(self.state, self.control, n)
+                try:
+                    self.solver.check(self.state)
+                except SimulationError as err:
+                    self._fail(err)
+                    raise
+                self._step += n
+                for hook in self.chunk_hooks:
+                    hook(self)
+                if self.last_good is not None:
+                    self.last_good.assign(self.state)
+                    self.last_good_step = self._step
+                self.output(every=every)
+                if self._step % every == 0 and callback is not None:
+                    callback(self)
+                if ck and self._step % ck == 0:
+                    self.write_checkpoint()
+                if self.stop_requested:
+                    self.output(every=every, final=True)
+                    if self.checkpoint_path:
+                        self.write_checkpoint()
+                    raise Interrupted(f"{self.stop_requested} at step {self._step} (t = {self.time:.6g} s)"
+                                      + (f"; checkpoint {self.checkpoint_path}" if self.checkpoint_path else ""))
+                if bar is not None:
+                    bar.update(n)
+            if steps > 0:
+                self.output(every=every, final=True)  # the final state is always a frame
+        finally:
+            if bar is not None:
+                if self._step > s0:
+                    bar.set_postfix_str(f"{(self._step - s0) * self.model.n:.3g} grain-steps")
+                bar.close()
+
+    def _writer_intervals(self) -> list[int]:
+        return [int(e) for e in (getattr(w, "every_steps", 0) for w in self.writers) if e]
 
     def write_checkpoint(self) -> None:
         from .checkpoint import write_checkpoint
@@ -145,9 +151,18 @@ class Simulation:
             if hasattr(w, "failure"):
                 w.failure(self, str(err))
 
-    def output(self) -> None:
+    def output(self, *, every: int | None = None, final: bool = False) -> None:
+        """Call the writers that are due at this step: all of them without ``every``; else those whose
+        interval (``every_steps``, or ``every``) divides the step, or, with ``final``, every writer that
+        has not written this step yet."""
         for w in self.writers:
+            e = getattr(w, "every_steps", 0) or every
+            if e is not None and not final and self._step % e != 0:
+                continue
+            if self._written.get(id(w)) == self._step:
+                continue
             w.write(self)
+            self._written[id(w)] = self._step
 
     # ------------------------------------------------------------- readback
     def numpy(self) -> dict:

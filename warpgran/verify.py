@@ -6,8 +6,11 @@ Every case returns rows ``{"case", "simulated", "analytic", "rel_error", "tolera
 Particle-impact benchmarks follow Chung & Ooi (2011, Granular Matter 13:643),
 tests 1-4, with their materials; the analytic values are Hertz theory
 (Johnson 1985) for the simulated material pair and the rigid-body impulse
-result. A "wall" is a glued grain of radius 1e4 R (a flat of the same
-material: Hertz's E* = E / (2 (1 - nu^2)) for that pair).
+result. A "wall" is a glued grain of radius 1e4 R: a flat of the same material
+(``base.wall = "grain"``: Hertz's E* = E / (2 (1 - nu^2)) for that pair), or, in the rigid
+reading of test 2 (Chung & Ooi's own: a sphere on a rigid plane), an infinitely stiff flat
+(``base.wall = "rigid"``), compared with the closed-form Hertz impact on a plane:
+E* = E / (1 - nu^2) (:func:`warpgran.contact.effective_modulus` with E2 = inf), R* = R, m* = m.
 """
 
 from __future__ import annotations
@@ -38,8 +41,10 @@ def _row(case, simulated, analytic, tol, unit="", note="", *, absolute=False):
 
 
 def impact_scene(mat: dict, *, radius: float, dim: int = 3, dt: float, friction: float = 0.0, damping: float = 0.0,
-                 law: str = "hertz_mindlin", tangential: str = "history", precision: str = "float64", **contact):
-    """A scene for few-body tests: no gravity, no base, a long periodic box, explicit dt [s]."""
+                 law: str = "hertz_mindlin", tangential: str = "history", precision: str = "float64",
+                 wall: str = "grain", **contact):
+    """A scene for few-body tests: no gravity, no base, a long periodic box, explicit dt [s]; ``wall``: the
+    material of glued grains (base.wall: "grain" or "rigid")."""
     d = 2.0 * radius
     return sc.from_dict({
         "scene": {"dim": dim, "precision": precision},
@@ -48,7 +53,7 @@ def impact_scene(mat: dict, *, radius: float, dim: int = 3, dt: float, friction:
                      "friction": friction, "damping": damping},
         "contact": {"law": law, "tangential": tangential, **contact},
         "box": {"length": 1000.0, "width": 1000.0},
-        "base": {"enabled": False},
+        "base": {"enabled": False, "wall": wall},
         "packing": {"height": 0.0},
         "gravity": {"g": 0.0},
         "time": {"dt": dt},
@@ -82,15 +87,23 @@ def hertz_pair_cases(device="cpu"):
     """Chung & Ooi tests 1-2: elastic normal impact, sphere-sphere and sphere-flat; duration, max overlap, max force."""
     rows = []
     setups = [
-        ("test1 sphere-sphere glass", GLASS, 0.010, 10.0, False),
-        ("test1 sphere-sphere limestone", LIMESTONE, 0.010, 10.0, False),
-        ("test2 sphere-wall aluminium", ALUMINIUM, 0.10, 0.2, True),
-        ("test2 sphere-wall magnesium", MAGNESIUM, 0.10, 0.2, True),
+        ("test1 sphere-sphere glass", GLASS, 0.010, 10.0, None),
+        ("test1 sphere-sphere limestone", LIMESTONE, 0.010, 10.0, None),
+        ("test2 sphere-wall aluminium", ALUMINIUM, 0.10, 0.2, "grain"),
+        ("test2 sphere-wall magnesium", MAGNESIUM, 0.10, 0.2, "grain"),
+        ("test2 sphere-rigid plane aluminium", ALUMINIUM, 0.10, 0.2, "rigid"),
+        ("test2 sphere-rigid plane magnesium", MAGNESIUM, 0.10, 0.2, "rigid"),
     ]
     for name, mat, R, v, wall in setups:
         m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
-        estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
-        if wall:
+        E, nu = mat["youngs_modulus"], mat["poisson_ratio"]
+        estar = ct.effective_modulus(E, nu, E, nu)
+        if wall == "rigid":  # Chung & Ooi's plane: rigid and flat (R* = R)
+            Rw = WALL * R
+            ref = ct.hertz_impact(m_eff=m, r_eff=R, e_eff=ct.effective_modulus(E, nu), v=v)
+            pos = [[0.0, 0.0, 0.0], [0.0, -(R + Rw) - 1e-3 * R, 0.0]]
+            rad, vel, fixed = [R, Rw], [[0.0, -v, 0.0], [0.0, 0.0, 0.0]], [False, True]
+        elif wall:
             Rw = WALL * R
             ref = ct.hertz_impact(m_eff=m, r_eff=R * Rw / (R + Rw), e_eff=estar, v=v)
             pos = [[0.0, 0.0, 0.0], [0.0, -(R + Rw) - 1e-3 * R, 0.0]]
@@ -101,7 +114,7 @@ def hertz_pair_cases(device="cpu"):
             rad, vel, fixed = [R, R], [[v, 0.0, 0.0], [-v, 0.0, 0.0]], None
         dt = ref["duration"] / 2000.0
         gap_steps = int(1e-3 * R / (v if wall else 2 * v) / dt) + 1
-        scene = impact_scene(mat, radius=R, dt=dt)
+        scene = impact_scene(mat, radius=R, dt=dt, wall=wall or "grain")
         res = run_pair(scene, position=pos, radius=rad, velocity=vel, fixed=fixed, steps=2000 + 2 * gap_steps + 200,
                        device=device)
         ov = res["overlap"]
