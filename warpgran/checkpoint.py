@@ -48,6 +48,8 @@ def write_checkpoint(path: str | Path, sim) -> Path:
             g = f.create_group("state")
             for name in STATE_FIELDS:
                 g.create_dataset(name, data=getattr(sim.state, name).numpy())
+            if getattr(sim, "image_tracker", None) is not None:  # periodic image counts (frame_data.ImageTracker)
+                f.create_dataset("image", data=sim.image_tracker.numpy())
             m = f.create_group("model")
             m.create_dataset("radius", data=sim.model.radius_np)
             m.create_dataset("fixed", data=sim.model.fixed_np)
@@ -67,6 +69,7 @@ def read_checkpoint(path: str | Path) -> dict:
             raise ValueError(f"{path} is not a warpgran checkpoint")
         out = {"attrs": dict(f.attrs), "state": {k: f["state"][k][()] for k in f["state"]},
                "radius": f["model/radius"][()], "fixed": f["model/fixed"][()]}
+        out["image"] = f["image"][()] if "image" in f else None
     out["scene"] = sc.from_dict(json.loads(out["attrs"]["scene"]))
     return out
 
@@ -90,6 +93,10 @@ def resume(path: str | Path, *, device: str = "cpu", scene=None):
             raise ValueError(f"checkpoint array {name} has shape {data.shape}, the scene needs {arr.shape}")
         arr.assign(data)
     sim = Simulation(scene, device=device, model=model, state=state, initialize=False)
+    if ck["image"] is not None:
+        from .frame_data import ImageTracker
+
+        ImageTracker(sim, image=ck["image"])
     a = ck["attrs"]
     sim.set_slope(float(a["slope"]), override=False)
     if not np.isnan(a["slope_override"]):

@@ -343,7 +343,7 @@ def load_prepared(path) -> dict:
 
 
 def from_prepared(path, scene, device: str = "cpu", *, velocity: np.ndarray | None = None,
-                  use_graph: bool | None = None) -> Simulation:
+                  use_graph: bool | None = None, keep_last_good: bool = False) -> Simulation:
     """A Simulation of ``scene`` (its gravity, schedule, time step...) starting at t = 0 from the grains of
     a prepared file (at rest, or with ``velocity`` [m/s] (N, dim) given). Neighbour lists and shear
     history are restored when the scene's neighbour settings match; a scene whose grains, material or
@@ -363,7 +363,7 @@ def from_prepared(path, scene, device: str = "cpu", *, velocity: np.ndarray | No
         state.nbr_count.assign(z["nbr_count"])
         state.nbr_index.assign(z["nbr_index"])
         state.nbr_hist.assign(z["nbr_hist"].astype(state.nbr_hist.numpy().dtype))
-    sim = Simulation(scene, model=model, state=state, keep_last_good=False)
+    sim = Simulation(scene, model=model, state=state, keep_last_good=keep_last_good)
     if use_graph is not None:
         sim.solver.use_graph = bool(use_graph)
     return sim

@@ -1,4 +1,4 @@
-"""Command line: ``warpgran run | verify | theory | scene-doc | bench``.
+"""Command line: ``warpgran prepare | run | plot | export | verify | theory | scene-doc | rrd``.
 
 Exit status: 0 success, 2 invalid input (scene, arguments, existing output),
 3 the simulation failed (blow-up, neighbour overflow), 130 interrupted.
@@ -76,6 +76,8 @@ def cmd_run(args) -> int:
         return _err(f"--checkpoint-every = {args.checkpoint_every}: a number of steps > 0")
     out = Path(args.out) if args.out else None
     ckpt = Path(args.checkpoint) if args.checkpoint else (out.with_suffix(".ckpt.h5") if out else None)
+    if args.resume and args.from_:
+        return _err("give --resume or --from, not both (a resumed run continues from its checkpoint)")
     if args.resume:
         if ckpt is None or not ckpt.exists():
             return _err(f"--resume: no checkpoint {ckpt or '(give --out or --checkpoint)'}")
@@ -96,9 +98,8 @@ def cmd_run(args) -> int:
 
     import warp as wp
 
-    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
-    from .io import H5Writer
-    from .simulation import Interrupted, Simulation, SimulationError
+    from . import workflow
+    from .simulation import Interrupted, SimulationError
 
     try:
         wp.get_device(args.device)
@@ -112,7 +113,12 @@ def cmd_run(args) -> int:
             return _err(f"--resume: checkpoint {ckpt} was written for a different scene")
         sim = resume(ckpt, device=args.device, scene=scene)
     else:
-        sim = Simulation(scene, device=args.device)
+        try:
+            sim = workflow.make_simulation(scene, device=args.device, from_=args.from_)
+        except ValueError as e:
+            return _err(f"--from {args.from_}: {e}" if args.from_ and str(args.from_) not in str(e) else str(e))
+    if (msg := workflow.check_end(total, sim, scene)) is not None:
+        return _err(msg)
     if out is not None:
         need = _estimate_output_bytes(scene, total, sim.model.n)
         free = shutil.disk_usage(out.resolve().parent).free
@@ -121,10 +127,9 @@ def cmd_run(args) -> int:
     steps = max(0, total - sim.step_count)
     writer = None
     if out is not None:
-        writer = H5Writer(out, sim, force=args.force, append=args.resume)
-        sim.writers.append(writer)
+        writer = workflow.run_writer(out, sim, force=args.force, append=args.resume, contacts=args.contacts)
         if not args.resume:
-            writer.write(sim)
+            sim.output()  # the first frame (and profile)
     if getattr(args, "rrd", None):
         from viz import cli as viz_cli  # the Rerun writer needs the viz extra (rerun-sdk)
 
@@ -171,10 +176,9 @@ def _close(sim, status: str) -> None:
 def cmd_verify(args) -> int:
     import warp as wp
 
-    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
     from .verify import run_all
 
-    rows = run_all(device=args.device, only=args.only)
+    rows = run_all(device=args.device, only=args.only, progress=True)
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
@@ -194,11 +198,15 @@ def cmd_scene_doc(args) -> int:
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from . import __version__, export, workflow
+
     p = _Parser(prog="warpgran", description="Granular-flow DEM in NVIDIA Warp (Parez et al. 2016 chute flows)")
+    p.add_argument("--version", action="version", version=f"warpgran {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    workflow.register(sub)
 
     r = sub.add_parser("run", help="run a scene")
-    r.add_argument("scene", help="scene TOML file")
+    r.add_argument("scene", help="scene TOML file or packaged scene name (e.g. paper_fig2)")
     r.add_argument("--device", default="cpu", help="cpu or cuda:0")
     r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a scene key (TOML value), e.g. --set material.youngs_modulus=1e8 (repeatable)")
@@ -211,6 +219,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--checkpoint-every", type=int, help="steps between checkpoints")
     r.add_argument("--resume", action="store_true", help="continue from the checkpoint, appending to --out")
     r.add_argument("--dry-run", action="store_true", help="validate the scene and the paths, run nothing")
+    workflow.add_run_arguments(r)
     try:
         from viz import cli as viz_cli  # light: imports neither rerun nor matplotlib
 
@@ -233,12 +242,16 @@ def make_parser() -> argparse.ArgumentParser:
     theory_cli.register(sub)
     if viz_cli is not None:
         viz_cli.register(sub)
+    export.register(sub)
     return p
 
 
 def main(argv=None) -> int:
+    from .workflow import call_guarded, configure_logging
+
     args = make_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    configure_logging(quiet=bool(getattr(args, "quiet", False)))
+    return call_guarded(args.func, args)
 
 
 if __name__ == "__main__":

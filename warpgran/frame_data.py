@@ -16,7 +16,7 @@ magnitude F_n >= 0 [N] (repulsive, along n), the tangential force vector F_t [N]
 and the unit normal n from j to i (minimum image). The force on i is F_n n + F_t, on j its opposite.
 """
 
-from __future__ import annotations
+
 
 import functools
 
@@ -90,8 +90,9 @@ def _kernels(features):
 
 
 class ImageTracker:
-    """Periodic image counts of the grains of a Simulation (see the module docstring). Registers itself in
-    ``sim.chunk_hooks``; ``numpy()`` gives (N, dim) int32 counts (0 along y)."""
+    """Periodic image counts of the grains of a Simulation (see the module docstring), counted from the
+    state at construction (or from ``image``). Registers itself in ``sim.chunk_hooks`` and as
+    ``sim.image_tracker``; ``numpy()`` gives (N, dim) int32 counts (0 along y)."""
 
     def __init__(self, sim, *, image: np.ndarray | None = None):
         md = sim.model
@@ -105,6 +106,7 @@ class ImageTracker:
             self.image.assign(img)
         self._box = md.kernels.vec(*md.box)
         sim.chunk_hooks.append(self)
+        sim.image_tracker = self  # checkpoint.write_checkpoint saves the counts, checkpoint.resume restores them
 
     def __call__(self, sim) -> None:
         wp.launch(self._update, self.model.n, inputs=[sim.state.position, self.prev, self._box, self.image],
@@ -141,3 +143,53 @@ def contact_list(sim, state=None) -> dict:
     pairs = np.stack([np.where(flip, jj, i), np.where(flip, i, jj)], 1).astype(np.int32)
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))
     return {"pairs": pairs[order], "normal_force": fn_[order], "tangential_force": ft_[order], "normal": n_[order]}
+
+
+class ContactsOutput:
+    """The ``/contacts`` group of a run file (layout in :mod:`warpgran.io`): the :func:`contact_list` of every
+    frame appended to ragged datasets, indexed by ``start`` and ``count`` per frame. An ``extras`` member of
+    :class:`warpgran.io.H5Writer` (``H5Writer(..., contacts=True)``)."""
+
+    def create(self, f, sim) -> None:
+        dim = sim.model.dim
+        fdt = np.float32 if sim.model.features.precision == "float32" else np.float64
+        g = f.create_group("contacts")
+        g.attrs["description"] = ("contacts of frame t: rows start[t] .. start[t] + count[t] - 1; pairs (i < j), "
+                                  "normal_force F_n >= 0, tangential_force on i, normal from j to i")
+        for name, shape, dtype, unit, chunk in (("start", (), np.int64, "1", 1024), ("count", (), np.int64, "1", 1024),
+                                                ("pairs", (2,), np.int32, "1", 4096),
+                                                ("normal_force", (), fdt, "N", 4096),
+                                                ("tangential_force", (dim,), fdt, "N", 4096),
+                                                ("normal", (dim,), fdt, "1", 4096)):
+            ds = g.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype,
+                                  chunks=(chunk,) + shape)
+            ds.attrs["unit"] = unit
+
+    def reopen(self, f, sim) -> None:
+        """Keep the contacts of the frames that the run file keeps (those up to the simulation's step)."""
+        g = f["contacts"]
+        keep = int(np.searchsorted(f["frames/step"][()], sim.step_count, side="right"))
+        keep = min(keep, g["start"].shape[0])
+        rows = int(g["start"][keep - 1] + g["count"][keep - 1]) if keep > 0 else 0
+        for name in ("start", "count"):
+            g[name].resize(keep, axis=0)
+        for name in ("pairs", "normal_force", "tangential_force", "normal"):
+            g[name].resize(rows, axis=0)
+
+    def write_frame(self, f, sim) -> None:
+        c = contact_list(sim)
+        g = f["contacts"]
+        t = g["start"].shape[0]
+        rows = g["pairs"].shape[0]
+        m = len(c["pairs"])
+        for name in ("pairs", "normal_force", "tangential_force", "normal"):
+            ds = g[name]
+            ds.resize(rows + m, axis=0)
+            if m:
+                ds[rows:rows + m] = c[name]
+            ds.flush()
+        for name, v in (("start", rows), ("count", m)):
+            ds = g[name]
+            ds.resize(t + 1, axis=0)
+            ds[t] = v
+            ds.flush()

@@ -545,7 +545,7 @@ _SCALARS = (("time", "s", np.float64), ("step", "1", np.int64), ("surface", "m",
             ("slope", "deg", np.float64))
 
 
-def _create_group(parent, name: str, *, depth, attrs: dict):
+def _create_group(parent, name: str, *, depth, attrs: dict, fields=FIELDS):
     g = parent.create_group(name)
     g.attrs.update(format=FORMAT, **attrs)
     ds = g.create_dataset("depth", data=np.asarray(depth, float))
@@ -554,20 +554,19 @@ def _create_group(parent, name: str, *, depth, attrs: dict):
     for n, unit, dtype in _SCALARS:
         ds = g.create_dataset(n, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(256,))
         ds.attrs["unit"] = unit
-    for f in FIELDS + ("mass",):
+    for f in tuple(fields) + ("mass",):
         ds = g.create_dataset(f, shape=(0, B), maxshape=(None, B), dtype=np.float64, chunks=(16, B))
         ds.attrs["unit"] = UNITS.get(f, "kg")
     return g
 
 
 def _append(g, p: "Profile") -> None:
+    """Append a profile to the datasets of group ``g`` (those it has: a run's [profiles] fields may be fewer)."""
     t = g["time"].shape[0]
-    for n, _, _ in _SCALARS:
+    for n in [n for n, _, _ in _SCALARS] + [f for f in FIELDS + ("mass",) if f in g]:
         g[n].resize(t + 1, axis=0)
         g[n][t] = getattr(p, n)
-    for f in FIELDS + ("mass",):
-        g[f].resize(t + 1, axis=0)
-        g[f][t] = getattr(p, f)
+        g[n].flush()
 
 
 def _attrs(profiler: "SlabProfiler", sim) -> dict:
@@ -647,7 +646,11 @@ def read_profiles(path, group: str = "profiles") -> dict:
     """The datasets and attributes of a profiles group as numpy arrays / a dict."""
     import h5py
 
-    with h5py.File(path, "r") as f:
+    try:  # a run file being written (or left by a killed writer) opens in SWMR mode only
+        f = h5py.File(path, "r", swmr=True)
+    except (OSError, ValueError):
+        f = h5py.File(path, "r")
+    with f:
         g = f[group]
         out = {k: g[k][()] for k in g}
         out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in g.attrs.items()}
@@ -660,8 +663,9 @@ def load_profiles(path, group: str = "profiles") -> list:
     r = read_profiles(path, group)
     a = r["attrs"]
     out = []
+    nan = np.full(len(r["depth"]), np.nan)
     for t in range(len(r["time"])):
-        fields = {f: r[f][t] for f in FIELDS}
+        fields = {f: r[f][t] if f in r else nan for f in FIELDS}  # a run may record some fields only
         out.append(Profile(time=float(r["time"][t]), step=int(r["step"][t]), slope=float(r["slope"][t]),
                            surface=float(r["surface"][t]), base_level=float(a["base_level"]), depth=r["depth"],
                            mass=r["mass"][t] if "mass" in r else np.full(len(r["depth"]), np.nan),

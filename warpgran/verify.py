@@ -458,11 +458,16 @@ CASES = {
 }
 
 
-def run_all(device="cpu", only: str | None = None) -> list[dict]:
-    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
+def run_all(device="cpu", only: str | None = None, *, progress: bool = False) -> list[dict]:
+    """The rows of every case (those whose name contains ``only``); ``progress``: a bar over the cases
+    (``warpgran.progress``: tqdm on a terminal, one log line per case elsewhere)."""
+    from .progress import progress_bar
+
+    names = [n for n in CASES if not only or only in n]
     rows = []
-    for name, fn in CASES.items():
-        if only and only not in name:
-            continue
-        rows += fn(device=device)
+    with progress_bar(len(names), desc="verify", unit="cases", disable=not progress, log_every=0.0) as bar:
+        for name in names:
+            bar.set_postfix_str(name)
+            rows += CASES[name](device=device)
+            bar.update(1)
     return rows
