@@ -896,4 +896,21 @@ def make_figure(name, runs=(), *, out=None, studies=(), **kw):
     extra = set(kw) - set(allowed)
     if extra:
         raise VizError(f"figure {key}: option(s) {', '.join(sorted(extra))} do not apply")
+    if "times" in kw or "depths" in kw:
+        runs = combine(runs)
+        check_in_run(runs, times=kw.get("times"), depths=kw.get("depths"))
     return FIGURES[key](runs, out=out, **kw)
+
+
+def check_in_run(run: RunProfiles, *, times=None, depths=None) -> None:
+    """VizError naming the first of ``times`` [s] outside the run's profile times, or of ``depths`` [m] outside
+    [0, h] (the layer below the free surface)."""
+    t0, t1 = (float(run.time[0]), float(run.time[-1])) if run.time.size else (0.0, 0.0)
+    tol = 1e-9 * max(abs(t1), 1.0)
+    for t in times or ():
+        if not (t0 - tol <= t <= t1 + tol):
+            raise VizError(f"--times {t:g}: outside the run's profiles ({t0:.6g} .. {t1:.6g} s in {run.path})")
+    for y in depths or ():
+        if not (0.0 <= y <= run.h):
+            raise VizError(f"--depths {y:g}: outside the layer (0 .. h = {run.h:.6g} m below the free surface "
+                           f"in {run.path})")
