@@ -554,6 +554,10 @@ def main(argv=None) -> int:
                     help="step without CUDA graphs (the solver's graph failed to instantiate on an H100 here)")
     ap.add_argument("--verbose", action="store_true")
     args = ap.parse_args(argv)
+    if args.verbose:  # warpgran.chute.prepare's progress lines are log records
+        import logging
+
+        logging.basicConfig(level=logging.INFO, format="%(message)s")
     name = "warpgran_chute_targets" + ("_small" if args.small else "")
     args.out = args.out or str(Path(tempfile.gettempdir()) / name)
 

@@ -50,7 +50,8 @@ def _final(out):
     with h5py.File(out, "r") as f:
         fr = f["frames"]
         assert fr["step"][-1] == STEPS
-        return {k: fr[k][-1] for k in ("position", "velocity", "angular_velocity")}
+        # image: the periodic image counts continue across a restart (saved in the checkpoint)
+        return {k: fr[k][-1] for k in ("position", "velocity", "angular_velocity", "image")}
 
 
 @pytest.fixture(scope="module")

@@ -213,7 +213,12 @@ class Scene:
         return float(min(theta, g.theta_end) if sign > 0 else max(theta, g.theta_end))
 
     def to_dict(self) -> dict:
-        return {name: dataclasses.asdict(getattr(self, name)) for name in SCHEMA}
+        """Nested plain dict (lists for list keys): what ``from_dict`` and the JSON of ``to_json`` take."""
+        out = {}
+        for name in SCHEMA:
+            sec = dataclasses.asdict(getattr(self, name))
+            out[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in sec.items()}
+        return out
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True)
