@@ -387,3 +387,70 @@ def test_rigid_wall_doubles_the_stiffness_of_grain_wall_contacts_only():
     assert f["rigid"][1] + f["rigid"][2] == pytest.approx(ct.RIGID_WALL_FACTOR * hertz(xi_w), rel=1e-9)
     # the stiffer wall contact lowers the stable time step of a scene with a glued base
     assert ct.stable_dt(sc.default().replace(base={"wall": "rigid"})) < ct.stable_dt(sc.default())
+
+
+def test_profiles_of_a_resumed_run_are_those_of_the_uninterrupted_run(tmp_path):
+    """/profiles continues across a checkpoint restart: the resumed file's profiles (and image counts) equal,
+    bit for bit on the CPU, those of a run that was never interrupted."""
+    import tomllib
+
+    from warpgran import checkpoint, workflow
+    from warpgran.simulation import Simulation
+
+    scene = sc.from_dict(tomllib.loads(TINY))
+    steps, half = 760, 380
+
+    def close(sim):
+        for x in sim.writers:
+            x.close()
+
+    ref = Simulation(scene)
+    workflow.run_writer(tmp_path / "ref.h5", ref)
+    ref.output()
+    ref.run(steps)
+    close(ref)
+    sim = Simulation(scene)
+    workflow.run_writer(tmp_path / "cut.h5", sim)
+    sim.output()
+    sim.checkpoint_path, sim.checkpoint_every = tmp_path / "c.h5", half
+    sim.run(half + 200)  # on past the checkpoint (frames and profiles that the restart drops), then stopped
+    close(sim)
+    sim = checkpoint.resume(tmp_path / "c.h5")
+    workflow.run_writer(tmp_path / "cut.h5", sim, append=True)
+    sim.run(steps - half)
+    close(sim)
+    with h5py.File(tmp_path / "ref.h5") as a, h5py.File(tmp_path / "cut.h5") as b:
+        assert len(a["profiles/time"]) > 4
+        for k in ("time", "step", "velocity", "normal_stress", "surface"):
+            assert np.array_equal(a["profiles"][k][()], b["profiles"][k][()], equal_nan=True), k
+        for k in ("step", "position", "image"):
+            assert np.array_equal(a["frames"][k][()], b["frames"][k][()]), k
+
+
+def test_progress_is_a_bar_on_a_terminal_and_log_lines_elsewhere(caplog):
+    import io
+    import logging
+
+    from tqdm import tqdm
+
+    from warpgran.progress import LogProgress, progress_bar
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Tty()
+    bar = progress_bar(10, desc="x", unit="steps", file=term)
+    assert isinstance(bar, tqdm)
+    bar.update(10)
+    bar.close()
+    assert "100%" in term.getvalue() and "\r" in term.getvalue()  # redrawn in place on a terminal
+    with caplog.at_level(logging.INFO, logger="warpgran.progress"):
+        bar = progress_bar(10, desc="run", unit="steps", file=io.StringIO(), log_every=0.0)
+        assert isinstance(bar, LogProgress)
+        for _ in range(10):
+            bar.update(1)
+        bar.close()
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 10 and lines[-1].startswith("run: 10/10 steps (100 %)")
+    assert not any("\r" in m for m in lines)

@@ -48,7 +48,9 @@ the frame (the first ``n_above`` bins lie above the surface and hold the dilute 
 HDF5 layout written by :class:`ProfileWriter` and :func:`save_profiles` (group ``/profiles`` of its
 own file, or of an open ``h5py`` file/group given to it; every dataset has a ``unit`` attribute).
 The run file of :class:`warpgran.io.H5Writer` is in SWMR mode, where no group can be added while
-it is open: give the writer its own path beside it (e.g. ``run.profiles.h5``)::
+it is open: give the writer its own path beside it (e.g. ``run.profiles.h5``), or let ``warpgran run``
+record them into the run file itself (a scene's ``[profiles]`` section: :class:`warpgran.workflow.RunProfiles`
+creates the group before SWMR mode, with the section's fields only)::
 
     /profiles               attrs: format "warpgran-profiles/1", dy [m], n_above, d [m], rho [kg/m^3],
                                    dim, thickness_2d [m], base_level [m], scene (JSON)
