@@ -1,7 +1,9 @@
 """Command line: ``warpgran prepare | run | plot | export | verify | theory | scene-doc | rrd``.
 
 Exit status: 0 success, 2 invalid input (scene, arguments, existing output),
-3 the simulation failed (blow-up, neighbour overflow), 130 interrupted.
+3 the simulation failed (blow-up, neighbour overflow), 130 interrupted, 141 the reader of stdout went away
+(``warpgran scene-doc | head``). New commands live in their own modules: ``prepare`` and ``run --from`` in
+warpgran/workflow.py, ``export`` in warpgran/export.py, ``plot``/``rrd`` in viz/cli.py.
 """
 
 from __future__ import annotations
@@ -116,7 +118,7 @@ def cmd_run(args) -> int:
         try:
             sim = workflow.make_simulation(scene, device=args.device, from_=args.from_)
         except ValueError as e:
-            return _err(f"--from {args.from_}: {e}" if args.from_ and str(args.from_) not in str(e) else str(e))
+            return _err(str(e))  # names the file and what is wrong with it
     if (msg := workflow.check_end(total, sim, scene)) is not None:
         return _err(msg)
     if out is not None:
@@ -174,8 +176,6 @@ def _close(sim, status: str) -> None:
 
 
 def cmd_verify(args) -> int:
-    import warp as wp
-
     from .verify import run_all
 
     rows = run_all(device=args.device, only=args.only, progress=True)
