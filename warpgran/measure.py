@@ -57,6 +57,13 @@ mu) are those of the mean v, N and tau (ratios of means; the mean of per-sample 
 With one sample per interval (``sample_every`` = interval) the profile equals the snapshot :meth:`profile`.
 ``chute.record(..., sample_every=k)`` and ``ProfileWriter(average=n)`` use it.
 
+HDF5 layout written by :class:`ProfileWriter` and :func:`save_profiles` (group ``/profiles`` of its
+own file, or of an open ``h5py`` file/group given to it; every dataset has a ``unit`` attribute).
+The run file of :class:`warpgran.io.H5Writer` is in SWMR mode, where no group can be added while
+it is open: give the writer its own path beside it (e.g. ``run.profiles.h5``), or let ``warpgran run``
+record them into the run file itself (a scene's ``[profiles]`` section: :class:`warpgran.workflow.RunProfiles`
+creates the group before SWMR mode, with the section's fields only)::
+
 HDF5 layout: :mod:`warpgran.profiles` (the one reader/writer of ``/profiles``), written here by
 :class:`ProfileWriter` and :func:`save_profiles`. The run file of :class:`warpgran.io.H5Writer` is in SWMR
 mode, where no group can be added while it is open: give the writer its own path beside it (e.g.
@@ -101,6 +108,7 @@ def _measure_kernels(features):
     ang, hist = k.ang, k.hist
     DIM = features.dim
     contact_on = k.contact_on
+    pair_scale = k.pair_scale
     f64 = wp.float64
 
     @func
@@ -197,10 +205,11 @@ def _measure_kernels(features):
             wj = w_half[j]
             rj = radius[j]
             m_eff = F(1.0) / (imi + imj)
+            ksc = pair_scale(imi, imj)
             loi = x_lo[i]
             # force on i from j and the branch vector dx = x_i - x_j, as in force_kick
             fo, to, s_new, fn, ov, dx = contact_on(i, j, xi_, x[j], loi, x_lo[j], v_half[i], v_half[j], wi, wj, ri, rj,
-                                                   m_eff, nbr_hist[s, i], F(0.0), kn, kt, cn, mu, ct, box)
+                                                   m_eff, nbr_hist[s, i], F(0.0), kn * ksc, kt * ksc, cn, mu, ct, box)
             if ov > F(0.0):
                 fx = f64(fo[0])
                 fy = f64(fo[1])

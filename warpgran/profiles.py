@@ -210,8 +210,9 @@ def weight_above(depth, solid_fraction, *, rho: float, g: float, theta_deg: floa
 # ----------------------------------------------------------------------------- writer
 
 
-def create_group(parent, name: str, *, depth, attrs: dict):
-    """A new, empty ``/profiles``-layout group ``name`` under an open h5py file or group."""
+def create_group(parent, name: str, *, depth, attrs: dict, fields=FIELDS):
+    """A new, empty ``/profiles``-layout group ``name`` under an open h5py file or group, with datasets for
+    ``fields`` (default all; a run's ``[profiles]`` section may record fewer) and the mass."""
     g = parent.create_group(name)
     g.attrs.update(format=FORMAT, **attrs)
     ds = g.create_dataset("depth", data=np.asarray(depth, float))
@@ -220,21 +221,19 @@ def create_group(parent, name: str, *, depth, attrs: dict):
     for n, unit, dtype in SCALARS:
         ds = g.create_dataset(n, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(256,))
         ds.attrs["unit"] = unit
-    for f in FIELDS + ("mass",):
+    for f in tuple(fields) + ("mass",):
         ds = g.create_dataset(f, shape=(0, B), maxshape=(None, B), dtype=np.float64, chunks=(16, B))
         ds.attrs["unit"] = UNITS[f]
     return g
 
 
 def append(g, p: Profile) -> None:
-    """Append one profile to a group made by :func:`create_group`."""
+    """Append one profile to a group made by :func:`create_group` (the fields it has), flushed for SWMR readers."""
     t = g["time"].shape[0]
-    for n, _, _ in SCALARS:
+    for n in [n for n, _, _ in SCALARS if n in g] + [f for f in FIELDS + ("mass",) if f in g]:
         g[n].resize(t + 1, axis=0)
         g[n][t] = getattr(p, n)
-    for f in FIELDS + ("mass",):
-        g[f].resize(t + 1, axis=0)
-        g[f][t] = getattr(p, f)
+        g[n].flush()
 
 
 def write_profiles(path, profiles, *, attrs: dict, group: str = "profiles", force: bool = False) -> Path:
@@ -313,13 +312,14 @@ def profiles_from_arrays(r: dict) -> list:
     for k in ("base_level", "d", "rho"):
         if k not in a:
             raise ProfilesError(f"profiles attribute {k!r} is missing (not written by warpgran.measure)")
-    missing = [f for f in FIELDS + ("surface", "step", "slope") if f not in r]
+    missing = [f for f in ("surface", "step", "slope") if f not in r]
     if missing:
         raise ProfilesError(f"profiles dataset(s) {', '.join(missing)} missing (not written by warpgran.measure)")
     B = len(r["depth"])
+    nan = np.full(B, np.nan)
     out = []
     for t in range(len(r["time"])):
-        fields = {f: np.asarray(r[f][t], float) for f in FIELDS}
+        fields = {f: np.asarray(r[f][t], float) if f in r else nan for f in FIELDS}  # a run may record fewer
         out.append(Profile(time=float(r["time"][t]), step=int(r["step"][t]), slope=float(r["slope"][t]),
                            surface=float(r["surface"][t]), base_level=float(a["base_level"]), depth=r["depth"],
                            mass=r["mass"][t] if "mass" in r else np.full(B, np.nan), d=float(a["d"]),
