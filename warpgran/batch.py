@@ -40,7 +40,7 @@ import warp as wp
 
 from . import measure as ms
 from .build import build
-from .contact import contact_coefficients
+from .contact import contact_coefficients, tangential_coefficient
 from .kernels import STATUS_OK, Features, feature_module
 from .model import Control, State, make_control, make_model, make_state
 from .solver import SimulationError, Solver
@@ -55,7 +55,7 @@ def batch_key(scene) -> tuple:
     return (Features.from_scene(scene), round(scene.dt, 18), tuple(np.round(contact_coefficients(scene), 12)),
             float(scene.box.length), float(getattr(scene.box, "width", 0.0)), float(g.diameter), float(g.density),
             g.inertia, json.dumps(dataclasses.asdict(scene.neighbors), sort_keys=True), int(scene.max_neighbors),
-            float(scene.safety.max_overlap), float(scene.contact.viscous_friction))
+            float(scene.safety.max_overlap), float(tangential_coefficient(scene)))
 
 
 @dataclasses.dataclass

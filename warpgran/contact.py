@@ -29,6 +29,24 @@ and s the shear displacement accumulated since the contact formed.
   k_t = sqrt(2) E / ((2 - nu)(1 + nu)) sqrt(R xi). The paper prints twice that
   (2 sqrt(2) instead of sqrt(2)). ``contact.tangential_stiffness = "paper"``
   (default) uses the printed factor, ``"mindlin"`` the textbook one.
+
+Damping (``material.damping_rule``, ``contact.damping_law``, ``contact.tangential_damping``). The normal force
+is F_n = F_ne + eta_n(xi) dxi/dt with F_ne = k_n sqrt(R xi) xi (Hertz) or k_n xi (linear), clamped >= 0 (no
+attraction: LAMMPS's ``limit_damping``), where
+
+* ``"eq16"`` (default): eta_n = gamma_SI sqrt(R xi), the paper's dashpot. ``damping_rule = "fixed"`` (default):
+  gamma_SI = gamma d sqrt(rho E), the reading above. ``"restitution"``: gamma_SI = gamma d sqrt(rho E) (E/E_ref)^(1/10)
+  with E_ref = ``material.damping_reference_modulus`` (quartz, 1.31e10 Pa), which keeps the restitution e(v) of
+  grains of modulus E_ref at every impact speed when E is softened (``restitution_rule_factor``).
+* ``"viscoelastic"``: eta_n = eta_n0 a m_eff (LAMMPS ``damping viscoelastic``, Brilliantov et al. 1996), a the
+  contact radius sqrt(R* xi) = sqrt(R xi / 2), m_eff = m_i m_j / (m_i + m_j), eta_n0 [1/(m s)] =
+  ``contact.viscoelastic_damping``.
+* ``"tsuji"``: eta_n = alpha(e) sqrt(m_eff k_n), k_n = F_ne / xi (= 4/3 E* a for Hertz) and alpha of the target
+  restitution e = ``contact.restitution`` (LAMMPS ``damping tsuji``; ``tsuji_alpha``).
+
+The tangential dashpot (``contact.tangential_damping`` = x_t, history model only) adds -x_t eta_n v_t to the shear
+spring's force before the Coulomb cap; when the cap acts, the spring is reset so that spring + dashpot equal the
+capped force (LAMMPS ``linear_history``/``mindlin`` with x_gamma,t; Luding 2008 Eq. 20).
 """
 
 from __future__ import annotations
@@ -72,10 +90,75 @@ def grain_mass(radius, density, *, dim: int, inertia: str = "sphere", thickness:
     return m, 0.5 * m * r**2
 
 
+def restitution_rule_factor(youngs_modulus: float, reference_modulus: float) -> float:
+    """gamma(E) / gamma(E_ref) of ``damping_rule = "restitution"``: (E / E_ref)^(1/10) [-].
+
+    The head-on collision of Eq. 16, m xi'' = -k sqrt(R) xi^(3/2) - c sqrt(R) xi^(1/2) xi' (k = k_n,
+    c = gamma_SI, m = m_eff), xi(0) = 0, xi'(0) = v, is made dimensionless by xi = v T y, t = T tau with
+    T = (m / (k sqrt(R) v^(1/2)))^(2/5): y'' = -y^(3/2) - b y^(1/2) y', y(0) = 0, y'(0) = 1, with the single group
+    b = c R^(1/5) m^(-2/5) k^(-3/5) v^(1/5). The restitution e = -y'(end) is a function of b alone. At fixed
+    grains (R, m, nu) and speed, b is unchanged when c scales as k^(3/5), i.e. as E^(3/5); with
+    c = gamma d sqrt(rho E) that is gamma ~ E^(3/5 - 1/2) = E^(1/10), at every speed at once.
+    (tests/test_damping.py checks it on the ODE and finds the exponent numerically.)"""
+    return (youngs_modulus / reference_modulus) ** 0.1
+
+
+def damping_si(scene) -> float:
+    """gamma_SI of Eq. 16 [Pa s]: ``material.damping`` d sqrt(rho E), times restitution_rule_factor under the
+    ``"restitution"`` rule."""
+    g, m = scene.grains, scene.material
+    gamma = m.damping
+    if m.damping_rule == "restitution":
+        gamma *= restitution_rule_factor(m.youngs_modulus, m.damping_reference_modulus)
+    return float(gamma * g.diameter * math.sqrt(g.density * m.youngs_modulus))
+
+
+def tsuji_alpha(restitution: float) -> float:
+    """alpha(e) of Tsuji's dashpot eta_n = alpha sqrt(m_eff k_n) [-]: Marshall (2009) Eq. 53's polynomial
+    1.2728 - 4.2783 e + 11.087 e^2 - 22.348 e^3 + 27.467 e^4 - 18.022 e^5 + 4.8218 e^6 (the LAMMPS pair_granular
+    documentation), times sqrt(2) as LAMMPS's code applies it (gran_sub_mod_damping.cpp: "effective mass
+    convention as in Tsuji 1992"). With the sqrt(2), an unclamped Hertz dashpot rebounds at e to 0.5 %; with the
+    no-attraction clamp of this engine the rebound is faster at small e (tests/test_damping.py)."""
+    e = restitution
+    poly = 1.2728 - 4.2783 * e + 11.087 * e**2 - 22.348 * e**3 + 27.467 * e**4 - 18.022 * e**5 + 4.8218 * e**6
+    return math.sqrt(2.0) * poly
+
+
+def normal_damping_coefficient(scene) -> float:
+    """c_n the kernels take for the scene's ``contact.damping_law``: eq16: gamma_SI [Pa s] (``damping_si``);
+    viscoelastic: eta_n0 / sqrt(2) [1/(m s)] (LAMMPS's contact radius sqrt(R* xi) is sqrt(R xi) / sqrt(2));
+    tsuji: alpha(e) [-]; linear law: ``contact.linear_damping`` [N s/m]."""
+    c = scene.contact
+    if c.law == "linear":
+        return float(c.linear_damping)
+    if c.damping_law == "viscoelastic":
+        return float(c.viscoelastic_damping) / math.sqrt(2.0)
+    if c.damping_law == "tsuji":
+        return tsuji_alpha(c.restitution)
+    return damping_si(scene)
+
+
+def normal_dashpot(law: str, *, a: float, kn: float, cn: float, m_eff: float) -> float:
+    """eta_n [N s/m] of F_n = F_ne + eta_n dxi/dt at a contact with a = sqrt(R xi) [m] (1 for the linear law),
+    k_n and c_n as ``contact_coefficients`` gives them, m_eff [kg]; the same formula as the kernels'."""
+    if law == "viscoelastic":
+        return cn * a * m_eff
+    if law == "tsuji":
+        return cn * math.sqrt(m_eff * kn * a)
+    return cn * a
+
+
+def tangential_coefficient(scene) -> float:
+    """c_t the kernels take: tangential "viscous": ``contact.viscous_friction`` [N s/m] (0: critical damping);
+    "history": the tangential dashpot ratio x_t = ``contact.tangential_damping`` [-] (eta_t = x_t eta_n)."""
+    c = scene.contact
+    return float(c.tangential_damping if c.tangential == "history" else c.viscous_friction)
+
+
 def contact_coefficients(scene) -> tuple[float, float, float, float]:
     """(k_n, k_t, c_n, mu) as the kernels use them.
 
-    hertz_mindlin: k_n, k_t in Pa (multiplied by sqrt(R xi) in the kernel), c_n = gamma_SI in Pa s.
+    hertz_mindlin: k_n, k_t in Pa (multiplied by sqrt(R xi) in the kernel), c_n per ``normal_damping_coefficient``.
     linear: k_n, k_t in N/m, c_n in N s/m.
     """
     c, m = scene.contact, scene.material
@@ -83,7 +166,7 @@ def contact_coefficients(scene) -> tuple[float, float, float, float]:
     if c.law == "hertz_mindlin":
         kn = hertz_normal_coefficient(m.youngs_modulus, m.poisson_ratio)
         kt = mindlin_tangential_coefficient(m.youngs_modulus, m.poisson_ratio, convention=c.tangential_stiffness)
-        return kn, kt, scene.damping_si, mu
+        return kn, kt, normal_damping_coefficient(scene), mu
     return c.linear_stiffness, c.linear_stiffness * c.linear_tangential_ratio, c.linear_damping, mu
 
 
@@ -107,7 +190,8 @@ def stable_dt(scene) -> float:
     xi = scene.safety.max_overlap * r_min
     if scene.contact.law == "hertz_mindlin":
         a = math.sqrt(r_min * xi)  # R = r_min for two grains of radius r_min
-        k_norm, k_tan, c_norm = 1.5 * kn * a, kt * a, cn * a
+        k_norm, k_tan = 1.5 * kn * a, kt * a
+        c_norm = normal_dashpot(scene.contact.damping_law, a=a, kn=kn, cn=cn, m_eff=m_eff)
     else:
         k_norm, k_tan, c_norm = kn, kt, cn
     omega_n = math.sqrt(k_norm / m_eff)
@@ -115,9 +199,74 @@ def stable_dt(scene) -> float:
     bound = 2.0 * (math.sqrt(1.0 + zeta**2) - zeta) / omega_n
     if scene.contact.tangential == "history" and scene.material.friction > 0.0:
         rot = float(m_min) * r_min**2 / float(i_min) if scene.contact.rotation else 0.0
-        omega_t = math.sqrt(k_tan * (1.0 + rot) / m_eff)
-        bound = min(bound, 2.0 / omega_t)
+        m_t = m_eff / (1.0 + rot)
+        omega_t = math.sqrt(k_tan / m_t)
+        zeta_t = scene.contact.tangential_damping * c_norm / (2.0 * math.sqrt(k_tan * m_t))
+        bound = min(bound, 2.0 * (math.sqrt(1.0 + zeta_t**2) - zeta_t) / omega_t)
     return bound
+
+
+# float ranges the checks keep clear of: (smallest, largest) magnitude, position resolution (relative)
+_RANGE = {"float32": (1e-30, 1e30), "mixed": (1e-30, 1e30), "float64": (1e-290, 1e290)}
+_POSITION_EPS = {"float32": 2.0**-24, "mixed": 2.0**-48, "float64": 2.0**-53}
+
+
+def _culprit_of_small_dt(scene) -> tuple[str, float]:
+    """The key that makes dt = dt_factor d sqrt(rho/E) small, measured against the defaults (the paper's grains)."""
+    from .scene import SCHEMA
+
+    if scene.time.dt is not None:
+        return "time.dt", scene.time.dt
+    g, m, t = scene.grains, scene.material, scene.time
+    cands = {"material.youngs_modulus": (m.youngs_modulus, math.log(m.youngs_modulus / SCHEMA["material"]["youngs_modulus"].default)),
+             "grains.density": (g.density, -math.log(g.density / SCHEMA["grains"]["density"].default)),
+             "time.dt_factor": (t.dt_factor, -math.log(t.dt_factor / SCHEMA["time"]["dt_factor"].default)),
+             "grains.diameter": (g.diameter, -math.log(g.diameter / SCHEMA["grains"]["diameter"].default))}
+    key = max(cands, key=lambda k: cands[k][1])
+    return key, cands[key][0]
+
+
+def numeric_range_problem(scene) -> tuple[str, float, str] | None:
+    """(key, value, what is wrong) when the scene's numbers leave what its precision can carry, else None.
+
+    * masses of the grains and the normal force at the overlap cap (``safety.max_overlap``) must lie within
+      1e-30..1e30 for float32 forces (precision float32, mixed), 1e-290..1e290 for float64;
+    * under gravity, a step must move a grain at sqrt(g d) by more than the resolution of positions (relative
+      2^-24 float32, 2^-48 mixed, 2^-53 float64) at the scene's largest coordinate: below it nothing moves (e.g.
+      youngs_modulus = 1e300 gives dt = 5e-151 s). Scenes without gravity are not checked for this."""
+    prec = scene.scene.precision
+    lo, hi = _RANGE[prec]
+    g = scene.grains
+    d = g.diameter
+    r_min, r_max = 0.5 * g.size_min * d, 0.5 * g.size_max * d
+    masses = [float(x) for x in grain_mass(np.array([r_min, r_max]), g.density, dim=scene.dim, inertia=g.inertia,
+                                           thickness=d)[0]]
+    for mass in masses:
+        if not lo <= mass <= hi:
+            key, val = ("grains.density", g.density)
+            return key, val, (f"grain masses {masses[0]:.3g}..{masses[1]:.3g} kg leave the {lo:g}..{hi:g} range of "
+                              f"precision '{prec}' (change grains.density or grains.diameter"
+                              + (", or use scene.precision = 'float64')" if prec != "float64" else ")"))
+    if scene.gravity.g > 0.0:
+        v = math.sqrt(scene.gravity.g * d)
+        extent = max(scene.box.length, scene.packing.height + 2.0, scene.box.width if scene.dim == 3 else 0.0) * d
+        res = _POSITION_EPS[prec] * extent
+        if v * scene.dt <= res:
+            key, val = _culprit_of_small_dt(scene)
+            return key, val, (f"the time step {scene.dt:.3g} s moves a grain at sqrt(g d) = {v:.3g} m/s by "
+                              f"{v * scene.dt:.3g} m a step, below the {res:.3g} m resolution of '{prec}' positions "
+                              f"{extent:.3g} m from the origin: the motion of a step is lost to rounding (soften the grains, or raise the "
+                              "time step" + (", or use scene.precision = 'mixed' or 'float64')" if prec == "float32" else ")"))
+    kn, _, _, _ = contact_coefficients(scene)
+    xi = scene.safety.max_overlap * r_min
+    f_cap = kn * math.sqrt(r_min * xi) * xi if scene.contact.law == "hertz_mindlin" else kn * xi
+    if not f_cap <= hi:
+        key = "material.youngs_modulus" if scene.contact.law == "hertz_mindlin" else "contact.linear_stiffness"
+        val = scene.material.youngs_modulus if scene.contact.law == "hertz_mindlin" else scene.contact.linear_stiffness
+        return key, val, (f"the contact force at the overlap cap, {f_cap:.3g} N, overflows precision '{prec}' "
+                          f"(largest {hi:g})" + (": use scene.precision = 'float64' or a softer contact"
+                                                 if prec != "float64" else ": use a softer contact"))
+    return None
 
 
 # ---------------------------------------------------------------------------
@@ -163,3 +312,43 @@ def linear_dashpot_damping(*, k: float, m_eff: float, restitution: float) -> flo
         return 0.0
     cmax = math.sqrt(2.0 * k * m_eff) * 0.999  # b < w0/sqrt(2)
     return brentq(lambda c: linear_dashpot_restitution(k=k, c=c, m_eff=m_eff) - restitution, 0.0, cmax, xtol=1e-14)
+
+
+def collision_restitution(law: str, *, m_eff: float, r_ij: float, kn: float, cn: float, v: float,
+                          hertz: bool = True, clamp: bool = True) -> float:
+    """Normal restitution of a head-on two-grain collision at approach speed v [m/s], from the ODE
+    m_eff xi'' = -max(0, F_ne(xi) + eta_n(xi) xi'), xi(0) = 0, xi'(0) = v, integrated (scipy solve_ivp, rtol 1e-10)
+    to the separation (F_n = 0 while xi' < 0: clamped, the grains fly apart at that speed); e = -xi'(end) / v.
+
+    law: ``contact.damping_law``; r_ij the harmonic-mean radius R of Eq. 16 [m] (the grains' R = 2 r_i r_j/(r_i+r_j));
+    kn, cn as ``contact_coefficients``; hertz False: the linear law (F_ne = k_n xi, eta_n = c_n). Independent of the
+    kernels: the reference the engine's collisions are checked against. ``clamp=False``: the force may pull (LAMMPS
+    without ``limit_damping``) and the contact ends when xi returns to 0."""
+    from scipy.integrate import solve_ivp
+
+    def force(xi, u):
+        a = math.sqrt(r_ij * max(xi, 0.0)) if hertz else 1.0
+        fe = kn * a * max(xi, 0.0)
+        return fe + normal_dashpot(law if hertz else "eq16", a=a, kn=kn, cn=cn, m_eff=m_eff) * u
+
+    def rhs(t, y):
+        f = force(y[0], y[1])
+        return [y[1], -(max(f, 0.0) if clamp else f) / m_eff]
+
+    def separated(t, y):  # the clamped force vanishes on the way out (xi' < 0), or xi returns to 0
+        if not clamp:
+            return y[0]
+        return force(y[0], y[1]) if y[0] > 0.0 else -1.0
+
+    separated.terminal, separated.direction = True, -1
+    # the elastic contact duration sets the time scale (Hertz: 2.94 xi_max / v; linear: pi sqrt(m/k))
+    if hertz:
+        t_c = 2.94 * (15.0 * m_eff * v**2 / (16.0 * kn * math.sqrt(r_ij))) ** 0.4 / v
+    else:
+        t_c = math.pi * math.sqrt(m_eff / kn)
+    y0 = [v * 1e-6 * t_c, v]  # a hair into the contact (xi = 0 is a zero of the event function)
+    sol = solve_ivp(rhs, (0.0, 50.0 * t_c), y0, events=separated, rtol=1e-10, atol=1e-14 * v * t_c,
+                    method="LSODA", first_step=1e-4 * t_c)
+    if not sol.t_events[0].size:
+        raise RuntimeError(f"collision ODE did not separate within 50 contact times (law {law}, v = {v:g} m/s)")
+    return float(-sol.y_events[0][0][1] / v)

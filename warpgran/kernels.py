@@ -57,6 +57,8 @@ class Features:
     # several independent scenes in one model (warpgran.batch): gravity per grain (each scene its own slope) and
     # grid points offset in y by scene (neighbour search never pairs grains of different scenes)
     batched: bool = False
+    damping: str = "eq16"  # normal dashpot law: "eq16" | "viscoelastic" | "tsuji" (contact.py)
+    tangential_damping: bool = False  # dashpot on the history shear spring (eta_t = c_t eta_n)
 
     @classmethod
     def from_scene(cls, scene) -> "Features":
@@ -69,6 +71,8 @@ class Features:
             tangential=tangential,
             rotation=bool(c.rotation) and tangential != "none",
             fixed=bool(scene.base.enabled),
+            damping=c.damping_law if c.law == "hertz_mindlin" else "eq16",
+            tangential_damping=tangential == "history" and c.tangential_damping > 0.0,
         )
 
 
@@ -100,6 +104,8 @@ def build_kernels(features: Features) -> SimpleNamespace:
     ROTATION = features.rotation
     FIXED = features.fixed
     BATCHED = features.batched
+    DAMPING = features.damping
+    TDAMP = features.tangential_damping
     # "mixed": positions are carried as float32 pairs hi + lo (compensated summation), so that a
     # position of 10 m keeps ~1e-12 m resolution and float32 overlaps of 1e-4 d stay exact
     COMP = features.precision == "mixed"
@@ -231,6 +237,59 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     # ------------------------------------------------------------- pair force
 
+    # the normal dashpot eta_n [N s/m] of F_n = F_ne + eta_n dxi/dt (contact.normal_dashpot; a = sqrt(R xi), or 1
+    # for the linear law; cn as contact.normal_damping_coefficient)
+    if DAMPING == "viscoelastic":
+
+        @func
+        def normal_dashpot(a: F, kn: F, cn: F, m_eff: F):
+            return cn * a * m_eff  # eta_n0 a_LAMMPS m_eff, cn = eta_n0 / sqrt(2), a_LAMMPS = a / sqrt(2)
+
+    elif DAMPING == "tsuji":
+
+        @func
+        def normal_dashpot(a: F, kn: F, cn: F, m_eff: F):
+            return cn * wp.sqrt(m_eff * kn * a)  # alpha(e) sqrt(m_eff F_ne / xi), cn = alpha(e)
+
+    else:
+
+        @func
+        def normal_dashpot(a: F, kn: F, cn: F, m_eff: F):
+            return cn * a  # Eq. 16: gamma_SI sqrt(R xi)
+
+    if DIM == 2:
+
+        @func
+        def damped_tangent_spring(s: F, n: vec, vt: vec, dt: F, kt: F, fmax: F, eta: F):
+            """tangent_spring with a dashpot: F_t = -k_t s - eta v_t, capped at mu F_n; when capped, s is reset so
+            that -k_t s - eta v_t is the capped force (Luding 2008 Eq. 20, LAMMPS linear_history)."""
+            t = vec(-n[1], n[0])
+            u = wp.dot(vt, t)
+            s_new = s + u * dt
+            ft = -kt * s_new - eta * u
+            if wp.abs(ft) > fmax:
+                ft = wp.sign(ft) * fmax
+                s_new = -(ft + eta * u) / kt
+            return ft * t, s_new
+
+    else:
+
+        @func
+        def damped_tangent_spring(s: vec3, n: vec, vt: vec, dt: F, kt: F, fmax: F, eta: F):
+            """The 3D tangent_spring (history kept in the tangent plane) with the dashpot of the 2D one."""
+            s_old = wp.length(s)
+            s_t = s - wp.dot(s, n) * n
+            s_tl = wp.length(s_t)
+            if s_tl > F(0.0):
+                s_t = s_t * (s_old / s_tl)
+            s_new = s_t + vt * dt
+            ft = -kt * s_new - eta * vt
+            fl = wp.length(ft)
+            if fl > fmax:
+                ft = ft * (fmax / fl)
+                s_new = (ft + eta * vt) * (F(-1.0) / kt)
+            return ft, s_new
+
     @func
     def pair_force(
         dx: vec,  # x_a - x_b (minimum image)
@@ -269,9 +328,13 @@ def build_kernels(features: Features) -> SimpleNamespace:
         vn = wp.dot(vc, n)  # = -dxi/dt
         if wp.static(HERTZ):
             a = wp.sqrt(F(2.0) * ra * rb / rsum * xi)  # sqrt(R_ij xi), R_ij harmonic mean
-            fn = a * (kn * xi - cn * vn)
+            if wp.static(DAMPING == "eq16"):
+                fn = a * (kn * xi - cn * vn)
+            else:
+                fn = a * kn * xi - normal_dashpot(a, kn, cn, m_eff) * vn
             kt_eff = kt * a
         else:
+            a = F(1.0)
             fn = kn * xi - cn * vn
             kt_eff = kt
         fn = wp.max(fn, F(0.0))
@@ -281,7 +344,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
         s_new = hist_zero()
         if wp.static(TANGENTIAL != "none"):
             vt = vc - vn * n
-            if wp.static(TANGENTIAL == "history"):
+            if wp.static(TANGENTIAL == "history" and TDAMP):
+                ft, s_new = damped_tangent_spring(s, n, vt, dt, kt_eff, mu * fn, ct * normal_dashpot(a, kn, cn, m_eff))
+            elif wp.static(TANGENTIAL == "history"):
                 ft, s_new = tangent_spring(s, n, vt, dt, kt_eff, mu * fn)
             else:
                 # viscous Coulomb: F_t = -min(mu F_n, c_t |v_t|) v_t/|v_t|; c_t <= 0: critical damping of k_t

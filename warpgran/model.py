@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from .contact import contact_coefficients, grain_mass
+from .contact import contact_coefficients, grain_mass, tangential_coefficient
 from .kernels import Features, build_kernels
 
 
@@ -199,7 +199,7 @@ def make_model(scene, *, radius, fixed, device: str = "cpu", scene_index=None) -
         box=box, dt=scene.dt, skin=scene.neighbors.skin * g.diameter,
         r_max=float(radius[finite].max()) if finite.any() else 0.0,
         max_neighbors=scene.max_neighbors, max_overlap=scene.safety.max_overlap,
-        kn=kn, kt=kt, cn=cn, mu=mu, ct=scene.contact.viscous_friction,
+        kn=kn, kt=kt, cn=cn, mu=mu, ct=tangential_coefficient(scene),
         thickness_2d=thickness,
         radius_np=radius, mass_np=np.where(fixed, np.inf, mass), fixed_np=fixed, **batch,
     )

@@ -78,7 +78,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "youngs_modulus": Key(_NUM, 1.31e10, "Pa", "Young's modulus E (Eq. 16)", lo=0.0, lo_open=True),
         "poisson_ratio": Key(_NUM, 0.235, "[-]", "Poisson ratio nu (Eq. 16)", lo=0.0, hi=0.49),
         "friction": Key(_NUM, 0.5, "[-]", "grain-grain Coulomb friction mu_gg (Eq. 16)", lo=0.0, hi=10.0),
-        "damping": Key(_NUM, 0.8, "[d sqrt(rho E)]", "normal damping gamma of Eq. 16 in units of d*sqrt(rho*E): gamma_SI = damping*d*sqrt(rho*E)", lo=0.0),
+        "damping": Key(_NUM, 0.8, "[d sqrt(rho E)]", "normal damping gamma of Eq. 16 in units of d*sqrt(rho*E): gamma_SI = damping*d*sqrt(rho*E) (damping_law 'eq16')", lo=0.0),
+        "damping_rule": Key(str, "fixed", "", "how gamma follows E (damping_law 'eq16'): fixed: gamma_SI = damping*d*sqrt(rho*E); restitution: gamma_SI = damping*(E/damping_reference_modulus)^(1/10)*d*sqrt(rho*E), which keeps the restitution e(v) of grains of the reference modulus at every impact speed when E is softened (derivation in contact.py)", choices=("fixed", "restitution")),
+        "damping_reference_modulus": Key(_NUM, 1.31e10, "Pa", "damping_rule 'restitution': the modulus E_ref whose restitution is kept (the paper's quartz)", lo=0.0, lo_open=True),
     },
     "contact": {
         "law": Key(str, "hertz_mindlin", "", "normal/tangential contact law", choices=("hertz_mindlin", "linear")),
@@ -88,6 +90,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "linear_stiffness": Key(_NUM, 1.0e6, "N/m", "linear law: normal spring k_n", lo=0.0, lo_open=True),
         "linear_tangential_ratio": Key(_NUM, 2.0 / 7.0, "[-]", "linear law: k_t / k_n", lo=0.0, hi=10.0),
         "linear_damping": Key(_NUM, 0.0, "N s/m", "linear law: normal dashpot c_n", lo=0.0),
+        "damping_law": Key(str, "eq16", "", "normal dashpot eta_n of F_n = F_ne + eta_n dxi/dt (hertz_mindlin law; contact.py): eq16: gamma_SI sqrt(R xi) (the paper); viscoelastic: viscoelastic_damping * a * m_eff, a = sqrt(R* xi) the contact radius (LAMMPS 'damping viscoelastic'); tsuji: alpha(restitution) * sqrt(m_eff F_ne/xi) (LAMMPS 'damping tsuji')", choices=("eq16", "viscoelastic", "tsuji")),
+        "viscoelastic_damping": Key(_NUM, 0.0, "1/(m s)", "damping_law 'viscoelastic': eta_n0 (LAMMPS's damping coefficient of the normal model)", lo=0.0),
+        "restitution": Key(_NUM, 0.9, "[-]", "damping_law 'tsuji': target restitution e of Tsuji's alpha(e) (reached without the no-attraction clamp; with it, e is higher at small e: see contact.tsuji_alpha)", lo=0.0, hi=1.0),
+        "tangential_damping": Key(_NUM, 0.0, "[-]", "tangential 'history': dashpot eta_t = tangential_damping * eta_n added to the shear spring before the Coulomb cap (LAMMPS x_gamma,t); 0: none", lo=0.0, hi=10.0),
         "viscous_friction": Key(_NUM, 0.0, "N s/m", "tangential 'viscous': friction coefficient c_t of F_t = -min(mu F_n, c_t |v_t|); 0 = derived from the normal stiffness (critical damping)", lo=0.0),
     },
     "box": {
@@ -171,9 +177,11 @@ class Scene:
 
     @property
     def damping_si(self) -> float:
-        """gamma of Eq. 16 in Pa*s: the reduced value times d*sqrt(rho*E) (units of d, rho, E)."""
-        g = self.grains
-        return float(self.material.damping * g.diameter * math.sqrt(g.density * self.material.youngs_modulus))
+        """gamma of Eq. 16 in Pa*s: the reduced value times d*sqrt(rho*E) (units of d, rho, E), under
+        ``material.damping_rule`` (``contact.damping_si``)."""
+        from .contact import damping_si
+
+        return damping_si(self)
 
     @property
     def dt(self) -> float:
@@ -268,13 +276,23 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError("packing.loose_spacing", scene.packing.loose_spacing, f">= grains.size_max ({g.size_max:g})")
     if scene.dim == 3 and g.inertia != "sphere":
         raise SceneError("grains.inertia", g.inertia, "'sphere' in 3D ('disk' is a 2D option)")
-    from .contact import stable_dt  # local import: scene must not need warp
+    c, m = scene.contact, scene.material
+    if c.law == "linear" and m.damping_rule != "fixed":
+        raise SceneError("material.damping_rule", m.damping_rule, "'fixed' with contact.law = 'linear' (the rule scales the Hertz damping with E)")
+    if c.law == "linear" and c.damping_law != "eq16":
+        raise SceneError("contact.damping_law", c.damping_law, "'eq16' with contact.law = 'linear' (linear_damping is its dashpot)")
+    if c.tangential_damping > 0.0 and c.tangential != "history":
+        raise SceneError("contact.tangential_damping", c.tangential_damping, f"0 with contact.tangential = {c.tangential!r} (a dashpot of the 'history' shear spring; 'viscous' has viscous_friction)")
+    from .contact import numeric_range_problem, stable_dt  # local import: scene must not need warp
 
+    problem = numeric_range_problem(scene)
+    if problem is not None:
+        raise SceneError(*problem)
     dt_max = stable_dt(scene)
     if scene.dt > dt_max:
         key = "time.dt" if scene.time.dt is not None else "time.dt_factor"
         val = scene.time.dt if scene.time.dt is not None else scene.time.dt_factor
-        raise SceneError(key, val, f"time step {scene.dt:.3g} s exceeds the stability bound {dt_max:.3g} s of the contact stiffness")
+        raise SceneError(key, val, f"time step {scene.dt:.3g} s exceeds the stability bound {dt_max:.3g} s of the contact stiffness (contact.stable_dt: time.dt_factor <= {dt_max / (scene.dt / scene.time.dt_factor) if scene.time.dt is None else dt_max / (g.diameter * math.sqrt(g.density / m.youngs_modulus)):.4g})")
 
 
 def load(path: str | Path) -> Scene:

@@ -170,6 +170,113 @@ def paper_damping_cases(device="cpu"):
     return rows
 
 
+def collision_restitution_sim(scene, *, radius: float, v: float, steps: int, device="cpu") -> float:
+    """Restitution of a head-on collision of two equal grains of ``radius`` [m] at relative speed v [m/s] in
+    ``scene`` (an ``impact_scene``), run for ``steps`` steps in one call: e = (v_1 - v_0) / v after the contact."""
+    model, state = from_grains(scene, position=[[0, 0, 0], [2 * radius + 1e-9 * radius, 0, 0]], radius=[radius, radius],
+                               velocity=[[v / 2, 0, 0], [-v / 2, 0, 0]], device=device)
+    control = make_control(model)
+    solver = Solver(model, height_hint=4.0 * radius)
+    solver.initialize(state, control)
+    solver.step(state, control, steps)
+    solver.check(state)
+    vel = state.velocity.numpy()
+    return float((vel[1, 0] - vel[0, 0]) / v)
+
+
+QUARTZ = dict(youngs_modulus=1.31e10, poisson_ratio=0.235, density=2500.0)  # the paper's grains (Sec. III)
+
+
+def damping_law_restitution(law: str, *, v: float, youngs_modulus: float = QUARTZ["youngs_modulus"],
+                            per_contact: int = 300, simulate: bool = True, device="cpu", **keys) -> tuple[float, float]:
+    """(engine, ODE) restitution of a head-on collision of two of the paper's grains (d = 0.1 m) at relative speed
+    v [m/s] under ``contact.damping_law = law``; ``keys`` are material or contact keys (damping, damping_rule,
+    viscoelastic_damping, restitution). dt = Hertz contact duration / ``per_contact``. The ODE is
+    ``contact.collision_restitution`` with the scene's coefficients (independent of the kernels); simulate=False
+    returns (nan, ODE)."""
+    mat = {**QUARTZ, "youngs_modulus": youngs_modulus}
+    radius = 0.05
+    m = 4.0 / 3.0 * math.pi * radius**3 * mat["density"]
+    estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
+    dt = ct.hertz_impact(m_eff=m / 2.0, r_eff=radius / 2.0, e_eff=estar, v=v)["duration"] / per_contact
+    material = {k: keys.pop(k) for k in ("damping_rule", "damping_reference_modulus") if k in keys}
+    scene = impact_scene(mat, radius=radius, dt=dt, damping=keys.pop("damping", 0.8), damping_law=law, **keys)
+    if material:
+        scene = scene.replace(material=material)
+    kn, _, cn, _ = ct.contact_coefficients(scene)
+    e_ode = ct.collision_restitution(law, m_eff=m / 2.0, r_ij=radius, kn=kn, cn=cn, v=v)
+    if not simulate:
+        return float("nan"), e_ode
+    e_sim = collision_restitution_sim(scene, radius=radius, v=v, steps=int(1.7 * per_contact), device=device)
+    return e_sim, e_ode
+
+
+def tangential_damping_decay(ratio: float, *, periods: float = 4.0, device="cpu") -> tuple[float, float]:
+    """(engine, exact) decay of the tangential oscillation of a loaded contact with the dashpot
+    ``contact.tangential_damping = ratio``: a paper grain (d = 0.1 m, E = 1e8 Pa) resting by gravity on a glued
+    one (2D, rotation off, eq16 damping) is kicked sideways at 1e-4 m/s; at its static overlap xi_s the contact is
+    the linear oscillator m x'' = -k_t a x - ratio eta_n(a) x' (a = sqrt(R xi_s), eta_n = gamma_SI a), whose
+    amplitude sqrt(x^2 + ((x' + zeta w x)/w_d)^2) decays exactly as (u0/w_d) exp(-zeta w t). Returns that
+    amplitude after ``periods`` periods over u0/w_d, simulated and exact."""
+    mat = {**QUARTZ, "youngs_modulus": 1e8}
+    radius, u0, g = 0.05, 1e-4, 9.81
+    scene = impact_scene(mat, radius=radius, dim=2, dt=1e-9, friction=0.5, damping=0.8,
+                         rotation=False, tangential_damping=ratio)
+    kn, kt, cn, _ = ct.contact_coefficients(scene)
+    m = 4.0 / 3.0 * math.pi * radius**3 * mat["density"]
+    xi_s = (m * g / (kn * math.sqrt(radius))) ** (2.0 / 3.0)  # k_n sqrt(R xi) xi = m g, R = r for equal radii
+    a = math.sqrt(radius * xi_s)
+    k, eta = kt * a, ratio * ct.normal_dashpot("eq16", a=a, kn=kn, cn=cn, m_eff=m)
+    w = math.sqrt(k / m)
+    zeta = eta / (2.0 * math.sqrt(k * m))
+    w_d = w * math.sqrt(1.0 - zeta**2)
+    dt = 2.0 * math.pi / w_d / 150.0  # 150 steps a period
+    scene = scene.replace(time={"dt": dt}, gravity={"g": g})
+    y0 = 2.0 * radius - xi_s
+    model, state = from_grains(scene, position=[[0.0, y0], [0.0, 0.0]], radius=[radius, radius],
+                               velocity=[[u0, 0.0], [0.0, 0.0]], fixed=[False, True], device=device)
+    control = make_control(model)
+    control.set_gravity(g, 0.0, 2)
+    solver = Solver(model, height_hint=4.0 * radius)
+    solver.initialize(state, control)
+    steps = int(round(periods * 150))
+    solver.step(state, control, steps)
+    solver.check(state)
+    box = model.box[0]
+    x = (float(state.position.numpy()[0, 0]) + 0.5 * box) % box - 0.5 * box  # minimum image (periodic in x)
+    u = float(state.velocity.numpy()[0, 0])
+    amp = math.sqrt(x**2 + ((u + zeta * w * x) / w_d) ** 2) / (u0 / w_d)
+    return amp, math.exp(-zeta * w * steps * dt)
+
+
+def damping_cases(device="cpu"):
+    """Each normal damping law against its collision ODE at 0.1, 1, 10 m/s; the restitution rule keeps quartz's
+    e(v) at E = 1e8 Pa; Tsuji's rebound against its target (reported); the tangential dashpot's decay."""
+    rows = []
+    speeds = (0.1, 1.0, 10.0)
+    laws = [("eq16 gamma=0.8 quartz", "eq16", {}),
+            ("eq16 restitution rule E=1e8", "eq16", {"youngs_modulus": 1e8, "damping_rule": "restitution"}),
+            ("viscoelastic eta_n0=1e6", "viscoelastic", {"viscoelastic_damping": 1e6}),
+            ("tsuji e=0.5", "tsuji", {"restitution": 0.5})]
+    for name, law, keys in laws:
+        for v in speeds:
+            e_sim, e_ode = damping_law_restitution(law, v=v, device=device, **dict(keys))
+            rows.append(_row(f"damping {name}: restitution at {v:g} m/s vs ODE", e_sim, e_ode, 1e-3, "1",
+                             note="head-on, d = 0.1 m, 300 steps per contact; ODE: contact.collision_restitution"))
+            if name.startswith("eq16 restitution"):
+                _, e_quartz = damping_law_restitution("eq16", v=v, simulate=False)
+                rows.append(_row(f"damping rule 'restitution': e at 1e8 Pa = e of quartz at {v:g} m/s", e_sim,
+                                 e_quartz, 1e-3, "1", note="engine at E = 1e8 Pa against the quartz ODE"))
+            if law == "tsuji" and v == 1.0:
+                rows.append(_row(f"damping {name}: rebound with the no-attraction clamp at {v:g} m/s (reported)",
+                                 e_sim, e_sim, 0.0, "1", note=f"target {keys['restitution']}: reached without clamp"))
+    for ratio in (0.0, 1.0):
+        sim, exact = tangential_damping_decay(ratio, device=device)
+        rows.append(_row(f"tangential damping x_t={ratio:g}: oscillation amplitude after 4 periods", sim, exact, 0.01,
+                         "1", note="loaded contact, E = 1e8 Pa, rotation off; exact damped oscillator"))
+    return rows
+
+
 def oblique_cases(device="cpu"):
     """Chung & Ooi test 4: oblique impact of an alumina sphere on a flat, mu = 0.092, elastic normal contact.
     Gross sliding (tan(alpha) > 3.5 mu (1+e)): rigid-body v_t' = v_t - mu (1+e) v_n, omega' R = 5/2 mu (1+e) v_n.
@@ -436,6 +543,7 @@ CASES = {
     "hertz": hertz_pair_cases,
     "restitution": restitution_cases,
     "paper-damping": paper_damping_cases,
+    "damping-laws": damping_cases,
     "oblique": oblique_cases,
     "conservation": conservation_cases,
     "neighbours": neighbor_cases,
