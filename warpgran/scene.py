@@ -133,6 +133,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "safety": {
         "max_overlap": Key(_NUM, 0.25, "[r]", "overlap, as a fraction of the smaller radius, that stops the run as a blow-up", lo=0.0, lo_open=True, hi=1.0),
+        "max_height": Key(_NUM, 1000.0, "[d]", "a mobile grain whose centre rises above this height (y = max_height*d), or falls below the bottom of the glued base (without a base: below -max_height*d), has left the box: the run stops naming it", lo=1.0),
     },
 }
 

@@ -22,8 +22,10 @@ import numpy as np
 import warp as wp
 
 from .build import build
+from .escape import escape_kernel
 from .model import Control, Model, State, make_control
 from .solver import SimulationError, Solver
+
 
 
 class Interrupted(RuntimeError):
@@ -53,6 +55,7 @@ class Simulation:
         self.checkpoint_path = None
         self.checkpoint_every = 0
         self.stop_requested: str | None = None  # set (e.g. by a signal handler) to stop between chunks
+        self._init_escape_check()
         self.last_good: State | None = state.clone() if keep_last_good else None
         self._step = int(state.step.numpy()[0])
         self.last_good_step = self._step
@@ -90,7 +93,9 @@ class Simulation:
             self._apply_schedule()
             self.solver.step(self.state, self.control, n)
             try:
-                self.solver.check(self.state)
+                self._launch_escape_check()
+                self.solver.check(self.state)  # synchronises: the escape flags are on the host after it
+                self._check_escape()
             except SimulationError as err:
                 self._fail(err)
                 raise
@@ -126,6 +131,55 @@ class Simulation:
             self.output()  # the final state is always a frame
         if progress:
             sys.stderr.write("\n")
+
+    # ------------------------------------------------------- box escapes
+    def _init_escape_check(self) -> None:
+        """Bounds of the box in y: below the bottom of the glued grains (without any: -safety.max_height d), above
+        safety.max_height d."""
+        md = self.model
+        d = self.scene.diameter
+        h = float(self.scene.safety.max_height) * d
+        base = md.fixed_np & np.isfinite(md.radius_np)
+        self._has_base = bool(base.any())
+        if self._has_base:
+            y = self.state.position.numpy()[base, 1].astype(np.float64)
+            self._y_lo = float(np.min(y - md.radius_np[base]))
+        else:
+            self._y_lo = -h
+        self._y_hi = h
+        dev = md.device
+        self._escape = wp.zeros(2, dtype=wp.int32, device=dev)
+        self._escape_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=wp.get_device(dev).is_cuda)
+        self._escape_fn = escape_kernel(md.features)
+
+    def _launch_escape_check(self) -> None:
+        md = self.model
+        self._escape.fill_(md.n)
+        F = md.kernels.F
+        wp.launch(self._escape_fn, md.n, inputs=[self.state.position, md.inv_mass, F(self._y_lo), F(self._y_hi),
+                                                 self._escape], device=md.device)
+        wp.copy(self._escape_host, self._escape)
+
+    def _check_escape(self) -> None:
+        below, above = (int(v) for v in self._escape_host.numpy())
+        n = self.model.n
+        if below == n and above == n:
+            return
+        i = min(below, above)
+        x = self.state.position.numpy()[i]
+        v = self.state.velocity.numpy()[i]
+        step = int(self.state.step.numpy()[0])
+        where = (f"grain {i} at x = {np.array2string(x, precision=4)} m (velocity {np.array2string(v, precision=3)} "
+                 f"m/s) left the box at or before step {step} (t = {step * self.model.dt:.6g} s): ")
+        if i == below:
+            why = (f"it is below the bottom of the glued base (y < {self._y_lo:.4g} m): it fell through a gap "
+                   "(base.spacing > 1 leaves gaps) or was pushed through (lower time.dt_factor or raise "
+                   "material.youngs_modulus)" if self._has_base else
+                   f"it fell below -safety.max_height = {-self.scene.safety.max_height:g} d ({self._y_lo:.4g} m)")
+        else:
+            why = (f"it rose above safety.max_height = {self.scene.safety.max_height:g} d ({self._y_hi:.4g} m): it "
+                   "was flung out (a blow-up, or raise safety.max_height if such flights are meant)")
+        raise SimulationError(where + why)
 
     def write_checkpoint(self) -> None:
         from .checkpoint import write_checkpoint
