@@ -64,6 +64,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "name": Key(str, "scene", "", "free-form name of the scene"),
         "dim": Key(int, 2, "", "2: balls moving in the x-y plane (the paper's case); 3: spheres", choices=(2, 3)),
         "seed": Key(int, 0, "", "seed of every random draw (sizes, packing)", lo=0),
+        "preset": Key(str, "none", "", "speed/accuracy preset (warpgran/scenes/presets/NAME.toml: youngs_modulus, damping_rule, dt_factor, precision; each file's header states its cost and measured error): keys given in the scene win over the preset's", choices=("none", "paper", "balanced", "fast")),
         "precision": Key(str, "mixed", "", "float32; float64; mixed: float32 forces with compensated (hi+lo float32) positions, which keep overlaps of stiff grains exact far from the origin, and float64 velocities, which take the small kicks of a short dt without bias (see kernels.py)", choices=("float32", "float64", "mixed")),
     },
     "grains": {
@@ -214,8 +215,13 @@ class Scene:
         return json.dumps(self.to_dict(), sort_keys=True)
 
     def replace(self, **sections: dict) -> "Scene":
-        """A new validated scene with some keys changed: ``scene.replace(time={"steps": 10})``."""
+        """A new validated scene with some keys changed: ``scene.replace(time={"steps": 10})``. Setting
+        ``scene.preset`` applies the preset's keys over the scene's (keys given in the same call still win)."""
         d = self.to_dict()
+        name = sections.get("scene", {}).get("preset") if isinstance(sections.get("scene"), dict) else None
+        if name is not None and name != "none":
+            for sec, kv in preset(name).items():
+                d[sec].update(kv)
         for sec, kv in sections.items():
             if sec not in d:
                 raise SceneError(sec, kv, "unknown section; sections are " + ", ".join(SCHEMA))
@@ -245,10 +251,41 @@ def _check_value(key: str, spec: Key, value: Any) -> Any:
     return value
 
 
+PRESET_DIR = Path(__file__).parent / "scenes" / "presets"
+
+
+def preset(name: str) -> dict:
+    """The sections and keys a preset sets (``PRESET_DIR/NAME.toml``)."""
+    choices = SCHEMA["scene"]["preset"].choices
+    if name not in choices or name == "none":
+        raise SceneError("scene.preset", name, SCHEMA["scene"]["preset"].allowed())
+    with open(PRESET_DIR / f"{name}.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    if "preset" in data.get("scene", {}):
+        raise SceneError("scene.preset", name, "a preset file that sets no preset itself")
+    return data
+
+
+def _with_preset(data: dict) -> dict:
+    """``data`` over the keys of the preset it names (keys given in ``data`` win)."""
+    given = data.get("scene", {})
+    name = given.get("preset", "none") if isinstance(given, dict) else "none"
+    if name == "none" or not isinstance(name, str):
+        return data
+    out = {sec: dict(kv) for sec, kv in preset(name).items()}
+    for sec, kv in data.items():
+        if isinstance(kv, dict) and isinstance(out.get(sec), dict):
+            out[sec].update(kv)
+        else:
+            out[sec] = kv
+    return out
+
+
 def from_dict(data: dict) -> Scene:
-    """Validate a nested dict (as read from TOML) into a :class:`Scene`."""
+    """Validate a nested dict (as read from TOML) into a :class:`Scene`; ``scene.preset`` fills the keys not given."""
     if not isinstance(data, dict):
         raise SceneError("<root>", type(data).__name__, "a table of sections")
+    data = _with_preset(data)
     for sec in data:
         if sec not in SCHEMA:
             raise SceneError(str(sec), data[sec] if not isinstance(data[sec], dict) else "{...}",
@@ -321,4 +358,32 @@ def schema_markdown() -> str:
         for k, spec in keys.items():
             lines.append(f"| `{k}` | `{spec.default!r}` | {spec.unit} | {spec.allowed()} | {spec.doc} |")
         lines.append("")
-    return "\n".join(lines)
+    return "\n".join(lines + NOTES)
+
+
+NOTES = [
+    "## Notes",
+    "",
+    "**Damping.** `contact.damping_law` picks the normal dashpot eta_n of F_n = F_ne + eta_n dxi/dt (clamped >= 0, "
+    "as LAMMPS's `limit_damping`); formulas and derivations in `warpgran/contact.py`. From LAMMPS `pair_style "
+    "granular` with `hertz/material E eta_n0 nu`: `damping viscoelastic` is `damping_law = \"viscoelastic\"` with "
+    "`viscoelastic_damping = eta_n0` [1/(m s)]; `damping tsuji` with restitution e is `damping_law = \"tsuji\"`, "
+    "`restitution = e` (alpha(e) as LAMMPS's code, including its sqrt(2)); `tangential ... x_gamma,t` is "
+    "`tangential_damping = x_gamma,t` (history model). `material.damping_rule = \"restitution\"` scales the paper's "
+    "gamma by (E / damping_reference_modulus)^(1/10), which keeps the restitution e(v) of the reference grains at "
+    "every speed when E is softened; `\"fixed\"` keeps gamma (a softened grain then dissipates more: e = 0.53 "
+    "against 0.66 at 1 m/s for E = 1e8 Pa). Each law is checked against its collision ODE: `warpgran verify --only "
+    "damping`.",
+    "",
+    "**Presets.** `scene.preset = \"paper\" | \"balanced\" | \"fast\"` sets youngs_modulus, damping_rule, "
+    "dt_factor and precision from `warpgran/scenes/presets/NAME.toml` (keys in the scene win); each file's header "
+    "states its cost and its measured error (not yet measured: the trade study of issue 16 fills it in).",
+    "",
+    "**Refused before a run.** A time step above `contact.stable_dt` (the message gives the largest "
+    "`time.dt_factor`); numbers the precision cannot carry: grain masses or the contact force at the overlap cap "
+    "outside 1e-30..1e30 (float32 forces) or 1e-290..1e290 (float64), and, under gravity, a step that moves a grain "
+    "at sqrt(g d) by less than the resolution of positions (e.g. `youngs_modulus = 1e300`). **Stopped during a run**, "
+    "naming the grains: overlaps above `safety.max_overlap`, non-finite positions, neighbour overflow, and grains "
+    "that leave the box (above `safety.max_height`, or below the glued base).",
+    "",
+]
