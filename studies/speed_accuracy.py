@@ -2,7 +2,7 @@
 
     python studies/speed_accuracy.py [--device cpu] [--json out.json]
 
-Knobs, each varied alone around the paper's defaults:
+Contact level (the default command). Knobs, each varied alone around the paper's defaults:
 * time.dt_factor (dt in units of d sqrt(rho/E)): error of a head-on Hertz impact (max overlap and contact
   duration against Hertz theory, restitution of the paper's damping at 1 m/s against the finest dt), and the
   steps one simulated second costs;
@@ -12,6 +12,23 @@ Knobs, each varied alone around the paper's defaults:
 * scene.precision: velocity gained in free flight down a 17 deg slope at the paper's dt against g sin(theta) t, at
   1 and 9 m/s (the rounding bias of float32 velocities), and grain-steps/s on the demo flow. Settling to rest in
   each precision: benchmarks/precision_settle.py.
+
+Flow level (issue 16, the trade study; runs on a GPU):
+
+    python studies/speed_accuracy.py --knobs h96_th17 --device cuda:0 --out results/sa [--wall 500] [--seeds 1,2,3]
+    python studies/speed_accuracy.py --analyze results/sa [--figure pareto.png] [--table table.md]
+
+``knob_variants()`` lists the variants, each changing one knob (E with both damping rules together) from the
+reference: quartz E = 1.31e10 Pa, damping rule fixed, dt factor 0.1, float64, history friction, paper k_t,
+rotation on, sphere inertia. E in {1e7, 1e8, 1e9, 1.31e10} Pa x {fixed, restitution}; dt factor in {0.05, 0.1,
+0.2, 0.3}; precision float32 / mixed / float64; tangential history / viscous; tangential_stiffness paper / mindlin;
+rotation on / off; 2D inertia sphere / disk. ``knob_cases`` makes the runs of one scene (``SCENES``: h = 96 d at
+17 deg, h = 24 d at 20 deg; the paper's 96 d box) for each variant and seed; ``run_knobs`` runs them in batches
+(``warpgran.batch.run_batch``: one batch per batch key, i.e. the seeds of a variant together), resumable.
+``measure_run`` turns a run into T1 (exponential fit of v(t)), I_inf and v_surface (profiles of the last fifth);
+``errors_against_reference`` gives each variant's relative error against the reference's seed mean, with the
+reference's seed-to-seed spread as noise floor; ``pareto_front``, ``pareto_figure``, ``markdown_table`` and
+``cheapest_within`` present them.
 """
 
 from __future__ import annotations
@@ -19,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -126,12 +144,302 @@ def precision_rows(device):
     return rows
 
 
+# =============================================================================================== flow-level study
+
+REFERENCE = {"youngs_modulus": 1.31e10, "damping_rule": "fixed", "dt_factor": 0.1, "precision": "float64",
+             "tangential": "history", "tangential_stiffness": "paper", "rotation": True, "inertia": "sphere"}
+KNOB_KEYS = {"youngs_modulus": ("material", "youngs_modulus"), "damping_rule": ("material", "damping_rule"),
+             "dt_factor": ("time", "dt_factor"), "precision": ("scene", "precision"),
+             "tangential": ("contact", "tangential"), "tangential_stiffness": ("contact", "tangential_stiffness"),
+             "rotation": ("contact", "rotation"), "inertia": ("grains", "inertia")}
+SCENES = {"h96_th17": dict(h=96.0, theta=17.0), "h24_th20": dict(h=24.0, theta=20.0)}
+METRICS = ("T1", "I_inf", "v_surface")
+
+
+def knob_variants() -> list[dict]:
+    """The variants of the trade study: {"variant": name, "changed": {knob: value}, "knobs": all knobs}."""
+    changes = [("reference", {})]
+    for E in (1e7, 1e8, 1e9, 1.31e10):
+        for rule in ("fixed", "restitution"):
+            if E == REFERENCE["youngs_modulus"]:
+                continue  # both rules are the reference at the reference modulus (factor (E/E_ref)^0.1 = 1)
+            changes.append((f"E{E:.0e}".replace("e+0", "e") + f"_{rule}", {"youngs_modulus": E, "damping_rule": rule}))
+    changes += [(f"dt{f:g}", {"dt_factor": f}) for f in (0.05, 0.2, 0.3)]
+    changes += [(f"precision_{p}", {"precision": p}) for p in ("float32", "mixed")]
+    changes += [("tangential_viscous", {"tangential": "viscous"}), ("kt_mindlin", {"tangential_stiffness": "mindlin"}),
+                ("rotation_off", {"rotation": False}), ("inertia_disk", {"inertia": "disk"})]
+    return [{"variant": name, "changed": kv, "knobs": {**REFERENCE, **kv}} for name, kv in changes]
+
+
+def overrides_of(knobs: dict) -> dict:
+    """Scene overrides {section: {key: value}} of a full knob set."""
+    out: dict = {}
+    for knob, value in knobs.items():
+        sec, key = KNOB_KEYS[knob]
+        out.setdefault(sec, {})[key] = value
+    return out
+
+
+def knob_cases(scene_key: str, out: Path, *, seeds=(1, 2, 3), multiple: float = 5.0, variants=None) -> list[dict]:
+    """One ``warpgran.batch`` case per variant and seed on scene ``SCENES[scene_key]`` (d = 0.1 m, the paper's
+    96 d box), run for ``multiple`` T1 of Eq. 13 with the paper's rheology; run_dir OUT/SCENE/VARIANT/NAME."""
+    from warpgran.batch import case_name
+
+    sys.path.insert(0, str(ROOT / "studies"))
+    from t1_quartz import t1_paper
+
+    sc_ = SCENES[scene_key]
+    T1 = t1_paper(sc_["h"], 0.1, sc_["theta"])
+    cases = []
+    for v in variants or knob_variants():
+        for seed in seeds:
+            c = dict(h=sc_["h"], d=0.1, theta=sc_["theta"], seed=int(seed), duration=multiple * T1,
+                     every=min(1.0, T1 / 25.0), t1_paper=T1, precision=v["knobs"]["precision"],
+                     overrides=overrides_of(v["knobs"]), variant=v["variant"], changed=v["changed"], scene_key=scene_key)
+            c["run_dir"] = Path(out) / scene_key / v["variant"] / case_name(c)
+            cases.append(c)
+    return cases
+
+
+def batch_groups(cases) -> list[list[dict]]:
+    """Cases grouped by ``warpgran.batch.batch_key`` of their scenes (what one batch must share)."""
+    from warpgran.batch import batch_key, case_scene
+
+    groups: dict = {}
+    for c in cases:
+        groups.setdefault(batch_key(case_scene(c)), []).append(c)
+    return list(groups.values())
+
+
+def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progress=None) -> list[dict]:
+    """Run the cases batch by batch (resumable: a batch whose rows.json says done is skipped); each batch's rows in
+    OUT/SCENE/VARIANT/rows.json. Returns all rows (with the case keys)."""
+    from warpgran.batch import run_batch
+
+    t0 = time.perf_counter()
+    rows = []
+    for group in batch_groups(cases):
+        workdir = Path(group[0]["run_dir"]).parent
+        done = workdir / "rows.json"
+        if done.exists():
+            got = json.loads(done.read_text())
+            if all(r["status"] != "incomplete" for r in got):
+                rows += got
+                continue
+        left = None if wall is None else wall - (time.perf_counter() - t0)
+        if left is not None and left <= 0:
+            break
+        got = run_batch(group, device=device, workdir=workdir, progress=progress, wall_limit=left)
+        for c, r in zip(group, got):
+            r.update({k: (str(v) if isinstance(v, Path) else v) for k, v in c.items()})
+        done.write_text(json.dumps(got, indent=1))
+        rows += got
+    return rows
+
+
+def measure_run(row: dict, *, tail: float = 0.2) -> dict:
+    """T1 [s] (``theory.fit.fit_exponential_t1`` of v(t) against its mean over the last ``tail`` of the run),
+    I_inf (depth-averaged inertial number) and v_surface [m/s] (surface bin velocity) averaged over the profiles of
+    the last ``tail``; the cost: steps and wall seconds per simulated second."""
+    from warpgran.theory.fit import fit_exponential_t1
+
+    t, v = np.asarray(row["times"], float), np.asarray(row["vbar"], float)
+    out = {"T1": float("nan"), "I_inf": float("nan"), "v_surface": float("nan")}
+    if t.size >= 5:
+        t_end = t[-1]
+        last = t >= (1.0 - tail) * t_end
+        v_inf = float(np.mean(v[last]))
+        try:
+            for _ in range(8):  # v_inf from the tail, corrected by the fitted approach still left there
+                fit = fit_exponential_t1(t, v, v_inf, t_min=0.0)
+                v_inf = float(np.mean(v[last] - float(np.ravel(fit.amplitude)[0]) * np.exp(-t[last] / fit.t1)))
+            out["T1"] = float(fit.t1)
+        except (RuntimeError, ValueError):
+            pass
+        prof = Path(row.get("run_dir", "")) / "profiles.h5"
+        if prof.exists():
+            from warpgran import chute
+            from warpgran import measure as ms
+
+            profiles = [p for p in ms.load_profiles(prof) if p.time >= (1.0 - tail) * t_end]
+            if profiles:
+                out["I_inf"] = ms.depth_average(ms.average(profiles), "inertial_number")
+                out["v_surface"] = float(np.mean([chute.surface_velocity(p) for p in profiles]))
+    sim_t = float(row.get("duration") or (t[-1] if t.size else float("nan")))
+    dt = float(row.get("dt", float("nan")))
+    out["steps_per_sim_s"] = 1.0 / dt if dt > 0 else float("nan")
+    out["wall_per_sim_s"] = float(row.get("wall_s", float("nan"))) / sim_t if sim_t > 0 else float("nan")
+    return out
+
+
+def summarize(rows, metrics=METRICS) -> dict:
+    """{(scene_key, variant): {"n", "changed", metric: (mean, std over seeds), "wall_per_sim_s", "steps_per_sim_s"}}
+    from rows that carry the metrics (``measure_run``) and scene_key, variant, changed."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["scene_key"], r["variant"]), []).append(r)
+    out = {}
+    for key, rs in groups.items():
+        e = {"n": len(rs), "changed": rs[0].get("changed", {})}
+        for m in (*metrics, "wall_per_sim_s", "steps_per_sim_s"):
+            vals = np.array([r[m] for r in rs if m in r and np.isfinite(r[m])], float)
+            mean = float(vals.mean()) if vals.size else float("nan")
+            std = float(vals.std(ddof=1)) if vals.size > 1 else float("nan")
+            e[m] = (mean, std) if m in metrics else mean
+        out[key] = e
+    return out
+
+
+def errors_against_reference(summary: dict, *, reference: str = "reference", metrics=METRICS) -> list[dict]:
+    """Per scene and variant: cost (wall s and steps per simulated second, speedup against the reference) and for
+    each metric the relative error (mean - ref)/ref, its uncertainty from both seed spreads (std/sqrt(n) each), and
+    the noise floor: the reference's relative seed-to-seed spread std_ref/|ref|. ``resolved`` when
+    |error| > noise floor."""
+    out = []
+    for (scene_key, variant), e in sorted(summary.items()):
+        ref = summary.get((scene_key, reference))
+        if ref is None:
+            raise KeyError(f"no reference rows for scene {scene_key!r} (variant {reference!r})")
+        row = {"scene": scene_key, "variant": variant, "changed": e["changed"], "n": e["n"],
+               "wall_per_sim_s": e["wall_per_sim_s"], "steps_per_sim_s": e["steps_per_sim_s"],
+               "speedup": ref["wall_per_sim_s"] / e["wall_per_sim_s"] if e["wall_per_sim_s"] else float("nan")}
+        for m in metrics:
+            (mu, sd), (mu0, sd0) = e[m], ref[m]
+            err = (mu - mu0) / mu0
+            unc = math.hypot(sd / math.sqrt(e["n"]) if np.isfinite(sd) else 0.0,
+                             sd0 / math.sqrt(ref["n"]) if np.isfinite(sd0) else 0.0) / abs(mu0)
+            floor = sd0 / abs(mu0) if np.isfinite(sd0) else float("nan")
+            row[m] = {"error": err, "uncertainty": unc, "noise_floor": floor,
+                      "resolved": bool(np.isfinite(floor) and abs(err) > floor)}
+        out.append(row)
+    return out
+
+
+def pareto_front(points) -> list[int]:
+    """Indices of the (cost, error) points no other point beats in both (lower cost and lower |error|), by cost."""
+    pts = [(float(c), abs(float(e))) for c, e in points]
+    keep = [i for i, (c, e) in enumerate(pts)
+            if not any((c2 <= c and e2 <= e) and (c2 < c or e2 < e) for j, (c2, e2) in enumerate(pts) if j != i)]
+    return sorted(keep, key=lambda i: pts[i][0])
+
+
+def pareto_figure(errors: list[dict], path, *, metrics=("T1", "I_inf"), scene: str | None = None) -> Path:
+    """Cost (wall seconds per simulated second) against |relative error| of each metric, one panel per metric, the
+    Pareto front joined and the reference's noise floor dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in errors if scene is None or r["scene"] == scene]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4.2), squeeze=False)
+    for ax, m in zip(axes[0], metrics):
+        pts = [(r["wall_per_sim_s"], r[m]["error"]) for r in rows]
+        ok = [i for i, (c, e) in enumerate(pts) if np.isfinite(c) and np.isfinite(e) and c > 0]
+        for i in ok:
+            c, e = pts[i]
+            ax.scatter(c, max(abs(e), 1e-4), s=18)
+            ax.annotate(rows[i]["variant"], (c, max(abs(e), 1e-4)), fontsize=6, xytext=(3, 2),
+                        textcoords="offset points")
+        front = [ok[i] for i in pareto_front([pts[i] for i in ok])]
+        ax.plot([pts[i][0] for i in front], [max(abs(pts[i][1]), 1e-4) for i in front], "k-", lw=0.8,
+                label="Pareto front")
+        floors = [r[m]["noise_floor"] for r in rows if np.isfinite(r[m]["noise_floor"])]
+        if floors:
+            ax.axhline(floors[0], ls="--", color="grey", lw=0.8, label="reference seed spread")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("cost: wall s per simulated s")
+        ax.set_ylabel(f"|relative error of {m}|")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _fmt_err(x: dict) -> str:
+    if not np.isfinite(x["error"]):
+        return "n/a"
+    mark = "" if x["resolved"] else " (noise)"
+    return f"{100 * x['error']:+.1f} ± {100 * x['uncertainty']:.1f} %{mark}"
+
+
+def markdown_table(errors: list[dict], *, metrics=METRICS) -> str:
+    """One row per scene and variant: what changed, cost, speedup and the error of each metric (± from the seed
+    spreads; "(noise)" when within the reference's seed spread)."""
+    head = ["scene", "variant", "changed", "wall s / sim s", "speedup", *(f"error {m}" for m in metrics),
+            "noise floor " + metrics[0]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in errors:
+        changed = ", ".join(f"{k}={v}" for k, v in r["changed"].items()) or "(reference)"
+        floor = r[metrics[0]]["noise_floor"]
+        lines.append("| " + " | ".join([r["scene"], r["variant"], changed, f"{r['wall_per_sim_s']:.3g}",
+                                         f"{r['speedup']:.2f}", *(_fmt_err(r[m]) for m in metrics),
+                                         f"{100 * floor:.1f} %" if np.isfinite(floor) else "n/a"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def cheapest_within(errors: list[dict], metric: str, tolerance: float, *, scene: str) -> dict | None:
+    """The cheapest variant of ``scene`` whose |relative error of metric| <= tolerance (None if none)."""
+    ok = [r for r in errors if r["scene"] == scene and np.isfinite(r[metric]["error"])
+          and abs(r[metric]["error"]) <= tolerance]
+    return min(ok, key=lambda r: r["wall_per_sim_s"]) if ok else None
+
+
+def within_table(errors: list[dict], *, metric: str = "T1", tolerances=(0.01, 0.02, 0.05, 0.1)) -> str:
+    """Markdown: "for METRIC within X %, use at least ..." per scene."""
+    lines = [f"| scene | {metric} within | cheapest variant | changed | wall s / sim s |", "|---|---|---|---|---|"]
+    for scene in sorted({r["scene"] for r in errors}):
+        for tol in tolerances:
+            r = cheapest_within(errors, metric, tol, scene=scene)
+            if r is None:
+                lines.append(f"| {scene} | {100 * tol:g} % | none measured | | |")
+            else:
+                changed = ", ".join(f"{k}={v}" for k, v in r["changed"].items()) or "(reference)"
+                lines.append(f"| {scene} | {100 * tol:g} % | {r['variant']} | {changed} | {r['wall_per_sim_s']:.3g} |")
+    return "\n".join(lines) + "\n"
+
+
+def analyze(out: Path, *, figure=None, table=None) -> list[dict]:
+    """Read every OUT/*/*/rows.json, measure the runs, and write the error table / Pareto figure."""
+    rows = []
+    for f in sorted(Path(out).glob("*/*/rows.json")):
+        for r in json.loads(f.read_text()):
+            if r.get("status") == "done":
+                rows.append({**r, **measure_run(r)})
+    errors = errors_against_reference(summarize(rows))
+    if table:
+        Path(table).write_text(markdown_table(errors) + "\n" + within_table(errors))
+    if figure:
+        pareto_figure(errors, figure)
+    return errors
+
+
 def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--device", default="cpu")
     p.add_argument("--json")
+    p.add_argument("--knobs", choices=sorted(SCENES), help="run the flow-level trade study on this scene")
+    p.add_argument("--out", type=Path, default=Path("results/speed_accuracy"))
+    p.add_argument("--wall", type=float, default=None)
+    p.add_argument("--seeds", default="1,2,3")
+    p.add_argument("--analyze", type=Path, help="measure and tabulate the runs under this directory")
+    p.add_argument("--figure")
+    p.add_argument("--table")
     a = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
+    if a.knobs:
+        cases = knob_cases(a.knobs, a.out, seeds=[int(s) for s in a.seeds.split(",")])
+        rows = run_knobs(cases, device=a.device, out=a.out, wall=a.wall, progress=lambda x: None)
+        print(f"{len(rows)} runs; " + ", ".join(f"{k}: {sum(r['status'] == k for r in rows)}"
+                                                 for k in ("done", "incomplete", "failed")))
+        return
+    if a.analyze:
+        errors = analyze(a.analyze, figure=a.figure, table=a.table)
+        print(markdown_table(errors))
+        return
     out = {"dt_factor": dt_rows(a.device), "youngs_modulus": stiffness_rows(a.device), "skin": skin_rows(a.device),
            "precision": precision_rows(a.device)}
     for name, rows in out.items():

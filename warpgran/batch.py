@@ -575,7 +575,7 @@ def case_scene(case: dict):
     """The scene of one study case: the paper's grains and 96 d periodic box (``scenes/paper_fig2.toml``) with
     ``packing.height = h`` [d], ``grains.diameter = d`` [m], a constant slope ``theta`` [deg], ``seed``, and
     optionally ``youngs_modulus`` [Pa] (default: quartz, 1.31e10), ``precision`` (default "mixed"),
-    ``box_length`` [d]."""
+    ``box_length`` [d], ``overrides`` ({section: {key: value}}, applied last)."""
     from . import scene as sc
 
     s = sc.load(case.get("scene") or CASE_SCENE)
@@ -587,6 +587,8 @@ def case_scene(case: dict):
         over["material"] = {"youngs_modulus": float(case["youngs_modulus"])}
     if case.get("box_length"):
         over["box"] = {"length": float(case["box_length"])}
+    for sec, kv in (case.get("overrides") or {}).items():  # any other keys: {section: {key: value}}
+        over.setdefault(sec, {}).update(kv)
     return s.replace(**over)
 
 

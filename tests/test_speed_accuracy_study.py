@@ -1,0 +1,117 @@
+"""The flow-level trade study of studies/speed_accuracy.py (issue 16): its case lists, and its analysis (errors
+against the reference with the seed spread as noise floor, Pareto front, tables, figure) on synthetic rows."""
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def study():
+    spec = importlib.util.spec_from_file_location("speed_accuracy", ROOT / "studies" / "speed_accuracy.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_variants_cover_every_knob_value_of_the_issue_one_knob_at_a_time(study):
+    variants = study.knob_variants()
+    names = [v["variant"] for v in variants]
+    assert len(set(names)) == len(names) and names[0] == "reference"
+    seen = {}
+    for v in variants:
+        for k, val in v["knobs"].items():
+            seen.setdefault(k, set()).add(val)
+        changed = {k for k in v["knobs"] if v["knobs"][k] != study.REFERENCE[k]}
+        assert changed <= set(v["changed"]) and (changed or v["variant"] == "reference")
+        # one knob at a time, except E with its damping rule
+        assert len(changed) <= 1 or changed == {"youngs_modulus", "damping_rule"}
+    assert seen["youngs_modulus"] == {1e7, 1e8, 1e9, 1.31e10}
+    assert seen["dt_factor"] == {0.05, 0.1, 0.2, 0.3}
+    assert seen["precision"] == {"float32", "mixed", "float64"}
+    assert seen["damping_rule"] == {"fixed", "restitution"}
+    assert seen["tangential"] == {"history", "viscous"} and seen["tangential_stiffness"] == {"paper", "mindlin"}
+    assert seen["rotation"] == {True, False} and seen["inertia"] == {"sphere", "disk"}
+    softened = {(v["knobs"]["youngs_modulus"], v["knobs"]["damping_rule"]) for v in variants}
+    assert {(E, r) for E in (1e7, 1e8, 1e9) for r in ("fixed", "restitution")} <= softened
+
+
+@pytest.mark.parametrize("scene_key", ["h96_th17", "h24_th20"])
+def test_every_case_is_a_valid_scene_with_its_knobs(study, scene_key, tmp_path):
+    from warpgran.batch import case_scene
+
+    cases = study.knob_cases(scene_key, tmp_path, seeds=(1, 2))
+    assert len(cases) == 2 * len(study.knob_variants())
+    assert len({str(c["run_dir"]) for c in cases}) == len(cases)
+    for c in cases:
+        s = case_scene(c)
+        for knob, (sec, key) in study.KNOB_KEYS.items():
+            want = {**study.REFERENCE, **c["changed"]}[knob]
+            assert getattr(getattr(s, sec), key) == want
+        assert s.packing.height == study.SCENES[scene_key]["h"] and s.gravity.theta == study.SCENES[scene_key]["theta"]
+    # seeds of one variant share a batch; variants with another dt or contact law do not
+    groups = study.batch_groups(cases)
+    assert all(len({c["variant"] for c in g}) >= 1 and len(g) % 2 == 0 for g in groups)
+    assert len(groups) >= len(study.knob_variants()) - 2
+
+
+def _synthetic_rows(rng):
+    """reference: T1 10 s with 2 % seed spread; 'soft': T1 +10 %, 4x cheaper; 'same': within the noise, 2x cheaper."""
+    rows = []
+    truth = {"reference": (10.0, 0.2, 1.0, 8.0), "soft": (11.0, 0.25, 0.25, 9.0), "same": (10.05, 0.2, 0.5, 8.0)}
+    for variant, (t1, i_inf, cost, vs) in truth.items():
+        for k in range(3):
+            rows.append({"scene_key": "h96_th17", "variant": variant, "changed": {} if variant == "reference" else
+                         {"knob": variant}, "T1": t1 * (1 + 0.02 * (k - 1)), "I_inf": i_inf * (1 + 0.01 * (k - 1)),
+                         "v_surface": vs, "wall_per_sim_s": cost, "steps_per_sim_s": 1 / cost})
+    return rows
+
+
+def test_errors_against_the_reference_with_its_seed_spread_as_noise_floor(study):
+    errors = {r["variant"]: r for r in study.errors_against_reference(study.summarize(_synthetic_rows(None)))}
+    assert errors["soft"]["T1"]["error"] == pytest.approx(0.1)
+    assert errors["soft"]["speedup"] == pytest.approx(4.0)
+    floor = np.std([9.8, 10.0, 10.2], ddof=1) / 10.0
+    assert errors["soft"]["T1"]["noise_floor"] == pytest.approx(floor)
+    assert errors["soft"]["T1"]["resolved"] and not errors["same"]["T1"]["resolved"]
+    assert errors["soft"]["T1"]["uncertainty"] == pytest.approx(math.hypot(0.22 / math.sqrt(3), 0.2 / math.sqrt(3)) / 10)
+    assert errors["reference"]["T1"]["error"] == 0.0
+    with pytest.raises(KeyError, match="no reference"):
+        study.errors_against_reference(study.summarize([r for r in _synthetic_rows(None) if r["variant"] != "reference"]))
+
+
+def test_pareto_front_keeps_the_points_nothing_beats_in_cost_and_error(study):
+    pts = [(1.0, 0.0), (0.5, 0.01), (0.25, 0.1), (0.5, 0.2), (2.0, 0.05), (0.25, -0.05)]
+    assert study.pareto_front(pts) == [5, 1, 0]
+
+
+def test_tables_name_the_cheapest_variant_within_each_tolerance(study):
+    errors = study.errors_against_reference(study.summarize(_synthetic_rows(None)))
+    table = study.markdown_table(errors)
+    assert table.count("\n") == 2 + 3 and "+10.0 ±" in table and "(noise)" in table
+    assert study.cheapest_within(errors, "T1", 0.05, scene="h96_th17")["variant"] == "same"
+    assert study.cheapest_within(errors, "T1", 0.15, scene="h96_th17")["variant"] == "soft"
+    assert study.cheapest_within(errors, "T1", 0.001, scene="h96_th17")["variant"] == "reference"
+    within = study.within_table(errors, tolerances=(0.05, 0.15))
+    assert "| h96_th17 | 5 % | same |" in within and "| h96_th17 | 15 % | soft |" in within
+
+
+def test_pareto_figure_is_written(study, tmp_path):
+    pytest.importorskip("matplotlib")
+    errors = study.errors_against_reference(study.summarize(_synthetic_rows(None)))
+    path = study.pareto_figure(errors, tmp_path / "pareto.png")
+    assert path.stat().st_size > 1000
+
+
+def test_measure_run_recovers_t1_of_an_exponential_approach(study):
+    t = np.linspace(0.0, 50.0, 126)
+    v = 9.0 * (1.0 - np.exp(-t / 10.0))
+    m = study.measure_run({"times": t.tolist(), "vbar": v.tolist(), "duration": 50.0, "dt": 1e-5, "wall_s": 100.0})
+    assert m["T1"] == pytest.approx(10.0, rel=1e-3)  # the tail mean of v alone is 1.4 % short of v_inf: corrected
+    assert m["steps_per_sim_s"] == pytest.approx(1e5) and m["wall_per_sim_s"] == pytest.approx(2.0)
+    assert math.isnan(m["I_inf"])  # no profiles file
