@@ -1,6 +1,7 @@
-"""Damping laws (contact.py): the restitution rule, Tsuji's alpha(e), viscoelastic damping and the tangential dashpot,
-each against the collision ODE (``contact.collision_restitution``, scipy, independent of the kernels); the engine
-against the same ODE in ``verify.damping_cases`` (tests/test_verification.py) and below."""
+"""Damping laws (contact.py): the restitution rule, Tsuji's alpha(e), viscoelastic damping, each on the collision ODE
+(``contact.collision_restitution``, scipy, independent of the kernels). The engine against the same ODE at several
+speeds, and the tangential dashpot against the damped oscillator: ``verify.damping_cases``, asserted by
+tests/test_verification.py (``warpgran verify --only damping``)."""
 
 import math
 
@@ -9,7 +10,6 @@ from scipy.optimize import brentq
 
 from warpgran import contact as ct
 from warpgran import scene as sc
-from warpgran import verify
 
 R = 0.05  # the paper's grains: d = 0.1 m quartz
 M_EFF = 0.5 * 4.0 / 3.0 * math.pi * R**3 * 2500.0
@@ -75,21 +75,6 @@ def test_viscoelastic_damping_scales_with_the_effective_mass():
     visco = sc.from_dict({"contact": {"damping_law": "viscoelastic", "viscoelastic_damping": eta0}})
     for v in (0.1, 3.0):
         assert _ode_e(visco, v) == pytest.approx(_ode_e(eq16, v), rel=1e-7)
-
-
-@pytest.mark.parametrize("law, keys", [("viscoelastic", {"viscoelastic_damping": 1e6}),
-                                       ("tsuji", {"restitution": 0.3})])
-def test_engine_restitution_matches_the_ode_at_several_speeds(law, keys):
-    for v in (0.1, 10.0):
-        e_sim, e_ode = verify.damping_law_restitution(law, v=v, **keys)
-        assert e_sim == pytest.approx(e_ode, rel=1e-3)
-
-
-def test_tangential_dashpot_damps_a_loaded_contact_as_the_damped_oscillator():
-    sim, exact = verify.tangential_damping_decay(1.0)
-    assert exact < 0.3 and sim == pytest.approx(exact, rel=0.01)
-    sim0, exact0 = verify.tangential_damping_decay(0.0)
-    assert exact0 == 1.0 and sim0 == pytest.approx(1.0, abs=1e-3)
 
 
 def test_tangential_damping_is_refused_outside_the_history_model():

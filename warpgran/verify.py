@@ -259,7 +259,7 @@ def damping_cases(device="cpu"):
             ("viscoelastic eta_n0=1e6", "viscoelastic", {"viscoelastic_damping": 1e6}),
             ("tsuji e=0.5", "tsuji", {"restitution": 0.5})]
     for name, law, keys in laws:
-        for v in speeds:
+        for v in speeds if "rule" not in name else (1.0,):  # the rule's e(v) is quartz's at all speeds: ODE tests
             e_sim, e_ode = damping_law_restitution(law, v=v, device=device, **dict(keys))
             rows.append(_row(f"damping {name}: restitution at {v:g} m/s vs ODE", e_sim, e_ode, 1e-3, "1",
                              note="head-on, d = 0.1 m, 300 steps per contact; ODE: contact.collision_restitution"))
