@@ -40,7 +40,7 @@ import warp as wp
 
 from . import measure as ms
 from .build import build
-from .contact import contact_coefficients
+from .contact import contact_coefficients, tangential_coefficient
 from .kernels import STATUS_OK, Features, feature_module
 from .model import Control, State, make_control, make_model, make_state
 from .solver import SimulationError, Solver
@@ -55,7 +55,7 @@ def batch_key(scene) -> tuple:
     return (Features.from_scene(scene), round(scene.dt, 18), tuple(np.round(contact_coefficients(scene), 12)),
             float(scene.box.length), float(getattr(scene.box, "width", 0.0)), float(g.diameter), float(g.density),
             g.inertia, json.dumps(dataclasses.asdict(scene.neighbors), sort_keys=True), int(scene.max_neighbors),
-            float(scene.safety.max_overlap), float(scene.contact.viscous_friction))
+            float(scene.safety.max_overlap), float(tangential_coefficient(scene)))
 
 
 @dataclasses.dataclass
@@ -585,7 +585,7 @@ def case_scene(case: dict):
     """The scene of one study case: the paper's grains and 96 d periodic box (``scenes/paper_fig2.toml``) with
     ``packing.height = h`` [d], ``grains.diameter = d`` [m], a constant slope ``theta`` [deg], ``seed``, and
     optionally ``youngs_modulus`` [Pa] (default: quartz, 1.31e10), ``precision`` (default "mixed"),
-    ``box_length`` [d]."""
+    ``box_length`` [d], ``overrides`` ({section: {key: value}}, applied last)."""
     from . import scene as sc
 
     s = sc.load(case.get("scene") or CASE_SCENE)
@@ -597,6 +597,8 @@ def case_scene(case: dict):
         over["material"] = {"youngs_modulus": float(case["youngs_modulus"])}
     if case.get("box_length"):
         over["box"] = {"length": float(case["box_length"])}
+    for sec, kv in (case.get("overrides") or {}).items():  # any other keys: {section: {key: value}}
+        over.setdefault(sec, {}).update(kv)
     return s.replace(**over)
 
 

@@ -71,6 +71,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "name": Key(str, "scene", "", "free-form name of the scene"),
         "dim": Key(int, 2, "", "2: balls moving in the x-y plane (the paper's case); 3: spheres", choices=(2, 3)),
         "seed": Key(int, 0, "", "seed of every random draw (sizes, packing)", lo=0),
+        "preset": Key(str, "none", "", "speed/accuracy preset (warpgran/scenes/presets/NAME.toml: youngs_modulus, damping_rule, dt_factor, precision; each file's header states its cost and measured error): keys given in the scene win over the preset's", choices=("none", "paper", "balanced", "fast")),
         "precision": Key(str, "mixed", "", "float32; float64; mixed: float32 forces with compensated (hi+lo float32) positions, which keep overlaps of stiff grains exact far from the origin, and float64 velocities, which take the small kicks of a short dt without bias (see kernels.py)", choices=("float32", "float64", "mixed")),
     },
     "grains": {
@@ -85,7 +86,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "youngs_modulus": Key(_NUM, 1.31e10, "Pa", "Young's modulus E (Eq. 16)", lo=0.0, lo_open=True),
         "poisson_ratio": Key(_NUM, 0.235, "[-]", "Poisson ratio nu (Eq. 16)", lo=0.0, hi=0.49),
         "friction": Key(_NUM, 0.5, "[-]", "grain-grain Coulomb friction mu_gg (Eq. 16)", lo=0.0, hi=10.0),
-        "damping": Key(_NUM, 0.8, "[d sqrt(rho E)]", "normal damping gamma of Eq. 16 in units of d*sqrt(rho*E): gamma_SI = damping*d*sqrt(rho*E)", lo=0.0),
+        "damping": Key(_NUM, 0.8, "[d sqrt(rho E)]", "normal damping gamma of Eq. 16 in units of d*sqrt(rho*E): gamma_SI = damping*d*sqrt(rho*E) (damping_law 'eq16')", lo=0.0),
+        "damping_rule": Key(str, "fixed", "", "how gamma follows E (damping_law 'eq16'): fixed: gamma_SI = damping*d*sqrt(rho*E); restitution: gamma_SI = damping*(E/damping_reference_modulus)^(1/10)*d*sqrt(rho*E), which keeps the restitution e(v) of grains of the reference modulus at every impact speed when E is softened (derivation in contact.py)", choices=("fixed", "restitution")),
+        "damping_reference_modulus": Key(_NUM, 1.31e10, "Pa", "damping_rule 'restitution': the modulus E_ref whose restitution is kept (the paper's quartz)", lo=0.0, lo_open=True),
     },
     "contact": {
         "law": Key(str, "hertz_mindlin", "", "normal/tangential contact law", choices=("hertz_mindlin", "linear")),
@@ -95,6 +98,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "linear_stiffness": Key(_NUM, 1.0e6, "N/m", "linear law: normal spring k_n", lo=0.0, lo_open=True),
         "linear_tangential_ratio": Key(_NUM, 2.0 / 7.0, "[-]", "linear law: k_t / k_n", lo=0.0, hi=10.0),
         "linear_damping": Key(_NUM, 0.0, "N s/m", "linear law: normal dashpot c_n", lo=0.0),
+        "damping_law": Key(str, "eq16", "", "normal dashpot eta_n of F_n = F_ne + eta_n dxi/dt (hertz_mindlin law; contact.py): eq16: gamma_SI sqrt(R xi) (the paper); viscoelastic: viscoelastic_damping * a * m_eff, a = sqrt(R* xi) the contact radius (LAMMPS 'damping viscoelastic'); tsuji: alpha(restitution) * sqrt(m_eff F_ne/xi) (LAMMPS 'damping tsuji')", choices=("eq16", "viscoelastic", "tsuji")),
+        "viscoelastic_damping": Key(_NUM, 0.0, "1/(m s)", "damping_law 'viscoelastic': eta_n0 (LAMMPS's damping coefficient of the normal model)", lo=0.0),
+        "restitution": Key(_NUM, 0.9, "[-]", "damping_law 'tsuji': target restitution e of Tsuji's alpha(e) (reached without the no-attraction clamp; with it, e is higher at small e: see contact.tsuji_alpha)", lo=0.0, hi=1.0),
+        "tangential_damping": Key(_NUM, 0.0, "[-]", "tangential 'history': dashpot eta_t = tangential_damping * eta_n added to the shear spring before the Coulomb cap (LAMMPS x_gamma,t); 0: none", lo=0.0, hi=10.0),
         "viscous_friction": Key(_NUM, 0.0, "N s/m", "tangential 'viscous': friction coefficient c_t of F_t = -min(mu F_n, c_t |v_t|); 0 = derived from the normal stiffness (critical damping)", lo=0.0),
     },
     "box": {
@@ -140,6 +147,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "safety": {
         "max_overlap": Key(_NUM, 0.25, "[r]", "overlap, as a fraction of the smaller radius, that stops the run as a blow-up", lo=0.0, lo_open=True, hi=1.0),
+        "max_height": Key(_NUM, 1000.0, "[d]", "a mobile grain whose centre rises above this height (y = max_height*d), or falls below the bottom of the glued base (without a base: below -max_height*d), has left the box: the run stops naming it", lo=1.0),
     },
 }
 
@@ -185,9 +193,11 @@ class Scene:
 
     @property
     def damping_si(self) -> float:
-        """gamma of Eq. 16 in Pa*s: the reduced value times d*sqrt(rho*E) (units of d, rho, E)."""
-        g = self.grains
-        return float(self.material.damping * g.diameter * math.sqrt(g.density * self.material.youngs_modulus))
+        """gamma of Eq. 16 in Pa*s: the reduced value times d*sqrt(rho*E) (units of d, rho, E), under
+        ``material.damping_rule`` (``contact.damping_si``)."""
+        from .contact import damping_si
+
+        return damping_si(self)
 
     @property
     def dt(self) -> float:
@@ -217,8 +227,13 @@ class Scene:
         return json.dumps(self.to_dict(), sort_keys=True)
 
     def replace(self, **sections: dict) -> "Scene":
-        """A new validated scene with some keys changed: ``scene.replace(time={"steps": 10})``."""
+        """A new validated scene with some keys changed: ``scene.replace(time={"steps": 10})``. Setting
+        ``scene.preset`` applies the preset's keys over the scene's (keys given in the same call still win)."""
         d = self.to_dict()
+        name = sections.get("scene", {}).get("preset") if isinstance(sections.get("scene"), dict) else None
+        if name is not None and name != "none":
+            for sec, kv in preset(name).items():
+                d[sec].update(kv)
         for sec, kv in sections.items():
             if sec not in d:
                 raise SceneError(sec, kv, "unknown section; sections are " + ", ".join(SCHEMA))
@@ -253,10 +268,41 @@ def _check_value(key: str, spec: Key, value: Any) -> Any:
     return value
 
 
+PRESET_DIR = Path(__file__).parent / "scenes" / "presets"
+
+
+def preset(name: str) -> dict:
+    """The sections and keys a preset sets (``PRESET_DIR/NAME.toml``)."""
+    choices = SCHEMA["scene"]["preset"].choices
+    if name not in choices or name == "none":
+        raise SceneError("scene.preset", name, SCHEMA["scene"]["preset"].allowed())
+    with open(PRESET_DIR / f"{name}.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    if "preset" in data.get("scene", {}):
+        raise SceneError("scene.preset", name, "a preset file that sets no preset itself")
+    return data
+
+
+def _with_preset(data: dict) -> dict:
+    """``data`` over the keys of the preset it names (keys given in ``data`` win)."""
+    given = data.get("scene", {})
+    name = given.get("preset", "none") if isinstance(given, dict) else "none"
+    if name == "none" or not isinstance(name, str):
+        return data
+    out = {sec: dict(kv) for sec, kv in preset(name).items()}
+    for sec, kv in data.items():
+        if isinstance(kv, dict) and isinstance(out.get(sec), dict):
+            out[sec].update(kv)
+        else:
+            out[sec] = kv
+    return out
+
+
 def from_dict(data: dict) -> Scene:
-    """Validate a nested dict (as read from TOML) into a :class:`Scene`."""
+    """Validate a nested dict (as read from TOML) into a :class:`Scene`; ``scene.preset`` fills the keys not given."""
     if not isinstance(data, dict):
         raise SceneError("<root>", type(data).__name__, "a table of sections")
+    data = _with_preset(data)
     for sec in data:
         if sec not in SCHEMA:
             raise SceneError(str(sec), data[sec] if not isinstance(data[sec], dict) else "{...}",
@@ -285,13 +331,23 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError("packing.loose_spacing", scene.packing.loose_spacing, f">= grains.size_max ({g.size_max:g})")
     if scene.dim == 3 and g.inertia != "sphere":
         raise SceneError("grains.inertia", g.inertia, "'sphere' in 3D ('disk' is a 2D option)")
-    from .contact import stable_dt  # local import: scene must not need warp
+    c, m = scene.contact, scene.material
+    if c.law == "linear" and m.damping_rule != "fixed":
+        raise SceneError("material.damping_rule", m.damping_rule, "'fixed' with contact.law = 'linear' (the rule scales the Hertz damping with E)")
+    if c.law == "linear" and c.damping_law != "eq16":
+        raise SceneError("contact.damping_law", c.damping_law, "'eq16' with contact.law = 'linear' (linear_damping is its dashpot)")
+    if c.tangential_damping > 0.0 and c.tangential != "history":
+        raise SceneError("contact.tangential_damping", c.tangential_damping, f"0 with contact.tangential = {c.tangential!r} (a dashpot of the 'history' shear spring; 'viscous' has viscous_friction)")
+    from .contact import numeric_range_problem, stable_dt  # local import: scene must not need warp
 
+    problem = numeric_range_problem(scene)
+    if problem is not None:
+        raise SceneError(*problem)
     dt_max = stable_dt(scene)
     if scene.dt > dt_max:
         key = "time.dt" if scene.time.dt is not None else "time.dt_factor"
         val = scene.time.dt if scene.time.dt is not None else scene.time.dt_factor
-        raise SceneError(key, val, f"time step {scene.dt:.3g} s exceeds the stability bound {dt_max:.3g} s of the contact stiffness")
+        raise SceneError(key, val, f"time step {scene.dt:.3g} s exceeds the stability bound {dt_max:.3g} s of the contact stiffness (contact.stable_dt: time.dt_factor <= {dt_max / (scene.dt / scene.time.dt_factor) if scene.time.dt is None else dt_max / (g.diameter * math.sqrt(g.density / m.youngs_modulus)):.4g})")
 
 
 SCENES_DIR = Path(__file__).resolve().parent / "scenes"
@@ -341,7 +397,35 @@ def schema_markdown() -> str:
             default = "all" if spec.items is not None and list(spec.default) == list(spec.items) else repr(spec.default)
             lines.append(f"| `{k}` | `{default}` | {spec.unit} | {spec.allowed()} | {spec.doc} |")
         lines.append("")
-    return "\n".join(lines)
+    return "\n".join(lines + NOTES)
+
+
+NOTES = [
+    "## Notes",
+    "",
+    "**Damping.** `contact.damping_law` picks the normal dashpot eta_n of F_n = F_ne + eta_n dxi/dt (clamped >= 0, "
+    "as LAMMPS's `limit_damping`); formulas and derivations in `warpgran/contact.py`. From LAMMPS `pair_style "
+    "granular` with `hertz/material E eta_n0 nu`: `damping viscoelastic` is `damping_law = \"viscoelastic\"` with "
+    "`viscoelastic_damping = eta_n0` [1/(m s)]; `damping tsuji` with restitution e is `damping_law = \"tsuji\"`, "
+    "`restitution = e` (alpha(e) as LAMMPS's code, including its sqrt(2)); `tangential ... x_gamma,t` is "
+    "`tangential_damping = x_gamma,t` (history model). `material.damping_rule = \"restitution\"` scales the paper's "
+    "gamma by (E / damping_reference_modulus)^(1/10), which keeps the restitution e(v) of the reference grains at "
+    "every speed when E is softened; `\"fixed\"` keeps gamma (a softened grain then dissipates more: e = 0.53 "
+    "against 0.66 at 1 m/s for E = 1e8 Pa). Each law is checked against its collision ODE: `warpgran verify --only "
+    "damping`.",
+    "",
+    "**Presets.** `scene.preset = \"paper\" | \"balanced\" | \"fast\"` sets youngs_modulus, damping_rule, "
+    "dt_factor and precision from `warpgran/scenes/presets/NAME.toml` (keys in the scene win); each file's header "
+    "states its cost and its measured error (not yet measured: the trade study of issue 16 fills it in).",
+    "",
+    "**Refused before a run.** A time step above `contact.stable_dt` (the message gives the largest "
+    "`time.dt_factor`); numbers the precision cannot carry: grain masses or the contact force at the overlap cap "
+    "outside 1e-30..1e30 (float32 forces) or 1e-290..1e290 (float64), and, under gravity, a step that moves a grain "
+    "at sqrt(g d) by less than the resolution of positions (e.g. `youngs_modulus = 1e300`). **Stopped during a run**, "
+    "naming the grains: overlaps above `safety.max_overlap`, non-finite positions, neighbour overflow, and grains "
+    "that leave the box (above `safety.max_height`, or below the glued base).",
+    "",
+]
 
 
 # ----------------------------------------------------------------------------- the slope schedule
