@@ -8,6 +8,7 @@ from warpgran.batch import Batch
 from warpgran.simulation import Simulation
 
 SCENE = "warpgran/scenes/chute_small.toml"
+SCENE3D = "warpgran/scenes/paper3d_h24_w16.toml"
 
 
 def _scene(**over):
@@ -39,6 +40,37 @@ def test_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit(precision):
         m = batch.members[k]
         for key in ("position", "velocity", "angular_velocity"):
             np.testing.assert_array_equal(x[key][m.start:m.stop], ref[key], err_msg=f"scene {k} {key}")
+
+
+def test_3d_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit():
+    """Spheres (scene.dim = 3, periodic in x and z): a few hundred softened grains falling onto the rough base and
+    colliding (E = 3e6 Pa, dt = 2.9e-4 s: 600 steps are 0.17 s, a fall of 1.5 d), two seeds and slopes, mixed precision
+    (the 3D study's), hash grid and cell list."""
+    def tiny(**over):
+        base = {"scene": {"seed": 1}, "box": {"length": 6.0, "width": 4.0}, "packing": {"height": 3.0},
+                "material": {"youngs_modulus": 3.0e6}, "gravity": {"theta": 25.0, "schedule": "constant"}}
+        for k, v in over.items():
+            base.setdefault(k, {}).update(v)
+        return sc.load(SCENE3D).replace(**base)
+
+    a = tiny(scene={"seed": 3})
+    b = tiny(scene={"seed": 4}, packing={"height": 4.0}, gravity={"theta": 18.0})
+    steps = 600
+    for cell_list in (True, False):
+        batch = Batch.from_scenes([a, b], device="cpu", durations=[steps * a.dt] * 2, every=[100 * a.dt] * 2,
+                                  cell_list=cell_list)
+        batch.run()
+        assert [m.status for m in batch.members] == ["done", "done"]
+        x = batch.state.numpy()
+        for k, s in enumerate((a, b)):
+            sim = Simulation(s, device="cpu")
+            sim.solver.cell_list = cell_list
+            sim.run(steps, output_every=steps)
+            ref = sim.numpy()
+            assert np.count_nonzero(sim.contact_pressure()[1]) > 0.5 * sim.model.n  # colliding, not in free fall
+            m = batch.members[k]
+            for key in ("position", "velocity", "angular_velocity"):
+                np.testing.assert_array_equal(x[key][m.start:m.stop], ref[key], err_msg=f"scene {k} {key}")
 
 
 @pytest.mark.parametrize("cell_list", [True, False], ids=["cell_list", "hash_grid"])

@@ -257,6 +257,78 @@ def test_failure_3d_and_options(tmp_path):
         RW.RerunWriter(tmp_path / "g.rrd", sim, every=0)
 
 
+def _rgba(col):
+    return (col[:, 0].astype(np.uint32) << 24 | col[:, 1].astype(np.uint32) << 16
+            | col[:, 2].astype(np.uint32) << 8 | col[:, 3])
+
+
+def test_3d_run_recorded_as_a_slice_holds_the_slab_spheres_shaded_by_contact_stress(tmp_path):
+    """A tiny 3D run (a few hundred softened spheres falling onto the rough base and colliding, 300 steps) recorded
+    with a slice |z - z0| < w straddling the periodic face z = 0: every logged frame holds exactly the mobile
+    spheres of the slab (minimum image across the width), in 3D and seen along z as (x, -y), with their radii and
+    their contact-stress colours; the glued spheres of the slab are static; the file names the slice."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    from warpgran import measure
+    from warpgran import scene as sc
+    from warpgran.simulation import Simulation
+
+    scene = sc.load(ROOT / "warpgran/scenes/paper3d_h24_w16.toml").replace(
+        box={"length": 6.0, "width": 4.0}, packing={"height": 3.0}, material={"youngs_modulus": 3.0e6},
+        gravity={"theta": 25.0})
+    sim = Simulation(scene, device="cpu")
+    z0, w = 0.02, 0.08  # m: the slab -0.06 < z < 0.10 crosses z = 0 (= 0.4 m, the width)
+    rec = RW.RerunWriter(tmp_path / "slice.rrd", sim, every=1, slice_half_width=w, slice_z=z0,
+                         profiles=measure.SlabProfiler(sim), theta_r=20.0, beta=0.9)
+    frames = {}
+
+    class Keep:  # the frames the writer saw, as the run saw them
+        def write(self, s):
+            frames[s.step_count] = {k: v.copy() for k, v in s.frame().items()}
+
+    sim.writers += [rec, Keep()]
+    for x in sim.writers:
+        x.write(sim)
+    sim.run(300, output_every=100)
+    rec.close("complete")
+    out = RW.read_rrd(tmp_path / "slice.rrd")
+    e = out["entities"]
+    md = sim.model
+    W = md.box[2]
+
+    def in_slab(x):
+        dz = x[:, 2] - z0
+        return np.abs(dz - W * np.round(dz / W)) < w
+
+    m = e["/grains/mobile"]
+    assert list(m["step"]) == [0, 100, 200, 300]
+    for k, step in enumerate(m["step"]):
+        fr = frames[int(step)]
+        sel = ~md.fixed_np & in_slab(fr["position"])
+        x = fr["position"][sel]
+        assert 10 < sel.sum() < (~md.fixed_np).sum() and (x[:, 2] < 0.1).any() and (x[:, 2] > 0.3).any()
+        np.testing.assert_allclose(m["Points3D:positions"][k], x, rtol=1e-6)
+        np.testing.assert_allclose(m["Points3D:radii"][k], md.radius_np[sel], rtol=1e-6)
+        col = _rgba(RW.stress_colors(fr["contact_pressure"][sel], rec.stress_scale))
+        np.testing.assert_array_equal(m["Points3D:colors"][k], col)
+        flat = e["/slice/mobile"]
+        np.testing.assert_allclose(flat["Points2D:positions"][k], np.c_[x[:, 0], -x[:, 1]], rtol=1e-6, atol=1e-7)
+        np.testing.assert_array_equal(flat["Points2D:colors"][k], col)
+    assert len(np.unique(m["Points3D:colors"][-1])) > 3  # contacts by the end: several shades, not all sand
+    x0 = frames[0]["position"]
+    base = md.fixed_np & in_slab(x0)
+    np.testing.assert_allclose(e["/grains/base"]["static"]["Points3D:positions"], x0[base], rtol=1e-6)
+    np.testing.assert_allclose(e["/slice/base"]["static"]["Points2D:positions"], np.c_[x0[base, 0], -x0[base, 1]],
+                               rtol=1e-6)
+    for ent in RW.SLICE_ENTITIES:
+        assert ent in e, ent
+    props = out["properties"]["warpgran"]
+    assert props["slice_z"] == pytest.approx(z0) and props["slice_half_width"] == pytest.approx(w)
+    with pytest.raises(VizError, match="3D"):
+        RW.RerunWriter(tmp_path / "two.rrd", FakeSim(dim=2), slice_half_width=0.1)
+
+
 def test_profiles_callable_gives_series(tmp_path):
     sim = FakeSim()
     y = np.linspace(0.0125, 0.4875, 20)

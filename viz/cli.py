@@ -68,7 +68,7 @@ def cmd_rrd(args) -> int:
     try:
         rrd_from_run(args.run, out, every=args.every, force=args.force,
                      theta_r="fit" if args.fit_theory else args.theta_r,
-                     beta="fit" if args.fit_theory else args.beta)
+                     beta="fit" if args.fit_theory else args.beta, **_slice_options(args, _run_diameter(args.run)))
         print(f"warpgran: wrote {out}", file=sys.stderr)
         if args.screenshot:
             render_png(out, args.screenshot, view=args.view)
@@ -113,17 +113,49 @@ def register(subparsers) -> None:
     r.add_argument("--screenshot", metavar="PNG", help="also render a headless screenshot of the last frame")
     r.add_argument("--view", help="screenshot only the view whose name contains this")
     r.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    _add_slice_arguments(r, "--")
     r.set_defaults(func=cmd_rrd)
 
 
+def _add_slice_arguments(group, prefix: str) -> None:
+    group.add_argument(f"{prefix}slice", type=float, metavar="W", dest="rrd_slice",
+                       help="3D runs: record only the grains of the slab |z - z0| < W [d] (Fig. 1's view of a layer)")
+    group.add_argument(f"{prefix}slice-z", type=float, metavar="Z0", dest="rrd_slice_z",
+                       help="centre z0 of the slab [d] (default: the middle of the width)")
+
+
+def _slice_options(args, d: float) -> dict:
+    """RerunWriter/rrd_from_run slice options [m] from --slice/--slice-z [d]."""
+    w, z0 = getattr(args, "rrd_slice", None), getattr(args, "rrd_slice_z", None)
+    if w is None and z0 is not None:
+        raise VizError("--slice-z needs --slice (the slab half width [d])")
+    return {} if w is None else {"slice_half_width": w * d, "slice_z": None if z0 is None else z0 * d}
+
+
+def _run_diameter(run_path) -> float:
+    """Mean grain diameter d [m] of a run file's scene (the scene default 0.1 m if unreadable: rrd_from_run
+    then reports what is wrong with the file)."""
+    import json
+
+    from .figures import _open
+
+    try:
+        with _open(run_path) as f:
+            return float(json.loads(f.attrs["scene"]).get("grains", {}).get("diameter", 0.1))
+    except (VizError, KeyError, ValueError):
+        return 0.1
+
+
 def add_rrd_arguments(parser) -> None:
-    """Add ``--rrd PATH``, ``--rrd-every K``, ``--rrd-theta-r DEG``, ``--rrd-beta B`` to ``warpgran run``."""
+    """Add ``--rrd PATH``, ``--rrd-every K``, ``--rrd-theta-r DEG``, ``--rrd-beta B``, ``--rrd-slice W``,
+    ``--rrd-slice-z Z0`` to ``warpgran run``."""
     g = parser.add_argument_group("Rerun recording")
     g.add_argument("--rrd", metavar="PATH", help="also record the run to a Rerun .rrd file (needs rerun-sdk)")
     g.add_argument("--rrd-every", type=int, default=1, metavar="K",
                    help="record every K-th output frame (output frames come every time.output_every steps)")
     g.add_argument("--rrd-theta-r", type=float, metavar="DEG", help="draw the Eq. (11) envelope with this theta_r")
     g.add_argument("--rrd-beta", type=float, metavar="B", help="beta for the Eq. (11) envelope")
+    _add_slice_arguments(g, "--rrd-")
 
 
 def attach_rrd(sim, args, *, force: bool | None = None):
@@ -144,7 +176,8 @@ def attach_rrd(sim, args, *, force: bool | None = None):
 
     require_rerun()
     w = RerunWriter(path, sim, every=int(every), theta_r=thr, beta=beta,
-                    force=bool(getattr(args, "force", False) if force is None else force))
+                    force=bool(getattr(args, "force", False) if force is None else force),
+                    **_slice_options(args, sim.scene.diameter))
     sim.writers.append(w)
     w.write(sim)
     return w

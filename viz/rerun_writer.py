@@ -24,12 +24,23 @@ Entities (2D; 3D uses the 3D archetypes and y-up view coordinates)::
     /series/friction/mu, /series/inertial_number/I  Scalars  (with profiles)
     /log                  TextLog    start, failure, end status
 
+3D slice (``slice_half_width`` w [m], ``slice_z`` z0 [m], default the middle of the width): only the grains
+whose centre lies in the slab |z - z0| < w (minimum image across the periodic width) are logged, as Fig. 1
+shows a 2D layer::
+
+    /grains/mobile        Points3D   the mobile grains in the slab: positions, colors (contact stress) and
+                                     radii, all temporal (the set changes as grains cross the slab faces)
+    /grains/base          Points3D   glued grains in the slab (static)
+    /grains/velocity      Arrows3D   velocities of the grains in the slab
+    /slice/mobile, /slice/base  Points2D  the same grains seen along z, (x, -y) as in 2D: Fig. 1's picture
+    /slice/overlay/dem, /slice/overlay/theory  the profile arrows and the Eq. (11) curve in that view
+
 Timelines: ``time`` (duration, simulation time [s]) and ``step`` (sequence).  Recording
 properties (``/__properties/warpgran``): ``scene`` (JSON), ``code_version``, ``dim``, ``n_grains``,
 ``dt``, ``stress_scale`` [Pa], ``velocity_scale`` [m/s], ``arrow_scale`` and ``grain_arrow_scale``
-[s], ``h`` [m], ``y_base`` [m], ``y_flip``, and
+[s], ``h`` [m], ``y_base`` [m], ``y_flip``, ``slice_z`` and ``slice_half_width`` [m] (3D slice), and
 ``status`` at the end.  A default blueprint (grains on top, the profile and time series below)
-is stored in the file.
+is stored in the file (3D with a slice: the 3D view and the slice's 2D view side by side).
 
 Conventions
 -----------
@@ -88,7 +99,8 @@ import numpy as np
 from .figures import CORE, PhasedTheory, VizError, scene_dict
 
 __all__ = ["RerunWriter", "rrd_from_run", "read_rrd", "render_png", "render_env", "rerun_binary",
-           "screenshot_blueprint", "RendererUnavailable", "stress_colors", "require_rerun", "benchmark", "ENTITIES"]
+           "screenshot_blueprint", "RendererUnavailable", "stress_colors", "require_rerun", "benchmark", "ENTITIES",
+           "SLICE_ENTITIES"]
 
 APP_ID = "warpgran"
 LIGHT = np.array([224, 200, 152], dtype=np.float64)  # p = 0: light sand
@@ -102,6 +114,7 @@ ENTITIES = ("/grains/mobile", "/grains/base", "/grains/velocity", "/overlay/dem"
             "/profile/dem", "/profile/theory", "/series/energy/kinetic", "/series/slope",
             "/series/stress/N", "/series/stress/tau", "/series/friction/mu", "/series/inertial_number/I",
             "/log")
+SLICE_ENTITIES = ("/slice/mobile", "/slice/base", "/slice/overlay/dem", "/slice/overlay/theory")  # 3D slice
 
 
 def require_rerun():
@@ -141,7 +154,7 @@ def _code_version() -> str:
     return v
 
 
-def _blueprint(rr, dim: int, name: str):
+def _blueprint(rr, dim: int, name: str, slice_label: str | None = None):
     import rerun.blueprint as rrb
 
     if dim == 2:
@@ -151,6 +164,10 @@ def _blueprint(rr, dim: int, name: str):
     else:
         grains = rrb.Spatial3DView(origin="/", contents=["/grains/**", "/overlay/**"],
                                    name=f"{name}: grains shaded by contact stress", background=BACKGROUND)
+        if slice_label:
+            grains = rrb.Horizontal(grains, rrb.Spatial2DView(
+                origin="/slice", name=f"{name}: slice {slice_label} seen along z, shaded by contact stress "
+                                      "(y flipped: surface on top)", background=BACKGROUND))
     profile = rrb.Spatial2DView(origin="/profile", name="v(depth) [m/s, m]: DEM black, Eq. (11) red",
                                 background=BACKGROUND)
     series = rrb.Tabs(
@@ -172,7 +189,7 @@ class _Recorder:
     def __init__(self, path, *, dim, radius, fixed, positions0, box, scene, code_version, force=False,
                  stress_scale=None, arrow_scale=None, theory=None, theory_t0=0.0, theta_r=None, beta=None,
                  s=None, h=None, max_arrows=20000, seed=0, extra_props=None, recording_id=None,
-                 grain_arrow_scale=None, blueprint=None):
+                 grain_arrow_scale=None, blueprint=None, slice_half_width=None, slice_z=None):
         rr = require_rerun()
         self.rr = rr
         path = Path(path)
@@ -216,16 +233,28 @@ class _Recorder:
         self.arrow_scale = float(arrow_scale) if arrow_scale else 0.4 * float(self.box[0]) / self.v_ref
         self.grain_arrow_scale = (float(grain_arrow_scale) if grain_arrow_scale else 2.0 * d / self.v_ref)
         n_mob = int(self.mob.sum())
+        self.max_arrows = int(max_arrows)
         if n_mob > max_arrows:
             rng = np.random.default_rng(seed)
             self.arrow_idx = np.sort(rng.choice(n_mob, size=max_arrows, replace=False))
         else:
             self.arrow_idx = None
         self.nbins = max(2, int(round(self.h / d)))
+        self.slice = None  # (z0, w) [m]: 3D slab |z - z0| < w
+        if slice_half_width is not None:
+            if self.dim != 3:
+                raise VizError("slice_half_width: a slice |z - z0| < w is for 3D runs (scene.dim = 3)")
+            if not float(slice_half_width) > 0:
+                raise VizError(f"slice_half_width = {slice_half_width}: a half width w > 0 [m]")
+            z0 = 0.5 * float(self.box[2]) if slice_z is None else float(slice_z)
+            self.slice = (z0, float(slice_half_width))
+        elif slice_z is not None:
+            raise VizError("slice_z needs slice_half_width (the slab |z - slice_z| < slice_half_width)")
 
         self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id or str(uuid.uuid4()))
         name = str(sc.get("scene", {}).get("name", "warpgran"))
-        self.rec.save(str(path), default_blueprint=blueprint or _blueprint(rr, self.dim, name))
+        label = None if self.slice is None else f"|z - {self.slice[0]:.3g}| < {self.slice[1]:.3g} m"
+        self.rec.save(str(path), default_blueprint=blueprint or _blueprint(rr, self.dim, name, label))
         self.rec.send_recording_name(name)
         props = dict(scene=json_dumps(sc), code_version=code_version, dim=self.dim, n_grains=int(radius.size),
                      n_fixed=int(fixed.sum()), stress_scale=self.stress_scale, arrow_scale=self.arrow_scale,
@@ -233,6 +262,8 @@ class _Recorder:
                      h=self.h, y_base=self.y_base, y_flip="2D grain view logs (x, -y): free surface on top",
                      stress_colors="linear light sand (p=0) to near black (p >= stress_scale) [Pa]",
                      status="running")
+        if self.slice is not None:
+            props.update(slice_z=self.slice[0], slice_half_width=self.slice[1])
         props.update(extra_props or {})
         self.props = props
         self.rec.send_property("warpgran", rr.AnyValues(**props))
@@ -240,10 +271,18 @@ class _Recorder:
             self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
         P = rr.Points2D if self.dim == 2 else rr.Points3D
         self._P = P
-        self.rec.log("/grains/mobile", P.from_fields(radii=rm.astype(np.float32)), static=True)
-        if fixed.any():
-            self.rec.log("/grains/base", P(self._disp(x0[fixed]), radii=rb.astype(np.float32),
-                                           colors=np.tile(BASE_COLOR, (int(fixed.sum()), 1))), static=True)
+        if self.slice is None:
+            self.rec.log("/grains/mobile", P.from_fields(radii=rm.astype(np.float32)), static=True)
+        base = fixed.copy()
+        if self.slice is not None and fixed.any():
+            base[fixed] = self.in_slice(x0[fixed])
+        if base.any():
+            nb, xb, rbs = int(base.sum()), x0[base], radius[base].astype(np.float32)
+            self.rec.log("/grains/base", P(self._disp(xb), radii=rbs, colors=np.tile(BASE_COLOR, (nb, 1))),
+                         static=True)
+            if self.slice is not None:
+                self.rec.log("/slice/base", rr.Points2D(self._flat(xb), radii=rbs,
+                                                        colors=np.tile(BASE_COLOR, (nb, 1))), static=True)
         self.rec.log("/log", rr.TextLog(f"recording {name}: {radius.size} grains ({int(fixed.sum())} glued), "
                                         f"dim {self.dim}", level="INFO"), static=False)
         self.rec.flush()
@@ -258,6 +297,19 @@ class _Recorder:
         if self.dim == 2:
             return np.column_stack([x[:, 0], -x[:, 1]])
         return x
+
+    def _flat(self, x):
+        """(x, -y) of 2D or 3D points: the grain view of 2D, the slice view of 3D."""
+        x = np.asarray(x, dtype=np.float32)
+        return np.column_stack([x[:, 0], -x[:, 1]])
+
+    def in_slice(self, x) -> np.ndarray:
+        """Bool per point: centre in the slab |z - z0| < w (minimum image across the periodic width)."""
+        z0, w = self.slice
+        W = float(self.box[2])
+        dz = np.asarray(x, dtype=np.float64)[:, 2] - z0
+        dz -= W * np.round(dz / W)
+        return np.abs(dz) < w
 
     def _disp_v(self, v):
         v = np.asarray(v, dtype=np.float32)
@@ -303,11 +355,20 @@ class _Recorder:
         mob = self.mob
         pos = np.asarray(pos)
         vel = np.asarray(vel)
+        if self.slice is not None:
+            mob = mob.copy()
+            mob[mob] = self.in_slice(pos[mob])
         xm = self._disp(pos[mob])
-        rec.log("/grains/mobile", self._P.from_fields(positions=xm, colors=stress_colors(np.asarray(pressure)[mob],
-                                                                                      self.stress_scale)))
+        colors = stress_colors(np.asarray(pressure)[mob], self.stress_scale)
+        if self.slice is None:
+            rec.log("/grains/mobile", self._P.from_fields(positions=xm, colors=colors))
+            sel = slice(None) if self.arrow_idx is None else self.arrow_idx
+        else:
+            radii = self.radius[mob].astype(np.float32)
+            rec.log("/grains/mobile", self._P(xm, colors=colors, radii=radii))
+            rec.log("/slice/mobile", rr.Points2D(self._flat(pos[mob]), colors=colors, radii=radii))
+            sel = slice(0, self.max_arrows)
         vm = self._disp_v(vel[mob]) * self.grain_arrow_scale
-        sel = slice(None) if self.arrow_idx is None else self.arrow_idx
         A = rr.Arrows2D if self.dim == 2 else rr.Arrows3D
         rec.log("/grains/velocity", A(origins=xm[sel], vectors=vm[sel], colors=ARROW_COLOR,
                                       radii=np.float32(0.04 * self.d), **self._order(40.0)))
@@ -341,6 +402,10 @@ class _Recorder:
                 vec[:, 0] = v[ok] * self.arrow_scale
                 rec.log("/overlay/dem", A(origins=org, vectors=vec, colors=DEM_COLOR,
                                           radii=np.float32(0.04 * self.d), **self._order(90.0)))
+                if self.slice is not None:
+                    rec.log("/slice/overlay/dem", rr.Arrows2D(origins=org[:, :2] * [1.0, -1.0], vectors=vec[:, :2],
+                                                              colors=DEM_COLOR, radii=np.float32(0.04 * self.d),
+                                                              draw_order=np.float32(90.0)))
                 rec.log("/profile/dem", rr.LineStrips2D([np.column_stack([v[ok], depth[ok]]).astype(np.float32)],
                                                         colors=DEM_COLOR, radii=np.float32(-1.5)))
         if self.theory is not None and time >= self.theory_t0:
@@ -348,6 +413,10 @@ class _Recorder:
             vt = np.asarray(self.theory.velocity(yt, time - self.theory_t0), dtype=np.float64)
             rec.log("/overlay/theory", L([self._pt(vt * self.arrow_scale, self.y_base + self.h - yt)],
                                          colors=THEORY_COLOR, radii=np.float32(-2.0), **self._order(100.0)))
+            if self.slice is not None:
+                strip = np.column_stack([vt * self.arrow_scale, -(self.y_base + self.h - yt)]).astype(np.float32)
+                rec.log("/slice/overlay/theory", rr.LineStrips2D([strip], colors=THEORY_COLOR, radii=np.float32(-2.0),
+                                                                 draw_order=np.float32(100.0)))
             rec.log("/profile/theory", rr.LineStrips2D([np.column_stack([vt, yt]).astype(np.float32)],
                                                        colors=THEORY_COLOR, radii=np.float32(-2.0)))
         m = (depth >= CORE[0] * self.h) & (depth <= CORE[1] * self.h)
@@ -419,13 +488,15 @@ class RerunWriter:
     skipped).  Options: ``theory`` / ``theory_t0`` or ``theta_r`` [deg] + ``beta`` (+ ``s``) for
     the Eq. (11) envelope; ``profiles`` (callable ``profiles(sim) -> dict``); ``stress_scale`` [Pa];
     ``arrow_scale``, ``grain_arrow_scale`` [s]; ``max_arrows``; ``blueprint`` (replaces the default
-    layout); ``force`` (overwrite).  The writer does not log at
+    layout); ``slice_half_width`` w [m] and ``slice_z`` z0 [m] (3D: log only the slab |z - z0| < w, see
+    the module doc); ``force`` (overwrite).  The writer does not log at
     construction: call ``write(sim)`` for the initial frame (``viz.cli.attach_rrd`` does).
     """
 
     def __init__(self, path, sim, *, every: int = 1, theory=None, theory_t0: float = 0.0, theta_r=None,
                  beta=None, s=None, profiles=None, stress_scale=None, arrow_scale=None, grain_arrow_scale=None,
-                 max_arrows: int = 20000, blueprint=None, force: bool = False):
+                 max_arrows: int = 20000, blueprint=None, force: bool = False, slice_half_width=None,
+                 slice_z=None):
         if int(every) < 1:
             raise VizError(f"every = {every}: an integer >= 1")
         self.every = int(every)
@@ -445,6 +516,7 @@ class RerunWriter:
                               stress_scale=stress_scale, arrow_scale=arrow_scale, theory=theory,
                               theory_t0=theory_t0, theta_r=theta_r, beta=beta, s=s, max_arrows=max_arrows,
                               grain_arrow_scale=grain_arrow_scale, blueprint=blueprint,
+                              slice_half_width=slice_half_width, slice_z=slice_z,
                               extra_props={"dt": float(md.dt), "every_frames": self.every})
         self.path = self._rec.path
         self.calls = 0
@@ -517,11 +589,13 @@ class RerunWriter:
 # --------------------------------------------------------------------------------------------
 def rrd_from_run(run_path, rrd_path, *, every: int = 1, force: bool = False, theta_r=None, beta=None, s=None,
                  theory=None, theory_t0: float = 0.0, stress_scale=None, arrow_scale=None,
-                 grain_arrow_scale=None, max_arrows: int = 20000, blueprint=None) -> Path:
+                 grain_arrow_scale=None, max_arrows: int = 20000, blueprint=None, slice_half_width=None,
+                 slice_z=None) -> Path:
     """Write a recording of an HDF5 run file (every ``every``-th frame), with the same layout as
     :class:`RerunWriter`; its ``/profiles`` (if any) give the profile view and the N, tau, mu, I
     series at their own times.  theta_r/beta: "fit" to fit Eq. (4) on the profiles (needs
-    /profiles), numbers [deg, -], or None (no theory curve).  Returns the .rrd path."""
+    /profiles), numbers [deg, -], or None (no theory curve).  ``slice_half_width``, ``slice_z`` [m]:
+    a 3D run's slab |z - z0| < w only (as :class:`RerunWriter`).  Returns the .rrd path."""
     from .figures import _open, _run_theory, load_profiles
 
     run_path = str(run_path)
@@ -564,7 +638,7 @@ def rrd_from_run(run_path, rrd_path, *, every: int = 1, force: bool = False, the
                     code_version=_code_version(), force=force, stress_scale=stress_scale, arrow_scale=arrow_scale,
                     theory=theory, theory_t0=theory_t0, theta_r=theta_r, beta=beta, s=s, max_arrows=max_arrows,
                     h=(prof.h if prof is not None else None), grain_arrow_scale=grain_arrow_scale,
-                    blueprint=blueprint,
+                    blueprint=blueprint, slice_half_width=slice_half_width, slice_z=slice_z,
                     extra_props={"dt": dt, "source": os.path.abspath(run_path), "source_status": status})
     mob = ~fixed
     inertia = None

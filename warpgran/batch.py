@@ -569,16 +569,20 @@ def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rat
 
 
 CASE_SCENE = Path(__file__).resolve().parent / "scenes" / "paper_fig2.toml"
+CASE_SCENE_3D = Path(__file__).resolve().parent / "scenes" / "paper3d_h24_w16.toml"
 
 
 def case_scene(case: dict):
     """The scene of one study case: the paper's grains and 96 d periodic box (``scenes/paper_fig2.toml``) with
     ``packing.height = h`` [d], ``grains.diameter = d`` [m], a constant slope ``theta`` [deg], ``seed``, and
     optionally ``youngs_modulus`` [Pa] (default: quartz, 1.31e10), ``precision`` (default "mixed"),
-    ``box_length`` [d]."""
+    ``box_length`` [d]. ``scene``: another base scene file; ``dim`` (2 or 3): 3 takes spheres, by default on
+    the rough base and box of ``scenes/paper3d_h24_w16.toml``; ``width`` [d]: the periodic width across the
+    flow (3D)."""
     from . import scene as sc
 
-    s = sc.load(case.get("scene") or CASE_SCENE)
+    dim = case.get("dim")
+    s = sc.load(case.get("scene") or (CASE_SCENE_3D if dim == 3 else CASE_SCENE))
     over = {"scene": {"seed": int(case["seed"]), "precision": case.get("precision") or "mixed",
                       "name": case_name(case)},
             "grains": {"diameter": float(case.get("d", 0.1))}, "packing": {"height": float(case["h"])},
@@ -587,12 +591,16 @@ def case_scene(case: dict):
         over["material"] = {"youngs_modulus": float(case["youngs_modulus"])}
     if case.get("box_length"):
         over["box"] = {"length": float(case["box_length"])}
+    if dim:
+        over["scene"]["dim"] = int(dim)
+    if case.get("width"):
+        over.setdefault("box", {})["width"] = float(case["width"])
     return s.replace(**over)
 
 
 def case_name(case: dict) -> str:
     return (f"h{float(case['h']):g}_d{float(case.get('d', 0.1)):g}_th{float(case['theta']):g}"
-            f"_s{int(case['seed'])}")
+            f"_s{int(case['seed'])}" + (f"_w{float(case['width']):g}" if case.get("width") else ""))
 
 
 def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None, wall_limit: float | None = None,
@@ -600,7 +608,8 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     """Run study cases as one batch: sedimentation together (``prepare_batch``), then the flows together.
 
     Each case: h [d], d [m], theta [deg], seed, youngs_modulus [Pa] or None, precision, duration [s], every [s]
-    (sampling of v(t); a profile every ``profile_every`` samples, bins ``dy`` [m], default d), run_dir. Writes
+    (sampling of v(t); a profile every ``profile_every`` samples, bins ``dy`` [m], default d), run_dir, and
+    optionally scene, dim, width, box_length (``case_scene``). Writes
     per case ``run_dir/prepared.npz``, ``vbar.npz`` (times [s], vbar [m/s]), ``profiles.h5`` and returns one
     dict per case: status ("done" | "failed" | "incomplete": ``wall_limit`` [s] reached; rerun to continue from
     ``workdir/batch.ckpt.npz``), message, times, vbar, n_grains, steps, wall_s, dt, h_base [m] (top of the glued
