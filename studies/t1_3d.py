@@ -10,19 +10,21 @@ Usage::
 Every case is a 3D chute flow from rest (``warpgran.batch.case_scene`` with ``dim = 3`` on the rough base and
 box of ``warpgran/scenes/paper3d_h24_w16.toml``: quartz E = 1.31e10 Pa, the paper's grains, glued spheres, 48 d
 along the flow, periodic along and across it; ``--box-length``, ``--youngs-modulus`` override), mixed precision,
-run for ``--t1-multiple`` (default 4) times T1 of Eq. 13 with a guessed 3D rheology (``GUESS``: beta = 0.9,
+run for ``--t1-multiple`` (default 5) times T1 of Eq. 13 with a guessed 3D rheology (``GUESS``: beta = 0.9,
 s = 0.58, only to size the runs and the sampling; T1 does not depend on theta_r). Groups (3 seeds each, d = 0.1 m
 unless named):
 
-* ``width``:    lateral-size independence: h = 24 d at 20 deg, widths 8, 16 and 32 d
-* ``h_series``: h in {12, 16, 24, 32, 48} d at 20 deg, width ``--width`` d (default 16; choose it from ``width``)
+* ``width``:    lateral-size independence: h = 24 d at ``--theta`` (default 20 deg), widths 8, 16 and 32 d
+* ``h_series``: h in {12, 16, 24, 32, 48} d at ``--theta``, width ``--width`` d (default 16; choose it from
+  ``width``)
 * ``slopes``:   h = 24 d at 22, 24 and 26 deg, width ``--width`` (with h_series' 20 deg: the steady mu(I))
-* ``d0.3``, ``d1``: h in {12, 24, 48} d at 20 deg, d = 0.3 m and 1 m, width ``--width`` (the exponent of d)
-* ``tiny``:     h = 4 d at 25 deg, widths 4 and 5 d, for the CPU test (with ``--youngs-modulus 1e6
-  --box-length 8 --t1-multiple 1 --seeds 1``)
+* ``d0.3``, ``d1``: h in {12, 24, 48} d at ``--theta``, d = 0.3 m and 1 m, width ``--width`` (the exponent of d)
+* ``tiny``:     h = 4 d at 25 deg, widths 4 and 5 d, for the CPU test (with ``--youngs-modulus 3e6
+  --box-length 8 --t1-multiple 1 --seeds 1 --mu-depths 0.5,1.5``)
 
-Each group is one batch (``warpgran.batch.run_batch``: sedimented together, flowed together); a call that
-reaches ``--wall`` seconds checkpoints, and the same command again continues. Per run ``OUT/GROUP/NAME/`` holds
+Each group runs as batches (``warpgran.batch.run_batch``: sedimented together, flowed together), one per width
+and grain size (scenes of other periodic widths cannot share a batch: :func:`run_group`); a call that reaches
+``--wall`` seconds checkpoints, and the same command again continues. Per run ``OUT/GROUP/NAME/`` holds
 prepared.npz, vbar.npz, profiles.h5; ``OUT/GROUP/rows.json`` the rows: the batch's (status, v(t), sizes,
 timings) and :func:`analyse`'s measures (s, h, the mu(I) fit of the transient, T1 measured and by Eq. 13, the
 steady profile against Bagnold, base slip). ``--summary`` reads every group's rows.json and prints
@@ -48,17 +50,19 @@ SCENE = ROOT / "warpgran" / "scenes" / "paper3d_h24_w16.toml"
 GUESS = dict(beta=0.9, s=0.58)
 SEEDS = (1, 2, 3)
 WIDTH = 16.0  # [d], the h series' default lateral width
+THETA = 20.0  # [deg], the slope of the width, h and d series
 
 
-def groups(width: float = WIDTH) -> dict:
-    """Group name -> list of (h [d], d [m], theta [deg], width [d])."""
-    w = float(width)
+def groups(width: float = WIDTH, theta: float = THETA) -> dict:
+    """Group name -> list of (h [d], d [m], theta [deg], width [d]); ``width`` [d] and ``theta`` [deg] of the
+    groups that do not vary them."""
+    w, th = float(width), float(theta)
     return {
-        "width": [(24, 0.1, 20.0, ww) for ww in (8.0, 16.0, 32.0)],
-        "h_series": [(h, 0.1, 20.0, w) for h in (12, 16, 24, 32, 48)],
+        "width": [(24, 0.1, th, ww) for ww in (8.0, 16.0, 32.0)],
+        "h_series": [(h, 0.1, th, w) for h in (12, 16, 24, 32, 48)],
         "slopes": [(24, 0.1, t, w) for t in (22.0, 24.0, 26.0)],
-        "d0.3": [(h, 0.3, 20.0, w) for h in (12, 24, 48)],
-        "d1": [(h, 1.0, 20.0, w) for h in (12, 24, 48)],
+        "d0.3": [(h, 0.3, th, w) for h in (12, 24, 48)],
+        "d1": [(h, 1.0, th, w) for h in (12, 24, 48)],
         "tiny": [(4, 0.1, 25.0, 4.0), (4, 0.1, 25.0, 5.0)],
     }
 
@@ -72,12 +76,12 @@ def t1_guess(h_d: float, d: float, theta: float, g: float = 9.81) -> float:
                                       s=GUESS["s"], g=g))
 
 
-def cases_of(group: str, out: Path, *, multiple: float, seeds, width: float = WIDTH, youngs_modulus=None,
-             box_length=None, precision="mixed") -> list[dict]:
+def cases_of(group: str, out: Path, *, multiple: float, seeds, width: float = WIDTH, theta: float = THETA,
+             youngs_modulus=None, box_length=None, precision="mixed") -> list[dict]:
     from warpgran.batch import case_name
 
     cases = []
-    for h, d, theta, w in groups(width)[group]:
+    for h, d, theta, w in groups(width, theta)[group]:
         T1 = t1_guess(h, d, theta)
         for seed in seeds:
             c = dict(h=h, d=d, theta=theta, seed=seed, dim=3, width=w, scene=str(SCENE),
@@ -100,14 +104,16 @@ def _f(x):
     return x if math.isfinite(x) else None
 
 
-def analyse(case: dict, row: dict, *, tol: float = 0.03, smooth: int = 3) -> dict:
+def analyse(case: dict, row: dict, *, tol: float = 0.03, smooth: int = 3, mu_depths=(2.0, 3.0)) -> dict:
     """Measures of one run from its row (times [s], vbar [m/s]) and ``run_dir/profiles.h5``:
 
     * steady state: ``chute.steady_time`` of vbar (two windows of W = max(T1_guess, 5 samples), ``tol``
       relative); v_inf [m/s] the mean over the last W (or, never steady, the last 20 % of the record);
     * h_measured [m]: mean free surface - base level; s: core (0.1-0.9 h) solid fraction over the steady part;
     * mu(I) of the transient (paper Fig. 3b): ``chute.fit_mu_of_I_profiles`` of the profiles up to the steady
-      time (``smooth`` consecutive profiles averaged), beta, tan_theta_r, theta_r with the spread over depths;
+      time (``smooth`` consecutive profiles averaged) at depths from ``mu_depths[0]`` d below the surface to
+      ``mu_depths[1]`` d above the base (default 2 and 3 d, the paper's), beta, tan_theta_r, theta_r with the
+      spread over depths;
     * T1 predicted [s]: Eq. 13 (``theory.t1``) with h_measured, s and the fitted beta; T1 measured [s]:
       ``theory.fit_exponential_t1`` of vbar(t) - v_inf for t >= 0.25 T1 (predicted, else guessed);
     * steady profile: ``chute.bagnold_fit`` of the mean steady profile (b_star measured [m^-1/2 s^-1], max
@@ -152,7 +158,8 @@ def analyse(case: dict, row: dict, *, tol: float = 0.03, smooth: int = 3) -> dic
     flowing = [p for p in profiles if every - 1e-12 <= p.time <= t_end + 1e-12]
     fit = None
     try:
-        fit = chute.fit_mu_of_I_profiles(flowing, smooth=min(smooth, max(1, len(flowing) // 4)), I_min=1e-4)
+        fit = chute.fit_mu_of_I_profiles(flowing, smooth=min(smooth, max(1, len(flowing) // 4)), I_min=1e-4,
+                                         depth_range=(mu_depths[0] * d, h_m - mu_depths[1] * d))
     except (ValueError, IndexError):
         pass
     params = None
@@ -289,6 +296,33 @@ def format_summary(s: dict) -> str:
 # ----------------------------------------------------------------------------- command
 
 
+def run_group(cases, workdir: Path, *, device: str, progress=None, wall: float | None = None) -> list[dict]:
+    """Run a group's cases with ``warpgran.batch.run_batch``, one batch per set of cases that can share one
+    (``batch_key``: scenes of other widths or grain sizes cannot), one after the other, in ``workdir`` (one
+    batch) or ``workdir/batch_w<width>_d<d>`` (several). ``wall`` [s] is the budget of the whole call: a batch
+    that reaches it checkpoints; the batches after it are left for the next call (status "not started").
+    Returns the rows in the order of ``cases``."""
+    from warpgran.batch import batch_key, case_name, case_scene, run_batch
+
+    t0 = time.perf_counter()
+    parts: dict = {}
+    for i, c in enumerate(cases):
+        parts.setdefault(batch_key(case_scene(c)), []).append(i)
+    rows: list = [None] * len(cases)
+    for k, idx in enumerate(parts.values()):
+        sub = [cases[i] for i in idx]
+        left = None if wall is None else wall - (time.perf_counter() - t0)
+        if left is not None and left <= 0 and k > 0:
+            for i in idx:
+                rows[i] = dict(status="not started", message="wall budget spent before this batch", name=case_name(
+                    cases[i]), times=[], vbar=[], n_grains=0, steps=0, batch_grains=0, device=device)
+            continue
+        wd = workdir if len(parts) == 1 else workdir / f"batch_w{float(sub[0]['width']):g}_d{float(sub[0]['d']):g}"
+        for i, r in zip(idx, run_batch(sub, device=device, workdir=wd, progress=progress, wall_limit=left)):
+            rows[i] = r
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--group", choices=sorted(groups()))
@@ -296,13 +330,16 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--wall", type=float, default=None, help="stop (checkpointed) after this many wall seconds")
-    ap.add_argument("--t1-multiple", type=float, default=4.0)
+    ap.add_argument("--t1-multiple", type=float, default=5.0)
     ap.add_argument("--seeds", default=",".join(map(str, SEEDS)))
     ap.add_argument("--width", type=float, default=WIDTH, help="lateral width [d] of h_series, slopes, d0.3, d1")
+    ap.add_argument("--theta", type=float, default=THETA, help="slope [deg] of width, h_series, d0.3, d1")
     ap.add_argument("--youngs-modulus", type=float, default=None, help="Pa (default: the scene's quartz 1.31e10)")
     ap.add_argument("--box-length", type=float, default=None, help="periodic length [d] (default 48)")
     ap.add_argument("--precision", default="mixed")
+    ap.add_argument("--mu-depths", default="2,3", help="mu(I) fit from A d below the surface to B d above the base")
     a = ap.parse_args(argv)
+    mu_depths = tuple(float(x) for x in a.mu_depths.split(","))
     if a.summary:
         rows = []
         for p in sorted(a.out.glob("*/rows.json")):
@@ -319,10 +356,8 @@ def main(argv=None) -> int:
     import warp as wp
 
     wp.config.quiet = True
-    from warpgran.batch import run_batch
-
     seeds = [int(s) for s in a.seeds.split(",")]
-    cases = cases_of(a.group, a.out, multiple=a.t1_multiple, seeds=seeds, width=a.width,
+    cases = cases_of(a.group, a.out, multiple=a.t1_multiple, seeds=seeds, width=a.width, theta=a.theta,
                      youngs_modulus=a.youngs_modulus, box_length=a.box_length, precision=a.precision)
     t0 = time.perf_counter()
     last = [t0]
@@ -336,13 +371,13 @@ def main(argv=None) -> int:
             print(f"[{now - t0:7.1f} s] t = {x.time:8.3f} s  step {x.step_count}  running {len(x.running)}/"
                   f"{len(x.members)}", flush=True)
 
-    rows = run_batch(cases, device=a.device, workdir=a.out / a.group, progress=progress, wall_limit=a.wall)
+    rows = run_group(cases, a.out / a.group, device=a.device, progress=progress, wall=a.wall)
     wall = time.perf_counter() - t0
     for c, r in zip(cases, rows):
         r.update({k: (str(v) if isinstance(v, Path) else v) for k, v in c.items()})
         r["group"] = a.group
         if r["status"] == "done":
-            r.update(analyse(c, r))
+            r.update(analyse(c, r, mu_depths=mu_depths))
     (a.out / a.group / "rows.json").write_text(json.dumps(rows, indent=1))
     print(f"{'run':<26} {'status':<10} {'grains':>7} {'t_end':>7} {'v_inf':>7} {'s':>6} {'beta':>6} "
           f"{'T1_meas':>8} {'T1_eq13':>8}")
@@ -354,7 +389,8 @@ def main(argv=None) -> int:
         print(f"{r['name']:<26} {r['status']:<10} {r['n_grains']:>7} {(r['times'][-1] if r['times'] else 0):7.2f} "
               f"{v(r.get('v_inf'), '7.3f')} {v(r.get('s'), '6.3f')} {v(r.get('beta'), '6.3f')} "
               f"{v(r.get('t1_measured'), '8.3f')} {v(r.get('t1_predicted'), '8.3f')}")
-    print(f"group {a.group}: {len(rows)} runs, {rows[0]['batch_grains']} grains, steps {rows[0]['steps']}, "
+    sizes = sorted({(r["batch_grains"], r["steps"]) for r in rows if r["batch_grains"]})
+    print(f"group {a.group}: {len(rows)} runs in {len(sizes)} batch(es) of (grains, steps) {sizes}, "
           f"wall {wall:.1f} s this call, device {a.device}")
     return 0 if all(r["status"] != "failed" for r in rows) else 1
 

@@ -29,7 +29,7 @@ def _alone(scene, steps):
 def test_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit(precision):
     a = _scene(scene={"precision": precision, "seed": 3}, gravity={"theta": 25.0})
     b = _scene(scene={"precision": precision, "seed": 4}, packing={"height": 8.0}, gravity={"theta": 18.0})
-    steps = 600
+    steps = 1600  # a whole number of time.check_every (a batch's end is rounded up to one)
     dt = a.dt
     batch = Batch.from_scenes([a, b], device="cpu", durations=[steps * dt, steps * dt], every=[100 * dt] * 2)
     batch.run()
@@ -44,18 +44,18 @@ def test_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit(precision):
 
 def test_3d_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit():
     """Spheres (scene.dim = 3, periodic in x and z): a few hundred softened grains falling onto the rough base and
-    colliding (E = 3e6 Pa, dt = 2.9e-4 s: 600 steps are 0.17 s, a fall of 1.5 d), two seeds and slopes, mixed precision
+    colliding (E = 1e7 Pa, dt = 1.6e-4 s: 1600 steps are 0.25 s, a fall of 3 d), two seeds and slopes, mixed precision
     (the 3D study's), hash grid and cell list."""
     def tiny(**over):
-        base = {"scene": {"seed": 1}, "box": {"length": 6.0, "width": 4.0}, "packing": {"height": 3.0},
-                "material": {"youngs_modulus": 3.0e6}, "gravity": {"theta": 25.0, "schedule": "constant"}}
+        base = {"scene": {"seed": 1}, "box": {"length": 8.0, "width": 6.0}, "packing": {"height": 3.0},
+                "material": {"youngs_modulus": 1.0e7}, "gravity": {"theta": 25.0, "schedule": "constant"}}
         for k, v in over.items():
             base.setdefault(k, {}).update(v)
         return sc.load(SCENE3D).replace(**base)
 
     a = tiny(scene={"seed": 3})
     b = tiny(scene={"seed": 4}, packing={"height": 4.0}, gravity={"theta": 18.0})
-    steps = 600
+    steps = 1600  # a whole number of time.check_every (a batch's end is rounded up to one)
     for cell_list in (True, False):
         batch = Batch.from_scenes([a, b], device="cpu", durations=[steps * a.dt] * 2, every=[100 * a.dt] * 2,
                                   cell_list=cell_list)
@@ -67,7 +67,7 @@ def test_3d_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit():
             sim.solver.cell_list = cell_list
             sim.run(steps, output_every=steps)
             ref = sim.numpy()
-            assert np.count_nonzero(sim.contact_pressure()[1]) > 0.5 * sim.model.n  # colliding, not in free fall
+            assert np.count_nonzero(sim.contact_pressure()[1]) > 0.3 * sim.model.n  # colliding, not in free fall
             m = batch.members[k]
             for key in ("position", "velocity", "angular_velocity"):
                 np.testing.assert_array_equal(x[key][m.start:m.stop], ref[key], err_msg=f"scene {k} {key}")

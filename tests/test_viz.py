@@ -278,7 +278,7 @@ def test_3d_run_recorded_as_a_slice_holds_the_slab_spheres_shaded_by_contact_str
         box={"length": 6.0, "width": 4.0}, packing={"height": 3.0}, material={"youngs_modulus": 3.0e6},
         gravity={"theta": 25.0})
     sim = Simulation(scene, device="cpu")
-    z0, w = 0.02, 0.08  # m: the slab -0.06 < z < 0.10 crosses z = 0 (= 0.4 m, the width)
+    z0, w = 0.0, 0.08  # m: the slab -0.08 < z < 0.08 across the periodic face z = 0 (= 0.4 m, the width)
     rec = RW.RerunWriter(tmp_path / "slice.rrd", sim, every=1, slice_half_width=w, slice_z=z0,
                          profiles=measure.SlabProfiler(sim), theta_r=20.0, beta=0.9)
     frames = {}
@@ -327,6 +327,26 @@ def test_3d_run_recorded_as_a_slice_holds_the_slab_spheres_shaded_by_contact_str
     assert props["slice_z"] == pytest.approx(z0) and props["slice_half_width"] == pytest.approx(w)
     with pytest.raises(VizError, match="3D"):
         RW.RerunWriter(tmp_path / "two.rrd", FakeSim(dim=2), slice_half_width=0.1)
+
+
+def test_rrd3d_records_a_tiny_sedimented_3d_flow_slice(tmp_path):
+    """studies/rrd3d.py: sediment a tiny 3D layer (E = 3e6 Pa), flow it 0.3 s at 25 deg and record the slab
+    |z - z0| < 1 d every 0.05 s with its depth profiles (N, tau series) and the Eq. (11) curve."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("rrd3d", ROOT / "studies" / "rrd3d.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "flow3d.rrd"
+    assert mod.main(["--youngs-modulus", "3e6", "--length", "8", "--width", "4", "--h", "5", "--theta", "25",
+                     "--time", "0.3", "--every", "0.05", "--theta-r", "20", "--beta", "0.9", "--out", str(out)]) == 0
+    rec = RW.read_rrd(out)
+    e = rec["entities"]
+    assert len(e["/slice/mobile"]["step"]) >= 6 and len(e["/series/stress/N"]["step"]) >= 6
+    z = np.concatenate(e["/grains/mobile"]["Points3D:positions"])[:, 2]
+    assert np.all(np.abs(z - 0.2) < 0.1) and rec["properties"]["warpgran"]["status"] == "complete"
+    assert np.concatenate(e["/series/stress/N"]["Scalars:scalars"]).min() > 0  # a layer under its weight
+    assert "/slice/overlay/theory" in e
 
 
 def test_profiles_callable_gives_series(tmp_path):
