@@ -68,7 +68,7 @@ def cmd_rrd(args) -> int:
     try:
         rrd_from_run(args.run, out, every=args.every, force=args.force,
                      theta_r="fit" if args.fit_theory else args.theta_r,
-                     beta="fit" if args.fit_theory else args.beta, **_slice_options(args, _run_diameter(args.run)))
+                     beta="fit" if args.fit_theory else args.beta, **_slice_options(args, lambda: _run_diameter(args.run)))
         print(f"warpgran: wrote {out}", file=sys.stderr)
         if args.screenshot:
             render_png(out, args.screenshot, view=args.view)
@@ -124,12 +124,15 @@ def _add_slice_arguments(group, prefix: str) -> None:
                        help="centre z0 of the slab [d] (default: the middle of the width)")
 
 
-def _slice_options(args, d: float) -> dict:
-    """RerunWriter/rrd_from_run slice options [m] from --slice/--slice-z [d]."""
+def _slice_options(args, diameter) -> dict:
+    """RerunWriter/rrd_from_run slice options [m] from --slice/--slice-z [d]; ``diameter()`` gives d [m]."""
     w, z0 = getattr(args, "rrd_slice", None), getattr(args, "rrd_slice_z", None)
     if w is None and z0 is not None:
         raise VizError("--slice-z needs --slice (the slab half width [d])")
-    return {} if w is None else {"slice_half_width": w * d, "slice_z": None if z0 is None else z0 * d}
+    if w is None:
+        return {}
+    d = diameter()
+    return {"slice_half_width": w * d, "slice_z": None if z0 is None else z0 * d}
 
 
 def _run_diameter(run_path) -> float:
@@ -177,7 +180,7 @@ def attach_rrd(sim, args, *, force: bool | None = None):
     require_rerun()
     w = RerunWriter(path, sim, every=int(every), theta_r=thr, beta=beta,
                     force=bool(getattr(args, "force", False) if force is None else force),
-                    **_slice_options(args, sim.scene.diameter))
+                    **_slice_options(args, lambda: sim.scene.diameter))
     sim.writers.append(w)
     w.write(sim)
     return w
