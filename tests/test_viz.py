@@ -257,6 +257,98 @@ def test_failure_3d_and_options(tmp_path):
         RW.RerunWriter(tmp_path / "g.rrd", sim, every=0)
 
 
+def _rgba(col):
+    return (col[:, 0].astype(np.uint32) << 24 | col[:, 1].astype(np.uint32) << 16
+            | col[:, 2].astype(np.uint32) << 8 | col[:, 3])
+
+
+def test_3d_run_recorded_as_a_slice_holds_the_slab_spheres_shaded_by_contact_stress(tmp_path):
+    """A tiny 3D run (a few hundred softened spheres falling onto the rough base and colliding, 300 steps) recorded
+    with a slice |z - z0| < w straddling the periodic face z = 0: every logged frame holds exactly the mobile
+    spheres of the slab (minimum image across the width), in 3D and seen along z as (x, -y), with their radii and
+    their contact-stress colours; the glued spheres of the slab are static; the file names the slice."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    from warpgran import measure
+    from warpgran import scene as sc
+    from warpgran.simulation import Simulation
+
+    scene = sc.load(ROOT / "warpgran/scenes/paper3d_h24_w16.toml").replace(
+        box={"length": 6.0, "width": 4.0}, packing={"height": 3.0}, material={"youngs_modulus": 3.0e6},
+        gravity={"theta": 25.0})
+    sim = Simulation(scene, device="cpu")
+    z0, w = 0.0, 0.08  # m: the slab -0.08 < z < 0.08 across the periodic face z = 0 (= 0.4 m, the width)
+    rec = RW.RerunWriter(tmp_path / "slice.rrd", sim, every=1, slice_half_width=w, slice_z=z0,
+                         profiles=measure.SlabProfiler(sim), theta_r=20.0, beta=0.9)
+    frames = {}
+
+    class Keep:  # the frames the writer saw, as the run saw them
+        def write(self, s):
+            frames[s.step_count] = {k: v.copy() for k, v in s.frame().items()}
+
+    sim.writers += [rec, Keep()]
+    for x in sim.writers:
+        x.write(sim)
+    sim.run(300, output_every=100)
+    rec.close("complete")
+    out = RW.read_rrd(tmp_path / "slice.rrd")
+    e = out["entities"]
+    md = sim.model
+    W = md.box[2]
+
+    def in_slab(x):
+        dz = x[:, 2] - z0
+        return np.abs(dz - W * np.round(dz / W)) < w
+
+    m = e["/grains/mobile"]
+    assert list(m["step"]) == [0, 100, 200, 300]
+    for k, step in enumerate(m["step"]):
+        fr = frames[int(step)]
+        sel = ~md.fixed_np & in_slab(fr["position"])
+        x = fr["position"][sel]
+        assert 10 < sel.sum() < (~md.fixed_np).sum() and (x[:, 2] < 0.1).any() and (x[:, 2] > 0.3).any()
+        np.testing.assert_allclose(m["Points3D:positions"][k], x, rtol=1e-6)
+        np.testing.assert_allclose(m["Points3D:radii"][k], md.radius_np[sel], rtol=1e-6)
+        col = _rgba(RW.stress_colors(fr["contact_pressure"][sel], rec.stress_scale))
+        np.testing.assert_array_equal(m["Points3D:colors"][k], col)
+        flat = e["/slice/mobile"]
+        np.testing.assert_allclose(flat["Points2D:positions"][k], np.c_[x[:, 0], -x[:, 1]], rtol=1e-6, atol=1e-7)
+        np.testing.assert_array_equal(flat["Points2D:colors"][k], col)
+    assert len(np.unique(m["Points3D:colors"][-1])) > 3  # contacts by the end: several shades, not all sand
+    x0 = frames[0]["position"]
+    base = md.fixed_np & in_slab(x0)
+    np.testing.assert_allclose(e["/grains/base"]["static"]["Points3D:positions"], x0[base], rtol=1e-6)
+    np.testing.assert_allclose(e["/slice/base"]["static"]["Points2D:positions"], np.c_[x0[base, 0], -x0[base, 1]],
+                               rtol=1e-6)
+    for ent in RW.SLICE_ENTITIES:
+        assert ent in e, ent
+    props = out["properties"]["warpgran"]
+    assert props["slice_z"] == pytest.approx(z0) and props["slice_half_width"] == pytest.approx(w)
+    with pytest.raises(VizError, match="3D"):
+        RW.RerunWriter(tmp_path / "two.rrd", FakeSim(dim=2), slice_half_width=0.1)
+
+
+def test_rrd3d_records_a_tiny_sedimented_3d_flow_slice(tmp_path):
+    """studies/rrd3d.py: sediment a tiny 3D layer (E = 3e6 Pa), flow it 0.3 s at 25 deg and record the slab
+    |z - z0| < 1 d every 0.05 s with its depth profiles (N, tau series) and the Eq. (11) curve."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("rrd3d", ROOT / "studies" / "rrd3d.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "flow3d.rrd"
+    assert mod.main(["--youngs-modulus", "3e6", "--length", "8", "--width", "4", "--h", "5", "--theta", "25",
+                     "--time", "0.3", "--every", "0.05", "--theta-r", "20", "--beta", "0.9", "--out", str(out)]) == 0
+    rec = RW.read_rrd(out)
+    e = rec["entities"]
+    assert len(e["/slice/mobile"]["step"]) >= 6 and len(e["/series/stress/N"]["step"]) >= 6
+    z = np.concatenate(e["/grains/mobile"]["Points3D:positions"])[:, 2]
+    assert np.all(np.abs(z - 0.2) < 0.1) and rec["properties"]["warpgran"]["status"] == "complete"
+    assert np.concatenate(e["/series/stress/N"]["Scalars:scalars"]).min() > 0  # a layer under its weight
+    assert "/slice/overlay/theory" in e
+
+
 def test_profiles_callable_gives_series(tmp_path):
     sim = FakeSim()
     y = np.linspace(0.0125, 0.4875, 20)
