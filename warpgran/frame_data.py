@@ -11,7 +11,7 @@ box length counts one crossing. Exact as long as no grain travels half the box i
 
 Contacts (:func:`contact_list`): every touching pair once, as (i, j) with i < j, from the neighbour
 lists of the mobile grains (glued-glued pairs are not listed), with the forces of the last step
-(``pair_force`` with dt = 0, as ``kernels.contact_stress`` and ``measure``): the normal force
+(``pair_force`` with dt = 0, as ``measure_kernels.contact_stress`` and ``measure``): the normal force
 magnitude F_n >= 0 [N] (repulsive, along n), the tangential force vector F_t [N] on grain i from j,
 and the unit normal n from j to i (minimum image). The force on i is F_n n + F_t, on j its opposite.
 """

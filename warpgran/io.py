@@ -18,7 +18,7 @@ Layout (format ``warpgran-run/1``; every dataset carries a ``unit`` attribute)::
     /frames/position       (T, N, dim)     m
     /frames/velocity       (T, N, dim)     m/s
     /frames/angular_velocity (T, N) in 2D (about z) or (T, N, 3)   rad/s
-    /frames/contact_pressure (T, N)        Pa, per-grain contact stress (see kernels.contact_stress)
+    /frames/contact_pressure (T, N)        Pa, per-grain contact stress (see measure_kernels.contact_stress)
     /frames/coordination   (T, N)          contacts per grain
     /frames/mean_coordination (T,)         contacts per mobile grain, averaged over the mobile grains
     /frames/image          (T, N, dim)     int32 periodic image counts (LAMMPS' ix iy iz): the unwrapped

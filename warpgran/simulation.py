@@ -235,10 +235,12 @@ class Simulation:
     def contact_pressure(self, state: State | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Per-grain contact pressure [Pa] and contact count, computed on the device."""
         state = state or self.state
+        from .measure_kernels import build as measure_kernels
+
         md, k, sol = self.model, self.model.kernels, self.solver
         p = wp.zeros(md.n, dtype=k.F, device=md.device)
         c = wp.zeros(md.n, dtype=wp.int32, device=md.device)
-        wp.launch(k.contact_stress, md.n,
+        wp.launch(measure_kernels(md.features).contact_stress, md.n,
                   inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half, md.radius, md.inv_mass,
                           md.volume, state.nbr_count, state.nbr_index, state.nbr_hist, sol._box, *sol._coef, p, c],
                   device=md.device)

@@ -1,0 +1,246 @@
+"""Measurement kernels, specialised per feature set as the step's kernels (``warpgran.kernels``): the per-slab sums
+of the depth profiles (``warpgran.measure``; the method is in its docstring) and the per-grain contact pressure
+(``Simulation.contact_pressure``). Forces are those of the last step: the contact law with dt = 0 (the shear
+history is not advanced).
+
+No ``from __future__ import annotations`` here: Warp reads the kernels' annotations as objects.
+"""
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from .kernels import build_kernels, feature_module
+
+
+@functools.lru_cache(maxsize=None)
+def build(features) -> SimpleNamespace:
+    """The measurement kernels of ``features`` (cached per feature set): ``grain_slabs``, ``contact_slabs``,
+    ``top_of_grains``, ``fold_sample`` (``warpgran.measure.SlabProfiler``) and ``contact_stress``
+    (``Simulation.contact_pressure``)."""
+    kernel, func = feature_module("warpgran.measure", features)
+    k = build_kernels(features)
+    F, vec, vel = k.F, k.vec, k.vel
+    ang, hist = k.ang, k.hist
+    DIM = features.dim
+    contact_on = k.contact_on
+    pair_scale = k.pair_scale
+    ang_zero = k.ang_zero
+    FIXED, ROTATION, COMP = k.FIXED, k.ROTATION, k.COMP
+    f64 = wp.float64
+
+    @func
+    def below(u: wp.float64, r: wp.float64):
+        """Area (2D) or volume (3D) of the disk/ball of radius r below the plane u above its centre."""
+        c = wp.clamp(u, -r, r)
+        # pi/2 as asin(1): a Python float constant in a kernel passes through float32 (Warp 1.19)
+        half_pi = wp.asin(f64(1.0))
+        if wp.static(DIM == 2):
+            # circular segment: c sqrt(r^2 - c^2) + r^2 (asin(c/r) + pi/2)
+            return c * wp.sqrt(wp.max(r * r - c * c, f64(0.0))) + r * r * (wp.asin(c / r) + half_pi)
+        else:
+            # spherical cap: pi (r^2 c - c^3/3 + 2 r^3/3)
+            return f64(2.0) * half_pi * (r * r * c - c * c * c / f64(3.0) + f64(2.0) * r * r * r / f64(3.0))
+
+    @kernel
+    def grain_slabs(
+        x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
+        v: wp.array(dtype=vel),
+        radius: wp.array(dtype=wp.float64),
+        mass: wp.array(dtype=wp.float64),  # 0 for glued grains
+        y_hi: wp.float64,
+        dy: wp.float64,
+        acc: wp.array2d(dtype=wp.float64),
+    ):
+        i = wp.tid()
+        m = mass[i]
+        if m == f64(0.0):
+            return
+        r = radius[i]
+        y = f64(x[i][1]) + f64(x_lo[i][1])
+        vi = v[i]
+        vx = f64(vi[0])
+        vy = f64(vi[1])
+        vz = f64(0.0)
+        if wp.static(DIM == 3):
+            vz = f64(vi[2])
+        total = below(r, r)
+        nb = acc.shape[0]
+        k0 = wp.max(int(wp.floor((y_hi - (y + r)) / dy)), 0)
+        k1 = wp.min(int(wp.floor((y_hi - (y - r)) / dy)), nb - 1)
+        for kk in range(k0, k1 + 1):
+            top = y_hi - f64(kk) * dy
+            part = below(top - y, r) - below(top - dy - y, r)
+            if part > f64(0.0):
+                w = part / total
+                mw = m * w
+                wp.atomic_add(acc, kk, 0, part)
+                wp.atomic_add(acc, kk, 1, mw)
+                wp.atomic_add(acc, kk, 2, mw * vx)
+                wp.atomic_add(acc, kk, 3, mw * vy)
+                wp.atomic_add(acc, kk, 4, mw * vz)
+                wp.atomic_add(acc, kk, 5, mw * vx * vx)
+                wp.atomic_add(acc, kk, 6, mw * vx * vy)
+                wp.atomic_add(acc, kk, 7, mw * vy * vy)
+                wp.atomic_add(acc, kk, 12, w)
+
+    @kernel
+    def contact_slabs(
+        x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
+        w_half: wp.array(dtype=ang),
+        radius: wp.array(dtype=F),
+        inv_mass: wp.array(dtype=F),
+        nbr_count: wp.array(dtype=wp.int32),
+        nbr_index: wp.array2d(dtype=wp.int32),
+        nbr_hist: wp.array2d(dtype=hist),
+        box: vec,
+        kn: F,
+        kt: F,
+        cn: F,
+        mu: F,
+        ct: F,
+        mass: wp.array(dtype=wp.float64),  # the profiler's: 0 for glued grains and grains not measured
+        y_hi: wp.float64,
+        dy: wp.float64,
+        acc: wp.array2d(dtype=wp.float64),
+    ):
+        i = wp.tid()
+        imi = inv_mass[i]
+        if imi == F(0.0) or mass[i] == f64(0.0):
+            return  # glued grains have no list; their contacts are in the mobile partner's list
+        xi_ = x[i]
+        ri = radius[i]
+        wi = w_half[i]
+        nb = acc.shape[0]
+        for s in range(nbr_count[i]):
+            j = nbr_index[s, i]
+            imj = inv_mass[j]
+            if j < i and imj != F(0.0):
+                continue  # a mobile-mobile pair is counted from its lower index
+            wj = w_half[j]
+            rj = radius[j]
+            m_eff = F(1.0) / (imi + imj)
+            ksc = pair_scale(imi, imj)
+            loi = x_lo[i]
+            # force on i from j and the branch vector dx = x_i - x_j, as in force_kick
+            fo, to, s_new, fn, ov, dx = contact_on(i, j, xi_, x[j], loi, x_lo[j], v_half[i], v_half[j], wi, wj, ri, rj,
+                                                   m_eff, nbr_hist[s, i], F(0.0), kn * ksc, kt * ksc, cn, mu, ct, box)
+            if ov > F(0.0):
+                fx = f64(fo[0])
+                fy = f64(fo[1])
+                lx = f64(dx[0])
+                ly = f64(dx[1])
+                yi = f64(xi_[1]) + f64(loi[1])
+                yj = yi - ly
+                lo = wp.min(yi, yj)
+                hi = wp.max(yi, yj)
+                span = hi - lo
+                if span <= f64(1.0e-9) * dy:
+                    kk = int(wp.floor((y_hi - yi) / dy))
+                    if kk >= 0 and kk < nb:
+                        wp.atomic_add(acc, kk, 8, fx * lx)
+                        wp.atomic_add(acc, kk, 9, fx * ly)
+                        wp.atomic_add(acc, kk, 10, fy * lx)
+                        wp.atomic_add(acc, kk, 11, fy * ly)
+                else:
+                    k0 = wp.max(int(wp.floor((y_hi - hi) / dy)), 0)
+                    k1 = wp.min(int(wp.floor((y_hi - lo) / dy)), nb - 1)
+                    for kk in range(k0, k1 + 1):
+                        top = y_hi - f64(kk) * dy
+                        inside = wp.min(hi, top) - wp.max(lo, top - dy)
+                        if inside > f64(0.0):
+                            phi = inside / span
+                            wp.atomic_add(acc, kk, 8, phi * fx * lx)
+                            wp.atomic_add(acc, kk, 9, phi * fx * ly)
+                            wp.atomic_add(acc, kk, 10, phi * fy * lx)
+                            wp.atomic_add(acc, kk, 11, phi * fy * ly)
+
+    @kernel
+    def top_of_grains(x: wp.array(dtype=vec), x_lo: wp.array(dtype=vec), radius: wp.array(dtype=wp.float64),
+                      mass: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
+        i = wp.tid()
+        if mass[i] > f64(0.0):
+            wp.atomic_max(out, 0, f64(x[i][1]) + f64(x_lo[i][1]) + radius[i])
+
+    @kernel
+    def fold_sample(sample: wp.array2d(dtype=wp.float64), total: wp.array2d(dtype=wp.float64)):
+        """total += one sample's per-slab sums, with the kinetic columns taken about that sample's slab
+        velocity: sum m v'_a v'_b = sum m v_a v_b - P_a P_b / M (one thread per slab)."""
+        k = wp.tid()
+        M = sample[k, 1]
+        for c in range(13):
+            val = sample[k, c]
+            if M > f64(0.0):
+                if c == 5:
+                    val = val - sample[k, 2] * sample[k, 2] / M
+                elif c == 6:
+                    val = val - sample[k, 2] * sample[k, 3] / M
+                elif c == 7:
+                    val = val - sample[k, 3] * sample[k, 3] / M
+            total[k, c] = total[k, c] + val
+
+    @kernel
+    def contact_stress(
+        x: wp.array(dtype=vec),
+        x_lo: wp.array(dtype=vec),
+        v_half: wp.array(dtype=vel),
+        w_half: wp.array(dtype=ang),
+        radius: wp.array(dtype=F),
+        inv_mass: wp.array(dtype=F),
+        volume: wp.array(dtype=F),
+        nbr_count: wp.array(dtype=wp.int32),
+        nbr_index: wp.array2d(dtype=wp.int32),
+        nbr_hist: wp.array2d(dtype=hist),
+        box: vec,
+        kn: F,
+        kt: F,
+        cn: F,
+        mu: F,
+        ct: F,
+        pressure: wp.array(dtype=F),
+        coordination: wp.array(dtype=wp.int32),
+    ):
+        """Per-grain contact pressure p_i = sum_c l_c (F_c . n_c) / (dim V_i) [Pa]
+        (minus the trace of the grain's mean stress over dim; positive in compression),
+        from the forces of the last step (history not advanced), and the contact count."""
+        i = wp.tid()
+        if wp.static(FIXED):
+            if inv_mass[i] == F(0.0):
+                pressure[i] = F(0.0)
+                coordination[i] = 0
+                return
+        xi_ = x[i]
+        ri = radius[i]
+        wi = ang_zero()
+        if wp.static(ROTATION):
+            wi = w_half[i]
+        p = F(0.0)
+        nc = int(0)
+        for k in range(nbr_count[i]):
+            j = nbr_index[k, i]
+            wj = ang_zero()
+            if wp.static(ROTATION):
+                wj = w_half[j]
+            m_eff = F(1.0) / (inv_mass[i] + inv_mass[j])
+            ksc = pair_scale(inv_mass[i], inv_mass[j])
+            loi = vec()
+            loj = vec()
+            if wp.static(COMP):
+                loi = x_lo[i]
+                loj = x_lo[j]
+            fo, to, s_new, fn, xi, d = contact_on(i, j, xi_, x[j], loi, loj, v_half[i], v_half[j], wi, wj, ri,
+                                                  radius[j], m_eff, nbr_hist[k, i], F(0.0), kn * ksc, kt * ksc, cn, mu,
+                                                  ct, box)
+            if xi > F(0.0):
+                dist = wp.length(d)
+                p = p + (ri - F(0.5) * xi) * wp.dot(fo, d) / dist
+                nc += 1
+        pressure[i] = p / (F(float(DIM)) * volume[i])
+        coordination[i] = nc
+
+    return SimpleNamespace(grain_slabs=grain_slabs, contact_slabs=contact_slabs, top_of_grains=top_of_grains,
+                           fold_sample=fold_sample, contact_stress=contact_stress)
