@@ -36,6 +36,7 @@ def _kernels(features):
     DIM = features.dim
     contact_on = k.contact_on
     pair_scale = k.pair_scale
+    Grains, Lists, ContactParams = k.Grains, k.Lists, k.ContactParams
 
     @kernel
     def image_update(x: wp.array(dtype=vec), prev: wp.array(dtype=vec), box: vec, image: wp.array2d(dtype=wp.int32)):
@@ -55,15 +56,25 @@ def _kernels(features):
         prev[i] = xi
 
     @kernel
-    def contacts(x: wp.array(dtype=vec), x_lo: wp.array(dtype=vec), v_half: wp.array(dtype=vel),
-                 w_half: wp.array(dtype=ang), radius: wp.array(dtype=F), inv_mass: wp.array(dtype=F),
-                 nbr_count: wp.array(dtype=wp.int32), nbr_index: wp.array2d(dtype=wp.int32),
-                 nbr_hist: wp.array2d(dtype=hist), box: vec, kn: F, kt: F, cn: F, mu: F, ct: F,
-                 partner: wp.array2d(dtype=wp.int32), fn_out: wp.array2d(dtype=F), ft_out: wp.array2d(dtype=vec),
-                 n_out: wp.array2d(dtype=vec)):
+    def contacts(grains: Grains, lists: Lists, box: vec, cp: ContactParams, partner: wp.array2d(dtype=wp.int32),
+                 fn_out: wp.array2d(dtype=F), ft_out: wp.array2d(dtype=vec), n_out: wp.array2d(dtype=vec)):
         """Slot (s, i): partner j (or -1: no contact, or the pair is listed from its other grain), F_n, F_t on
         i and n from j to i."""
         i = wp.tid()
+        x = grains.x
+        x_lo = grains.x_lo
+        v_half = grains.v_half
+        w_half = grains.w_half
+        radius = grains.radius
+        inv_mass = grains.inv_mass
+        nbr_count = lists.count
+        nbr_index = lists.index
+        nbr_hist = lists.hist
+        kn = cp.kn
+        kt = cp.kt
+        cn = cp.cn
+        mu = cp.mu
+        ct = cp.ct
         imi = inv_mass[i]
         for s in range(nbr_index.shape[0]):
             partner[s, i] = -1
@@ -129,9 +140,8 @@ def contact_list(sim, state=None) -> dict:
     fn = wp.zeros((m, n), dtype=k.F, device=dev)
     ft = wp.zeros((m, n), dtype=k.vec, device=dev)
     nrm = wp.zeros((m, n), dtype=k.vec, device=dev)
-    wp.launch(kern, n, inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half,
-                               md.radius, md.inv_mass, state.nbr_count, state.nbr_index, state.nbr_hist, sol._box,
-                               *sol._coef, partner, fn, ft, nrm], device=dev)
+    wp.launch(kern, n, inputs=[sol.grains(state), sol.lists(state), sol.box, sol.contact_params, partner, fn, ft, nrm],
+              device=dev)
     j = partner.numpy()
     s, i = np.nonzero(j >= 0)
     jj = j[s, i]

@@ -179,10 +179,8 @@ class SlabProfiler:
         if contacts:
             sol = self.sim.solver
             wp.launch(self._contact, md.n,
-                      inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half,
-                              md.radius,
-                              md.inv_mass, state.nbr_count, state.nbr_index, state.nbr_hist, sol._box, *sol._coef,
-                              self._mass, y_hi, dy, acc], device=md.device)
+                      inputs=[sol.grains(state), sol.lists(state), sol.box, sol.contact_params, self._mass, y_hi, dy,
+                              acc], device=md.device)
 
     def top(self, state) -> float:
         """Highest top (y + r) of a mobile grain [m]."""

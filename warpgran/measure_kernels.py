@@ -28,6 +28,7 @@ def build(features) -> SimpleNamespace:
     pair_scale = k.pair_scale
     ang_zero = k.ang_zero
     FIXED, ROTATION, COMP = k.FIXED, k.ROTATION, k.COMP
+    Grains, Lists, ContactParams = k.Grains, k.Lists, k.ContactParams
     f64 = wp.float64
 
     @func
@@ -87,28 +88,24 @@ def build(features) -> SimpleNamespace:
                 wp.atomic_add(acc, kk, 12, w)
 
     @kernel
-    def contact_slabs(
-        x: wp.array(dtype=vec),
-        x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vel),
-        w_half: wp.array(dtype=ang),
-        radius: wp.array(dtype=F),
-        inv_mass: wp.array(dtype=F),
-        nbr_count: wp.array(dtype=wp.int32),
-        nbr_index: wp.array2d(dtype=wp.int32),
-        nbr_hist: wp.array2d(dtype=hist),
-        box: vec,
-        kn: F,
-        kt: F,
-        cn: F,
-        mu: F,
-        ct: F,
-        mass: wp.array(dtype=wp.float64),  # the profiler's: 0 for glued grains and grains not measured
-        y_hi: wp.float64,
-        dy: wp.float64,
-        acc: wp.array2d(dtype=wp.float64),
-    ):
+    def contact_slabs(grains: Grains, lists: Lists, box: vec, cp: ContactParams,
+                      mass: wp.array(dtype=wp.float64),  # the profiler's: 0 for glued grains and grains not measured
+                      y_hi: wp.float64, dy: wp.float64, acc: wp.array2d(dtype=wp.float64)):
         i = wp.tid()
+        x = grains.x
+        x_lo = grains.x_lo
+        v_half = grains.v_half
+        w_half = grains.w_half
+        radius = grains.radius
+        inv_mass = grains.inv_mass
+        nbr_count = lists.count
+        nbr_index = lists.index
+        nbr_hist = lists.hist
+        kn = cp.kn
+        kt = cp.kt
+        cn = cp.cn
+        mu = cp.mu
+        ct = cp.ct
         imi = inv_mass[i]
         if imi == F(0.0) or mass[i] == f64(0.0):
             return  # glued grains have no list; their contacts are in the mobile partner's list
@@ -184,30 +181,26 @@ def build(features) -> SimpleNamespace:
             total[k, c] = total[k, c] + val
 
     @kernel
-    def contact_stress(
-        x: wp.array(dtype=vec),
-        x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vel),
-        w_half: wp.array(dtype=ang),
-        radius: wp.array(dtype=F),
-        inv_mass: wp.array(dtype=F),
-        volume: wp.array(dtype=F),
-        nbr_count: wp.array(dtype=wp.int32),
-        nbr_index: wp.array2d(dtype=wp.int32),
-        nbr_hist: wp.array2d(dtype=hist),
-        box: vec,
-        kn: F,
-        kt: F,
-        cn: F,
-        mu: F,
-        ct: F,
-        pressure: wp.array(dtype=F),
-        coordination: wp.array(dtype=wp.int32),
-    ):
+    def contact_stress(grains: Grains, volume: wp.array(dtype=F), lists: Lists, box: vec, cp: ContactParams,
+                       pressure: wp.array(dtype=F), coordination: wp.array(dtype=wp.int32)):
         """Per-grain contact pressure p_i = sum_c l_c (F_c . n_c) / (dim V_i) [Pa]
         (minus the trace of the grain's mean stress over dim; positive in compression),
         from the forces of the last step (history not advanced), and the contact count."""
         i = wp.tid()
+        x = grains.x
+        x_lo = grains.x_lo
+        v_half = grains.v_half
+        w_half = grains.w_half
+        radius = grains.radius
+        inv_mass = grains.inv_mass
+        nbr_count = lists.count
+        nbr_index = lists.index
+        nbr_hist = lists.hist
+        kn = cp.kn
+        kt = cp.kt
+        cn = cp.cn
+        mu = cp.mu
+        ct = cp.ct
         if wp.static(FIXED):
             if inv_mass[i] == F(0.0):
                 pressure[i] = F(0.0)

@@ -241,8 +241,7 @@ class Simulation:
         p = wp.zeros(md.n, dtype=k.F, device=md.device)
         c = wp.zeros(md.n, dtype=wp.int32, device=md.device)
         wp.launch(measure_kernels(md.features).contact_stress, md.n,
-                  inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half, md.radius, md.inv_mass,
-                          md.volume, state.nbr_count, state.nbr_index, state.nbr_hist, sol._box, *sol._coef, p, c],
+                  inputs=[sol.grains(state), md.volume, sol.lists(state), sol.box, sol.contact_params, p, c],
                   device=md.device)
         return p.numpy(), c.numpy()
 

@@ -90,7 +90,8 @@ class Solver:
         # (same rows bit for bit; WARPGRAN_CELL_LIST=1|0 overrides the default, see Solver.cell_list)
         env = os.environ.get("WARPGRAN_CELL_LIST")
         self._cell_list = None if env is None else env == "1"
-        self._cells = None
+        self._cells = None  # the Cells bundle of the cell list (made at its first use)
+        self._new_lists = None  # the Lists bundle of the lists being built
         self.points = wp.zeros(n, dtype=k.vec3, device=dev)
         self.grid_offset = wp.array(offset.astype(wp.dtype_to_numpy(k.F)), dtype=k.F, device=dev)
         index = model.scene_index_np if model.features.batched else np.zeros(1)
@@ -140,8 +141,14 @@ class Solver:
         self._ref_g = wp.zeros(1, dtype=F, device=dev)
         self.u_ref = wp.zeros(n, dtype=F, device=dev)
         self._shear_reference = True
-        self._box = model.box_vec
-        self._coef = (F(model.kn), F(model.kt), F(model.cn), F(model.mu), F(model.ct))
+        self.box = model.box_vec  # periodic lengths [m] as the kernels' vector
+        fill = k.fill
+        self.contact_params = fill(k.ContactParams, kn=F(model.kn), kt=F(model.kt), cn=F(model.cn), mu=F(model.mu),
+                                   ct=F(model.ct), max_overlap=F(model.max_overlap))
+        self._step_params = fill(k.StepParams, box=self.box, dt=self._dt, skin=self._skin, reach=self._reach)
+        self._step_params_0 = fill(k.StepParams, box=self.box, dt=F(0.0), skin=self._skin, reach=self._reach)
+        self._bundles_cache: dict = {}  # id(state) -> (state, its bundles)
+        self._grains_cache: dict = {}  # (id of x, x_lo, v_half, w_half) -> (arrays, Grains)
 
     @property
     def scheme(self) -> str:
@@ -199,6 +206,44 @@ class Solver:
             self._ref_g.zero_()
         self._graphs.clear()
 
+    # --------------------------------------------------------------- bundles
+
+    def grains(self, state: State, buf=None):
+        """The ``Grains`` bundle of ``state`` (or of the buffers ``buf`` = (x, x_lo, v_half, w_half)) with the
+        model's radius, inverse mass and inverse inertia; made once per set of arrays."""
+        x, lo, vh, wh = buf or (state.position, state.position_lo, state.velocity_half, state.angular_velocity_half)
+        key = (id(x), id(lo), id(vh), id(wh))
+        hit = self._grains_cache.get(key)
+        if hit is None or hit[0][0] is not x or hit[0][1] is not lo or hit[0][2] is not vh or hit[0][3] is not wh:
+            md = self.model
+            g = self.k.fill(self.k.Grains, x=x, x_lo=lo, v_half=vh, w_half=wh, radius=md.radius, inv_mass=md.inv_mass,
+                            inv_inertia=md.inv_inertia)
+            if len(self._grains_cache) >= 16:
+                self._grains_cache.pop(next(iter(self._grains_cache)))
+            hit = self._grains_cache[key] = ((x, lo, vh, wh), g)
+        return hit[1]
+
+    def lists(self, state: State):
+        """The ``Lists`` bundle (count, index, shear history) of ``state``'s neighbour lists."""
+        return self._bundles(state).lists
+
+    def _bundles(self, state: State) -> SimpleNamespace:
+        """The bundles of ``state`` that the step kernels take (made once per state)."""
+        hit = self._bundles_cache.get(id(state))
+        if hit is None or hit[0] is not state:
+            k, fill = self.k, self.k.fill
+            b = SimpleNamespace(
+                grains=self.grains(state),
+                kick=fill(k.Kicked, f=state.force, tq=state.torque, v=state.velocity, w=state.angular_velocity),
+                lists=fill(k.Lists, count=state.nbr_count, index=state.nbr_index, hist=state.nbr_hist),
+                ref=fill(k.Reference, x_build=state.x_build, u_ref=self.u_ref, ref_g=self._ref_g),
+                flags=fill(k.Flags, rebuild=self.rebuild_flag, status=self.status, step=state.step),
+            )
+            if len(self._bundles_cache) >= 8:
+                self._bundles_cache.pop(next(iter(self._bundles_cache)))
+            hit = self._bundles_cache[id(state)] = (state, b)
+        return hit[1]
+
     # ------------------------------------------------------------ neighbours
 
     def rebuild(self, state: State) -> None:
@@ -223,21 +268,21 @@ class Solver:
                                                              self._ref_g], device=md.device)
             wp.launch(k.ref_assign, n, inputs=[state.x_build, self.scene_index, self._ref_v, cell, nb, self.u_ref],
                       device=md.device)
-        rows = [state.nbr_count, state.nbr_index, state.nbr_hist, self.new_count, self.new_index, self.new_hist,
-                self.status]
+        b = self._bundles(state)
+        grains = b.grains
+        if self._new_lists is None:
+            self._new_lists = k.fill(k.Lists, count=self.new_count, index=self.new_index, hist=self.new_hist)
+        new = self._new_lists
         if cells:
-            c = self._cells
             wp.launch(k.build_neighbors_cells, n,
-                      inputs=[self.points, k.F(1.0 / self.cell), *self.grid_dims, c.start, c.count, c.grains,
-                              state.position, md.radius, md.inv_mass, k.F(md.skin), self._box, *rows],
+                      inputs=[self.points, self._cells, grains, k.F(md.skin), self.box, b.lists, new, self.status],
                       device=md.device)
         else:
             wp.launch(k.build_neighbors, n,
-                      inputs=[self.grid.id, self.points, state.position, md.radius, md.inv_mass, k.F(md.r_max), k.F(md.skin),
-                              k.F(self.z_scale), self._box, *rows],
+                      inputs=[self.grid.id, self.points, grains, k.F(md.r_max), k.F(md.skin), k.F(self.z_scale),
+                              self.box, b.lists, new, self.status],
                       device=md.device)
-        wp.launch(k.copy_neighbors, n, inputs=[self.new_count, self.new_index, self.new_hist,
-                                               state.nbr_count, state.nbr_index, state.nbr_hist], device=md.device)
+        wp.launch(k.copy_neighbors, n, inputs=[new, b.lists], device=md.device)
 
     def _bin_cells(self) -> None:
         """The cell list of ``self.points``: count per cell (atomic ranks), exclusive scan, fill."""
@@ -246,13 +291,13 @@ class Solver:
         if self._cells is None:
             nc, n = nx * ny * nz, md.n
             z = lambda m: wp.zeros(m, dtype=wp.int32, device=md.device)  # noqa: E731
-            self._cells = SimpleNamespace(count=z(nc), start=z(nc), grain_cell=z(n), grain_rank=z(n), grains=z(n))
+            self._cells = k.fill(k.Cells, inv_cell=k.F(1.0 / self.cell), nx=nx, ny=ny, nz=nz, count=z(nc),
+                                 start=z(nc), grains=z(n), grain_cell=z(n), grain_rank=z(n))
         c = self._cells
         c.count.zero_()
-        wp.launch(k.cell_bin, md.n, inputs=[self.points, k.F(1.0 / self.cell), nx, ny, nz, c.count, c.grain_cell,
-                                            c.grain_rank], device=md.device)
+        wp.launch(k.cell_bin, md.n, inputs=[self.points, c], device=md.device)
         wp.utils.array_scan(c.count, c.start, inclusive=False)
-        wp.launch(k.cell_fill, md.n, inputs=[c.grain_cell, c.grain_rank, c.start, c.grains], device=md.device)
+        wp.launch(k.cell_fill, md.n, inputs=[c], device=md.device)
 
     # ------------------------------------------------------------------ step
 
@@ -261,74 +306,55 @@ class Solver:
         wp.copy(state.velocity_half, state.velocity)
         wp.copy(state.angular_velocity_half, state.angular_velocity)
         self.rebuild(state)
-        self._force_kick(state, control, self.k.F(0.0))
+        self._force_kick(state, control, self._step_params_0)
 
-    def _force_kick(self, state: State, control: Control, dt, buf=None) -> None:
-        """Forces at the positions of ``buf`` (default: the state's (x, x_lo, v_half, w_half)) and the kick."""
+    def _force_kick(self, state: State, control: Control, sp, buf=None) -> None:
+        """Forces at the positions of ``buf`` (default: the state's (x, x_lo, v_half, w_half)) and the kick, with the
+        time step of ``sp`` (a StepParams bundle: dt, or 0 for the forces without motion)."""
         k, md = self.k, self.model
-        x, lo, vh, wh = buf or (state.position, state.position_lo, state.velocity_half, state.angular_velocity_half)
-        wp.launch(
-            k.force_kick, md.n,
-            inputs=[x, lo, vh, wh, md.radius, md.inv_mass, md.inv_inertia, state.nbr_count, state.nbr_index,
-                    state.nbr_hist, control.gravity, self._box, dt, *self._coef, k.F(md.max_overlap), state.force,
-                    state.torque, state.velocity, state.angular_velocity, self.status],
-            device=md.device,
-        )
+        b = self._bundles(state)
+        wp.launch(k.force_kick, md.n, inputs=[self.grains(state, buf), b.lists, control.gravity, sp,
+                                              self.contact_params, b.kick, b.flags], device=md.device)
 
     def _drift(self, state: State, control: Control, nth: int) -> None:
         """Half kick and drift of the ``nth`` step after the last rebuild."""
         k, md = self.k, self.model
-        wp.launch(
-            k.drift, md.n,
-            inputs=[state.position, state.position_lo, state.velocity, state.force, state.angular_velocity,
-                    state.torque, md.inv_mass, md.inv_inertia, control.gravity, self._box, self._dt, state.x_build,
-                    self.u_ref, k.F(nth * md.dt), self._ref_g, self._reach, self._skin, state.velocity_half,
-                    state.angular_velocity_half, self.rebuild_flag, self.status, state.step],
-            device=md.device,
-        )
+        b = self._bundles(state)
+        wp.launch(k.drift, md.n, inputs=[b.grains, b.kick, control.gravity, self._step_params, b.ref,
+                                         k.F(nth * md.dt), b.flags], device=md.device)
 
     def _step_once(self, state: State, control: Control, nth: int) -> None:
         self._drift(state, control, nth)
-        self._force_kick(state, control, self._dt)
+        self._force_kick(state, control, self._step_params)
 
     def _fused(self, state: State, control: Control, src, dst, nth: int) -> None:
         """force_kick of one step and the drift of the next, the ``nth`` after the last rebuild."""
         k, md = self.k, self.model
-        wp.launch(
-            k.step_fused, md.n,
-            inputs=[*src, md.radius, md.inv_mass, md.inv_inertia, state.nbr_count, state.nbr_index, state.nbr_hist,
-                    control.gravity, self._box, self._dt, *self._coef, k.F(md.max_overlap), state.force, state.torque,
-                    state.velocity, state.angular_velocity, state.x_build, self.u_ref, k.F(nth * md.dt), self._ref_g,
-                    self._reach, self._skin, *dst,
-                    self.rebuild_flag, self.status, state.step],
-            device=md.device,
-        )
+        b = self._bundles(state)
+        wp.launch(k.step_fused, md.n, inputs=[self.grains(state, src), b.lists, control.gravity, self._step_params,
+                                              self.contact_params, b.kick, b.ref, k.F(nth * md.dt),
+                                              self.grains(state, dst), b.flags], device=md.device)
 
-    def _per_contact(self, state: State, control: Control, dt, drift_nth: int) -> None:
+    def _per_contact(self, state: State, control: Control, drift_nth: int) -> None:
         """Contact forces one thread per listed contact, then per grain: sum, kick and (``drift_nth`` > 0) the drift
         of the ``drift_nth`` step after the last rebuild."""
         k, md = self.k, self.model
+        sf, st = self.slots()
+        b = self._bundles(state)
+        wp.launch(k.contact_forces, (md.max_neighbors, md.n),
+                  inputs=[b.grains, b.lists, self._step_params, self.contact_params, sf, st, b.flags], device=md.device)
+        wp.launch(k.kick_drift, md.n,
+                  inputs=[sf, st, b.lists, b.grains, control.gravity, self._step_params, b.kick, int(drift_nth > 0),
+                          b.ref, k.F(max(drift_nth, 0) * md.dt), b.flags], device=md.device)
+
+    def slots(self) -> tuple:
+        """The per-contact force and torque slots [padded slot, grain] of the per_contact scheme (made once)."""
         if self._slots is None:
+            k, md = self.k, self.model
             rows = 8 * ((md.max_neighbors + 7) // 8)
             self._slots = (wp.zeros((rows, md.n), dtype=k.vec, device=md.device),
                            wp.zeros((rows, md.n) if md.features.rotation else (1, 1), dtype=k.ang, device=md.device))
-        sf, st = self._slots
-        wp.launch(
-            k.contact_forces, (md.max_neighbors, md.n),
-            inputs=[state.position, state.position_lo, state.velocity_half, state.angular_velocity_half, md.radius,
-                    md.inv_mass, state.nbr_count, state.nbr_index, state.nbr_hist, self._box, dt, *self._coef,
-                    k.F(md.max_overlap), sf, st, self.status],
-            device=md.device,
-        )
-        wp.launch(
-            k.kick_drift, md.n,
-            inputs=[sf, st, state.nbr_count, md.inv_mass, md.inv_inertia, control.gravity, dt, state.force,
-                    state.torque, state.velocity, state.angular_velocity, int(drift_nth > 0), state.position,
-                    state.position_lo, self._box, state.x_build, self.u_ref, k.F(max(drift_nth, 0) * md.dt),
-                    self._ref_g, self._reach, self._skin, state.velocity_half, state.angular_velocity_half,
-                    self.rebuild_flag, self.status, state.step],
-            device=md.device,
-        )
+        return self._slots
 
     def _segment(self, state: State, control: Control, steps: int) -> None:
         """A neighbour rebuild, then ``steps`` velocity-Verlet steps in the kernels of ``self.scheme``.
@@ -341,7 +367,7 @@ class Solver:
         if scheme == "per_contact":
             self._drift(state, control, 1)
             for nth in range(1, steps + 1):
-                self._per_contact(state, control, self._dt, nth + 1 if nth < steps else 0)
+                self._per_contact(state, control, nth + 1 if nth < steps else 0)
             return
         if scheme == "two_pass" or steps < 2:
             for nth in range(1, steps + 1):
@@ -355,7 +381,7 @@ class Solver:
         for nth in range(2, steps + 1):
             self._fused(state, control, cur, nxt, nth)
             cur, nxt = nxt, cur
-        self._force_kick(state, control, self._dt, buf=cur)
+        self._force_kick(state, control, self._step_params, buf=cur)
         if cur is not own:
             for a, b in zip(own, cur):
                 wp.copy(a, b)

@@ -4,6 +4,7 @@ The package is split by concern; each part is a function ``build(features, ns)``
 kernels, generated for one feature set, to the namespace ``ns``, reading what earlier parts added:
 
 * ``features``: ``Features``, the Warp types of a feature set, its Warp module, the ``STATUS_*`` codes;
+* ``bundles``: the kernels' argument bundles (Warp structs: ``Grains``, ``Lists``, ``ContactParams``, ...);
 * ``geometry``: minimum image, compensated separation, wrapping, grid coordinates, cross products;
 * ``contact_law``: the force laws (Eq. 16, the linear law, dashpots, tangential spring) and a pair's contact;
 * ``integrator``: half kicks, drift (with the rebuild trigger), force gather, the kernels of each scheme;
@@ -43,11 +44,11 @@ latencies instead of one per neighbour: the fast choice for small systems on GPU
 import functools
 from types import SimpleNamespace
 
-from . import contact_law, geometry, integrator, neighbors
+from . import bundles, contact_law, geometry, integrator, neighbors
 from .features import (STATUS_NAN, STATUS_NEIGHBOR_OVERFLOW, STATUS_OK, STATUS_OVERLAP, Features,  # noqa: F401
                        base_namespace, feature_module, types_for)
 
-PARTS = (geometry, contact_law, integrator, neighbors)  # in order: each part uses what the earlier ones added
+PARTS = (bundles, geometry, contact_law, integrator, neighbors)  # in order: each part uses what the earlier ones added
 
 
 @functools.lru_cache(maxsize=None)

@@ -59,11 +59,16 @@ def types_for(features: Features):
     return F, vec, vec3, ang, hist
 
 
+def module_name(prefix: str, features: Features) -> str:
+    """The name of the Warp module of ``prefix`` for this feature set (``feature_module``)."""
+    return prefix + "." + "_".join(str(v) for v in dataclasses.astuple(features))
+
+
 def feature_module(prefix: str, features: Features):
     """(kernel, func) decorators that register into a Warp module of its own for this feature set: a process that
     uses several feature sets (tests, studies) then compiles each once, where one shared module would recompile
     all earlier sets at every new one. No adjoint code (nothing here is differentiated); lean launches."""
-    module = prefix + "." + "_".join(str(v) for v in dataclasses.astuple(features))
+    module = module_name(prefix, features)
     wp.set_module_options({"enable_backward": False, "default_grid_stride": False}, module=module)
     return functools.partial(wp.kernel, module=module), functools.partial(wp.func, module=module)
 
@@ -82,6 +87,7 @@ def base_namespace(features: Features) -> SimpleNamespace:
     kernel, func = feature_module("warpgran.kernels", features)
     return SimpleNamespace(
         features=features, F=F, vec=vec, vel=vel, V=V, vec3=vec3, ang=ang, hist=hist, kernel=kernel, func=func,
+        module=module_name("warpgran.kernels", features),
         DIM=DIM,
         HERTZ=features.law == "hertz_mindlin",
         TANGENTIAL=features.tangential,

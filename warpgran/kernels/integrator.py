@@ -1,6 +1,6 @@
 """The integrator: velocity Verlet half kicks and drift (with the rebuild trigger of the displacement allowance),
 the force gather of a grain, and the kernels of the three schemes (``Solver.scheme``): drift + force_kick,
-step_fused, contact_forces + kick_drift."""
+step_fused, contact_forces + kick_drift. Arguments come in the bundles of ``bundles.py``."""
 
 import warp as wp
 
@@ -9,14 +9,14 @@ from .features import STATUS_NAN, STATUS_OVERLAP
 
 def build(features, ns) -> None:
     """Add this part's funcs and kernels for ``features`` to ``ns`` (``warpgran.kernels.build_kernels``)."""
-    F, vec, vel, ang, hist = ns.F, ns.vec, ns.vel, ns.ang, ns.hist
+    F, vec, vel, ang = ns.F, ns.vec, ns.vel, ns.ang
     DIM, COMP, ROTATION, FIXED, BATCHED = ns.DIM, ns.COMP, ns.ROTATION, ns.FIXED, ns.BATCHED
     TANGENTIAL = ns.TANGENTIAL
     kernel, func = ns.kernel, ns.func
     min_image, two_sum, wrap, ang_zero, hist_zero = ns.min_image, ns.two_sum, ns.wrap, ns.ang_zero, ns.hist_zero
     contact_on, pair_scale = ns.contact_on, ns.pair_scale
-
-    # --------------------------------------------------------------- kernels
+    Grains, Kicked, Lists, ContactParams, StepParams = ns.Grains, ns.Kicked, ns.Lists, ns.ContactParams, ns.StepParams
+    Reference, Flags = ns.Reference, ns.Flags
 
     @func
     def half_kick(fsum: vec, tsum: ang, vi: vel, wi: ang, im: F, ii: F, g: vec, dt: F):
@@ -30,13 +30,12 @@ def build(features, ns) -> None:
         return vn, wn
 
     @func
-    def store_kick(i: int, fsum: vec, tsum: ang, vn: vel, wn: ang, f: wp.array(dtype=vec), tq: wp.array(dtype=ang),
-                   v: wp.array(dtype=vel), w: wp.array(dtype=ang)):
-        f[i] = fsum
-        v[i] = vn
+    def store_kick(i: int, fsum: vec, tsum: ang, vn: vel, wn: ang, kick: Kicked):
+        kick.f[i] = fsum
+        kick.v[i] = vn
         if wp.static(ROTATION):
-            tq[i] = tsum
-            w[i] = wn
+            kick.tq[i] = tsum
+            kick.w[i] = wn
 
     @func
     def gravity_of(gravity: wp.array(dtype=vec), i: int):
@@ -52,48 +51,25 @@ def build(features, ns) -> None:
         return (skin - reach * tau_g) / (F(2.0) * (F(1.0) + tau_g))
 
     @func
-    def drift_inputs(i: int, x: wp.array(dtype=vec), x_lo: wp.array(dtype=vec), inv_mass: wp.array(dtype=F),
-                     inv_inertia: wp.array(dtype=F), gravity: wp.array(dtype=vec), x_build: wp.array(dtype=vec),
-                     u_ref: wp.array(dtype=F), ref_g: wp.array(dtype=F)):
+    def drift_inputs(i: int, grains: Grains, gravity: wp.array(dtype=vec), ref: Reference):
         """What the drift of grain i reads besides its velocity, force, spin and torque: 1/m, x, x_lo, x at the
         last rebuild, reference flow u, 1/I, g, profile shear G. Loaded together (one memory latency)."""
         lo = vec()
         if wp.static(COMP):
-            lo = x_lo[i]
+            lo = grains.x_lo[i]
         ii = F(0.0)
         if wp.static(ROTATION):
-            ii = inv_inertia[i]
-        return inv_mass[i], x[i], lo, x_build[i], u_ref[i], ii, gravity_of(gravity, i), ref_g[0]
+            ii = grains.inv_inertia[i]
+        return (grains.inv_mass[i], grains.x[i], lo, ref.x_build[i], ref.u_ref[i], ii, gravity_of(gravity, i),
+                ref.ref_g[0])
 
     @func
-    def drift_apply(
-        i: int,
-        vi: vel,
-        fi: vec,
-        wi: ang,
-        ti: ang,
-        im: F,
-        xo: vec,
-        lo: vec,
-        xb: vec,
-        ui: F,
-        ii: F,
-        g: vec,
-        ref_g: F,
-        box: vec,
-        dt: F,
-        tau: F,
-        reach: F,
-        skin: F,
-        x_out: wp.array(dtype=vec),
-        x_lo_out: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vel),
-        w_half: wp.array(dtype=ang),
-        rebuild: wp.array(dtype=wp.int32),
-        status: wp.array(dtype=wp.int32),
-    ):
+    def drift_apply(i: int, vi: vel, fi: vec, wi: ang, ti: ang, im: F, xo: vec, lo: vec, xb: vec, ui: F, ii: F,
+                    g: vec, ref_g: F, sp: StepParams, tau: F, out: Grains, flags: Flags):
         """Half kick and drift of grain i from its velocity vi, force fi, spin wi, torque ti and ``drift_inputs``:
-        v_half = v + dt/2 a, x_out = x + dt v_half; flags a displacement near or past its allowance."""
+        v_half = v + dt/2 a, x = x + dt v_half into ``out``; flags a displacement near or past its allowance."""
+        box = sp.box
+        dt = sp.dt
         vh, wh = half_kick(fi, ti, vi, wi, im, ii, g, dt)
         if wp.static(COMP):
             inc = dt * vec(vh) + lo
@@ -114,54 +90,29 @@ def build(features, ns) -> None:
         disp = min_image(xn - xb - flow, box)
         d2 = wp.dot(disp, disp)
         tg = tau * ref_g
-        lim = allowance(tg, skin, reach)
-        lim2 = allowance(F(2.0) * tg, skin, reach)  # the allowance of a segment twice as long
+        lim = allowance(tg, sp.skin, sp.reach)
+        lim2 = allowance(F(2.0) * tg, sp.skin, sp.reach)  # the allowance of a segment twice as long
         if wp.static(COMP):
-            x_lo_out[i] = lo
-        x_out[i] = xn
-        v_half[i] = vh
+            out.x_lo[i] = lo
+        out.x[i] = xn
+        out.v_half[i] = vh
         if wp.static(ROTATION):
-            w_half[i] = wh
+            out.w_half[i] = wh
         if lim2 <= F(0.0) or d2 > F(0.25) * lim2 * lim2:
-            rebuild[0] = 1  # twice this segment would use more than half its allowance: do not lengthen it
+            flags.rebuild[0] = 1  # twice this segment would use more than half its allowance: do not lengthen it
         if lim <= F(0.0) or d2 > lim * lim:
-            rebuild[0] = 1
-            rebuild[1] = 1  # a pair may have come into contact unlisted: undo the launch
+            flags.rebuild[0] = 1
+            flags.rebuild[1] = 1  # a pair may have come into contact unlisted: undo the launch
         if not (d2 < F(1.0e30)):  # NaN or inf
-            status[0] = STATUS_NAN
-            status[1] = i
+            flags.status[0] = STATUS_NAN
+            flags.status[1] = i
 
     @func
-    def drift_grain(
-        i: int,
-        vi: vel,
-        fi: vec,
-        wi: ang,
-        ti: ang,
-        x: wp.array(dtype=vec),
-        x_lo: wp.array(dtype=vec),
-        inv_mass: wp.array(dtype=F),
-        inv_inertia: wp.array(dtype=F),
-        gravity: wp.array(dtype=vec),
-        box: vec,
-        dt: F,
-        x_build: wp.array(dtype=vec),
-        u_ref: wp.array(dtype=F),
-        tau: F,
-        ref_g: wp.array(dtype=F),
-        reach: F,
-        skin: F,
-        x_out: wp.array(dtype=vec),
-        x_lo_out: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vel),
-        w_half: wp.array(dtype=ang),
-        rebuild: wp.array(dtype=wp.int32),
-        status: wp.array(dtype=wp.int32),
-    ):
-        """Half kick and drift of grain i (x_out may be x): every load before the first store."""
-        im, xo, lo, xb, ui, ii, g, gref = drift_inputs(i, x, x_lo, inv_mass, inv_inertia, gravity, x_build, u_ref, ref_g)
-        drift_apply(i, vi, fi, wi, ti, im, xo, lo, xb, ui, ii, g, gref, box, dt, tau, reach, skin, x_out, x_lo_out,
-                    v_half, w_half, rebuild, status)
+    def drift_grain(i: int, vi: vel, fi: vec, wi: ang, ti: ang, grains: Grains, gravity: wp.array(dtype=vec),
+                    sp: StepParams, ref: Reference, tau: F, out: Grains, flags: Flags):
+        """Half kick and drift of grain i (``out`` may be ``grains``): every load before the first store."""
+        im, xo, lo, xb, ui, ii, g, gref = drift_inputs(i, grains, gravity, ref)
+        drift_apply(i, vi, fi, wi, ti, im, xo, lo, xb, ui, ii, g, gref, sp, tau, out, flags)
 
     @func
     def flag_overlap(i: int, j: int, xi: F, ri: F, rj: F, max_overlap: F, status: wp.array(dtype=wp.int32)):
@@ -172,28 +123,20 @@ def build(features, ns) -> None:
             status[2] = j
 
     @func
-    def force_sum(
-        i: int,
-        x: wp.array(dtype=vec),
-        x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vel),
-        w_half: wp.array(dtype=ang),
-        radius: wp.array(dtype=F),
-        inv_mass: wp.array(dtype=F),
-        nbr_count: wp.array(dtype=wp.int32),
-        nbr_index: wp.array2d(dtype=wp.int32),
-        nbr_hist: wp.array2d(dtype=hist),
-        box: vec,
-        dt: F,
-        kn: F,
-        kt: F,
-        cn: F,
-        mu: F,
-        ct: F,
-        max_overlap: F,
-        status: wp.array(dtype=wp.int32),
-    ):
+    def force_sum(i: int, grains: Grains, lists: Lists, sp: StepParams, cp: ContactParams, flags: Flags):
         """Contact force and torque on grain i from its listed neighbours (history updated), and v_half, w_half of i."""
+        box = sp.box
+        dt = sp.dt
+        kn = cp.kn
+        kt = cp.kt
+        x = grains.x
+        x_lo = grains.x_lo
+        v_half = grains.v_half
+        w_half = grains.w_half
+        radius = grains.radius
+        inv_mass = grains.inv_mass
+        nbr_index = lists.index
+        nbr_hist = lists.hist
         im = inv_mass[i]
         xi_ = x[i]
         loi = vec()
@@ -209,7 +152,7 @@ def build(features, ns) -> None:
         # Software pipelined over the neighbour slots (a small system's step is bound by memory latency,
         # not bandwidth): the data of slot k+1 and the index of slot k+2 are loaded before slot k is
         # computed, so loads overlap the arithmetic. Same sums in the same order as a plain loop.
-        cnt = nbr_count[i]
+        cnt = lists.count[i]
         j = int(0)
         j1 = int(0)
         if cnt > 0:
@@ -258,12 +201,12 @@ def build(features, ns) -> None:
             m_eff = F(1.0) / (im + imj)
             ksc = pair_scale(im, imj)
             fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, vi, vj, wi, wj, ri, rj, m_eff,
-                                                   sj, dt, kn * ksc, kt * ksc, cn, mu, ct, box)
+                                                   sj, dt, kn * ksc, kt * ksc, cp.cn, cp.mu, cp.ct, box)
             fsum = fsum + fo
             tsum = tsum + to
             if wp.static(TANGENTIAL == "history"):
                 nbr_hist[k, i] = s_new
-            flag_overlap(i, j, xi, ri, rj, max_overlap, status)
+            flag_overlap(i, j, xi, ri, rj, cp.max_overlap, flags.status)
             j = j1
             j1 = j2
             xj = xn
@@ -276,180 +219,94 @@ def build(features, ns) -> None:
         return fsum, tsum, vi, wi
 
     @kernel
-    def drift(
-        x: wp.array(dtype=vec),
-        x_lo: wp.array(dtype=vec),
-        v: wp.array(dtype=vel),
-        f: wp.array(dtype=vec),
-        w: wp.array(dtype=ang),
-        tq: wp.array(dtype=ang),
-        inv_mass: wp.array(dtype=F),
-        inv_inertia: wp.array(dtype=F),
-        gravity: wp.array(dtype=vec),
-        box: vec,
-        dt: F,
-        x_build: wp.array(dtype=vec),
-        u_ref: wp.array(dtype=F),
-        tau: F,
-        ref_g: wp.array(dtype=F),
-        reach: F,
-        skin: F,
-        v_half: wp.array(dtype=vel),
-        w_half: wp.array(dtype=ang),
-        rebuild: wp.array(dtype=wp.int32),
-        status: wp.array(dtype=wp.int32),
-        step: wp.array(dtype=wp.int64),
-    ):
+    def drift(grains: Grains, kick: Kicked, gravity: wp.array(dtype=vec), sp: StepParams, ref: Reference, tau: F,
+              flags: Flags):
+        """Half kick (from the velocity, force, spin and torque of ``kick``) and drift of every grain, in place."""
         i = wp.tid()
         if i == 0:
-            step[0] = step[0] + wp.int64(1)
+            flags.step[0] = flags.step[0] + wp.int64(1)
         if wp.static(FIXED):
-            if inv_mass[i] == F(0.0):
+            if grains.inv_mass[i] == F(0.0):
                 return
         wi = ang_zero()
         ti = ang_zero()
         if wp.static(ROTATION):
-            wi = w[i]
-            ti = tq[i]
-        drift_grain(i, v[i], f[i], wi, ti, x, x_lo, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g,
-                    reach, skin, x, x_lo, v_half, w_half, rebuild, status)
+            wi = kick.w[i]
+            ti = kick.tq[i]
+        drift_grain(i, kick.v[i], kick.f[i], wi, ti, grains, gravity, sp, ref, tau, grains, flags)
 
     @kernel
-    def force_kick(
-        x: wp.array(dtype=vec),
-        x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vel),
-        w_half: wp.array(dtype=ang),
-        radius: wp.array(dtype=F),
-        inv_mass: wp.array(dtype=F),
-        inv_inertia: wp.array(dtype=F),
-        nbr_count: wp.array(dtype=wp.int32),
-        nbr_index: wp.array2d(dtype=wp.int32),
-        nbr_hist: wp.array2d(dtype=hist),
-        gravity: wp.array(dtype=vec),
-        box: vec,
-        dt: F,
-        kn: F,
-        kt: F,
-        cn: F,
-        mu: F,
-        ct: F,
-        max_overlap: F,
-        f: wp.array(dtype=vec),
-        tq: wp.array(dtype=ang),
-        v: wp.array(dtype=vel),
-        w: wp.array(dtype=ang),
-        status: wp.array(dtype=wp.int32),
-    ):
+    def force_kick(grains: Grains, lists: Lists, gravity: wp.array(dtype=vec), sp: StepParams, cp: ContactParams,
+                   kick: Kicked, flags: Flags):
+        """Contact forces from the lists and the second half kick, into ``kick``."""
         i = wp.tid()
-        im = inv_mass[i]
+        im = grains.inv_mass[i]
         if wp.static(FIXED):
             if im == F(0.0):
                 return
         ii = F(0.0)
         if wp.static(ROTATION):
-            ii = inv_inertia[i]
+            ii = grains.inv_inertia[i]
         g = gravity_of(gravity, i)
-        fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
-                                       box, dt, kn, kt, cn, mu, ct, max_overlap, status)
-        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, dt)
-        store_kick(i, fsum, tsum, vn, wn, f, tq, v, w)
+        fsum, tsum, vi, wi = force_sum(i, grains, lists, sp, cp, flags)
+        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, sp.dt)
+        store_kick(i, fsum, tsum, vn, wn, kick)
 
     @kernel
-    def step_fused(
-        x: wp.array(dtype=vec),
-        x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vel),
-        w_half: wp.array(dtype=ang),
-        radius: wp.array(dtype=F),
-        inv_mass: wp.array(dtype=F),
-        inv_inertia: wp.array(dtype=F),
-        nbr_count: wp.array(dtype=wp.int32),
-        nbr_index: wp.array2d(dtype=wp.int32),
-        nbr_hist: wp.array2d(dtype=hist),
-        gravity: wp.array(dtype=vec),
-        box: vec,
-        dt: F,
-        kn: F,
-        kt: F,
-        cn: F,
-        mu: F,
-        ct: F,
-        max_overlap: F,
-        f: wp.array(dtype=vec),
-        tq: wp.array(dtype=ang),
-        v: wp.array(dtype=vel),
-        w: wp.array(dtype=ang),
-        x_build: wp.array(dtype=vec),
-        u_ref: wp.array(dtype=F),
-        tau: F,
-        ref_g: wp.array(dtype=F),
-        reach: F,
-        skin: F,
-        x_out: wp.array(dtype=vec),
-        x_lo_out: wp.array(dtype=vec),
-        v_half_out: wp.array(dtype=vel),
-        w_half_out: wp.array(dtype=ang),
-        rebuild: wp.array(dtype=wp.int32),
-        status: wp.array(dtype=wp.int32),
-        step: wp.array(dtype=wp.int64),
-    ):
-        """force_kick of step n and drift of step n + 1 in one launch: neighbours are read from (x, x_lo, v_half,
-        w_half), the drifted grain is written to the *_out buffers (ping-pong; the caller swaps them), so no grain
-        reads a neighbour that was already moved. Same arithmetic as drift after force_kick, bit for bit."""
+    def step_fused(grains: Grains, lists: Lists, gravity: wp.array(dtype=vec), sp: StepParams, cp: ContactParams,
+                   kick: Kicked, ref: Reference, tau: F, out: Grains, flags: Flags):
+        """force_kick of step n and drift of step n + 1 in one launch: neighbours are read from ``grains``, the
+        drifted grain is written to ``out`` (ping-pong buffers over the same properties; the caller swaps them), so
+        no grain reads a neighbour that was already moved. Same arithmetic as drift after force_kick, bit for bit."""
         i = wp.tid()
         if i == 0:
-            step[0] = step[0] + wp.int64(1)
-        im = inv_mass[i]
+            flags.step[0] = flags.step[0] + wp.int64(1)
+        im = grains.inv_mass[i]
         if wp.static(FIXED):
             if im == F(0.0):
-                x_out[i] = x[i]
+                out.x[i] = grains.x[i]
                 if wp.static(COMP):
-                    x_lo_out[i] = x_lo[i]
-                v_half_out[i] = v_half[i]
+                    out.x_lo[i] = grains.x_lo[i]
+                out.v_half[i] = grains.v_half[i]
                 if wp.static(ROTATION):
-                    w_half_out[i] = w_half[i]
+                    out.w_half[i] = grains.w_half[i]
                 return
         ii = F(0.0)
         if wp.static(ROTATION):
-            ii = inv_inertia[i]
+            ii = grains.inv_inertia[i]
         g = gravity_of(gravity, i)
-        fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
-                                       box, dt, kn, kt, cn, mu, ct, max_overlap, status)
-        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, dt)
-        drift_grain(i, vn, fsum, wn, tsum, x, x_lo, inv_mass, inv_inertia, gravity, box, dt, x_build, u_ref, tau, ref_g,
-                    reach, skin, x_out, x_lo_out, v_half_out, w_half_out, rebuild, status)
-        store_kick(i, fsum, tsum, vn, wn, f, tq, v, w)
+        fsum, tsum, vi, wi = force_sum(i, grains, lists, sp, cp, flags)
+        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, sp.dt)
+        drift_grain(i, vn, fsum, wn, tsum, grains, gravity, sp, ref, tau, out, flags)
+        store_kick(i, fsum, tsum, vn, wn, kick)
 
     # Per contact (small systems, where a step is bound by memory latency): one thread per listed contact
     # evaluates it (one dependent load, not one per neighbour), then one thread per grain sums its slots in list
     # order (the same sums as force_sum, bit for bit), kicks and drifts the next step. Two launches per step.
 
     @kernel
-    def contact_forces(
-        x: wp.array(dtype=vec),
-        x_lo: wp.array(dtype=vec),
-        v_half: wp.array(dtype=vel),
-        w_half: wp.array(dtype=ang),
-        radius: wp.array(dtype=F),
-        inv_mass: wp.array(dtype=F),
-        nbr_count: wp.array(dtype=wp.int32),
-        nbr_index: wp.array2d(dtype=wp.int32),
-        nbr_hist: wp.array2d(dtype=hist),
-        box: vec,
-        dt: F,
-        kn: F,
-        kt: F,
-        cn: F,
-        mu: F,
-        ct: F,
-        max_overlap: F,
-        slot_force: wp.array2d(dtype=vec),
-        slot_torque: wp.array2d(dtype=ang),
-        status: wp.array(dtype=wp.int32),
-    ):
+    def contact_forces(grains: Grains, lists: Lists, sp: StepParams, cp: ContactParams,
+                       slot_force: wp.array2d(dtype=vec), slot_torque: wp.array2d(dtype=ang), flags: Flags):
         """Force and torque on grain i from its k-th listed neighbour into slot (k, i); history updated."""
         k, i = wp.tid()
+        x = grains.x
+        x_lo = grains.x_lo
+        v_half = grains.v_half
+        w_half = grains.w_half
+        radius = grains.radius
+        inv_mass = grains.inv_mass
+        nbr_count = lists.count
+        nbr_index = lists.index
+        nbr_hist = lists.hist
+        box = sp.box
+        dt = sp.dt
+        kn = cp.kn
+        kt = cp.kt
+        cn = cp.cn
+        mu = cp.mu
+        ct = cp.ct
+        max_overlap = cp.max_overlap
+        status = flags.status
         # two memory latencies: the count with the index (in bounds for any k, used only if k < count), then the
         # data of both grains together (most threads of the launch have no contact and load nothing else)
         cnt = nbr_count[i]  # 0 for glued grains
@@ -502,62 +359,36 @@ def build(features, ns) -> None:
         return fs, ts
 
     @kernel
-    def kick_drift(
-        slot_force: wp.array2d(dtype=vec),
-        slot_torque: wp.array2d(dtype=ang),
-        nbr_count: wp.array(dtype=wp.int32),
-        inv_mass: wp.array(dtype=F),
-        inv_inertia: wp.array(dtype=F),
-        gravity: wp.array(dtype=vec),
-        dt: F,
-        f: wp.array(dtype=vec),
-        tq: wp.array(dtype=ang),
-        v: wp.array(dtype=vel),
-        w: wp.array(dtype=ang),
-        drift_next: int,
-        x: wp.array(dtype=vec),
-        x_lo: wp.array(dtype=vec),
-        box: vec,
-        x_build: wp.array(dtype=vec),
-        u_ref: wp.array(dtype=F),
-        tau: F,
-        ref_g: wp.array(dtype=F),
-        reach: F,
-        skin: F,
-        v_half: wp.array(dtype=vel),
-        w_half: wp.array(dtype=ang),
-        rebuild: wp.array(dtype=wp.int32),
-        status: wp.array(dtype=wp.int32),
-        step: wp.array(dtype=wp.int64),
-    ):
+    def kick_drift(slot_force: wp.array2d(dtype=vec), slot_torque: wp.array2d(dtype=ang), lists: Lists,
+                   grains: Grains, gravity: wp.array(dtype=vec), sp: StepParams, kick: Kicked, drift_next: int,
+                   ref: Reference, tau: F, flags: Flags):
         """Sum of grain i's slots (list order), second half kick, and if drift_next the half kick and drift of the
         next step (in place: no other thread reads grain i here). Slot rows are padded to a multiple of 8, which
         are loaded together and selected (no dependent load per slot)."""
         i = wp.tid()
         if drift_next != 0 and i == 0:
-            step[0] = step[0] + wp.int64(1)
+            flags.step[0] = flags.step[0] + wp.int64(1)
         # every load that does not depend on another first, before any branch: one memory latency, not four
-        cnt = nbr_count[i]
-        vi = v_half[i]
+        cnt = lists.count[i]
+        vi = grains.v_half[i]
         wi = ang_zero()
         if wp.static(ROTATION):
-            wi = w_half[i]
-        im, xo, lo, xb, ui, ii, g, gref = drift_inputs(i, x, x_lo, inv_mass, inv_inertia, gravity, x_build, u_ref, ref_g)
+            wi = grains.w_half[i]
+        im, xo, lo, xb, ui, ii, g, gref = drift_inputs(i, grains, gravity, ref)
         fsum, tsum = add_slots(vec(), ang_zero(), 0, cnt, i, slot_force, slot_torque)  # rows padded to 8k
         if wp.static(FIXED):
             if im == F(0.0):
                 return
         for b in range(1, (cnt + 7) // 8):
             fsum, tsum = add_slots(fsum, tsum, b, cnt, i, slot_force, slot_torque)
-        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, dt)
+        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, sp.dt)
         if drift_next != 0:
-            drift_apply(i, vn, fsum, wn, tsum, im, xo, lo, xb, ui, ii, g, gref, box, dt, tau, reach, skin, x, x_lo,
-                        v_half, w_half, rebuild, status)
-        store_kick(i, fsum, tsum, vn, wn, f, tq, v, w)
+            drift_apply(i, vn, fsum, wn, tsum, im, xo, lo, xb, ui, ii, g, gref, sp, tau, grains, flags)
+        store_kick(i, fsum, tsum, vn, wn, kick)
 
     vars(ns).update(
         half_kick=half_kick, store_kick=store_kick, gravity_of=gravity_of, allowance=allowance,
         drift_inputs=drift_inputs, drift_apply=drift_apply, drift_grain=drift_grain, flag_overlap=flag_overlap,
-        force_sum=force_sum, drift=drift, force_kick=force_kick, step_fused=step_fused,
-        contact_forces=contact_forces, add_slots=add_slots, kick_drift=kick_drift,
+        force_sum=force_sum, drift=drift, force_kick=force_kick, step_fused=step_fused, contact_forces=contact_forces,
+        add_slots=add_slots, kick_drift=kick_drift,
     )

@@ -13,6 +13,7 @@ def build(features, ns) -> None:
     DIM, FIXED, BATCHED = ns.DIM, ns.FIXED, ns.BATCHED
     kernel, func = ns.kernel, ns.func
     min_image, to_grid_point, hist_zero = ns.min_image, ns.to_grid_point, ns.hist_zero
+    Grains, Lists, Cells = ns.Grains, ns.Lists, ns.Cells
 
     # ------------------------------------------------------------ neighbours
 
@@ -89,12 +90,12 @@ def build(features, ns) -> None:
         u_ref[i] = (F(1.0) - a) * ref_v[k * nb + b] + a * ref_v[k * nb + b + 1]
 
     @func
-    def list_candidate(i: int, j: int, xi_: vec, ri: F, x: wp.array(dtype=vec), radius: wp.array(dtype=F), skin: F,
-                       box: vec, new_index: wp.array2d(dtype=wp.int32), n: int):
+    def list_candidate(i: int, j: int, xi_: vec, ri: F, grains: Grains, skin: F, box: vec,
+                       new_index: wp.array2d(dtype=wp.int32), n: int):
         """Insert j into grain i's sorted row of n entries if |x_i - x_j| < r_i + r_j + skin (minimum image).
         Returns the new count and 1 if the row was full."""
-        d = min_image(xi_ - x[j], box)
-        cut = ri + radius[j] + skin
+        d = min_image(xi_ - grains.x[j], box)
+        cut = ri + grains.radius[j] + skin
         if wp.dot(d, d) < cut * cut:
             if n < new_index.shape[0]:
                 k = n
@@ -107,56 +108,37 @@ def build(features, ns) -> None:
         return n, 0
 
     @func
-    def finish_row(i: int, n: int, overflow: int, old_count: wp.array(dtype=wp.int32),
-                   old_index: wp.array2d(dtype=wp.int32), old_hist: wp.array2d(dtype=hist),
-                   new_count: wp.array(dtype=wp.int32), new_index: wp.array2d(dtype=wp.int32),
-                   new_hist: wp.array2d(dtype=hist), status: wp.array(dtype=wp.int32)):
+    def finish_row(i: int, n: int, overflow: int, old_lists: Lists, new_lists: Lists, status: wp.array(dtype=wp.int32)):
         """Store the count, flag an overflow, and carry the shear history of pairs already listed (both rows are
         sorted by j: a merge walk)."""
-        new_count[i] = n
+        new_lists.count[i] = n
         if overflow == 1:
             status[0] = STATUS_NEIGHBOR_OVERFLOW
             status[1] = i
         m = int(0)
-        m_end = old_count[i]
+        m_end = old_lists.count[i]
         for k in range(n):
-            jk = new_index[k, i]
-            while m < m_end and old_index[m, i] < jk:
+            jk = new_lists.index[k, i]
+            while m < m_end and old_lists.index[m, i] < jk:
                 m += 1
             s = hist_zero()
             if m < m_end:
-                if old_index[m, i] == jk:
-                    s = old_hist[m, i]
-            new_hist[k, i] = s
+                if old_lists.index[m, i] == jk:
+                    s = old_lists.hist[m, i]
+            new_lists.hist[k, i] = s
 
     @kernel
-    def build_neighbors(
-        grid: wp.uint64,
-        points: wp.array(dtype=vec3),
-        x: wp.array(dtype=vec),
-        radius: wp.array(dtype=F),
-        inv_mass: wp.array(dtype=F),
-        r_max: F,
-        skin: F,
-        z_scale: F,
-        box: vec,
-        old_count: wp.array(dtype=wp.int32),
-        old_index: wp.array2d(dtype=wp.int32),
-        old_hist: wp.array2d(dtype=hist),
-        new_count: wp.array(dtype=wp.int32),
-        new_index: wp.array2d(dtype=wp.int32),
-        new_hist: wp.array2d(dtype=hist),
-        status: wp.array(dtype=wp.int32),
-    ):
-        """List j with |x_i - x_j| < r_i + r_j + skin (minimum image), sorted by j, from Warp's hash grid; carry
-        the shear history of pairs that were already listed. Glued grains get no list."""
+    def build_neighbors(grid: wp.uint64, points: wp.array(dtype=vec3), grains: Grains, r_max: F, skin: F, z_scale: F,
+                        box: vec, old_lists: Lists, new_lists: Lists, status: wp.array(dtype=wp.int32)):
+        """List j with |x_i - x_j| < r_i + r_j + skin (minimum image), sorted by j, from Warp's hash grid, into
+        ``new_lists``; carry the shear history of pairs that were already listed in ``old_lists``. Glued grains get no list."""
         i = wp.tid()
         if wp.static(FIXED):
-            if inv_mass[i] == F(0.0):
-                new_count[i] = 0
+            if grains.inv_mass[i] == F(0.0):
+                new_lists.count[i] = 0
                 return
-        xi_ = x[i]
-        ri = radius[i]
+        xi_ = grains.x[i]
+        ri = grains.radius[i]
         n = int(0)
         overflow = int(0)
         # a sphere of radius R in space spans R * z_scale in grid z: enlarge the query when z_scale > 1
@@ -165,13 +147,14 @@ def build(features, ns) -> None:
         while wp.hash_grid_query_next(query, j):
             if j == i:
                 continue
-            n, over = list_candidate(i, j, xi_, ri, x, radius, skin, box, new_index, n)
+            n, over = list_candidate(i, j, xi_, ri, grains, skin, box, new_lists.index, n)
             overflow = wp.max(overflow, over)
-        finish_row(i, n, overflow, old_count, old_index, old_hist, new_count, new_index, new_hist, status)
+        finish_row(i, n, overflow, old_lists, new_lists, status)
 
     # Cell list by counting sort (``Solver.cell_list``): the same rows as the hash grid's (rows are sorted by j),
     # in a memset and three short launches instead of Warp's radix sort. Cells: nx x ny (x nz) of the grid's
-    # width; x (and z) periodic, y clamped into [0, ny) (monotone, so grains less than a cell apart stay in adjacent cells).
+    # width; x (and z) periodic, y clamped into [0, ny) (monotone, so grains less than a cell apart stay in
+    # adjacent cells).
 
     @func
     def cell_of(p: vec3, inv_cell: F, nx: int, ny: int, nz: int):
@@ -185,54 +168,39 @@ def build(features, ns) -> None:
         return cx, cy, cz
 
     @kernel
-    def cell_bin(points: wp.array(dtype=vec3), inv_cell: F, nx: int, ny: int, nz: int,
-                 cell_count: wp.array(dtype=wp.int32), grain_cell: wp.array(dtype=wp.int32),
-                 grain_rank: wp.array(dtype=wp.int32)):
+    def cell_bin(points: wp.array(dtype=vec3), cells: Cells):
+        """Each grain's cell and its rank there (an atomic count per cell)."""
         i = wp.tid()
-        cx, cy, cz = cell_of(points[i], inv_cell, nx, ny, nz)
-        c = (cz * ny + cy) * nx + cx
-        grain_cell[i] = c
-        grain_rank[i] = wp.atomic_add(cell_count, c, 1)
+        cx, cy, cz = cell_of(points[i], cells.inv_cell, cells.nx, cells.ny, cells.nz)
+        c = (cz * cells.ny + cy) * cells.nx + cx
+        cells.grain_cell[i] = c
+        cells.grain_rank[i] = wp.atomic_add(cells.count, c, 1)
 
     @kernel
-    def cell_fill(grain_cell: wp.array(dtype=wp.int32), grain_rank: wp.array(dtype=wp.int32),
-                  cell_start: wp.array(dtype=wp.int32), cell_grains: wp.array(dtype=wp.int32)):
+    def cell_fill(cells: Cells):
+        """The grains sorted by cell, from the exclusive scan of the counts (``start``) and the ranks."""
         i = wp.tid()
-        cell_grains[cell_start[grain_cell[i]] + grain_rank[i]] = i
+        cells.grains[cells.start[cells.grain_cell[i]] + cells.grain_rank[i]] = i
 
     @kernel
-    def build_neighbors_cells(
-        points: wp.array(dtype=vec3),
-        inv_cell: F,
-        nx: int,
-        ny: int,
-        nz: int,
-        cell_start: wp.array(dtype=wp.int32),
-        cell_count: wp.array(dtype=wp.int32),
-        cell_grains: wp.array(dtype=wp.int32),
-        x: wp.array(dtype=vec),
-        radius: wp.array(dtype=F),
-        inv_mass: wp.array(dtype=F),
-        skin: F,
-        box: vec,
-        old_count: wp.array(dtype=wp.int32),
-        old_index: wp.array2d(dtype=wp.int32),
-        old_hist: wp.array2d(dtype=hist),
-        new_count: wp.array(dtype=wp.int32),
-        new_index: wp.array2d(dtype=wp.int32),
-        new_hist: wp.array2d(dtype=hist),
-        status: wp.array(dtype=wp.int32),
-    ):
+    def build_neighbors_cells(points: wp.array(dtype=vec3), cells: Cells, grains: Grains, skin: F, box: vec, old_lists: Lists,
+                              new_lists: Lists, status: wp.array(dtype=wp.int32)):
         """build_neighbors from the cell list: candidates in the 3 x 3 (x 3) cells around grain i's (each cell
         once when an axis has fewer than 3)."""
         i = wp.tid()
         if wp.static(FIXED):
-            if inv_mass[i] == F(0.0):
-                new_count[i] = 0
+            if grains.inv_mass[i] == F(0.0):
+                new_lists.count[i] = 0
                 return
-        xi_ = x[i]
-        ri = radius[i]
-        cx, cy, cz = cell_of(points[i], inv_cell, nx, ny, nz)
+        nx = cells.nx
+        ny = cells.ny
+        nz = cells.nz
+        cell_start = cells.start
+        cell_count = cells.count
+        cell_grains = cells.grains
+        xi_ = grains.x[i]
+        ri = grains.radius[i]
+        cx, cy, cz = cell_of(points[i], cells.inv_cell, nx, ny, nz)
         n = int(0)
         overflow = int(0)
         kx = wp.min(nx, 3)
@@ -257,25 +225,18 @@ def build(features, ns) -> None:
                         for t in range(start, start + cell_count[c]):
                             j = cell_grains[t]
                             if j != i:
-                                n, over = list_candidate(i, j, xi_, ri, x, radius, skin, box, new_index, n)
+                                n, over = list_candidate(i, j, xi_, ri, grains, skin, box, new_lists.index, n)
                                 overflow = wp.max(overflow, over)
-        finish_row(i, n, overflow, old_count, old_index, old_hist, new_count, new_index, new_hist, status)
+        finish_row(i, n, overflow, old_lists, new_lists, status)
 
     @kernel
-    def copy_neighbors(
-        src_count: wp.array(dtype=wp.int32),
-        src_index: wp.array2d(dtype=wp.int32),
-        src_hist: wp.array2d(dtype=hist),
-        dst_count: wp.array(dtype=wp.int32),
-        dst_index: wp.array2d(dtype=wp.int32),
-        dst_hist: wp.array2d(dtype=hist),
-    ):
+    def copy_neighbors(src: Lists, dst: Lists):
         i = wp.tid()
-        n = src_count[i]
-        dst_count[i] = n
+        n = src.count[i]
+        dst.count[i] = n
         for k in range(n):
-            dst_index[k, i] = src_index[k, i]
-            dst_hist[k, i] = src_hist[k, i]
+            dst.index[k, i] = src.index[k, i]
+            dst.hist[k, i] = src.hist[k, i]
 
     vars(ns).update(
         grid_points=grid_points, ref_accumulate=ref_accumulate, ref_finalize=ref_finalize, ref_assign=ref_assign,
