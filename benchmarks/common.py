@@ -32,15 +32,20 @@ def paper_scene(**over):
     return sc.load(ROOT / "warpgran" / "scenes" / "paper_fig4_accel.toml").replace(**over)
 
 
-def paper_layer(device: str, prepared: str | None = None, *, precision: str = "mixed") -> str:
+def paper_layer(device: str, prepared: str | None = None, *, precision: str = "mixed", scene=None) -> str:
     """Path of the paper layer sedimented at E = 1e8 Pa (``chute.prepare``): ``prepared`` if given, else prepared
-    now into ``PAPER_LAYER``."""
+    now into ``PAPER_LAYER`` (or ``scene`` prepared instead, e.g. a small one for a CPU check)."""
     if prepared:
         return prepared
     from warpgran import chute
 
     t0 = time.perf_counter()
-    chute.prepare(paper_scene(material={"youngs_modulus": 1e8}, scene={"precision": precision},
-                              time={"check_every": 100000}), device=device, path=PAPER_LAYER)
+    path = PAPER_LAYER
+    if scene is None:
+        scene = paper_scene(material={"youngs_modulus": 1e8}, scene={"precision": precision},
+                            time={"check_every": 100000})
+    else:
+        path = PAPER_LAYER.replace(".npz", f"_{scene.scene.name}.npz")
+    chute.prepare(scene, device=device, path=path)
     print(f"prepare: {time.perf_counter() - t0:.1f} s", flush=True)
-    return PAPER_LAYER
+    return path

@@ -2,6 +2,7 @@
 (~9.3k grains, sedimented by ``chute.prepare`` at E = 1e8 Pa), components timed one by one.
 
     python benchmarks/latency_probe.py --device cuda:0 [--prepared FILE.npz]
+    python benchmarks/latency_probe.py --scene chute_small --small 4   # a quick CPU check of the script
 
 Rows: one velocity-Verlet step of each kernel scheme (``Solver.scheme``) in a graph of 256, and its kernels; one
 neighbour rebuild (grid points, HashGrid.build, build_neighbors, copy_neighbors) in a graph of 64, and its parts; a
@@ -51,26 +52,33 @@ def main(argv=None):
     p.add_argument("--prepared", help="a chute.prepare npz of paper_fig4_accel at E = 1e8 (default: prepare one)")
     p.add_argument("--precision", default="mixed")
     p.add_argument("--json", help="write the rows (name, us) with the card, date and size here")
+    p.add_argument("--scene", help="another scene (file or packaged name) instead of the paper layer, e.g. chute_small")
+    p.add_argument("--small", type=int, help="calls per graph of the kernel rows (default 256 on a GPU, 16 on a CPU)")
     a = p.parse_args(argv)
     dev, card = start(a.device)
     from warpgran import chute
 
-    scene = paper_scene(material={"youngs_modulus": 1e8}, scene={"precision": a.precision},
-                        time={"check_every": 100000})
-    path = paper_layer(a.device, a.prepared, precision=a.precision)
+    over = dict(material={"youngs_modulus": 1e8}, scene={"precision": a.precision}, time={"check_every": 100000})
+    if a.scene:
+        from warpgran import scene as sc
+
+        scene = sc.load(a.scene).replace(**over)
+    else:
+        scene = paper_scene(**over)
+    path = paper_layer(a.device, a.prepared, precision=a.precision, scene=scene if a.scene else None)
     sim = chute.from_prepared(path, chute.rest_scene(scene), device=a.device)
     sol, st, ct, md = sim.solver, sim.state, sim.control, sim.model
-    k = sol.k
+    k, nl = sol.k, sol.neighbors
     rows = []
 
     def add(name, sec):
         rows.append((name, sec * 1e6))
         print(f"{name:<44} {sec * 1e6:10.2f} us", flush=True)
 
-    small = 256 if dev.is_cuda else 16
+    small = a.small or (256 if dev.is_cuda else 16)
     add("step (drift + force_kick), graph", graph_time(dev, lambda: sol._step_once(st, ct, 1), small))
     add("drift kernel, graph", graph_time(dev, lambda: sol._drift(st, ct, 1), small))
-    add("force_kick kernel, graph", graph_time(dev, lambda: sol._force_kick(st, ct, k.F(0.0)), small))
+    add("force_kick kernel, graph", graph_time(dev, lambda: sol._force_kick(st, ct, sol.step_params), small))
     own = (st.position, st.position_lo, st.velocity_half, st.angular_velocity_half)
     pong = tuple(wp.clone(a) for a in own)
 
@@ -79,27 +87,26 @@ def main(argv=None):
         sol._fused(st, ct, pong, own, 3)
 
     add("step_fused kernel (force_kick + next drift), graph", graph_time(dev, fused_pair, small // 2) / 2)
-    sol._per_contact(st, ct, k.F(0.0), 0)  # allocates the slots
-    sf, stq = sol._slots
+    sf, stq = sol.slots()  # allocated here, outside the graphs
     add("per_contact step (contact_forces + kick_drift), graph",
-        graph_time(dev, lambda: sol._per_contact(st, ct, sol._dt, 2), small))
+        graph_time(dev, lambda: sol._per_contact(st, ct, 2), small))
+    flags = k.fill(k.Flags, rebuild=sol.rebuild_flag, status=sol.status, step=st.step)
     add("contact_forces kernel, graph", graph_time(dev, lambda: wp.launch(
         k.contact_forces, (md.max_neighbors, md.n),
-        inputs=[st.position, st.position_lo, st.velocity_half, st.angular_velocity_half, md.radius, md.inv_mass,
-                st.nbr_count, st.nbr_index, st.nbr_hist, sol._box, k.F(0.0), *sol._coef, k.F(md.max_overlap), sf, stq,
-                sol.status], device=md.device), small))
+        inputs=[sol.grains(st), sol.lists(st), sol.step_params, sol.contact_params, sf, stq, flags],
+        device=md.device), small))
     add("rebuild (4 launches + HashGrid.build), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
-    add("HashGrid.build, graph", graph_time(dev, lambda: sol.grid.build(sol.points, sol.cell), small // 4))
+    add("HashGrid.build, graph", graph_time(dev, lambda: nl.grid.build(nl.points, nl.cell), small // 4))
     cells_ok = True
     try:
         sol.cell_list = True
         add("rebuild with the cell list (Solver.cell_list), graph", graph_time(dev, lambda: sol.rebuild(st), small // 4))
-        add("cell list binning (zero, bin, scan, fill), graph", graph_time(dev, sol._bin_cells, small // 4))
+        add("cell list binning (zero, bin, scan, fill), graph", graph_time(dev, nl.bin_cells, small // 4))
     except Exception as e:  # noqa: BLE001 - report and go on with the other rows
         cells_ok = False
         print(f"cell list failed on {card}: {type(e).__name__}: {e}", flush=True)
     sol.cell_list = None
-    add("HashGrid.build, host call", host_time(dev, lambda: sol.grid.build(sol.points, sol.cell), 50))
+    add("HashGrid.build, host call", host_time(dev, lambda: nl.grid.build(nl.points, nl.cell), 50))
     add("rebuild, host calls", host_time(dev, lambda: sol.rebuild(st), 50))
     add("flag read-back (.numpy())", host_time(dev, lambda: sol.rebuild_flag.numpy(), 200))
     backup = st.clone()

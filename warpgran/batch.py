@@ -205,7 +205,7 @@ class Batch:
             self._set_slope(k, m.scene.slope_at(self.time))
         if initialize:
             self.solver.initialize(self.state, self.control)
-        self._scene_idx = self.solver.scene_index
+        self._scene_idx = self.solver.neighbors.scene_index
         self._mass = wp.array(np.where(md.fixed_np, 0.0, md.mass_np), dtype=wp.float64, device=device)
         self._mom = wp.zeros((len(scenes), 2), dtype=wp.float64, device=device)
         self._momentum = _batch_kernels(md.features)
@@ -358,7 +358,7 @@ class Batch:
         """Read the device status; a failure freezes the failing scene at its last good state and records why.
         Returns True when nothing failed."""
         sol = self.solver
-        s = sol._read(sol.status, sol._status_host)
+        s = sol.read_status()
         if s[0] == STATUS_OK:
             return True
         k = self.member_of(int(s[1]))

@@ -1,20 +1,11 @@
-"""The time stepper: neighbour lists with a Verlet skin (Warp's ``wp.HashGrid`` or our counting-sort cell
-list over the same cells, ``Solver.cell_list``), and velocity Verlet steps (split into kernels per
-``Solver.scheme``), captured as a CUDA graph on GPUs.
+"""The time stepper: velocity Verlet steps (split into kernels per ``Solver.scheme``) between neighbour
+rebuilds (``warpgran.neighbors.NeighborList``), captured as a CUDA graph on GPUs.
 
 ``Solver.step(state, control, steps)`` advances a state in place in segments
 (a neighbour rebuild, then ``Solver.segment`` steps), several segments per graph
 launch; after each launch one two-integer flag is read back to adapt the segment
 length or undo the launch (see ``step``). Failures are flagged in a device ``status`` array that the caller
-reads when it wants (``Solver.check``).
-
-Periodicity with the hash grid: ``wp.HashGrid`` wraps cell indices with a
-modulo, so it is periodic along an axis only if (cells x cell width) equals
-the box length exactly. The cell width is chosen as L_x / floor(L_x / cutoff);
-in 3D the z coordinate handed to the grid is rescaled by (cell width)/(L_z/n_z)
-so that z tiles exactly too (queries use a radius enlarged by that factor).
-The cell list bins the same grid points into the same cells (x and z periodic,
-y clamped). Distances are always minimum-image distances in physical space.
+reads when it wants (``Solver.check``, ``Solver.read_status``).
 
 Speed knobs (none changes the physics; measured in docs/benchmarks.md): ``scheme``,
 ``cell_list``, ``shear_reference`` (the rebuild test), ``backoff`` (segment lengths),
@@ -23,7 +14,6 @@ Speed knobs (none changes the physics; measured in docs/benchmarks.md): ``scheme
 
 from __future__ import annotations
 
-import math
 import os
 from types import SimpleNamespace
 
@@ -32,6 +22,7 @@ import warp as wp
 
 from .kernels import STATUS_NAN, STATUS_NEIGHBOR_OVERFLOW, STATUS_OK, STATUS_OVERLAP
 from .model import Control, Model, State
+from .neighbors import NeighborList
 
 wp.set_module_options({"enable_backward": False})  # nothing here is differentiated: no adjoint code
 
@@ -39,9 +30,6 @@ wp.set_module_options({"enable_backward": False})  # nothing here is differentia
 SCHEMES = ("two_pass", "fused", "per_contact")
 # quiet segments at the backoff ceiling before twice the length is tried again (Solver.backoff)
 PROBE_SEGMENTS = 256
-# neighbour search by our counting-sort cell list instead of Warp's HashGrid (Solver.cell_list) by default up to
-# this many grains (measured faster at 9328 grains on an H100 and on the CPU; larger sizes not measured)
-CELL_LIST_MAX_GRAINS = 16384
 
 
 class SimulationError(RuntimeError):
@@ -56,49 +44,12 @@ class Solver:
         k = model.kernels
         self.k = k
         dev = model.device
-        n, m = model.n, model.max_neighbors
-        self.cutoff = 2.0 * model.r_max + model.skin
-        Lx = model.box[0]
-        nx = max(1, int(Lx // self.cutoff))
-        self.cell = Lx / nx
-        nz, self.z_scale = 1, 1.0
-        if model.dim == 3:
-            Lz = model.box[2]
-            nz = max(1, int(Lz // self.cutoff))
-            self.z_scale = self.cell / (Lz / nz)
-        height = height_hint if height_hint is not None else 1.5 * Lx
-        ny = max(1, min(int(math.ceil(height / self.cell)), max(1, 2**26 // (nx * nz))))
-        # a batch of scenes (warpgran.batch): scene k's grid points are lifted by k * span + 2 cells, span a whole
-        # number of cells above the tallest scene plus two cutoffs, so that cells never hold two scenes' grains
-        # (grains flying above their scene's span only cost search time: their physical distance keeps them
-        # unlisted); the reference flow has ``ref_bins`` bins per scene
-        self.n_scenes = int(getattr(model, "n_scenes", 1))
-        self.ref_bins = ny
-        offset = np.zeros(1)
-        if model.features.batched:
-            self.ref_bins = int(math.ceil(height / self.cell)) + 4
-            self.scene_span = self.ref_bins * self.cell
-            ny = self.n_scenes * self.ref_bins
-            if nx * ny * nz > 2**28:
-                raise ValueError(f"a batch of {self.n_scenes} scenes needs {nx * ny * nz} neighbour cells (> 2^28): "
-                                 "split it into smaller batches")
-            offset = model.scene_index_np * self.scene_span + 2.0 * self.cell
-        self.grid = wp.HashGrid(nx, ny, nz, device=dev, dtype=k.F)
-        self.grid.reserve(n)
-        self.grid_dims = (nx, ny, nz)
+        self.status = wp.zeros(4, dtype=wp.int32, device=dev)
         # neighbour search: Warp's HashGrid (radix sort) or our counting-sort cell list over the same cells
         # (same rows bit for bit; WARPGRAN_CELL_LIST=1|0 overrides the default, see Solver.cell_list)
         env = os.environ.get("WARPGRAN_CELL_LIST")
-        self._cell_list = None if env is None else env == "1"
-        self._cells = None  # the Cells bundle of the cell list (made at its first use)
-        self._new_lists = None  # the Lists bundle of the lists being built
-        self.points = wp.zeros(n, dtype=k.vec3, device=dev)
-        self.grid_offset = wp.array(offset.astype(wp.dtype_to_numpy(k.F)), dtype=k.F, device=dev)
-        index = model.scene_index_np if model.features.batched else np.zeros(1)
-        self.scene_index = wp.array(np.asarray(index, dtype=np.int32), dtype=wp.int32, device=dev)
-        self.new_count = wp.zeros(n, dtype=wp.int32, device=dev)
-        self.new_index = wp.zeros((m, n), dtype=wp.int32, device=dev)
-        self.new_hist = wp.zeros((m, n), dtype=k.hist, device=dev)
+        self.neighbors = NeighborList(model, self.status, height_hint=height_hint,
+                                      cell_list=None if env is None else env == "1")
         self.rebuild_flag = wp.zeros(2, dtype=wp.int32, device=dev)  # [moved > skin/4, moved > skin/2]
         self.segment = 16  # steps between neighbour rebuilds: quartered on an undo, doubled when quiet
         self.max_segment = 1024  # an undo discards at most this many steps; a rebuild per 1024 steps is ~0.1 us/step
@@ -114,12 +65,10 @@ class Solver:
         self.rebuilds = 0  # neighbour rebuilds in launches that were kept
         self._backup = None
         self._backup_of = None
-        self.status = wp.zeros(4, dtype=wp.int32, device=dev)
         # page-locked host mirrors: a read-back is one small copy and a wait, no allocation
         pinned = wp.get_device(dev).is_cuda
         self._flag_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=pinned)
         self._status_host = wp.zeros(4, dtype=wp.int32, device="cpu", pinned=pinned)
-        self.rebuild_count = wp.zeros(1, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
         # the step loop is captured as a graph on every device (CUDA graphs; Warp's CPU graphs cut the
         # per-launch Python overhead); set False to launch kernels one by one (debugging)
@@ -130,23 +79,14 @@ class Solver:
         self._pong = None
         self._pong_of = None
         F = k.F
-        self._dt = F(model.dt)
-        self._skin = F(model.skin)
-        self._reach = F(2.0 * model.r_max)
-        # reference shear flow for the rebuild criterion: mean v_x in bins of one cell height, set at each rebuild
-        nb = self.ref_bins * self.n_scenes
-        self._ref_sum = wp.zeros(nb, dtype=F, device=dev)
-        self._ref_count = wp.zeros(nb, dtype=F, device=dev)
-        self._ref_v = wp.zeros(nb, dtype=F, device=dev)
-        self._ref_g = wp.zeros(1, dtype=F, device=dev)
-        self.u_ref = wp.zeros(n, dtype=F, device=dev)
-        self._shear_reference = True
         self.box = model.box_vec  # periodic lengths [m] as the kernels' vector
         fill = k.fill
         self.contact_params = fill(k.ContactParams, kn=F(model.kn), kt=F(model.kt), cn=F(model.cn), mu=F(model.mu),
                                    ct=F(model.ct), max_overlap=F(model.max_overlap))
-        self._step_params = fill(k.StepParams, box=self.box, dt=self._dt, skin=self._skin, reach=self._reach)
-        self._step_params_0 = fill(k.StepParams, box=self.box, dt=F(0.0), skin=self._skin, reach=self._reach)
+        self.step_params = fill(k.StepParams, box=self.box, dt=F(model.dt), skin=F(model.skin),
+                                reach=F(2.0 * model.r_max))
+        self._step_params_0 = fill(k.StepParams, box=self.box, dt=F(0.0), skin=F(model.skin),
+                                   reach=F(2.0 * model.r_max))  # forces without motion (initialize)
         self._bundles_cache: dict = {}  # id(state) -> (state, its bundles)
         self._grains_cache: dict = {}  # (id of x, x_lo, v_half, w_half) -> (arrays, Grains)
 
@@ -178,33 +118,29 @@ class Solver:
 
     @property
     def cell_list(self) -> bool:
-        """Find neighbours in a counting-sort cell list (a memset of the counts, then three short launches: bin
-        with an atomic rank, exclusive scan, fill) instead of Warp's ``HashGrid.build`` (a radix sort): the same
-        neighbour rows, so the same trajectory bit for bit (also on an H100). Default (None): on up to
-        ``CELL_LIST_MAX_GRAINS`` grains, where it was measured faster (H100, benchmarks/latency_probe.py,
-        2026-12-14: rebuild 65 against 116 µs at 9328 grains; docs/benchmarks.md); larger systems keep the hash
-        grid of the measured throughput figures."""
-        if self._cell_list is None:
-            return self.model.n <= CELL_LIST_MAX_GRAINS
-        return self._cell_list
+        """The neighbour search (``NeighborList.cell_list``): the counting-sort cell list (True) or Warp's hash
+        grid (False); the same rows bit for bit. None: the default by size."""
+        return self.neighbors.cell_list
 
     @cell_list.setter
     def cell_list(self, on: bool | None) -> None:
-        self._cell_list = None if on is None else bool(on)  # captured graphs are keyed by it
+        self.neighbors.cell_list = on  # captured graphs are keyed by it
 
     @property
     def shear_reference(self) -> bool:
-        """Measure displacements for the rebuild criterion relative to the mean flow profile v_x(y) of the last
-        rebuild (True, default) or to rest (False: the classic max displacement < skin/2)."""
-        return self._shear_reference
+        """The rebuild test's reference (``NeighborList.shear_reference``): the mean flow profile v_x(y) of the
+        last rebuild (True, default) or rest (False: the classic max displacement < skin/2)."""
+        return self.neighbors.shear_reference
 
     @shear_reference.setter
     def shear_reference(self, on: bool) -> None:
-        self._shear_reference = bool(on)
-        if not on:
-            self.u_ref.zero_()
-            self._ref_g.zero_()
+        self.neighbors.shear_reference = on
         self._graphs.clear()
+
+    @property
+    def rebuild_count(self) -> wp.array:
+        """Neighbour builds counted on the device (one int32; graphs included)."""
+        return self.neighbors.rebuild_count
 
     # --------------------------------------------------------------- bundles
 
@@ -236,7 +172,7 @@ class Solver:
                 grains=self.grains(state),
                 kick=fill(k.Kicked, f=state.force, tq=state.torque, v=state.velocity, w=state.angular_velocity),
                 lists=fill(k.Lists, count=state.nbr_count, index=state.nbr_index, hist=state.nbr_hist),
-                ref=fill(k.Reference, x_build=state.x_build, u_ref=self.u_ref, ref_g=self._ref_g),
+                ref=fill(k.Reference, x_build=state.x_build, u_ref=self.neighbors.u_ref, ref_g=self.neighbors.ref_g),
                 flags=fill(k.Flags, rebuild=self.rebuild_flag, status=self.status, step=state.step),
             )
             if len(self._bundles_cache) >= 8:
@@ -248,56 +184,8 @@ class Solver:
 
     def rebuild(self, state: State) -> None:
         """Rebuild the neighbour list from the current positions, keeping the shear history of listed pairs."""
-        k, md = self.k, self.model
-        n = md.n
-        wp.launch(k.grid_points, n, inputs=[state.position, k.F(self.z_scale), self.grid_offset, self.points,
-                                            state.x_build, self.rebuild_count], device=md.device)
-        cells = self.cell_list
-        if cells:
-            self._bin_cells()
-        else:
-            self.grid.build(self.points, self.cell)
-        if self.shear_reference:
-            cell = k.F(self.cell)
-            nb = self.ref_bins
-            wp.launch(k.ref_accumulate, n, inputs=[state.position, state.velocity, md.inv_mass, self.scene_index, cell,
-                                                   nb, self._ref_sum, self._ref_count], device=md.device)
-            if md.features.batched:
-                self._ref_g.zero_()
-            wp.launch(k.ref_finalize, self.n_scenes, inputs=[self._ref_sum, self._ref_count, cell, nb, self._ref_v,
-                                                             self._ref_g], device=md.device)
-            wp.launch(k.ref_assign, n, inputs=[state.x_build, self.scene_index, self._ref_v, cell, nb, self.u_ref],
-                      device=md.device)
         b = self._bundles(state)
-        grains = b.grains
-        if self._new_lists is None:
-            self._new_lists = k.fill(k.Lists, count=self.new_count, index=self.new_index, hist=self.new_hist)
-        new = self._new_lists
-        if cells:
-            wp.launch(k.build_neighbors_cells, n,
-                      inputs=[self.points, self._cells, grains, k.F(md.skin), self.box, b.lists, new, self.status],
-                      device=md.device)
-        else:
-            wp.launch(k.build_neighbors, n,
-                      inputs=[self.grid.id, self.points, grains, k.F(md.r_max), k.F(md.skin), k.F(self.z_scale),
-                              self.box, b.lists, new, self.status],
-                      device=md.device)
-        wp.launch(k.copy_neighbors, n, inputs=[new, b.lists], device=md.device)
-
-    def _bin_cells(self) -> None:
-        """The cell list of ``self.points``: count per cell (atomic ranks), exclusive scan, fill."""
-        k, md = self.k, self.model
-        nx, ny, nz = self.grid_dims
-        if self._cells is None:
-            nc, n = nx * ny * nz, md.n
-            z = lambda m: wp.zeros(m, dtype=wp.int32, device=md.device)  # noqa: E731
-            self._cells = k.fill(k.Cells, inv_cell=k.F(1.0 / self.cell), nx=nx, ny=ny, nz=nz, count=z(nc),
-                                 start=z(nc), grains=z(n), grain_cell=z(n), grain_rank=z(n))
-        c = self._cells
-        c.count.zero_()
-        wp.launch(k.cell_bin, md.n, inputs=[self.points, c], device=md.device)
-        wp.utils.array_scan(c.count, c.start, inclusive=False)
-        wp.launch(k.cell_fill, md.n, inputs=[c], device=md.device)
+        self.neighbors.rebuild(state, b.grains, b.lists)
 
     # ------------------------------------------------------------------ step
 
@@ -320,18 +208,18 @@ class Solver:
         """Half kick and drift of the ``nth`` step after the last rebuild."""
         k, md = self.k, self.model
         b = self._bundles(state)
-        wp.launch(k.drift, md.n, inputs=[b.grains, b.kick, control.gravity, self._step_params, b.ref,
+        wp.launch(k.drift, md.n, inputs=[b.grains, b.kick, control.gravity, self.step_params, b.ref,
                                          k.F(nth * md.dt), b.flags], device=md.device)
 
     def _step_once(self, state: State, control: Control, nth: int) -> None:
         self._drift(state, control, nth)
-        self._force_kick(state, control, self._step_params)
+        self._force_kick(state, control, self.step_params)
 
     def _fused(self, state: State, control: Control, src, dst, nth: int) -> None:
         """force_kick of one step and the drift of the next, the ``nth`` after the last rebuild."""
         k, md = self.k, self.model
         b = self._bundles(state)
-        wp.launch(k.step_fused, md.n, inputs=[self.grains(state, src), b.lists, control.gravity, self._step_params,
+        wp.launch(k.step_fused, md.n, inputs=[self.grains(state, src), b.lists, control.gravity, self.step_params,
                                               self.contact_params, b.kick, b.ref, k.F(nth * md.dt),
                                               self.grains(state, dst), b.flags], device=md.device)
 
@@ -342,9 +230,9 @@ class Solver:
         sf, st = self.slots()
         b = self._bundles(state)
         wp.launch(k.contact_forces, (md.max_neighbors, md.n),
-                  inputs=[b.grains, b.lists, self._step_params, self.contact_params, sf, st, b.flags], device=md.device)
+                  inputs=[b.grains, b.lists, self.step_params, self.contact_params, sf, st, b.flags], device=md.device)
         wp.launch(k.kick_drift, md.n,
-                  inputs=[sf, st, b.lists, b.grains, control.gravity, self._step_params, b.kick, int(drift_nth > 0),
+                  inputs=[sf, st, b.lists, b.grains, control.gravity, self.step_params, b.kick, int(drift_nth > 0),
                           b.ref, k.F(max(drift_nth, 0) * md.dt), b.flags], device=md.device)
 
     def slots(self) -> tuple:
@@ -381,7 +269,7 @@ class Solver:
         for nth in range(2, steps + 1):
             self._fused(state, control, cur, nxt, nth)
             cur, nxt = nxt, cur
-        self._force_kick(state, control, self._step_params, buf=cur)
+        self._force_kick(state, control, self.step_params, buf=cur)
         if cur is not own:
             for a, b in zip(own, cur):
                 wp.copy(a, b)
@@ -491,6 +379,11 @@ class Solver:
 
     # ---------------------------------------------------------------- checks
 
+    def read_status(self) -> np.ndarray:
+        """The device status (code, grain, grain, 0; ``warpgran.kernels.STATUS_*``) as numpy: one small copy and
+        a wait for the device."""
+        return self._read(self.status, self._status_host)
+
     def _read(self, src: wp.array, host: wp.array) -> np.ndarray:
         """A small device array as numpy, through its page-locked host mirror (waits for the device)."""
         wp.copy(host, src)
@@ -499,7 +392,7 @@ class Solver:
 
     def check(self, state: State) -> None:
         """Read the device status (one synchronisation) and raise SimulationError on a failure."""
-        s = self._read(self.status, self._status_host)
+        s = self.read_status()
         if s[0] == STATUS_OK:
             return
         step = int(state.step.numpy()[0])
@@ -530,15 +423,7 @@ class Solver:
 
     def neighbor_pairs(self, state: State) -> set[tuple[int, int]]:
         """The listed pairs (i, j), i < j, as a host set (for tests and diagnostics)."""
-        cnt = state.nbr_count.numpy()
-        idx = state.nbr_index.numpy()
-        out = set()
-        for i in np.nonzero(cnt)[0]:
-            for j in idx[: cnt[i], i]:
-                out.add((min(i, int(j)), max(i, int(j))))
-        return out
-
-
+        return self.neighbors.pairs(state)
 
 
 @wp.kernel
