@@ -14,7 +14,7 @@ from warpgran import verify
 from warpgran.build import from_grains
 from warpgran.io import H5Writer, read_frames
 from warpgran.simulation import Simulation
-from warpgran.solver import SCHEMES, SimulationError
+from warpgran.solver import SCHEMES, SimulationError, SolverOptions
 
 DEMO = Path(__file__).resolve().parents[1] / "warpgran" / "scenes" / "demo.toml"
 
@@ -211,3 +211,53 @@ def test_cell_list_lists_the_same_neighbours_as_the_hash_grid(dim, device):
     close = (np.linalg.norm(d, axis=-1) < (r[:, None] + r[None, :] + md.skin)) & ~np.eye(len(r), dtype=bool)
     for i in np.nonzero(mobile)[0][:200]:
         assert set(out[1][1][: cnt[i], i].tolist()) == set(np.nonzero(close[i])[0].tolist())
+
+
+def test_solver_options_set_every_knob_and_change_no_bit_of_the_trajectory():
+    """``Simulation(solver_options=...)`` sets each knob of the solver (read back as ``Solver.options``); every
+    choice of scheme, neighbour search, graph, rebuild test and segment lengths gives the trajectory of the
+    defaults bit for bit (CPU); a bad value is refused, naming the option."""
+    scene = sc.load(DEMO).replace(box={"length": 16.0}, packing={"height": 4.0})
+    chosen = SolverOptions(scheme="per_contact", cell_list=False, use_graph=False, shear_reference=False,
+                           backoff=False, max_segment=8, launch_steps=32)
+    out = []
+    for opts in (None, chosen):
+        sim = Simulation(scene, keep_last_good=False, solver_options=opts)
+        if opts is not None:
+            assert sim.solver.options == opts
+        sim.run(400, output_every=400)
+        out.append(sim.numpy())
+    # the defaults resolved: two_pass, and the cell list for a small system
+    assert Simulation(scene, keep_last_good=False).solver.options == SolverOptions(scheme="two_pass", cell_list=True)
+    for key in ("position", "velocity", "angular_velocity"):
+        assert np.array_equal(out[0][key], out[1][key]), key
+    for bad, match in (({"scheme": "threaded"}, "scheme"), ({"max_segment": 0}, "max_segment"),
+                       ({"launch_steps": 1.5}, "launch_steps")):
+        with pytest.raises(ValueError, match=match):
+            SolverOptions(**bad)
+
+
+def test_cli_solver_flags_override_the_environment_which_only_the_cli_reads():
+    from warpgran.cli import make_parser, solver_options
+
+    env = {"WARPGRAN_SCHEME": "fused", "WARPGRAN_CELL_LIST": "0", "WARPGRAN_GRAPH": "0"}
+    assert solver_options(None, env) == SolverOptions(scheme="fused", cell_list=False, use_graph=False)
+    assert solver_options(None, {"WARPGRAN_FUSED": "1"}).scheme == "fused"  # the old name
+    args = make_parser().parse_args(["run", "demo", "--scheme", "per_contact", "--cell-list"])
+    assert solver_options(args, env) == SolverOptions(scheme="per_contact", cell_list=True, use_graph=False)
+    args = make_parser().parse_args(["run", "demo", "--no-cell-list", "--no-graph"])
+    assert solver_options(args, {}) == SolverOptions(cell_list=False, use_graph=False)
+    with pytest.raises(ValueError, match="WARPGRAN_CELL_LIST"):
+        solver_options(None, {"WARPGRAN_CELL_LIST": "yes"})
+    r = subprocess.run([sys.executable, "-m", "warpgran.cli", "run", DEMO, "--steps", "1", "--quiet"],
+                       capture_output=True, text=True, env={**__import__("os").environ, "WARPGRAN_SCHEME": "bogus"})
+    assert r.returncode == 2 and "WARPGRAN_SCHEME" in r.stderr
+
+
+def test_only_the_cli_reads_environment_variables():
+    """The library takes options (``SolverOptions``), not the environment: no module of warpgran/ but cli.py
+    names a WARPGRAN_ variable or reads os.environ / os.getenv."""
+    root = Path(__file__).resolve().parents[1] / "warpgran"
+    readers = [p.relative_to(root).as_posix() for p in root.rglob("*.py") if p.name != "cli.py"
+               and any(s in p.read_text() for s in ("WARPGRAN_", "os.environ", "getenv"))]
+    assert readers == []

@@ -20,4 +20,8 @@ def __getattr__(name):
         from .solver import SimulationError
 
         return SimulationError
+    if name == "SolverOptions":
+        from .solver import SolverOptions
+
+        return SolverOptions
     raise AttributeError(name)

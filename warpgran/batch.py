@@ -43,7 +43,7 @@ from .build import build
 from .contact import contact_coefficients, tangential_coefficient
 from .kernels import STATUS_OK, Features, feature_module
 from .model import Control, State, make_control, make_model, make_state
-from .solver import SimulationError, Solver
+from .solver import SimulationError, Solver, SolverOptions
 
 BATCH_FORMAT = "warpgran-batch-checkpoint/1"
 
@@ -136,14 +136,16 @@ class Batch:
     optionally ``velocity``, ``angular_velocity``, and the neighbour arrays of a prepared file (``nbr_count``,
     ``nbr_index``, ``nbr_hist``). ``durations`` [s] per scene (default: the scene's ``time.steps``), ``every``
     [s] between samples of v(t) per scene, ``profile_every`` samples between depth profiles (0: none),
-    ``dy`` [m] profile bin height (default d), ``cell_list`` the neighbour search (``Solver.cell_list``).
+    ``dy`` [m] profile bin height (default d), ``cell_list`` the neighbour search (``Solver.cell_list``; None
+    keeps that of ``solver_options``, a ``warpgran.solver.SolverOptions``).
     ``average_profiles``: each profile is the mean of samples taken at every chunk (``time.check_every`` steps)
     since the previous profile (``SlabProfiler.accumulate``/``flush``), not a snapshot.
     """
 
     def __init__(self, scenes, grains, *, device: str = "cpu", names=None, durations=None, every=None,
                  profile_every: int = 0, dy: float | None = None, state: State | None = None,
-                 cell_list: bool | None = None, average_profiles: bool = False):
+                 cell_list: bool | None = None, average_profiles: bool = False,
+                 solver_options: SolverOptions | None = None):
         scenes = list(scenes)
         if not scenes:
             raise ValueError("a batch needs at least one scene")
@@ -179,8 +181,9 @@ class Batch:
         self.state = state
         self.control: Control = make_control(md)
         tops = [float(np.max(np.asarray(g["position"])[:, 1] + np.asarray(g["radius"]))) for g in grains]
-        self.solver = Solver(md, height_hint=1.2 * max(tops) + 4.0 * md.r_max)
-        self.solver.cell_list = cell_list  # None: Solver's default by size
+        self.solver = Solver(md, height_hint=1.2 * max(tops) + 4.0 * md.r_max, options=solver_options)
+        if cell_list is not None:
+            self.solver.cell_list = cell_list
         durations = durations or [s.time.steps * dt for s in scenes]
         every = every or [max(dt, (s.time.output_every or max(1, s.time.steps // 20)) * dt) for s in scenes]
         self.members = []
@@ -519,7 +522,8 @@ def _ke_per_scene(batch: "Batch") -> np.ndarray:
 
 
 def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rate: float = 1.0,
-                  relax_time: float | None = None, max_time: float | None = None, progress=None) -> list[dict]:
+                  relax_time: float | None = None, max_time: float | None = None, progress=None,
+                  solver_options: SolverOptions | None = None) -> list[dict]:
     """Sediment the scenes' loose layers together under vertical gravity (``chute.prepare``'s criterion, met by
     every scene: a drag of rate ``drag_rate`` sqrt(g/d) on every grain until K = KE/(M g d) < ``ke_tol`` in
     every scene, then ``relax_time`` without drag, repeated until K < ``ke_tol`` after the relaxation).
@@ -528,7 +532,8 @@ def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rat
     from .chute import _chute_kernels, rest_scene
 
     rest = [rest_scene(s) for s in scenes]
-    b = Batch.from_scenes(rest, device=device, durations=[1e30] * len(rest), every=[1e30] * len(rest))
+    b = Batch.from_scenes(rest, device=device, durations=[1e30] * len(rest), every=[1e30] * len(rest),
+                          solver_options=solver_options)
     s0 = scenes[0]
     g, d = s0.gravity.g, s0.diameter
     tg = math.sqrt(d / g)
@@ -616,7 +621,8 @@ def case_name(case: dict) -> str:
 
 
 def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None, wall_limit: float | None = None,
-              profile_every: int = 1, dy: float | None = None, average_profiles: bool = True) -> list[dict]:
+              profile_every: int = 1, dy: float | None = None, average_profiles: bool = True,
+              solver_options: SolverOptions | None = None) -> list[dict]:
     """Run study cases as one batch: sedimentation together (``prepare_batch``), then the flows together.
 
     Each case: h [d], d [m], theta [deg], seed, youngs_modulus [Pa] or None, precision, duration [s], every [s]
@@ -626,7 +632,7 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     per case ``run_dir/prepared.npz``, ``vbar.npz`` (times [s], vbar [m/s]), ``profiles.h5`` and returns one
     dict per case: status ("done" | "failed" | "incomplete": ``wall_limit`` [s] reached; rerun to continue from
     ``workdir/batch.ckpt.npz``), message, times, vbar, n_grains, steps, wall_s, dt, h_base [m] (top of the glued
-    base), surface [m] (last profile)."""
+    base), surface [m] (last profile). ``solver_options``: how the solver steps (``warpgran.solver.SolverOptions``)."""
     from .chute import save_prepared  # noqa: F401  (format shared with chute.prepare's files)
 
     workdir = Path(workdir)
@@ -639,7 +645,7 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     t0 = _time.perf_counter()
     prep_paths = [p / "prepared.npz" for p in dirs]
     if not all(p.exists() for p in prep_paths):
-        prepared = prepare_batch(scenes, device=device, progress=say)
+        prepared = prepare_batch(scenes, device=device, progress=say, solver_options=solver_options)
         for p, s, g in zip(prep_paths, scenes, prepared):
             np.savez_compressed(p, format="warpgran-prepared/1", scene=s.to_json(),
                                 meta=json.dumps(dict(ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"])),
@@ -648,7 +654,8 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     prep_wall = _time.perf_counter() - t0
     b = Batch.from_prepared(prep_paths, scenes, device=device, names=[case_name(c) for c in cases],
                             durations=[float(c["duration"]) for c in cases], every=[float(c["every"]) for c in cases],
-                            profile_every=profile_every, dy=dy, average_profiles=average_profiles)
+                            profile_every=profile_every, dy=dy, average_profiles=average_profiles,
+                            solver_options=solver_options)
     ck = workdir / "batch.ckpt.npz"
     if ck.exists():
         b.restore(ck)

@@ -74,10 +74,11 @@ def read_checkpoint(path: str | Path) -> dict:
     return out
 
 
-def resume(path: str | Path, *, device: str = "cpu", scene=None):
+def resume(path: str | Path, *, device: str = "cpu", scene=None, solver_options=None):
     """A Simulation continuing exactly from the checkpoint at ``path``.
 
-    ``scene`` defaults to the checkpoint's own; a different scene must describe the same grains."""
+    ``scene`` defaults to the checkpoint's own; a different scene must describe the same grains.
+    ``solver_options``: how the solver steps (``warpgran.solver.SolverOptions``)."""
     from .simulation import Simulation
 
     ck = read_checkpoint(path)
@@ -92,7 +93,8 @@ def resume(path: str | Path, *, device: str = "cpu", scene=None):
         if tuple(arr.shape) != tuple(data.shape[: arr.ndim]):
             raise ValueError(f"checkpoint array {name} has shape {data.shape}, the scene needs {arr.shape}")
         arr.assign(data)
-    sim = Simulation(scene, device=device, model=model, state=state, initialize=False)
+    sim = Simulation(scene, device=device, model=model, state=state, initialize=False,
+                     solver_options=solver_options)
     if ck["image"] is not None:
         from .frame_data import ImageTracker
 

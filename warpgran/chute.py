@@ -221,7 +221,7 @@ def rest_scene(scene):
 
 def prepare(scene, *, device: str = "cpu", path=None, ke_tol: float = 1e-6, drag_rate: float = 1.0,
             relax_time: float | None = None, max_time: float | None = None, check_time: float | None = None,
-            progress: bool = False, use_graph: bool | None = None) -> Prepared:
+            progress: bool = False, use_graph: bool | None = None, solver_options=None) -> Prepared:
     """Sediment the scene's loose layer on its rough base under vertical gravity until at rest
     (criterion in the module docstring), and save it to ``path`` (npz) if given. ``Prepared.ke_tol``
     is the tolerance used (``ke_tol``, or the float32 floor where that is larger).
@@ -229,14 +229,14 @@ def prepare(scene, *, device: str = "cpu", path=None, ke_tol: float = 1e-6, drag
     drag_rate: c in units of sqrt(g/d); relax_time [s] without drag (default 20 sqrt(d/g));
     max_time [s] (default 200 sqrt(d/g) + 10 sqrt(2 h/g)) raises RuntimeError if not at rest by then;
     check_time [s] between KE checks (default sqrt(d/g)/2); use_graph=False steps without CUDA graphs
-    (``Solver.use_graph``; None keeps the solver's choice)."""
+    (``Solver.use_graph``; None keeps the solver's choice); ``solver_options``: ``warpgran.solver.SolverOptions``."""
     g, d = scene.gravity.g, scene.diameter
     tg = math.sqrt(d / g)
     relax_time = 20.0 * tg if relax_time is None else relax_time
     h = scene.packing.height * d
     max_time = 200.0 * tg + 10.0 * math.sqrt(2.0 * 1.6 * h / g) if max_time is None else max_time
     check_time = 0.5 * tg if check_time is None else check_time
-    sim = Simulation(rest_scene(scene), device=device, keep_last_good=False)
+    sim = Simulation(rest_scene(scene), device=device, keep_last_good=False, solver_options=solver_options)
     if use_graph is not None:
         sim.solver.use_graph = bool(use_graph)
     floor = float32_ke_floor(sim)
@@ -343,11 +343,12 @@ def load_prepared(path) -> dict:
 
 
 def from_prepared(path, scene, device: str = "cpu", *, velocity: np.ndarray | None = None,
-                  use_graph: bool | None = None, keep_last_good: bool = False) -> Simulation:
+                  use_graph: bool | None = None, keep_last_good: bool = False, solver_options=None) -> Simulation:
     """A Simulation of ``scene`` (its gravity, schedule, time step...) starting at t = 0 from the grains of
     a prepared file (at rest, or with ``velocity`` [m/s] (N, dim) given). Neighbour lists and shear
     history are restored when the scene's neighbour settings match; a scene whose grains, material or
-    contact sections differ from the prepared one gets a warning (the packing re-equilibrates)."""
+    contact sections differ from the prepared one gets a warning (the packing re-equilibrates).
+    ``solver_options``: how the solver steps (``warpgran.solver.SolverOptions``)."""
     z = load_prepared(path)
     prep = z["scene"]
     now = scene.to_dict()
@@ -363,7 +364,8 @@ def from_prepared(path, scene, device: str = "cpu", *, velocity: np.ndarray | No
         state.nbr_count.assign(z["nbr_count"])
         state.nbr_index.assign(z["nbr_index"])
         state.nbr_hist.assign(z["nbr_hist"].astype(state.nbr_hist.numpy().dtype))
-    sim = Simulation(scene, model=model, state=state, keep_last_good=keep_last_good)
+    sim = Simulation(scene, model=model, state=state, keep_last_good=keep_last_good,
+                     solver_options=solver_options)
     if use_graph is not None:
         sim.solver.use_graph = bool(use_graph)
     return sim

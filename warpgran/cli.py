@@ -35,6 +35,58 @@ def _estimate_output_bytes(scene, steps: int, n: int) -> int:
     return frames * n * per_grain
 
 
+# the environment variables of the solver's options, read by the command line only (``solver_options``)
+SOLVER_ENVIRONMENT = ("WARPGRAN_SCHEME", "WARPGRAN_CELL_LIST", "WARPGRAN_GRAPH", "WARPGRAN_FUSED")
+
+
+def add_solver_arguments(parser) -> None:
+    """The solver's options (``warpgran.solver.SolverOptions``) as flags of a subcommand."""
+    from .solver import SCHEMES
+
+    g = parser.add_argument_group("solver (speed, not physics)")
+    g.add_argument("--scheme", choices=SCHEMES, help="how a step is split into kernels (default two_pass; "
+                                                     "environment WARPGRAN_SCHEME)")
+    g.add_argument("--cell-list", action=argparse.BooleanOptionalAction, default=None,
+                   help="neighbour search by the counting-sort cell list, or (--no-cell-list) Warp's hash grid "
+                        "(default: by size; environment WARPGRAN_CELL_LIST=1|0)")
+    g.add_argument("--no-graph", action="store_true",
+                   help="launch kernels one by one instead of a captured graph (debugging; WARPGRAN_GRAPH=0)")
+
+
+def _env_switch(env, name: str, meaning: str) -> bool | None:
+    """A 0/1 environment variable as a bool (None when unset); ValueError naming it otherwise."""
+    value = env.get(name)
+    if value in (None, ""):
+        return None
+    if value not in ("0", "1"):
+        raise ValueError(f"{name}={value!r}: expected 1 ({meaning}) or 0 (unset it for the default)")
+    return value == "1"
+
+
+def solver_options(args=None, environ=None):
+    """The ``SolverOptions`` of a command: the flags of ``add_solver_arguments`` over the environment variables
+    (``SOLVER_ENVIRONMENT``) WARPGRAN_SCHEME (two_pass|fused|per_contact), WARPGRAN_FUSED=1 (the old name of
+    scheme fused), WARPGRAN_CELL_LIST=1|0, WARPGRAN_GRAPH=1|0. They are read here only: the library takes
+    options, not the environment. ValueError naming the variable on a bad value."""
+    from .solver import SCHEMES, SolverOptions
+
+    env = os.environ if environ is None else environ
+    scheme = env.get("WARPGRAN_SCHEME") or None
+    if scheme is not None and scheme not in SCHEMES:
+        raise ValueError(f"WARPGRAN_SCHEME={scheme!r}: expected one of {', '.join(SCHEMES)} (or --scheme)")
+    if scheme is None and _env_switch(env, "WARPGRAN_FUSED", "scheme fused"):
+        scheme = "fused"
+    cell_list = _env_switch(env, "WARPGRAN_CELL_LIST", "the cell list; 0: Warp's hash grid")
+    use_graph = _env_switch(env, "WARPGRAN_GRAPH", "captured graphs; 0: kernels one by one") is not False
+    if args is not None:
+        scheme = getattr(args, "scheme", None) or scheme
+        if getattr(args, "cell_list", None) is not None:
+            cell_list = bool(args.cell_list)
+        if getattr(args, "no_graph", False):
+            use_graph = False
+    return SolverOptions(scheme=scheme, cell_list=cell_list, use_graph=use_graph)
+
+
 def parse_overrides(items) -> dict:
     """``["material.youngs_modulus=1e8", 'scene.precision="mixed"']`` -> ``{"material": {...}, "scene": {...}}``;
     values are TOML (a bare word is taken as a string)."""
@@ -108,15 +160,19 @@ def cmd_run(args) -> int:
     except Exception:
         return _err(f"--device = {args.device!r}: not available here (devices: "
                     + ", ".join(str(d) for d in wp.get_devices()) + ")")
+    try:
+        options = solver_options(args)
+    except ValueError as e:
+        return _err(str(e))
     if args.resume:
         from .checkpoint import read_checkpoint, resume
 
         if read_checkpoint(ckpt)["scene"] != scene:
             return _err(f"--resume: checkpoint {ckpt} was written for a different scene")
-        sim = resume(ckpt, device=args.device, scene=scene)
+        sim = resume(ckpt, device=args.device, scene=scene, solver_options=options)
     else:
         try:
-            sim = workflow.make_simulation(scene, device=args.device, from_=args.from_)
+            sim = workflow.make_simulation(scene, device=args.device, from_=args.from_, solver_options=options)
         except ValueError as e:
             return _err(str(e))  # names the file and what is wrong with it
     if (msg := workflow.check_end(total, sim, scene)) is not None:
@@ -220,6 +276,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", action="store_true", help="continue from the checkpoint, appending to --out")
     r.add_argument("--dry-run", action="store_true", help="validate the scene and the paths, run nothing")
     workflow.add_run_arguments(r)
+    add_solver_arguments(r)
     try:
         from viz import cli as viz_cli  # light: imports neither rerun nor matplotlib
 

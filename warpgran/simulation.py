@@ -21,7 +21,7 @@ import warp as wp
 from .build import build
 from .escape import escape_kernel
 from .model import Control, Model, State, make_control
-from .solver import SimulationError, Solver
+from .solver import SimulationError, Solver, SolverOptions
 
 
 
@@ -33,9 +33,10 @@ class Simulation:
     """A scene on a device: ``run(steps)`` advances it; writers see frames every ``output_every`` steps."""
 
     def __init__(self, scene, *, device: str = "cpu", model: Model | None = None, state: State | None = None,
-                 keep_last_good: bool = True, initialize: bool = True):
+                 keep_last_good: bool = True, initialize: bool = True, solver_options: SolverOptions | None = None):
         """``initialize=False`` takes ``state`` as complete (forces, half-step velocities and neighbour
-        list included), as a checkpoint restores it; otherwise neighbours and forces are computed."""
+        list included), as a checkpoint restores it; otherwise neighbours and forces are computed.
+        ``solver_options``: how the solver steps (``warpgran.solver.SolverOptions``; default: its defaults)."""
         self.scene = scene
         if model is None:
             model, state = build(scene, device=device)
@@ -44,7 +45,7 @@ class Simulation:
         self.slope = float(scene.gravity.theta)
         self.slope_override: float | None = None
         top = float(np.max(state.position.numpy()[:, 1] + model.radius_np)) if model.n else 1.0
-        self.solver = Solver(model, height_hint=1.2 * top + 4.0 * model.r_max)
+        self.solver = Solver(model, height_hint=1.2 * top + 4.0 * model.r_max, options=solver_options)
         if initialize:
             self.solver.initialize(state, self.control)
         self.solver.check(state)
@@ -270,4 +271,4 @@ class Simulation:
         self.slope_override = None
 
 
-__all__ = ["Interrupted", "Simulation", "SimulationError"]
+__all__ = ["Interrupted", "Simulation", "SimulationError", "SolverOptions"]

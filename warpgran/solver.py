@@ -7,14 +7,16 @@ launch; after each launch one two-integer flag is read back to adapt the segment
 length or undo the launch (see ``step``). Failures are flagged in a device ``status`` array that the caller
 reads when it wants (``Solver.check``, ``Solver.read_status``).
 
-Speed knobs (none changes the physics; measured in docs/benchmarks.md): ``scheme``,
-``cell_list``, ``shear_reference`` (the rebuild test), ``backoff`` (segment lengths),
-``max_segment``, ``launch_steps``.
+Speed knobs (none changes the physics; measured in docs/benchmarks.md) are the fields of ``SolverOptions``,
+passed as ``Simulation(..., solver_options=...)``: ``scheme``, ``cell_list``, ``use_graph``, ``shear_reference``
+(the rebuild test), ``backoff`` (segment lengths), ``max_segment``, ``launch_steps``; each is also an attribute
+of ``Solver`` that may be changed between runs. The library reads no environment variable: the command line
+maps its flags and the environment onto the options (``cli.solver_options``).
 """
 
 from __future__ import annotations
 
-import os
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -36,29 +38,68 @@ class SimulationError(RuntimeError):
     """A run stopped on a failure (blow-up, neighbour overflow); the message says when, where and why."""
 
 
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """How the solver steps (speed and debugging, not physics: on the CPU none changes a bit of the trajectory;
+    measured costs in docs/benchmarks.md). Passed as ``Simulation(..., solver_options=...)`` or ``Batch``; the
+    command line builds one from ``--scheme``, ``--cell-list`` / ``--no-cell-list``, ``--no-graph``.
+
+    - ``scheme``: how a step is split into kernels, one of ``SCHEMES`` (None: ``"two_pass"``; ``Solver.scheme``).
+    - ``cell_list``: neighbour search by the counting-sort cell list (True) or Warp's hash grid (False); None:
+      the cell list up to ``neighbors.CELL_LIST_MAX_GRAINS`` grains (``NeighborList.cell_list``).
+    - ``use_graph``: capture the step loop as a graph (False: launch kernels one by one, for debugging).
+    - ``shear_reference``: the rebuild test measures displacements from the mean flow (``Solver.step``).
+    - ``backoff``: after an undo, hold segments at half its length for a while (``Solver.step``).
+    - ``max_segment``: longest segment [steps] between rebuilds (an undo discards at most this many steps).
+    - ``launch_steps``: steps (whole segments) per graph launch, one host synchronisation each.
+    """
+
+    scheme: str | None = None
+    cell_list: bool | None = None
+    use_graph: bool = True
+    shear_reference: bool = True
+    backoff: bool = True
+    max_segment: int = 1024
+    launch_steps: int = 256
+
+    def __post_init__(self):
+        if self.scheme is not None and self.scheme not in SCHEMES:
+            raise ValueError(f"SolverOptions.scheme = {self.scheme!r}: expected one of {', '.join(SCHEMES)} or None")
+        for name in ("cell_list", "use_graph", "shear_reference", "backoff"):
+            v = getattr(self, name)
+            if not isinstance(v, bool) and not (v is None and name == "cell_list"):
+                raise ValueError(f"SolverOptions.{name} = {v!r}: expected True or False"
+                                 + (" (or None: by size)" if name == "cell_list" else ""))
+        for name in ("max_segment", "launch_steps"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"SolverOptions.{name} = {v!r}: a whole number of steps >= 1")
+
+
 class Solver:
     """Neighbour lists and velocity Verlet for one Model on its device."""
 
-    def __init__(self, model: Model, *, height_hint: float | None = None, use_graph: bool = True):
+    def __init__(self, model: Model, *, height_hint: float | None = None, options: SolverOptions | None = None):
         self.model = model
         k = model.kernels
         self.k = k
         dev = model.device
+        opts = options or SolverOptions()
         self.status = wp.zeros(4, dtype=wp.int32, device=dev)
-        # neighbour search: Warp's HashGrid (radix sort) or our counting-sort cell list over the same cells
-        # (same rows bit for bit; WARPGRAN_CELL_LIST=1|0 overrides the default, see Solver.cell_list)
-        env = os.environ.get("WARPGRAN_CELL_LIST")
-        self.neighbors = NeighborList(model, self.status, height_hint=height_hint,
-                                      cell_list=None if env is None else env == "1")
+        # neighbour search: Warp's HashGrid (radix sort) or our counting-sort cell list over the same cells (same
+        # rows bit for bit), the reference flow of the rebuild test
+        self.neighbors = NeighborList(model, self.status, height_hint=height_hint, cell_list=opts.cell_list,
+                                      shear_reference=opts.shear_reference)
         self.rebuild_flag = wp.zeros(2, dtype=wp.int32, device=dev)  # [moved > skin/4, moved > skin/2]
-        self.segment = 16  # steps between neighbour rebuilds: quartered on an undo, doubled when quiet
-        self.max_segment = 1024  # an undo discards at most this many steps; a rebuild per 1024 steps is ~0.1 us/step
+        # an undo discards at most max_segment steps; a rebuild per 1024 steps is ~0.1 us/step
+        self.max_segment = opts.max_segment
+        self.segment = min(16, self.max_segment)  # steps between rebuilds: quartered on an undo, doubled when quiet
         # after an undo at length L, segments stay <= L/2 until PROBE_SEGMENTS quiet segments at that ceiling (in a
         # flow, rare grains cross the allowance of long segments: without it the length cycles L/4 .. L and every
         # return to L risks another undo; docs/benchmarks.md, "Segment backoff")
-        self.backoff = True
+        self.backoff = opts.backoff
         self._ceiling, self._quiet = self.max_segment, 0
-        self.launch_steps = 256  # whole segments per graph launch (one host synchronisation each)
+        self.launch_steps = opts.launch_steps  # whole segments per graph launch (one host synchronisation each)
         self.max_graphs = 16  # captured graphs kept (least recently used dropped)
         self.redone_launches = 0  # launches undone because a grain moved past skin/2
         self.redone_steps = 0  # the steps of those launches (computed twice)
@@ -71,10 +112,9 @@ class Solver:
         self._status_host = wp.zeros(4, dtype=wp.int32, device="cpu", pinned=pinned)
         self._graphs: dict = {}
         # the step loop is captured as a graph on every device (CUDA graphs; Warp's CPU graphs cut the
-        # per-launch Python overhead); set False to launch kernels one by one (debugging)
-        self.use_graph = use_graph and os.environ.get("WARPGRAN_GRAPH", "1") != "0"
-        # how a step is split into kernels (SCHEMES, see Solver.scheme): WARPGRAN_SCHEME=two_pass|fused|per_contact
-        self.scheme = os.environ.get("WARPGRAN_SCHEME") or None
+        # per-launch Python overhead); False launches kernels one by one (debugging)
+        self.use_graph = bool(opts.use_graph)
+        self.scheme = opts.scheme  # how a step is split into kernels (SCHEMES, see Solver.scheme)
         self._slots = None  # per-contact force and torque slots [padded slot, grain] (per_contact only)
         self._pong = None
         self._pong_of = None
@@ -112,9 +152,16 @@ class Solver:
     @scheme.setter
     def scheme(self, name: str | None) -> None:
         if name is not None and name not in SCHEMES:
-            raise ValueError(f"scheme {name!r} (Solver.scheme, WARPGRAN_SCHEME): expected one of "
+            raise ValueError(f"scheme {name!r} (Solver.scheme, SolverOptions.scheme, --scheme): expected one of "
                              f"{', '.join(SCHEMES)} or None")
         self._scheme = name
+
+    @property
+    def options(self) -> SolverOptions:
+        """The options in force now (the attributes below may have been changed since construction)."""
+        return SolverOptions(scheme=self.scheme, cell_list=self.cell_list, use_graph=self.use_graph,
+                             shear_reference=self.shear_reference, backoff=self.backoff,
+                             max_segment=int(self.max_segment), launch_steps=int(self.launch_steps))
 
     @property
     def cell_list(self) -> bool:

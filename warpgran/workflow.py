@@ -158,19 +158,20 @@ def add_run_arguments(parser) -> None:
                              "/contacts of the run file")
 
 
-def make_simulation(scene, *, device: str = "cpu", from_=None):
+def make_simulation(scene, *, device: str = "cpu", from_=None, solver_options=None):
     """The Simulation of ``warpgran run``: from the scene's loose lattice, or from a prepared file ``from_``
-    (ValueError naming the problem if it is not one, or does not fit the scene)."""
+    (ValueError naming the problem if it is not one, or does not fit the scene); ``solver_options``: how the
+    solver steps (``warpgran.solver.SolverOptions``)."""
     from .simulation import Simulation
 
     if not from_:
-        return Simulation(scene, device=device)
+        return Simulation(scene, device=device, solver_options=solver_options)
     from . import chute
 
     path = Path(from_)
     if not path.exists():
         raise ValueError(f"--from {path}: no such file (make one with: warpgran prepare SCENE --out {path})")
-    return chute.from_prepared(path, scene, device=device, keep_last_good=True)
+    return chute.from_prepared(path, scene, device=device, keep_last_good=True, solver_options=solver_options)
 
 
 def check_end(total: int, sim, scene) -> str | None:
@@ -188,7 +189,7 @@ def check_end(total: int, sim, scene) -> str | None:
 def cmd_prepare(args) -> int:
     from . import scene as sc
     from .build import check_buildable
-    from .cli import _err, parse_overrides
+    from .cli import _err, parse_overrides, solver_options
 
     try:
         scene = sc.load(args.scene)
@@ -220,11 +221,16 @@ def cmd_prepare(args) -> int:
         return _err(f"--device = {args.device!r}: not available here (devices: "
                     + ", ".join(str(d) for d in wp.get_devices()) + ")")
     kw = {k: getattr(args, k) for k in ("ke_tol", "max_time", "relax_time") if getattr(args, k) is not None}
+    try:
+        options = solver_options(args)
+    except ValueError as e:
+        return _err(str(e))
     log.info(f"{scene.scene.name}: sedimentation under vertical gravity until at rest "
              f"(K = KE / (N m g d) < {kw.get('ke_tol', 1e-6):g}, with drag, then after a relaxation without) "
              f"on {args.device}")
     try:
-        prep = chute.prepare(scene, device=args.device, path=out, progress=not args.quiet, **kw)
+        prep = chute.prepare(scene, device=args.device, path=out, progress=not args.quiet,
+                             solver_options=options, **kw)
     except SimulationError as e:
         return _err(f"prepare failed: {e}", 3)
     except RuntimeError as e:
@@ -253,4 +259,7 @@ def register(sub) -> None:
     p.add_argument("--relax-time", type=float, help="relaxation without drag before the second check [s] "
                                                     "(default 20 sqrt(d/g))")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    from .cli import add_solver_arguments
+
+    add_solver_arguments(p)
     p.set_defaults(func=cmd_prepare)
