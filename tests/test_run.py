@@ -255,9 +255,9 @@ def test_cli_solver_flags_override_the_environment_which_only_the_cli_reads():
 
 
 def test_only_the_cli_reads_environment_variables():
-    """The library takes options (``SolverOptions``), not the environment: no module of warpgran/ but cli.py
-    names a WARPGRAN_ variable or reads os.environ / os.getenv."""
+    """The library takes options (``SolverOptions``), not the environment: no module of warpgran/ but the
+    command line's (cli.py, cli_common.py) names a WARPGRAN_ variable or reads os.environ / os.getenv."""
     root = Path(__file__).resolve().parents[1] / "warpgran"
-    readers = [p.relative_to(root).as_posix() for p in root.rglob("*.py") if p.name != "cli.py"
+    readers = [p.relative_to(root).as_posix() for p in root.rglob("*.py") if p.name not in ("cli.py", "cli_common.py")
                and any(s in p.read_text() for s in ("WARPGRAN_", "os.environ", "getenv"))]
     assert readers == []

@@ -283,7 +283,9 @@ def test_3d_run_recorded_as_a_slice_holds_the_slab_spheres_shaded_by_contact_str
                          profiles=measure.SlabProfiler(sim), theta_r=20.0, beta=0.9)
     frames = {}
 
-    class Keep:  # the frames the writer saw, as the run saw them
+    from warpgran.writers import Writer
+
+    class Keep(Writer):  # the frames the writer saw, as the run saw them
         def write(self, s):
             frames[s.step_count] = {k: v.copy() for k, v in s.frame().items()}
 

@@ -413,7 +413,7 @@ def test_profiles_of_a_resumed_run_are_those_of_the_uninterrupted_run(tmp_path):
     sim = Simulation(scene)
     workflow.run_writer(tmp_path / "cut.h5", sim)
     sim.output()
-    sim.checkpoint_path, sim.checkpoint_every = tmp_path / "c.h5", half
+    sim.writers.append(checkpoint.CheckpointWriter(tmp_path / "c.h5", every_steps=half))
     sim.run(half + 200)  # on past the checkpoint (frames and profiles that the restart drops), then stopped
     close(sim)
     sim = checkpoint.resume(tmp_path / "c.h5")

@@ -96,6 +96,8 @@ from pathlib import Path
 
 import numpy as np
 
+from warpgran.writers import Writer
+
 from .figures import CORE, PhasedTheory, VizError, scene_dict
 
 __all__ = ["RerunWriter", "rrd_from_run", "read_rrd", "render_png", "render_env", "rerun_binary",
@@ -480,8 +482,8 @@ def json_dumps(d) -> str:
     return json.dumps(d, sort_keys=True)
 
 
-class RerunWriter:
-    """Simulation writer recording to a Rerun ``.rrd`` file (see the module doc).
+class RerunWriter(Writer):
+    """Simulation writer (``warpgran.writers.Writer``) recording to a Rerun ``.rrd`` file (see the module doc).
 
     ``RerunWriter(path, sim, every=K)``: log every K-th call of ``write`` (i.e. every K output
     frames; the first call is logged; ``close("complete")`` logs the final state if its frame was

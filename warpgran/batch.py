@@ -502,22 +502,26 @@ __all__ = ["Batch", "Member", "batch_key"]
 # ----------------------------------------------------------------------------- batched chute runs
 
 def _ke_per_scene(batch: "Batch") -> np.ndarray:
-    """K = KE / (M g d) per scene (translational + rotational, mobile grains), from one host copy."""
+    """K = KE / (M g d) per scene (translational + rotational, mobile grains; ``contact.kinetic_energy`` with the
+    masses and inertias of the kernels, 1 / inv_mass and 1 / inv_inertia, as ``chute.ke_ratio``), from one host
+    copy."""
+    from .contact import kinetic_energy
+
     md, st = batch.model, batch.state
-    v = st.velocity.numpy().astype(np.float64)
-    w = st.angular_velocity.numpy().astype(np.float64)
+    v = st.velocity.numpy()
+    w = st.angular_velocity.numpy()
     im = md.inv_mass.numpy().astype(np.float64)
     ii = md.inv_inertia.numpy().astype(np.float64)
-    mob = im > 0
-    m = np.where(mob, 1.0 / np.where(mob, im, 1.0), 0.0)
-    inertia = np.where(ii > 0, 1.0 / np.where(ii > 0, ii, 1.0), 0.0)
-    w2 = w**2 if w.ndim == 1 else np.sum(w**2, axis=1)
-    ke = 0.5 * m * np.sum(v**2, axis=1) + 0.5 * inertia * w2
     out = np.zeros(len(batch.members))
     for k, mem in enumerate(batch.members):
         sl = slice(mem.start, mem.stop)
-        g, d = mem.scene.gravity.g, mem.scene.diameter
-        out[k] = float(np.sum(ke[sl]) / (np.sum(m[sl]) * g * d)) if np.sum(m[sl]) > 0 else 0.0
+        mob = im[sl] > 0
+        if not mob.any():
+            continue
+        m, iim = 1.0 / im[sl][mob], ii[sl][mob]
+        inertia = np.where(iim > 0, 1.0 / np.where(iim > 0, iim, 1.0), 0.0)  # no spin energy where 1/I is 0
+        ke = kinetic_energy(m, v[sl][mob], inertia=inertia, angular_velocity=w[sl][mob])
+        out[k] = ke / (float(np.sum(m)) * mem.scene.gravity.g * mem.scene.diameter)
     return out
 
 

@@ -11,6 +11,10 @@ Restart does not recompute anything: the arrays are loaded as they were and
 stepping continues with the same kernels in the same order, so an interrupted and
 resumed run is bit-identical to an uninterrupted one on the same device.
 
+A run writes checkpoints through a writer, ``sim.writers.append(CheckpointWriter(path, every_steps=n))``: every
+n steps and when the run is stopped (``Simulation.stop_requested``); :func:`resume` makes the Simulation that
+continues one. The Simulation knows nothing of checkpoints (this module imports it, not the reverse).
+
 Atomicity: the file is written to ``<path>.tmp``, flushed and fsync'ed, then renamed
 over ``<path>`` (``os.replace``): the previous checkpoint stays complete until the
 new one is.
@@ -28,6 +32,7 @@ import numpy as np
 from . import __version__
 from . import scene as sc
 from .model import make_model
+from .writers import Writer
 
 FORMAT = "warpgran-checkpoint/1"
 STATE_FIELDS = ("position", "position_lo", "velocity", "angular_velocity", "force", "torque", "velocity_half",
@@ -60,6 +65,22 @@ def write_checkpoint(path: str | Path, sim) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+class CheckpointWriter(Writer):
+    """A ``writers.Writer`` that writes the checkpoint ``path`` every ``every_steps`` steps (the run's chunks end
+    at their multiples) and at the step where a run is stopped (``Simulation.stop_requested``, e.g. on SIGTERM);
+    not at the plain end of a run."""
+
+    def __init__(self, path: str | Path, *, every_steps: int):
+        if not isinstance(every_steps, int) or isinstance(every_steps, bool) or every_steps < 1:
+            raise ValueError(f"CheckpointWriter every_steps = {every_steps!r}: a whole number of steps >= 1")
+        self.path = Path(path)
+        self.every_steps = every_steps
+
+    def write(self, sim) -> None:
+        if sim.step_count % self.every_steps == 0 or sim.stop_requested:
+            write_checkpoint(self.path, sim)
 
 
 def read_checkpoint(path: str | Path) -> dict:

@@ -114,7 +114,8 @@ def _chute_kernels(features):
     @kernel
     def sums(v: wp.array(dtype=vel), w: wp.array(dtype=ang), inv_mass: wp.array(dtype=F),
              inv_inertia: wp.array(dtype=F), out: wp.array(dtype=wp.float64)):
-        """out[0] += KE (translation + rotation) [J], out[1] += m v_x [kg m/s], out[2] += m [kg]."""
+        """out[0] += KE (translation + rotation) [J], out[1] += m v_x [kg m/s], out[2] += m [kg]: the device twin
+        of ``contact.kinetic_energy`` (which host code calls), with the kernels' 1 / inv_mass and 1 / inv_inertia."""
         i = wp.tid()
         im = inv_mass[i]
         if im == F(0.0):
@@ -585,17 +586,15 @@ def smooth_profiles(profiles, n: int) -> list:
 
 def fit_mu_of_I_profiles(profiles, *, mode: str, depth_range=None, t_range=(-np.inf, np.inf), smooth: int = 1,
                          I_min: float = 0.0) -> MuIFit:
-    """:func:`warpgran.analysis.fit_mu_of_I` (estimator ``mode``) on the profiles of one run with
-    t_range[0] <= t <= t_range[1], optionally averaging ``smooth`` consecutive profiles first. Default depth
-    range: 2 d below the surface to 3 d above the base."""
+    """:func:`warpgran.analysis.fit_mu_of_I_profiles` (the one mu(I) fit, estimator ``mode``) on the profiles of
+    one run with t_range[0] <= t <= t_range[1], optionally averaging ``smooth`` consecutive profiles first.
+    Default depth range: 2 d below the surface to 3 d above the base."""
     sel = [p for p in profiles if t_range[0] <= p.time <= t_range[1]]
     groups = smooth_profiles(sel, smooth) if smooth > 1 else sel
     p0 = sel[0]
-    if depth_range is None:
+    if depth_range is None:  # of the first profile selected (before smoothing)
         depth_range = (2.0 * p0.d, p0.thickness - 3.0 * p0.d)
-    t = np.array([float(np.mean(g.times)) if isinstance(g, ms.Averaged) else g.time for g in groups])
-    return fit_mu_of_I(an.stack(groups, "inertial_number"), an.stack(groups, "friction"), p0.depth, mode=mode,
-                       time=t, depth_range=depth_range, I_min=I_min)
+    return an.fit_mu_of_I_profiles(groups, mode=mode, depth_range=depth_range, I_min=I_min)
 
 
 # ----------------------------------------------------------------------------- angle of repose

@@ -16,10 +16,10 @@ import signal
 import sys
 from pathlib import Path
 
+from .cli_common import (SOLVER_ENVIRONMENT, _err, add_solver_arguments, parse_overrides,  # noqa: F401 (re-exported)
+                         solver_options)
 
-def _err(msg: str, code: int = 2) -> int:
-    print(f"warpgran: {msg}", file=sys.stderr)
-    return code
+
 
 
 class _Parser(argparse.ArgumentParser):
@@ -33,77 +33,6 @@ def _estimate_output_bytes(scene, steps: int, n: int) -> int:
     fb = 4 if scene.scene.precision == "float32" else 8  # mixed writes float64
     per_grain = fb * (2 * scene.dim + (1 if scene.dim == 2 else 3) + 1) + 4
     return frames * n * per_grain
-
-
-# the environment variables of the solver's options, read by the command line only (``solver_options``)
-SOLVER_ENVIRONMENT = ("WARPGRAN_SCHEME", "WARPGRAN_CELL_LIST", "WARPGRAN_GRAPH", "WARPGRAN_FUSED")
-
-
-def add_solver_arguments(parser) -> None:
-    """The solver's options (``warpgran.solver.SolverOptions``) as flags of a subcommand."""
-    from .solver import SCHEMES
-
-    g = parser.add_argument_group("solver (speed, not physics)")
-    g.add_argument("--scheme", choices=SCHEMES, help="how a step is split into kernels (default two_pass; "
-                                                     "environment WARPGRAN_SCHEME)")
-    g.add_argument("--cell-list", action=argparse.BooleanOptionalAction, default=None,
-                   help="neighbour search by the counting-sort cell list, or (--no-cell-list) Warp's hash grid "
-                        "(default: by size; environment WARPGRAN_CELL_LIST=1|0)")
-    g.add_argument("--no-graph", action="store_true",
-                   help="launch kernels one by one instead of a captured graph (debugging; WARPGRAN_GRAPH=0)")
-
-
-def _env_switch(env, name: str, meaning: str) -> bool | None:
-    """A 0/1 environment variable as a bool (None when unset); ValueError naming it otherwise."""
-    value = env.get(name)
-    if value in (None, ""):
-        return None
-    if value not in ("0", "1"):
-        raise ValueError(f"{name}={value!r}: expected 1 ({meaning}) or 0 (unset it for the default)")
-    return value == "1"
-
-
-def solver_options(args=None, environ=None):
-    """The ``SolverOptions`` of a command: the flags of ``add_solver_arguments`` over the environment variables
-    (``SOLVER_ENVIRONMENT``) WARPGRAN_SCHEME (two_pass|fused|per_contact), WARPGRAN_FUSED=1 (the old name of
-    scheme fused), WARPGRAN_CELL_LIST=1|0, WARPGRAN_GRAPH=1|0. They are read here only: the library takes
-    options, not the environment. ValueError naming the variable on a bad value."""
-    from .solver import SCHEMES, SolverOptions
-
-    env = os.environ if environ is None else environ
-    scheme = env.get("WARPGRAN_SCHEME") or None
-    if scheme is not None and scheme not in SCHEMES:
-        raise ValueError(f"WARPGRAN_SCHEME={scheme!r}: expected one of {', '.join(SCHEMES)} (or --scheme)")
-    if scheme is None and _env_switch(env, "WARPGRAN_FUSED", "scheme fused"):
-        scheme = "fused"
-    cell_list = _env_switch(env, "WARPGRAN_CELL_LIST", "the cell list; 0: Warp's hash grid")
-    use_graph = _env_switch(env, "WARPGRAN_GRAPH", "captured graphs; 0: kernels one by one") is not False
-    if args is not None:
-        scheme = getattr(args, "scheme", None) or scheme
-        if getattr(args, "cell_list", None) is not None:
-            cell_list = bool(args.cell_list)
-        if getattr(args, "no_graph", False):
-            use_graph = False
-    return SolverOptions(scheme=scheme, cell_list=cell_list, use_graph=use_graph)
-
-
-def parse_overrides(items) -> dict:
-    """``["material.youngs_modulus=1e8", 'scene.precision="mixed"']`` -> ``{"material": {...}, "scene": {...}}``;
-    values are TOML (a bare word is taken as a string)."""
-    import tomllib
-
-    out: dict = {}
-    for item in items:
-        key, eq, value = item.partition("=")
-        section, dot, name = key.strip().partition(".")
-        if not eq or not dot or not section or not name:
-            raise ValueError(f"{item!r}: expected SECTION.KEY=VALUE")
-        try:
-            v = tomllib.loads(f"v = {value.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            v = value.strip()
-        out.setdefault(section, {})[name] = v
-    return out
 
 
 def cmd_run(args) -> int:
@@ -197,7 +126,9 @@ def cmd_run(args) -> int:
             _close(sim, "failed")
             return _err(str(e))
     if ckpt is not None and args.checkpoint_every:
-        sim.checkpoint_path, sim.checkpoint_every = ckpt, args.checkpoint_every
+        from .checkpoint import CheckpointWriter
+
+        sim.writers.append(CheckpointWriter(ckpt, every_steps=args.checkpoint_every))
     print(f"warpgran: {scene.scene.name}: {sim.model.n} grains ({sim.model.n_fixed} glued), dim {scene.dim}, "
           f"dt {scene.dt:.4g} s, steps {sim.step_count} -> {total} ({total * scene.dt:.4g} s) on {args.device}",
           file=sys.stderr)
@@ -226,9 +157,9 @@ def cmd_run(args) -> int:
 
 
 def _close(sim, status: str) -> None:
-    for w in sim.writers:
-        if hasattr(w, "close"):
-            w.close(status)
+    from .writers import close_all
+
+    close_all(sim.writers, status)
 
 
 def cmd_verify(args) -> int:

@@ -147,7 +147,7 @@ def export_run(run, out, *, fmt: str, frames: str | None = None, force: bool = F
 
 
 def cmd_export(args) -> int:
-    from .cli import _err
+    from .cli_common import _err
 
     try:
         n = export_run(args.run, args.out, fmt=args.format, frames=args.frames, force=args.force)

@@ -24,6 +24,7 @@ import numpy as np
 import warp as wp
 
 from .kernels import build_kernels, feature_module
+from .writers import FileExtra
 
 wp.set_module_options({"enable_backward": False})
 
@@ -155,7 +156,7 @@ def contact_list(sim, state=None) -> dict:
     return {"pairs": pairs[order], "normal_force": fn_[order], "tangential_force": ft_[order], "normal": n_[order]}
 
 
-class ContactsOutput:
+class ContactsOutput(FileExtra):
     """The ``/contacts`` group of a run file (layout in :mod:`warpgran.io`): the :func:`contact_list` of every
     frame appended to ragged datasets, indexed by ``start`` and ``count`` per frame. An ``extras`` member of
     :class:`warpgran.io.H5Writer` (``H5Writer(..., contacts=True)``)."""

@@ -54,6 +54,7 @@ import h5py
 import numpy as np
 
 from . import __version__
+from .writers import Writer
 
 FORMAT = "warpgran-run/1"
 
@@ -62,15 +63,15 @@ class OutputExistsError(FileExistsError):
     pass
 
 
-class H5Writer:
+class H5Writer(Writer):
     """Append frames of a Simulation to an HDF5 file (see module docstring for the layout)."""
 
     def __init__(self, path: str | Path, sim, *, force: bool = False, append: bool = False, contacts: bool = False,
                  extras=()):
-        """``contacts``: also write the contacts of every frame (/contacts). ``extras``: objects that add
-        groups to the file, each with ``create(file, sim)`` (called before SWMR mode, when no group can be
-        added any more), ``reopen(file, sim)`` (on ``append``: drop what is later than the simulation's
-        step) and optionally ``write_frame(file, sim)`` (with every frame)."""
+        """``contacts``: also write the contacts of every frame (/contacts). ``extras``: ``writers.FileExtra``
+        objects that add groups to the file: ``create(file, sim)`` (called before SWMR mode, when no group can
+        be added any more), ``reopen(file, sim)`` (on ``append``: drop what is later than the simulation's
+        step) and ``write_frame(file, sim)`` (with every frame)."""
         from .frame_data import ImageTracker
 
         path = Path(path)
@@ -153,9 +154,9 @@ class H5Writer:
             fr[name].resize(keep, axis=0)
         self.frames = keep
         self.times = [float(t) for t in fr["time"][:keep]]
-        if "contacts" in self.f and not any(type(x).__name__ == "ContactsOutput" for x in self.extras):
-            from .frame_data import ContactsOutput
+        from .frame_data import ContactsOutput
 
+        if "contacts" in self.f and not any(isinstance(x, ContactsOutput) for x in self.extras):
             self.extras.append(ContactsOutput())
         for x in self.extras:
             x.reopen(self.f, sim)
@@ -185,8 +186,7 @@ class H5Writer:
                     mean_coordination=float(np.mean(data["coordination"][mob])) if mob.any() else 0.0)
         fr = self.f["frames"]
         for x in self.extras:
-            if hasattr(x, "write_frame"):
-                x.write_frame(self.f, sim)
+            x.write_frame(self.f, sim)
         for name in self.fields:
             ds = fr[name]
             ds.resize(self.frames + 1, axis=0)

@@ -84,6 +84,7 @@ import warp as wp
 
 from . import profiles as _pf
 from . import measure_kernels
+from .writers import Writer
 from .profiles import (DERIVED, FIELDS, FORMAT, PRIMARY, UNITS, Averaged, Profile, average, depth_average,  # noqa: F401
                        derived_fields, ensemble_average, lithostatic, load_profiles, read_profiles, time_average,
                        weight_above)
@@ -301,8 +302,8 @@ def _attrs(profiler: "SlabProfiler", sim) -> dict:
                 thickness_2d=sim.model.thickness_2d, base_level=profiler.base_level, scene=sim.scene.to_json())
 
 
-class ProfileWriter:
-    """Writer (``write(sim)``, ``close()``): a profile per ``average`` calls, kept in ``self.profiles`` and, if
+class ProfileWriter(Writer):
+    """A ``writers.Writer`` (``write(sim)``, ``close()``): a profile per ``average`` calls, kept in ``self.profiles`` and, if
     a target is given, appended to HDF5 group ``/profiles`` (layout in :mod:`warpgran.profiles`).
 
     ``average`` = 1 (default): each call writes a snapshot. ``average`` = n > 1: each call adds a sample

@@ -49,11 +49,9 @@ class Simulation:
         if initialize:
             self.solver.initialize(state, self.control)
         self.solver.check(state)
-        self.writers: list = []
+        self.writers: list = []  # warpgran.writers.Writer objects (frames, profiles, checkpoints, recordings)
         self._written: dict = {}  # id(writer) -> step of its last write (a writer writes a step once)
         self.chunk_hooks: list = []  # hook(sim) after every chunk that passed the checks (e.g. io.ImageTracker)
-        self.checkpoint_path = None
-        self.checkpoint_every = 0
         self.stop_requested: str | None = None  # set (e.g. by a signal handler) to stop between chunks
         self._init_escape_check()
         self.last_good: State | None = state.clone() if keep_last_good else None
@@ -74,17 +72,16 @@ class Simulation:
 
     # ------------------------------------------------------------------ run
     def run(self, steps: int, *, output_every: int | None = None, progress: bool = False, callback=None) -> None:
-        """Advance ``steps`` steps. Writers are called every ``output_every`` steps and at the end (a writer
-        with an ``every_steps`` attribute > 0 keeps its own interval instead); ``callback(sim)`` every
-        ``output_every`` steps; a checkpoint is written every ``checkpoint_every`` steps when
-        ``checkpoint_path`` is set; ``chunk_hooks`` (callables ``hook(sim)``) run after every chunk of
-        steps that passed the checks. ``progress``: a bar (``warpgran.progress``: tqdm on a terminal,
-        log lines elsewhere).
+        """Advance ``steps`` steps. Writers (``warpgran.writers.Writer``) are called every ``output_every``
+        steps and at the end (a writer with ``every_steps`` > 0 keeps its own interval instead: checkpoints are
+        ``checkpoint.CheckpointWriter``); ``callback(sim)`` every ``output_every`` steps; ``chunk_hooks``
+        (callables ``hook(sim)``) run after every chunk of steps that passed the checks. ``progress``: a bar
+        (``warpgran.progress``: tqdm on a terminal, log lines elsewhere).
 
         Raises SimulationError on a failure (writers get ``failure``), and Interrupted when
-        ``stop_requested`` is set (after writing a checkpoint and the current frame)."""
+        ``stop_requested`` is set (after every writer has seen the current state: a checkpoint writer then
+        writes it)."""
         every = output_every if output_every is not None else (self.scene.time.output_every or max(1, steps // 20))
-        ck = self.checkpoint_every if self.checkpoint_path else 0
         check = self.scene.time.check_every
         end = self._step + steps
         s0 = self._step
@@ -98,8 +95,6 @@ class Simulation:
                 n = min(check, every - (self._step % every), end - self._step)
                 for e in self._writer_intervals():
                     n = min(n, e - (self._step % e))
-                if ck:
-                    n = min(n, ck - (self._step % ck))
                 self._apply_schedule()
                 self.solver.step(self.state, self.control, n)
                 try:
@@ -118,14 +113,9 @@ class Simulation:
                 self.output(every=every)
                 if self._step % every == 0 and callback is not None:
                     callback(self)
-                if ck and self._step % ck == 0:
-                    self.write_checkpoint()
                 if self.stop_requested:
                     self.output(every=every, final=True)
-                    if self.checkpoint_path:
-                        self.write_checkpoint()
-                    raise Interrupted(f"{self.stop_requested} at step {self._step} (t = {self.time:.6g} s)"
-                                      + (f"; checkpoint {self.checkpoint_path}" if self.checkpoint_path else ""))
+                    raise Interrupted(f"{self.stop_requested} at step {self._step} (t = {self.time:.6g} s)")
                 if bar is not None:
                     bar.update(n)
             if steps > 0:
@@ -137,7 +127,7 @@ class Simulation:
                 bar.close()
 
     def _writer_intervals(self) -> list[int]:
-        return [int(e) for e in (getattr(w, "every_steps", 0) for w in self.writers) if e]
+        return [int(w.every_steps) for w in self.writers if w.every_steps]
 
     # ------------------------------------------------------- box escapes
     def _init_escape_check(self) -> None:
@@ -188,11 +178,6 @@ class Simulation:
                    "was flung out (a blow-up, or raise safety.max_height if such flights are meant)")
         raise SimulationError(where + why)
 
-    def write_checkpoint(self) -> None:
-        from .checkpoint import write_checkpoint
-
-        write_checkpoint(self.checkpoint_path, self)
-
     def _apply_schedule(self) -> None:
         """Set gravity from the scene's slope schedule at the current time (between chunks: the slope
         is piecewise constant over ``time.check_every`` steps), unless ``set_slope`` overrode it."""
@@ -203,15 +188,14 @@ class Simulation:
 
     def _fail(self, err: Exception) -> None:
         for w in self.writers:
-            if hasattr(w, "failure"):
-                w.failure(self, str(err))
+            w.failure(self, str(err))
 
     def output(self, *, every: int | None = None, final: bool = False) -> None:
         """Call the writers that are due at this step: all of them without ``every``; else those whose
         interval (``every_steps``, or ``every``) divides the step, or, with ``final``, every writer that
         has not written this step yet."""
         for w in self.writers:
-            e = getattr(w, "every_steps", 0) or every
+            e = w.every_steps or every
             if e is not None and not final and self._step % e != 0:
                 continue
             if self._written.get(id(w)) == self._step:

@@ -210,7 +210,7 @@ def damping_law_restitution(law: str, *, v: float, youngs_modulus: float = QUART
     mat = {**QUARTZ, "youngs_modulus": youngs_modulus}
     radius = 0.05
     m = 4.0 / 3.0 * math.pi * radius**3 * mat["density"]
-    estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
+    estar = ct.effective_modulus(mat["youngs_modulus"], mat["poisson_ratio"])
     dt = ct.hertz_impact(m_eff=m / 2.0, r_eff=radius / 2.0, e_eff=estar, v=v)["duration"] / per_contact
     material = {k: keys.pop(k) for k in ("damping_rule", "damping_reference_modulus") if k in keys}
     scene = impact_scene(mat, radius=radius, dt=dt, damping=keys.pop("damping", 0.8), damping_law=law, **keys)

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from . import profiles as pf
+from .writers import FileExtra, Writer
 
 log = logging.getLogger("warpgran")
 
@@ -75,7 +76,7 @@ def call_guarded(func, args) -> int:
 # ----------------------------------------------------------------------------- profiles in run files
 
 
-class RunProfiles:
+class RunProfiles(Writer, FileExtra):
     """Coarse-grained depth profiles of a run, written into the run file's ``/profiles`` group every
     ``every_steps`` steps (a Simulation writer with its own interval, and an ``extras`` member of
     :class:`warpgran.io.H5Writer`, which creates the group before the file goes into SWMR mode).
@@ -123,8 +124,6 @@ class RunProfiles:
         self.group = g
 
     def write(self, sim) -> None:
-        from . import measure as ms
-
         if self.group is not None:
             pf.append(self.group, self.profiler.profile(sim.state))
 
@@ -189,7 +188,7 @@ def check_end(total: int, sim, scene) -> str | None:
 def cmd_prepare(args) -> int:
     from . import scene as sc
     from .build import check_buildable
-    from .cli import _err, parse_overrides, solver_options
+    from .cli_common import _err, parse_overrides, solver_options
 
     try:
         scene = sc.load(args.scene)
@@ -259,7 +258,7 @@ def register(sub) -> None:
     p.add_argument("--relax-time", type=float, help="relaxation without drag before the second check [s] "
                                                     "(default 20 sqrt(d/g))")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
-    from .cli import add_solver_arguments
+    from .cli_common import add_solver_arguments
 
     add_solver_arguments(p)
     p.set_defaults(func=cmd_prepare)
