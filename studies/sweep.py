@@ -493,7 +493,9 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
         if status == "done" and r.get("times") is not None and not (rd / "vbar.npz").exists():
             np.savez(rd / "vbar.npz", times=np.asarray(r["times"], float), vbar=np.asarray(r["vbar"], float))
         times = r.get("times")
-        extra = {k: v for k, v in r.items() if k not in ("times", "vbar", "status", "message")
+        reserved = ("times", "vbar", "status", "message", "device", "run_id", "case", "format", "batch", "runner",
+                    "host", "finished", "t_end", "n_samples", "device_name")
+        extra = {k: v for k, v in r.items() if k not in reserved
                  and (v is None or isinstance(v, (str, int, float, bool)))}
         summary = dict(format=SUMMARY_FORMAT, run_id=c["run_id"], status=status, message=r.get("message", ""),
                        case=dict(identity=identity(c), groups=c.get("groups", []), t1_nominal=c.get("t1_nominal"),
@@ -626,12 +628,14 @@ class _Bars:
     def __init__(self, quiet: bool = False):
         self.quiet = quiet
         self.bars = {}
-        try:
-            from tqdm import tqdm
+        self.tqdm = None
+        if sys.stderr.isatty():  # a bar on a terminal only: a redirected log gets plain lines, no \r
+            try:
+                from tqdm import tqdm
 
-            self.tqdm = tqdm
-        except ImportError:
-            self.tqdm = None
+                self.tqdm = tqdm
+            except ImportError:
+                pass
         self.last = 0.0
 
     def __call__(self, info: dict) -> None:
