@@ -48,13 +48,15 @@ def target_rows(folders) -> list[dict]:
     rows = []
 
     def add(target, goal, best, fmt, ok):
+        """ok: the goal as a test of the value, or None for a figure that is only reported (met is None)."""
         if best is None:
             rows.append({"target": target, "goal": goal, "figure": "not measured", "value": None, "source": "",
-                         "met": None})
+                         "met": None, "reported": ok is None})
         else:
             value, path, data, extra = best
             rows.append({"target": target, "goal": goal, "figure": fmt(value, extra), "value": value,
-                         "source": _src(path, data), "met": bool(ok(value))})
+                         "source": _src(path, data), "met": None if ok is None else bool(ok(value)),
+                         "reported": ok is None})
 
     def best_of(cands, key=max):
         cands = list(cands)
@@ -118,8 +120,8 @@ def target_rows(folders) -> list[dict]:
                 if "float64" in us and "float32" in us:
                     cost.append((us["float64"] / us["float32"], path, data, (n, dim)))
     largest = max(cost, key=lambda c: c[3][0]) if cost else None  # the largest bed measured in both
-    add("6. float64 against float32 on the GPU", "reported", largest,
-        lambda v, n: f"{v:.2f}x the time ({n[0]} grains, {n[1]}D)", lambda v: True)
+    add("6. float64 against float32 on the GPU", "reported (no goal)", largest,
+        lambda v, n: f"{v:.2f}x the time ({n[0]} grains, {n[1]}D)", None)
     return rows
 
 
@@ -129,7 +131,7 @@ def main(argv=None):
     w = max(len(r["target"]) for r in rows)
     print(f"{'target':<{w}}  {'goal':<26} {'met':<5} figure  [source]")
     for r in rows:
-        met = {True: "yes", False: "NO", None: "-"}[r["met"]]
+        met = "rep." if r["reported"] else {True: "yes", False: "NO", None: "-"}[r["met"]]
         print(f"{r['target']:<{w}}  {r['goal']:<26} {met:<5} {r['figure']}  [{r['source']}]")
 
 

@@ -61,4 +61,6 @@ def test_targets_table_meets_a_target_only_when_the_figure_reaches_the_goal(tmp_
     assert t4["met"] is True and t4["value"] == 288.8
     assert t5["met"] is False and abs(t5["value"] - 0.98) < 1e-12  # mobile grains only
     assert abs(t6["value"] - 2.0) < 1e-12 and "other" not in t6["source"]
+    assert t6["met"] is None and t6["reported"]  # a cost without a goal is reported, never "met"
+    assert not any(t["reported"] for t in (t12, t13, t2, t3, t4, t5))
     assert t13["value"] == 4e9 and t13["met"] is True  # the other card's 3D bed counts for target 1

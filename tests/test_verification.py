@@ -8,8 +8,11 @@ from warpgran import verify
 @pytest.mark.parametrize("case", list(verify.CASES))
 def test_verification_case(case, device):
     rows = verify.CASES[case](device=device)
-    assert rows, "a case must produce rows"
-    failed = [r for r in rows if not r["passed"]]
+    checked = [r for r in rows if not r["reported"]]
+    assert checked, "a case must produce verified rows"
+    for r in rows:  # a reported row has no reference and is never counted as passed
+        assert (r["passed"] is None and r["analytic"] is None) if r["reported"] else isinstance(r["passed"], bool)
+    failed = [r for r in checked if not r["passed"]]
     assert not failed, "\n".join(
         f"{r['case']}: simulated {r['simulated']:.6g}, analytic {r['analytic']:.6g}, error {r['rel_error']:.3g} "
         f"> {r['tolerance']:.3g}" for r in failed)
@@ -46,3 +49,14 @@ def test_float32_scene_with_the_papers_time_step_warns_of_biased_kicks():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         make_model(paper.replace(scene={"precision": "mixed"}), radius=[0.05], fixed=[False])
+
+
+def test_damped_hertz_ode_reference_is_elastic_without_damping_and_kuwabara_kono_at_low_speed():
+    """The reference of the paper-damping rows (contact.damped_hertz_restitution, scipy solve_ivp) on its own:
+    e = 1 at gamma = 0, and 1 - e = a v^(1/5) at small speed with one constant a (Kuwabara-Kono scaling)."""
+    from warpgran import contact as ct
+
+    kw = dict(m_eff=0.5, r_eff=0.025, e_eff=7e9)
+    assert ct.damped_hertz_restitution(gamma=0.0, v=1.0, **kw) == pytest.approx(1.0, abs=1e-8)
+    a = [(1 - ct.damped_hertz_restitution(gamma=1e5, v=v, **kw)) / v**0.2 for v in (1e-7, 1e-6)]
+    assert a[0] == pytest.approx(a[1], rel=2e-3)

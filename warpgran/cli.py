@@ -178,12 +178,18 @@ def cmd_verify(args) -> int:
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
+        checked = [r for r in rows if not r.get("reported")]
         w = max(len(r["case"]) for r in rows)
         print(f"{'case':<{w}}  {'simulated':>13}  {'analytic':>13}  {'rel.err':>9}  {'tol':>7}  ok")
-        for r in rows:
+        for r in checked:
             print(f"{r['case']:<{w}}  {r['simulated']:>13.6g}  {r['analytic']:>13.6g}  {r['rel_error']:>9.2e}  "
                   f"{r['tolerance']:>7.1e}  {'yes' if r['passed'] else 'NO'}")
-    return 0 if all(r["passed"] for r in rows) else 1
+        reported = [r for r in rows if r.get("reported")]
+        if reported:
+            print("\nreported (no independent reference; not counted as verified):")
+            for r in reported:
+                print(f"{r['case']:<{w}}  {r['simulated']:>13.6g}  {r['note']}")
+    return 0 if all(r["passed"] for r in rows if not r.get("reported")) else 1
 
 
 def cmd_scene_doc(args) -> int:

@@ -140,6 +140,38 @@ def hertz_impact(*, m_eff: float, r_eff: float, e_eff: float, v: float) -> dict:
     return {"duration": duration, "max_overlap": xi_max, "max_force": k * xi_max**1.5}
 
 
+def damped_hertz_restitution(*, m_eff: float, r_eff: float, e_eff: float, gamma: float, v: float) -> float:
+    """Normal restitution of the paper's damped Hertz contact, from its ODE (scipy ``solve_ivp``, rtol 1e-10).
+
+    The equation of the overlap xi(t) of a head-on impact at relative speed v [m/s], written from Johnson's
+    (1985) Hertz law and the damping term of Eq. 16 (independently of the kernels and of
+    ``hertz_normal_coefficient``): m_eff xi'' = -F, F = (4/3) E* sqrt(R*) xi^1.5 + gamma sqrt(2 R* xi) xi'
+    (R = 2 R* is Eq. 16's harmonic-mean radius), xi(0) = 0, xi'(0) = v. The contact ends when F falls to
+    zero (the clamp F >= 0 of contact.py; afterwards the grains separate freely), and e = -xi'(end) / v.
+    m_eff [kg], r_eff = R* [m], e_eff = E* [Pa], gamma [Pa s] (``Scene.damping_si``).
+    """
+    from scipy.integrate import solve_ivp
+
+    k = 4.0 / 3.0 * e_eff * math.sqrt(r_eff)
+    c = gamma * math.sqrt(2.0 * r_eff)
+    xi_max = (15.0 * m_eff * v**2 / (16.0 * e_eff * math.sqrt(r_eff))) ** 0.4  # undamped maximum: the scales
+    t_s = xi_max / v
+
+    def rhs(t, y):  # y = (xi / xi_max, xi' / v), t in units of t_s
+        xi, dxi = max(y[0], 0.0) * xi_max, y[1] * v
+        f = math.sqrt(xi) * (k * xi + c * dxi)
+        return [y[1], -f / m_eff * t_s / v]
+
+    def force_zero(t, y):
+        return k * y[0] * xi_max + c * y[1] * v if t > 0.0 else 1.0
+
+    force_zero.terminal, force_zero.direction = True, -1
+    sol = solve_ivp(rhs, (0.0, 100.0), [0.0, 1.0], events=force_zero, rtol=1e-10, atol=1e-13, method="DOP853")
+    if not sol.t_events[0].size:
+        raise RuntimeError(f"damped Hertz impact at {v} m/s: the contact did not end")
+    return float(-sol.y_events[0][0][1])
+
+
 def linear_dashpot_restitution(*, k: float, c: float, m_eff: float) -> float:
     """Normal restitution of a linear spring-dashpot whose force is clamped at zero (no attraction).
 

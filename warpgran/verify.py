@@ -32,18 +32,27 @@ WALL = 1.0e4  # wall radius in grain radii
 
 
 def _row(case, simulated, analytic, tol, unit="", note="", *, absolute=False):
+    """A verified row: the simulated value against an independent analytic or exact one."""
     err = abs(simulated - analytic) if absolute else abs(simulated - analytic) / max(abs(analytic), 1e-300)
     return {"case": case, "simulated": float(simulated), "analytic": float(analytic), "rel_error": float(err),
-            "tolerance": float(tol), "passed": bool(err <= tol), "unit": unit, "note": note}
+            "tolerance": float(tol), "passed": bool(err <= tol), "unit": unit, "note": note, "reported": False}
+
+
+def _reported(case, simulated, unit="", note=""):
+    """A reported row: a simulated value without an independent reference (not counted as verified:
+    ``passed`` is None and ``warpgran verify`` prints it in a separate section)."""
+    return {"case": case, "simulated": float(simulated), "analytic": None, "rel_error": None, "tolerance": None,
+            "passed": None, "unit": unit, "note": note, "reported": True}
 
 
 def impact_scene(mat: dict, *, radius: float, dim: int = 3, dt: float, friction: float = 0.0, damping: float = 0.0,
-                 law: str = "hertz_mindlin", tangential: str = "history", precision: str = "float64", **contact):
+                 law: str = "hertz_mindlin", tangential: str = "history", precision: str = "float64",
+                 inertia: str = "sphere", **contact):
     """A scene for few-body tests: no gravity, no base, a long periodic box, explicit dt [s]."""
     d = 2.0 * radius
     return sc.from_dict({
         "scene": {"dim": dim, "precision": precision},
-        "grains": {"diameter": d, "density": mat["density"], "size_sigma": 0.0},
+        "grains": {"diameter": d, "density": mat["density"], "size_sigma": 0.0, "inertia": inertia},
         "material": {"youngs_modulus": mat["youngs_modulus"], "poisson_ratio": mat["poisson_ratio"],
                      "friction": friction, "damping": damping},
         "contact": {"law": law, "tangential": tangential, **contact},
@@ -55,8 +64,9 @@ def impact_scene(mat: dict, *, radius: float, dim: int = 3, dt: float, friction:
     })
 
 
-def run_pair(scene, *, position, radius, velocity, fixed=None, angular_velocity=None, steps: int, device="cpu"):
-    """Integrate a few grains, recording per step: overlap of grains 0-1, |F| on grain 0, state of grain 0.
+def run_pair(scene, *, position, radius, velocity, fixed=None, angular_velocity=None, steps: int, device="cpu",
+             record: bool = True):
+    """Integrate a few grains, recording per step (``record``): overlap of grains 0-1, |F| on grain 0.
 
     Returns dict of arrays (one entry per step) and the final host state."""
     model, state = from_grains(scene, position=position, radius=radius, velocity=velocity, fixed=fixed,
@@ -66,6 +76,9 @@ def run_pair(scene, *, position, radius, velocity, fixed=None, angular_velocity=
     solver.initialize(state, control)
     rec = {"overlap": [], "force": [], "v0": [], "w0": [], "x": [], "v": [], "w": []}
     r = np.asarray(radius, float)
+    if not record:
+        solver.step(state, control, steps)
+        steps = 0
     for _ in range(steps):
         solver.step(state, control, 1)
         x = state.position.numpy().astype(np.float64)
@@ -140,33 +153,74 @@ def restitution_cases(device="cpu"):
     return rows
 
 
-def hertz_restitution_curve(speeds=(0.01, 0.1, 1.0, 10.0), *, mat=None, radius=0.05, damping=0.8, device="cpu"):
+QUARTZ = dict(youngs_modulus=1.31e10, poisson_ratio=0.235, density=2500.0)  # the paper's grains (scene defaults)
+
+
+def hertz_restitution_curve(speeds=(0.01, 0.1, 1.0, 10.0), *, mat=None, radius=0.05, damping=0.8, dim=3,
+                            wall=False, inertia="sphere", device="cpu"):
     """Normal restitution of the paper's damped Hertz contact (Eq. 16, gamma in units of d sqrt(rho E))
-    for head-on impacts of two equal grains at relative speed ``speeds`` [m/s]. Returns a list of e."""
-    mat = mat or dict(youngs_modulus=1.31e10, poisson_ratio=0.235, density=2500.0)
+    for head-on impacts at relative speed ``speeds`` [m/s]: two equal grains, or (``wall``) one grain on a glued
+    grain of radius 1e4 r (a flat). Returns a list of e."""
+    mat = mat or QUARTZ
     out = []
-    m = 4.0 / 3.0 * math.pi * radius**3 * mat["density"]
-    estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
     for v in speeds:
-        ref = ct.hertz_impact(m_eff=m / 2.0, r_eff=radius / 2.0, e_eff=estar, v=v)
+        ref = _damped_impact_reference(mat, radius=radius, damping=damping, dim=dim, wall=wall, inertia=inertia,
+                                       v=v)
         dt = ref["duration"] / 1000.0
-        scene = impact_scene(mat, radius=radius, dt=dt, damping=damping)
-        res = run_pair(scene, position=[[0, 0, 0], [2 * radius + 1e-9, 0, 0]], radius=[radius, radius],
-                       velocity=[[v / 2, 0, 0], [-v / 2, 0, 0]], steps=1600, device=device)
-        vel = res["state"].velocity.numpy()
-        out.append(float((vel[1, 0] - vel[0, 0]) / v))
+        scene = impact_scene(mat, radius=radius, dt=dt, damping=damping, dim=dim, inertia=inertia)
+        z = [0.0] * (dim - 2)
+        if wall:
+            rw = WALL * radius
+            pos = [[0.0, 0.0, *z], [0.0, -(radius + rw) - 1e-9, *z]]
+            rad, vel, fixed = [radius, rw], [[0.0, -v, *z], [0.0, 0.0, *z]], [False, True]
+        else:
+            pos = [[0.0, 0.0, *z], [2 * radius + 1e-9, 0.0, *z]]
+            rad, vel, fixed = [radius, radius], [[v / 2, 0.0, *z], [-v / 2, 0.0, *z]], None
+        res = run_pair(scene, position=pos, radius=rad, velocity=vel, fixed=fixed, steps=1600, device=device,
+                       record=False)
+        u = res["state"].velocity.numpy()
+        out.append(float(u[0, 1] / v) if wall else float((u[1, 0] - u[0, 0]) / v))
     return out
 
 
+def _damped_impact_reference(mat, *, radius, damping, dim, wall, inertia, v):
+    """Hertz duration (elastic) and the damped-ODE restitution (contact.damped_hertz_restitution) of the impacts
+    of ``hertz_restitution_curve``, from the material alone: m = 4/3 pi r^3 rho (sphere) or pi r^2 (2 r) rho
+    (2D disk of length d), E* = E / (2 (1 - nu^2)), R* = r/2 (pair) or r Rw/(r + Rw) (wall), m_eff = m/2 or m,
+    gamma = damping d sqrt(rho E) (the paper's units, contact.py)."""
+    rho, E, nu = mat["density"], mat["youngs_modulus"], mat["poisson_ratio"]
+    m = (math.pi * radius**2 * 2.0 * radius if inertia == "disk" else 4.0 / 3.0 * math.pi * radius**3) * rho
+    estar = E / (2.0 * (1.0 - nu**2))
+    if wall:
+        rw = WALL * radius
+        m_eff, r_eff = m, radius * rw / (radius + rw)
+    else:
+        m_eff, r_eff = m / 2.0, radius / 2.0
+    gamma = damping * 2.0 * radius * math.sqrt(rho * E)
+    ref = ct.hertz_impact(m_eff=m_eff, r_eff=r_eff, e_eff=estar, v=v)
+    ref["restitution"] = ct.damped_hertz_restitution(m_eff=m_eff, r_eff=r_eff, e_eff=estar, gamma=gamma, v=v)
+    return ref
+
+
 def paper_damping_cases(device="cpu"):
-    speeds = (1e-6, 1e-5, 1e-3, 0.1, 1.0, 10.0)
-    e = hertz_restitution_curve(speeds, device=device)
-    rows = [_row(f"paper damping: restitution at {v:g} m/s (reported)", ei, ei, 0.0, "1",
-                 note="Eq. 16 with gamma = 0.8 d sqrt(rho E), d = 0.1 m quartz") for v, ei in zip(speeds, e)]
-    rows.append(_row("paper damping: restitution decreases with speed", float(np.all(np.diff(e) < 0)), 1.0, 0.0))
-    # Kuwabara-Kono damping: 1 - e ~ v^(1/5) at small speed; e -> 1 as v -> 0
-    slope = math.log((1 - e[1]) / (1 - e[0])) / math.log(speeds[1] / speeds[0])
-    rows.append(_row("paper damping: 1-e ~ v^(1/5) at low speed (exponent)", slope, 0.2, 0.05, "1"))
+    """The paper's damped Hertz contact (quartz, d = 0.1 m, gamma = 0.8 d sqrt(rho E)): the simulated 1 - e at
+    speeds from 1e-6 to 10 m/s against the ODE of the contact law (contact.damped_hertz_restitution), for a
+    sphere pair (3D) and a 2D disk on a flat (glued grain); monotone in v; the Kuwabara-Kono exponent."""
+    rows = []
+    setups = [("sphere pair 3D", dict(dim=3, wall=False, inertia="sphere"), (1e-6, 1e-5, 1e-3, 0.1, 1.0, 10.0)),
+              ("2D disk on a flat", dict(dim=2, wall=True, inertia="disk"), (1e-4, 0.1, 3.0))]
+    for name, kw, speeds in setups:
+        e = hertz_restitution_curve(speeds, device=device, **kw)
+        for v, ei in zip(speeds, e):
+            ref = _damped_impact_reference(QUARTZ, radius=0.05, damping=0.8, v=v, **kw)["restitution"]
+            rows.append(_row(f"paper damping, {name}: 1 - e at {v:g} m/s vs the contact ODE", 1.0 - ei, 1.0 - ref,
+                             1e-3, "1", note=f"e = {ei:.6f}; ODE e = {ref:.6f}"))
+        if len(speeds) > 3:
+            rows.append(_row(f"paper damping, {name}: restitution decreases with speed",
+                             float(np.all(np.diff(e) < 0)), 1.0, 0.0))
+            # Kuwabara-Kono damping: 1 - e ~ v^(1/5) at small speed; e -> 1 as v -> 0
+            slope = math.log((1 - e[1]) / (1 - e[0])) / math.log(speeds[1] / speeds[0])
+            rows.append(_row(f"paper damping, {name}: 1-e ~ v^(1/5) at low speed (exponent)", slope, 0.2, 0.05, "1"))
     return rows
 
 
@@ -308,38 +362,90 @@ def conservation_cases(device="cpu"):
     return rows
 
 
+def brute_force_pairs(position, radius, box, skin: float, *, dim: int) -> set[tuple[int, int]]:
+    """All pairs (i < j) with |x_i - x_j| < r_i + r_j + skin, minimum image along x (and z in 3D): the O(N^2)
+    reference of the neighbour search, in row blocks (host, float64)."""
+    x = np.asarray(position, dtype=np.float64)
+    r = np.asarray(radius, dtype=np.float64)
+    box = np.asarray(box, dtype=np.float64)
+    out = set()
+    block = max(1, 4_000_000 // max(len(r), 1))
+    for a in range(0, len(r), block):
+        d2 = np.zeros((len(r[a:a + block]), len(r)))
+        for ax in range(dim):
+            dx = x[a:a + block, None, ax] - x[None, :, ax]
+            if ax != 1:
+                dx -= box[ax] * np.round(dx / box[ax])
+            d2 += dx * dx
+        cut = r[a:a + block, None] + r[None, :] + skin
+        ii, jj = np.nonzero(d2 < cut * cut)
+        ii = ii + a
+        keep = ii < jj
+        out.update(zip(ii[keep].tolist(), jj[keep].tolist()))
+    return out
+
+
+# (label, dim, grains, box (x, y extent, z) in d, height hint in d (None: Solver's default))
+NEIGHBOUR_SETUPS = (
+    ("", 2, 300, (10.0, 10.0, 0.0), "box"),
+    ("", 2, 2000, (40.0, 40.0, 0.0), "box"),
+    ("", 3, 400, (6.0, 6.0, 4.2), "box"),
+    ("", 3, 1500, (9.0, 9.0, 6.3), "box"),
+    ("above the height hint", 2, 600, (12.0, 30.0, 0.0), 3.0),
+    ("above the height hint", 3, 500, (6.0, 20.0, 5.0), 2.0),
+    ("1 cell in x", 2, 40, (2.5, 20.0, 0.0), "box"),
+    ("2 cells in x", 2, 60, (3.5, 20.0, 0.0), "box"),
+    ("1 x 2 cells in x, z", 3, 60, (2.5, 12.0, 3.5), "box"),
+    ("2 x 1 cells in x, z", 3, 60, (3.5, 12.0, 2.5), "box"),
+    ("above the cell-list threshold", 2, 17000, (117.0, 117.0, 0.0), "box"),
+)
+
+
 def neighbor_cases(device="cpu"):
-    """The hash-grid neighbour set equals the brute-force all-pairs set (minimum image), 2D and 3D."""
+    """Both neighbour searches (Warp's wp.HashGrid and the counting-sort cell list, ``Solver.cell_list``) list
+    exactly the brute-force all-pairs set (minimum image, ``brute_force_pairs``), each pair once in each of its two
+    rows: 2D and 3D, grains straddling the periodic boundaries in x (and z), grains above the height hint the
+    grid was sized for, boxes of fewer than three cells along x or z, and a size above
+    ``solver.CELL_LIST_MAX_GRAINS`` (where the default search is the hash grid)."""
+    from .build import draw_diameters
+    from .solver import CELL_LIST_MAX_GRAINS
+
     rows = []
-    for dim, n, L in ((2, 300, 10.0), (2, 2000, 40.0), (3, 400, 6.0), (3, 1500, 9.0)):
+    for label, dim, n, (lx, ly, lz), hint in NEIGHBOUR_SETUPS:
         rng = np.random.default_rng(n + dim)
         scene = sc.from_dict({"scene": {"dim": dim, "precision": "float64"}, "grains": {"diameter": 1.0},
                               "material": {"youngs_modulus": 1e7},
-                              "box": {"length": L, "width": L * 0.7}, "base": {"enabled": False},
+                              "box": {"length": lx, "width": lz or 1.0}, "base": {"enabled": False},
                               "packing": {"height": 0.0}, "gravity": {"g": 0.0}, "neighbors": {"max_neighbors": 64}})
-        box = np.array([L, 1.0, 0.7 * L][:dim])
-        x = rng.uniform(0.0, 1.0, (n, dim)) * np.array([L, L, 0.7 * L][:dim])
-        x[:10, 0] = rng.uniform(-0.3, 0.3, 10) % L  # straddling the periodic boundary
-        from .build import draw_diameters
-
+        box = np.array([lx, 1.0, lz][:dim])
+        x = rng.uniform(0.0, 1.0, (n, dim)) * np.array([lx, ly, lz][:dim])
+        k = min(10, n // 4)
+        x[:k, 0] = rng.uniform(-0.3, 0.3, k) % lx  # straddling the periodic boundary in x
+        if dim == 3:
+            x[k:2 * k, 2] = rng.uniform(-0.3, 0.3, k) % lz  # and in z
         r = 0.5 * draw_diameters(rng, n, d=1.0, sigma=1.0, lo=0.8, hi=1.2)
-        # thin the density so no grain has too many neighbours
         model, state = from_grains(scene, position=x, radius=r, device=device)
-        solver = Solver(model, height_hint=L)
-        solver.rebuild(state)
-        solver.check(state)
-        got = solver.neighbor_pairs(state)
-        xs = state.position.numpy().astype(np.float64)
-        dx = xs[:, None, :] - xs[None, :, :]
-        for ax in [0] + ([2] if dim == 3 else []):
-            dx[..., ax] -= box[ax] * np.round(dx[..., ax] / box[ax])
-        dist = np.linalg.norm(dx, axis=-1)
-        cut = r[:, None] + r[None, :] + model.skin
-        ii, jj = np.nonzero(np.triu(dist < cut, 1))
-        ref = set(zip(ii.tolist(), jj.tolist()))
-        rows.append(_row(f"neighbours {dim}D N={n}: pairs found vs brute force", len(got), len(ref), 0.0, "pairs"))
-        rows.append(_row(f"neighbours {dim}D N={n}: mismatched pairs", len(got ^ ref), 0.0, 0.0, "pairs",
-                         absolute=True))
+        ref = None
+        for cells in (None, False, True):
+            solver = Solver(model, height_hint=ly if hint == "box" else hint)
+            if cells is None:
+                if n <= CELL_LIST_MAX_GRAINS:
+                    continue  # the default is the cell list, checked below
+                assert not solver.cell_list, "the default search above the threshold is the hash grid"
+            solver.cell_list = cells
+            solver.rebuild(state)
+            solver.check(state)
+            if ref is None:
+                ref = brute_force_pairs(state.position.numpy(), r, box, model.skin, dim=dim)
+            got = solver.neighbor_pairs(state)
+            entries = int(state.nbr_count.numpy().sum())
+            search = "cell list" if cells else "hash grid" + (" (default)" if cells is None else "")
+            what = f"neighbours, {search}, {dim}D N={n}" + (f" {label}" if label else "") + \
+                f" ({'x'.join(map(str, solver.grid_dims[:dim if dim == 3 else 2]))} cells)"
+            rows.append(_row(f"{what}: mismatched pairs vs brute force", len(got ^ ref), 0.0, 0.0, "pairs",
+                             note=f"{len(ref)} pairs", absolute=True))
+            rows.append(_row(f"{what}: row entries vs 2 x pairs (each pair once per row)", entries, 2 * len(ref),
+                             0.0, "entries"))
     return rows
 
 
@@ -427,8 +533,8 @@ def settle_cases(device="cpu"):
     return [
         _row(f"settling: {int(mob.sum())}-grain 2D pile, KE/(M g d) after {steps} steps", ke, 0.0, 1e-6, "1",
              absolute=True),
-        _row("settling: max overlap / d (reported)", xi_max / d, xi_max / d, 0.0, "1",
-             note="E = 1e7 Pa; overlap scales as (rho g h / E)^(2/3)"),
+        _reported("settling: max overlap / d", xi_max / d, "1",
+                  note="E = 1e7 Pa; overlap scales as (rho g h / E)^(2/3); no independent reference"),
     ]
 
 
