@@ -93,6 +93,15 @@ def _init_warp():
     wp.init()
 
 
+def measure_t1(t, v, v_inf, t1_predicted: float):
+    """The study's measured T1: ``theory.fit_exponential_t1`` of v(t) - v_inf ~ A exp(-t/T1) [v in m/s, t in s] on
+    t >= 0.25 T1_predicted only, where the faster modes have decayed (Table I: T2 = T1/6.6, so mode 2 is down by
+    e^-1.65 relative to its start and its weight is 0.23 of mode 1's). v: (nt,) or (nt, m depths)."""
+    from warpgran.theory import fit_exponential_t1
+
+    return fit_exponential_t1(t, v, v_inf, t_min=0.25 * t1_predicted)
+
+
 def run_case(case: dict) -> dict:
     """Run one case (dict with h [d], d [m], theta [deg], seed, and optional youngs_modulus [Pa],
     device, max_time [s], window [s], tol, every [s], smooth, workdir) and return its row (module doc)."""
@@ -101,7 +110,7 @@ def run_case(case: dict) -> dict:
 
     from warpgran import chute
     from warpgran import measure as ms
-    from warpgran.theory import FlowParams, fit_exponential_t1, t1 as t1_eq13
+    from warpgran.theory import FlowParams, t1 as t1_eq13
 
     h, d, theta, seed = float(case["h"]), float(case.get("d", 0.1)), float(case["theta"]), int(case["seed"])
     device = case.get("device", "cpu")
@@ -159,14 +168,14 @@ def run_case(case: dict) -> dict:
     pred = t1_eq13(params)
     pred_err = pred * beta_err / beta if math.isfinite(beta_err) else float("nan")
     # measured T1: depth-averaged velocity
-    ef = fit_exponential_t1(t, vbar, v_inf, t_min=0.25 * pred)
+    ef = measure_t1(t, vbar, v_inf, pred)
     # the paper's form: v(y, t) at the core depths, one shared T1
     tp = np.array([p.time for p in profiles])
     vy = np.stack([p.velocity for p in profiles])[:, core]
     vy = vy[:, np.all(np.isfinite(vy), axis=0)]
     tail_p = tp >= (t_st - window if t_st is not None else tp[0] + 0.8 * (tp[-1] - tp[0]))
     try:
-        ec = fit_exponential_t1(tp, vy, vy[tail_p].mean(axis=0), t_min=0.25 * pred)
+        ec = measure_t1(tp, vy, vy[tail_p].mean(axis=0), pred)
         t1c, t1c_err = float(ec.t1), float(ec.t1_err)
     except ValueError:
         t1c = t1c_err = float("nan")

@@ -43,10 +43,53 @@ def test_row(row):
     assert 0 < row["s"] < 1
     assert row["n_grains"] > 0 and row["steps"] > 0
     assert (row["h"], row["d"], row["theta"], row["seed"], row["device"]) == (8.0, 0.1, 22.0, 1, "cpu")
-    # T1 within a factor 5 of Eq. (13) with the fitted beta: a units or scaling error (d, sqrt(g cos theta),
-    # h^1.5) moves it by more. The layer is thin and the run short and noisy: measured/predicted was 0.24, 0.41,
-    # 0.47 for seeds 1-3 (h = 10 d: 0.59, 0.38, 0.54) on 2026-12-14, below 1 as thin layers are
-    assert 1 / 5 < row["t1_measured"] / row["t1_predicted"] < 5
+    # Measured against Eq. (13) with the fitted beta. On this thin (8 d), short, noisy layer the prediction does not
+    # hold (that check is test_study_measures_eq13_T1_on_the_continuum_flow_it_models): measured/predicted was 0.24,
+    # 0.41, 0.47 for seeds 1-3 (h = 10 d: 0.59, 0.38, 0.54) on 2026-12-14 (CPU), below 1 as thin layers are. The
+    # run is deterministic on the CPU, so this band around that spread is a regression check; it excludes the
+    # errors of a factor ~3 (g cos theta for sqrt(g cos theta): x 3.0; h for h^1.5: x 0.9^-1 ... 2.8)
+    assert 0.15 < row["t1_measured"] / row["t1_predicted"] < 0.65
+
+
+def _kappa_1():
+    """First zero of J_{-1/3} (scipy), the kappa_1 of Eq. (13), found here independently of warpgran.theory."""
+    from scipy.optimize import brentq
+    from scipy.special import jv
+
+    return brentq(lambda z: jv(-1.0 / 3.0, z), 1.0, 2.5, xtol=1e-15)
+
+
+def test_predicted_t1_is_eq13_of_the_measured_thickness_fraction_and_rheology(study, row):
+    """The study's prediction is warpgran.theory.t1 (Eq. 13) of the row's measured inputs, and equals Eq. (13)
+    written out: T1 = 16 sqrt(s) h^1.5 / (9 kappa_1^2 beta d sqrt(g cos theta))."""
+    from warpgran.theory import FlowParams, t1
+
+    g = study.make_scene(8, 0.1, 22, 1, 1e7).gravity.g
+    p = FlowParams.from_degrees(h=row["h_measured"], d=row["d"], theta=row["theta"], theta_r=row["theta_r"],
+                                beta=row["beta"], s=row["s"], g=g)
+    assert row["t1_predicted"] == pytest.approx(t1(p), rel=1e-12)
+    closed = 16.0 * math.sqrt(row["s"]) * row["h_measured"] ** 1.5 / (
+        9.0 * _kappa_1() ** 2 * row["beta"] * row["d"] * math.sqrt(g * math.cos(math.radians(row["theta"]))))
+    assert row["t1_predicted"] == pytest.approx(closed, rel=1e-10)
+
+
+def test_study_measures_eq13_T1_on_the_continuum_flow_it_models(study):
+    """On the flow Eq. (13) describes (Eq. 1 with the mu(I) law, integrated by theory.solve_fd, which shares no
+    code with the series), the study's measurement (study.measure_t1 of the depth-averaged velocity, v_inf from
+    the tail as in run_case) gives Eq. (13)'s T1 within 2 %: the band holds the modes n >= 2 left at
+    t >= 0.25 T1 (0.2 %), the tail's residual e^-6 in v_inf (0.5 %) and the discretisation (200 cells)."""
+    import numpy as np
+
+    from warpgran import theory
+
+    h = 0.8  # [m]: the tiny case's 8 d, with the thin layers' rheology (GUESS in the study)
+    p = theory.FlowParams.from_degrees(h=h, d=0.1, theta=22, theta_r=16, beta=0.7, s=0.8)
+    T1 = theory.t1(p)
+    t = np.arange(0.0, 8.0 * T1, T1 / 40.0)
+    fd = theory.solve_fd(p, t_eval=t, n_cells=200)
+    vbar = np.trapezoid(fd.v, fd.y, axis=1) / h
+    fit = study.measure_t1(t, vbar, vbar[t > 6.0 * T1].mean(), T1)
+    assert fit.t1 == pytest.approx(T1, rel=0.02)
 
 
 def test_command_json_readable_by_fig6(study, tmp_path):
