@@ -86,16 +86,20 @@ def test_cli_answers_every_file_with_success_or_one_line_exit_2(tmp_path_factory
     "material": st.fixed_dictionaries({"youngs_modulus": st.sampled_from([1e7, 1e8]),
                                        "friction": st.sampled_from([0.0, 0.5])}),
     "box": st.fixed_dictionaries({"length": st.sampled_from([6.0, 8.0]), "width": st.sampled_from([4.0, 5.0])}),
-    "packing": st.fixed_dictionaries({"height": st.sampled_from([0.0, 2.0, 3.0])}),
+    "packing": st.fixed_dictionaries({"height": st.sampled_from([2.0, 3.0])}),  # (0 with no base: no grains)
     "base": st.fixed_dictionaries({"enabled": st.booleans()}),
 }))
-def test_fuzzed_valid_scenes_run_without_traceback(tmp_path_factory, data):
+def test_fuzzed_valid_scenes_run_and_write_their_steps(tmp_path_factory, data):
+    """Every scene of this family is valid (each value in its documented range): it must run (exit 0) and write
+    its 20 steps; a refusal (exit 2) of a valid scene is a failure."""
+    sc.from_dict(data)  # valid by construction: the loader accepts it
     p = tmp_path_factory.mktemp("fzr") / "s.toml"
     p.write_text(to_toml(data))
     out = p.with_suffix(".h5")
     r = subprocess.run([sys.executable, "-m", "warpgran.cli", "run", str(p), "--steps", "20", "--out", str(out),
                         "--quiet"], capture_output=True, text=True)
     assert "Traceback" not in r.stderr
-    assert r.returncode in (0, 2), r.stderr
-    if r.returncode == 2:
-        assert r.stderr.strip().count("\n") == 0 and not out.exists()
+    assert r.returncode == 0, r.stderr
+    from warpgran.io import read_frames
+
+    assert int(read_frames(out)["step"][-1]) == 20

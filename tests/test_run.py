@@ -76,9 +76,14 @@ def test_neighbor_overflow_fails_loudly():
         Simulation(scene, model=model, state=state)
 
 
-def test_run_by_simulated_time_and_device_errors(tmp_path):
-    r = _cli("run", DEMO, "--time", "0.001", "--quiet")
+def test_run_by_simulated_time_reaches_that_time_and_device_errors(tmp_path):
+    out = tmp_path / "t.h5"
+    r = _cli("run", DEMO, "--time", "0.001", "--out", out, "--quiet")
     assert r.returncode == 0, r.stderr
+    d = read_frames(out)
+    dt = sc.load(DEMO).dt
+    assert abs(float(d["time"][-1]) - 0.001) <= 0.5 * dt  # the nearest whole step
+    assert int(d["step"][-1]) == round(0.001 / dt) and float(d["time"][-1]) == pytest.approx(d["step"][-1] * dt)
     r = _cli("run", DEMO, "--device", "cuda:7", "--steps", "1")
     assert r.returncode == 2 and "cuda:7" in r.stderr
 

@@ -317,12 +317,18 @@ def _png_rgb(path):
     return np.asarray(Image.open(path).convert("RGB")).astype(np.int32)
 
 
+def _render_or_skip(*args, **kw):
+    """render_png, skipped only where the viewer is absent (no binary, no Vulkan device to start on): a viewer that
+    starts and gives no picture raises RenderFailed, which fails the test, as does a blank picture."""
+    try:
+        return RW.render_png(*args, **kw)
+    except RW.RendererUnavailable as e:
+        pytest.skip(f"headless rerun viewer absent here: {e}")
+
+
 def test_screenshot_shows_grains_where_they_are(demo, tmp_path):
     """Render the last frame headlessly; grains must appear where the run has them, surface on top."""
-    try:
-        png = RW.render_png(demo.ws.path, tmp_path / "grains.png", view="grains")
-    except RW.RendererUnavailable as e:
-        pytest.skip(f"headless rerun viewer unavailable here: {e}")
+    png = _render_or_skip(demo.ws.path, tmp_path / "grains.png", view="grains")
     img = _png_rgb(png)
     H, W, _ = img.shape
     assert img.std() > 20, "blank picture"
@@ -353,14 +359,43 @@ def test_screenshot_shows_grains_where_they_are(demo, tmp_path):
 
 
 def test_screenshot_default_layout_not_blank(demo, tmp_path):
-    try:
-        png = RW.render_png(demo.w2.path, tmp_path / "full.png")
-    except RW.RendererUnavailable as e:
-        pytest.skip(f"headless rerun viewer unavailable here: {e}")
+    png = _render_or_skip(demo.w2.path, tmp_path / "full.png")
     img = _png_rgb(png)
     white = np.all(img > 235, axis=2).mean()
     sand = (np.abs(img - RW.LIGHT[None, None, :].astype(int)).sum(axis=2) < 40).mean()
     assert img.std() > 20 and white > 0.05 and sand > 0.001
+
+
+def test_viewer_that_starts_but_gives_no_picture_is_a_failure_not_a_skip(demo, tmp_path, monkeypatch):
+    """Only an absent viewer skips the screenshot tests: one that starts and answers no screenshot raises
+    RenderFailed (not RendererUnavailable)."""
+    import rerun.experimental as rx
+
+    class Silent:
+        def __init__(self, *a, **k):
+            pass
+
+        @classmethod
+        def spawn(cls, **kw):
+            return cls()
+
+        def open(self, paths):
+            pass
+
+        def set_time(self, *a, **k):
+            pass
+
+        def take_screenshot(self, view_id):
+            raise RuntimeError("nothing drawn")
+
+        def quit(self):
+            pass
+
+    monkeypatch.setattr(rx, "ViewerClient", Silent)
+    monkeypatch.setattr(RW, "rerun_binary", lambda: "/bin/true")
+    with pytest.raises(RW.RenderFailed, match="no screenshot"):
+        RW.render_png(demo.w2.path, tmp_path / "none.png", max_shots=3)
+    assert not issubclass(RW.RenderFailed, RW.RendererUnavailable)
 
 
 # ------------------------------------------------------------------------------------ figures

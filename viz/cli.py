@@ -60,7 +60,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_rrd(args) -> int:
-    from .rerun_writer import RendererUnavailable, render_png, rrd_from_run
+    from .rerun_writer import RendererUnavailable, RenderFailed, render_png, rrd_from_run
 
     out = args.out or str(args.run).rsplit(".", 1)[0] + ".rrd"
     if (args.theta_r is None) != (args.beta is None):
@@ -75,7 +75,7 @@ def cmd_rrd(args) -> int:
             print(f"warpgran: wrote {args.screenshot}", file=sys.stderr)
     except VizError as e:
         return _err(str(e))
-    except RendererUnavailable as e:
+    except (RendererUnavailable, RenderFailed) as e:
         return _err(f"screenshot: {e}", 1)
     return 0
 

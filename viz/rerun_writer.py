@@ -88,7 +88,7 @@ import numpy as np
 from .figures import CORE, PhasedTheory, VizError, scene_dict
 
 __all__ = ["RerunWriter", "rrd_from_run", "read_rrd", "render_png", "render_env", "rerun_binary",
-           "screenshot_blueprint", "RendererUnavailable", "stress_colors", "require_rerun", "benchmark", "ENTITIES"]
+           "screenshot_blueprint", "RendererUnavailable", "RenderFailed", "stress_colors", "require_rerun", "benchmark", "ENTITIES"]
 
 APP_ID = "warpgran"
 LIGHT = np.array([224, 200, 152], dtype=np.float64)  # p = 0: light sand
@@ -666,7 +666,11 @@ def read_rrd(path) -> dict:
 # Headless screenshots
 # --------------------------------------------------------------------------------------------
 class RendererUnavailable(RuntimeError):
-    """The rerun viewer binary cannot render here (missing binary, no Vulkan/GL device)."""
+    """The rerun viewer binary cannot render here (missing binary, no Vulkan/GL device): the viewer is absent."""
+
+
+class RenderFailed(RuntimeError):
+    """The viewer started but gave no picture: a failure to report, not a missing viewer (tests fail on it)."""
 
 
 LAVAPIPE_ICDS = ("/usr/share/vulkan/icd.d/lvp_icd.x86_64.json", "/usr/share/vulkan/icd.d/lvp_icd.aarch64.json",
@@ -804,7 +808,7 @@ def render_png(rrd_path, png_path, *, view: str | None = None, step: int | None 
                 break
             prev = png = shot
         if png is None:
-            raise RendererUnavailable(f"no screenshot from the viewer: {err}")
+            raise RenderFailed(f"the viewer started but gave no screenshot: {err}")
         png_path.write_bytes(png)
     finally:
         if vc is not None:
@@ -818,7 +822,7 @@ def render_png(rrd_path, png_path, *, view: str | None = None, step: int | None 
             else:
                 os.environ[k] = v
     if not png_path.exists():
-        raise RendererUnavailable("the viewer answered but wrote no screenshot")
+        raise RenderFailed("the viewer answered but wrote no screenshot")
     return png_path
 
 
