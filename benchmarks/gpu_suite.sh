@@ -45,7 +45,9 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     bench3d) part bench3d 120 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 1000000 --settle 60000 --chunk 1000 --repeat 3 --json "$OUT/bench3d.json" ;;
     bench_prec) part bench_prec 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --precision float32,float64 --settle 100000 --chunk 1000 --repeat 3 --json "$OUT/bench_prec.json" ;;
     vs_warp) part vs_warp 120 python benchmarks/vs_warp_example.py --device cuda:0 --sizes 32x64x32,72x128x64 --frames 20 --steps 5000 --settle 2000 --json "$OUT/vs_warp.json" ;;
-    tests_cuda) part tests_cuda 150 python -m pytest -q -x -p no:cacheprovider tests/test_verification.py -k cuda ;;
+    tests_cuda)  # every CUDA-capable test (tests/conftest.py: marker "device") on the card; -rA names each that passed
+      part tests_cuda 540 env WARPGRAN_TEST_DEVICE=cuda:0 python -m pytest -q -p no:cacheprovider -m device -rA \
+        --junitxml="$OUT/tests_cuda.xml" ;;
     schemes_cuda) part schemes_cuda 150 python -m pytest -q -x -p no:cacheprovider tests/test_run.py -k "schemes and cuda" ;;
     restart_cuda) part restart_cuda 100 env WARPGRAN_TEST_DEVICE=cuda:0 python -m pytest -q -x -p no:cacheprovider tests/test_restart.py -k sig ;;
     chute_prepare) part chute_prepare 200 $CT --verbose prepare ;;

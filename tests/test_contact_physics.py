@@ -47,7 +47,7 @@ def _reference(law, convention, rotation, ratio=None, kn=None):
 
 
 def _resting_grain(dim, *, law="hertz_mindlin", convention="paper", rotation=True, tangential="history", ct=0.0,
-                   ratio=2.0 / 7.0, kn=1e6, x0=None, damping=0.8):
+                   ratio=2.0 / 7.0, kn=1e6, x0=None, damping=0.8, device="cpu"):
     """A grain resting on the flat at its reference equilibrium overlap, kicked sideways at V0 (no spin)."""
     xi, _, _ = _reference(law, convention, rotation, ratio, kn)
     dt = 5e-5  # 0.1 d sqrt(rho / E): the scene default
@@ -63,7 +63,7 @@ def _resting_grain(dim, *, law="hertz_mindlin", convention="paper", rotation=Tru
     vel = [[V0, 0.0, *([0.0] * (dim - 2))], [0.0] * dim]
     if dim == 3:  # kick along x and z: the 3D history is a vector
         vel[0][2] = 0.5 * V0
-    model, state = from_grains(scene, position=pos, radius=[R, RW], velocity=vel, fixed=[False, True])
+    model, state = from_grains(scene, position=pos, radius=[R, RW], velocity=vel, fixed=[False, True], device=device)
     control = make_control(model)
     solver = Solver(model, height_hint=4 * R)
     solver.initialize(state, control)
@@ -104,12 +104,13 @@ CASES = [  # dim, law, tangential_stiffness convention, rotation, linear k_t/k_n
 
 
 @pytest.mark.parametrize("dim,law,convention,rotation,ratio", CASES)
-def test_sticking_contact_oscillates_tangentially_at_the_closed_form_period(dim, law, convention, rotation, ratio):
+def test_sticking_contact_oscillates_tangentially_at_the_closed_form_period(dim, law, convention, rotation, ratio,
+                                                                           device):
     """The tangential force of a sticking contact oscillates at 2 pi sqrt(m_t / k_t): k_t of both
     ``tangential_stiffness`` conventions (a factor sqrt(2) apart in period), the linear law's k_t = ratio k_n,
     and m_t with rotation (2 m / 7) and without (m). Sticking: |F_t| stays below mu F_n."""
     kw = dict(law=law, convention=convention, rotation=rotation, ratio=ratio or 2.0 / 7.0)
-    sim = _resting_grain(dim, **kw)
+    sim = _resting_grain(dim, device=device, **kw)
     _, kt, m_t = _reference(law, convention, rotation, ratio, 1e6)
     period = 2.0 * math.pi * math.sqrt(m_t / kt)
     dt = sim[0].dt
@@ -126,13 +127,13 @@ def test_sticking_contact_oscillates_tangentially_at_the_closed_form_period(dim,
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_sticking_contact_keeps_its_history_through_rebuilds_and_periodic_wraps(dim):
+def test_sticking_contact_keeps_its_history_through_rebuilds_and_periodic_wraps(dim, device):
     """The grain sits on the periodic boundary (x = 0, and z = 0 in 3D) and drifts across it as it rolls; with a
     neighbour rebuild at every step the contact's shear history is carried each time: the tangential force is the
     closed-form oscillation, and equal, bit for bit, to the run with the solver's own (rare) rebuilds."""
     _, kt, m_t = _reference("hertz_mindlin", "paper", True)
     period = 2.0 * math.pi * math.sqrt(m_t / kt)
-    sim = _resting_grain(dim, x0=-2e-6)
+    sim = _resting_grain(dim, x0=-2e-6, device=device)
     steps = int(2.5 * period / sim[0].dt)
     f, v, w, solver = _run(sim, steps, every_step_rebuild=True)  # one step, one rebuild, per call
     assert solver.rebuilds == steps
@@ -142,23 +143,49 @@ def test_sticking_contact_keeps_its_history_through_rebuilds_and_periodic_wraps(
     if dim == 3:
         assert x[2] < 1e-3 * md.box[2]
     assert _period(f[:, 0], md.dt) == pytest.approx(period, rel=0.01)
-    other = _resting_grain(dim, x0=-2e-6)
+    other = _resting_grain(dim, x0=-2e-6, device=device)
     other[3].step(other[1], other[2], steps)  # all at once: the solver's own segments
     assert other[3].rebuilds < steps / 8
     for name in ("position", "velocity", "angular_velocity", "force", "nbr_hist"):
         assert np.array_equal(getattr(state, name).numpy(), getattr(other[1], name).numpy()), name
 
 
-def test_viscous_tangential_friction_damps_the_slip_at_rate_ct_over_mt():
+def test_viscous_tangential_friction_damps_the_slip_at_rate_ct_over_mt(device):
     """tangential = "viscous" with c_t [N s/m]: F_t = -c_t u while below mu F_n, so the slip of the contact point
     u = v_x + l omega decays as exp(-t c_t / m_t) (m_t = 2 m / 7 with rotation)."""
     _, _, m_t = _reference("hertz_mindlin", "paper", True)
     tau = 200 * 5e-5  # 200 steps
     ct = m_t / tau
-    sim = _resting_grain(2, tangential="viscous", ct=ct)
+    sim = _resting_grain(2, tangential="viscous", ct=ct, device=device)
     f, v, w, _ = _run(sim, 200)
     lever = R - 0.5 * _reference("hertz_mindlin", "paper", True)[0]
     u = v[:, 0] + lever * w
     assert u[-1] / V0 == pytest.approx(math.exp(-1.0), rel=0.01)
     m, _ = _mass()
     assert np.abs(f[:, 0]).max() < MU * m * G  # below Coulomb: the viscous branch
+
+
+@pytest.mark.parametrize("factor, bounded", [(0.97, True), (1.03, False)])
+def test_stable_dt_is_the_velocity_verlet_limit_of_the_stiffest_contact(factor, bounded):
+    """contact.stable_dt: a grain squeezed between two glued grains on linear springs (no damping, no friction)
+    oscillates at omega = sqrt(2 k / m), the stiffest contact of equal grains (k on m/2); velocity Verlet is stable
+    for omega dt < 2. Just below the bound the oscillation stays bounded, just above it grows without bound."""
+    from warpgran.contact import stable_dt
+
+    k = 1e6
+    scene = verify.impact_scene(MAT, radius=R, dim=2, dt=1e-6, law="linear", tangential="none",
+                                linear_stiffness=k).replace(grains={"size_min": 1.0, "size_max": 1.0})
+    bound = stable_dt(scene)
+    m, _ = _mass()
+    assert bound == pytest.approx(2.0 / math.sqrt(2.0 * k / m), rel=1e-12)
+    pre = 0.01 * R  # static overlap of both contacts, 100 times the oscillation's amplitude
+    x0 = 10.0
+    pos = [[x0 + 1e-4 * R, 0.0], [x0 - 2 * R + pre, 0.0], [x0 + 2 * R - pre, 0.0]]
+    model, state = from_grains(scene, position=pos, radius=[R, R, R], fixed=[False, True, True])
+    model.dt = factor * bound  # past the scene's own check (it refuses dt above the bound)
+    control = make_control(model)
+    solver = Solver(model, height_hint=4 * R)
+    solver.initialize(state, control)
+    solver.step(state, control, 400)
+    x = state.position.numpy()[0, 0]
+    assert (abs(x - x0) < 2e-4 * R) == bounded

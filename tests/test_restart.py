@@ -63,6 +63,7 @@ def reference(scene_file):
     return _final(out), ck
 
 
+@pytest.mark.device
 def test_sigkill_then_resume_is_bit_identical_to_uninterrupted_run(scene_file, reference, tmp_path):
     out = tmp_path / "killed.h5"
     ckpt = out.with_suffix(".ckpt.h5")
@@ -90,6 +91,7 @@ def test_sigkill_then_resume_is_bit_identical_to_uninterrupted_run(scene_file, r
         assert np.all(np.diff(steps) > 0) and f["status"][0] == b"complete"
 
 
+@pytest.mark.device
 def test_sigint_writes_checkpoint_and_readable_outputs_then_resumes(scene_file, reference, tmp_path):
     out = tmp_path / "int.h5"
     ckpt = out.with_suffix(".ckpt.h5")
@@ -115,6 +117,7 @@ def test_sigint_writes_checkpoint_and_readable_outputs_then_resumes(scene_file, 
         assert np.array_equal(final[k], got[k]), k
 
 
+@pytest.mark.device
 def test_reader_sees_frames_while_writer_runs(scene_file, tmp_path):
     out = tmp_path / "live.h5"
     p = _start(scene_file, out)
