@@ -189,3 +189,28 @@ def test_stable_dt_is_the_velocity_verlet_limit_of_the_stiffest_contact(factor, 
     solver.step(state, control, 400)
     x = state.position.numpy()[0, 0]
     assert (abs(x - x0) < 2e-4 * R) == bounded
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_sliding_contact_decelerates_at_mu_g_then_rolls_at_five_sevenths(dim, device):
+    """Kicked fast (0.5 m/s, no spin) the grain slides: Coulomb friction mu m g slows it at mu g and spins it up
+    at omega l = (5/2) mu g t, until the slip u = v + l omega vanishes at t* = V / (mu g (1 + m l^2/I)); then it
+    rolls at (5/7) V (angular momentum about the contact point is conserved)."""
+    V = 0.5
+    sim = _resting_grain(dim, device=device)
+    md, state = sim[0], sim[1]
+    vel = state.velocity.numpy()
+    vel[0, :] = 0.0
+    vel[0, 0] = V
+    state.velocity.assign(vel)
+    sim[3].initialize(state, sim[2])
+    m, inertia = _mass()
+    lever = R - 0.5 * _reference("hertz_mindlin", "paper", True)[0]
+    t_star = V / (MU * G * (1.0 + m * lever**2 / inertia))
+    half = int(0.5 * t_star / md.dt)
+    f, v, w, _ = _run(sim, int(1.6 * t_star / md.dt))
+    t = (half + 1) * md.dt
+    assert v[half, 0] == pytest.approx(V - MU * G * t, rel=0.01)
+    spin = abs(w[half] if dim == 2 else w[half][2])
+    assert spin * lever == pytest.approx(2.5 * MU * G * t, rel=0.01)
+    assert v[-1, 0] == pytest.approx(V / (1.0 + inertia / (m * lever**2)), rel=0.01)  # 5/7 V

@@ -135,7 +135,8 @@ def test_kernel_schemes_change_no_bit_of_the_trajectory(dim, precision, device):
     are the same arithmetic: on the CPU the same positions, velocities and spins bit for bit, whatever the segment
     lengths. On CUDA, nvcc contracts a*b + c into FMAs per kernel, so the schemes differ in the last bits there
     (measured on an H100, docs/benchmarks.md), and fused and per_contact, whose segment ends run other kernels,
-    may depend on the segment lengths too: there only two_pass is checked (same kernels at every step)."""
+    may depend on the segment lengths too: there two_pass is checked bit for bit (same kernels at every step) and
+    the other two against it within a float tolerance."""
     scene = sc.load(DEMO).replace(scene={"dim": dim, "precision": precision})
     out = {}
     for scheme in SCHEMES:
@@ -149,10 +150,20 @@ def test_kernel_schemes_change_no_bit_of_the_trajectory(dim, precision, device):
             out[scheme, split] = (fr["position"], fr["velocity"], fr["angular_velocity"])
             assert int(sim.state.step.numpy()[0]) == 300
     ref = out["two_pass", (300,)]
+    d, v_scale = scene.diameter, (scene.gravity.g * scene.diameter) ** 0.5
     for (scheme, split), got in out.items():
         if device == "cpu" or scheme == "two_pass":
             for a, b in zip(ref, got):
                 assert np.array_equal(a, b), (scheme, split)
+        else:
+            # on CUDA, fused and per_contact round differently in the last bits (FMA contraction per kernel), which
+            # 300 steps of a settling layer amplify only a little: positions within 1e-3 d, velocities and spins
+            # within 1e-2 sqrt(g d) (and / d) of two_pass; a wrong force or kick moves them by O(1) of those
+            x, v, w = (np.asarray(q, np.float64) for q in got)
+            x0, v0, w0 = (np.asarray(q, np.float64) for q in ref)
+            assert np.abs(x - x0).max() < 1e-3 * d, (scheme, split)
+            assert np.abs(v - v0).max() < 1e-2 * v_scale, (scheme, split)
+            assert np.abs(w - w0).max() < 1e-2 * v_scale / d, (scheme, split)
     with pytest.raises(ValueError, match="two_pass"):
         sim.solver.scheme = "threaded"
 
