@@ -208,9 +208,12 @@ def test_sliding_contact_decelerates_at_mu_g_then_rolls_at_five_sevenths(dim, de
     lever = R - 0.5 * _reference("hertz_mindlin", "paper", True)[0]
     t_star = V / (MU * G * (1.0 + m * lever**2 / inertia))
     half = int(0.5 * t_star / md.dt)
-    f, v, w, _ = _run(sim, int(1.6 * t_star / md.dt))
+    _, kt, m_t = _reference("hertz_mindlin", "paper", True)
+    period = int(round(2.0 * math.pi * math.sqrt(m_t / kt) / md.dt))  # of the sticking oscillation after t*
+    f, v, w, _ = _run(sim, int(t_star / md.dt) + 4 * period)
     t = (half + 1) * md.dt
     assert v[half, 0] == pytest.approx(V - MU * G * t, rel=0.01)
     spin = abs(w[half] if dim == 2 else w[half][2])
     assert spin * lever == pytest.approx(2.5 * MU * G * t, rel=0.01)
-    assert v[-1, 0] == pytest.approx(V / (1.0 + inertia / (m * lever**2)), rel=0.01)  # 5/7 V
+    rolling = v[-2 * period:, 0].mean()  # over two periods of the oscillation left by the stick
+    assert rolling == pytest.approx(V / (1.0 + inertia / (m * lever**2)), rel=0.01)  # 5/7 V

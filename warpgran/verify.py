@@ -343,7 +343,9 @@ def conservation_cases(device="cpu"):
     m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
     ref = ct.hertz_impact(m_eff=m / 2, r_eff=R / 2, e_eff=mat["youngs_modulus"] / (2 * (1 - 0.04)), v=2.0)
     scene = impact_scene(mat, radius=R, dt=ref["duration"] / 500, friction=0.3, damping=0.8)
-    pos = np.array([[0.0, 0.0, 0.0], [2 * R + 1e-5, 0.8 * R, 0.3 * R]])
+    # the second sphere just out of contact (1e-5 R) in an oblique direction: they collide within the run
+    direction = np.array([2.0, 0.8, 0.3]) / np.linalg.norm([2.0, 0.8, 0.3])
+    pos = np.array([[0.0, 0.0, 0.0], (2 * R + 1e-5 * R) * direction])
     vel = np.array([[1.0, 0.2, 0.0], [-1.0, 0.0, 0.1]])
     w = np.array([[0.0, 50.0, 100.0], [20.0, 0.0, -80.0]])
     res = run_pair(scene, position=pos + 1.0, radius=[R, R], velocity=vel, angular_velocity=w, steps=800,
@@ -359,6 +361,11 @@ def conservation_cases(device="cpu"):
     scale = float(np.linalg.norm(m * np.cross(pos + 1.0, vel)).sum() + inertia * np.abs(w).sum())
     rows.append(_row("angular momentum: frictional oblique collision, |dL| / L", float(np.linalg.norm(L1 - L0)) / scale,
                      0.0, 1e-10, "1", absolute=True))
+    # and the collision did happen, with friction: the spins changed
+    dw = float(np.linalg.norm(s.angular_velocity.numpy() - w) / np.linalg.norm(w))
+    rows.append(_row("angular momentum case: the spheres collided (max overlap / R > 1e-3, |dw| / |w| > 1e-3)",
+                     float(res["overlap"].max() / R > 1e-3 and dw > 1e-3), 1.0, 0.0, "1",
+                     note=f"max overlap / R = {res['overlap'].max() / R:.3g}, |dw| / |w| = {dw:.3g}"))
     return rows
 
 
