@@ -32,6 +32,8 @@ def test_defaults_are_the_papers_quartz():
     ({"time": {"dt": 1.0}}, "time.dt"),
     ({"grains": {"size_min": 1.0, "size_max": 1.0, "density": float("nan")}}, "grains.density"),
     ({"gravity": {"theta": 95.0}}, "gravity.theta"),
+    ({"grains": {"diameter": 6.7e154}}, "grains.diameter"),  # masses overflow: no stability bound (found by fuzzing)
+    ({"grains": {"diameter": 5.1e-98}}, "grains.diameter"),
 ])
 def test_invalid_scene_is_refused_naming_the_key(data, key):
     with pytest.raises(sc.SceneError) as e:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import warnings
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -270,7 +271,16 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError("grains.inertia", g.inertia, "'sphere' in 3D ('disk' is a 2D option)")
     from .contact import stable_dt  # local import: scene must not need warp
 
-    dt_max = stable_dt(scene)
+    try:
+        with warnings.catch_warnings():  # numpy's overflow warnings: the refusal below says it in one line
+            warnings.simplefilter("ignore", RuntimeWarning)
+            dt_max = stable_dt(scene)
+    except (OverflowError, ZeroDivisionError):
+        dt_max = float("nan")
+    if not math.isfinite(dt_max) or dt_max <= 0.0:  # extreme sizes or moduli: masses and stiffnesses out of range
+        raise SceneError("grains.diameter", g.diameter, "a size whose masses and contact stiffness are finite numbers "
+                         "(with material.youngs_modulus and grains.density): the stability bound of the time step "
+                         "cannot be computed")
     if scene.dt > dt_max:
         key = "time.dt" if scene.time.dt is not None else "time.dt_factor"
         val = scene.time.dt if scene.time.dt is not None else scene.time.dt_factor
