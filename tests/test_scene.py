@@ -174,7 +174,55 @@ UNIT_CHECKS = {
         0.05 * D * (2500 / 1e7) ** 0.5, rel=1e-12),
     "neighbors.skin": lambda: _model(neighbors={"skin": 0.3})[0].skin == pytest.approx(0.3 * D, rel=1e-15),
     "safety.max_overlap": _check_overlap_fraction_of_the_smaller_radius,
+    "material.damping_reference_modulus": lambda: _model(
+        material={"damping": 0.5, "damping_rule": "restitution", "damping_reference_modulus": 1e9})[0].cn
+    == pytest.approx(0.5 * D * (2500 * 1e7) ** 0.5 * (1e7 / 1e9) ** 0.1, rel=1e-12),
+    "contact.restitution": lambda: _check_tsuji_rebounds_at_the_requested_restitution(),
+    "contact.viscoelastic_damping": lambda: _check_viscoelastic_dashpot_is_lammps_eta_n0(),
+    "contact.tangential_damping": lambda: _model(contact={"tangential": "history", "tangential_damping": 0.3})[0].ct
+    == 0.3,
+    "profiles.bin_height": lambda: _run_profiles(bin_height=2.0).dy == pytest.approx(2.0 * D, rel=1e-15),
+    "profiles.every": lambda: _run_profiles(every=0.5).every_steps == round(0.5 / _scene().dt),
+    "safety.max_height": lambda: _check_escape_bound_in_diameters(),
 }
+
+
+def _check_tsuji_rebounds_at_the_requested_restitution():
+    """damping_law "tsuji": a head-on collision (unclamped ODE, the setting of Tsuji's fit) rebounds at e."""
+    from warpgran.contact import collision_restitution
+
+    md, _ = _model(contact={"damping_law": "tsuji", "restitution": 0.6})
+    r = 0.5 * D
+    m = 2500 * np.pi * r**2 * D  # 2D disks of thickness d: the mass the scale cancels out of e anyway
+    e = collision_restitution("tsuji", m_eff=0.5 * m, r_ij=r, kn=md.kn, cn=md.cn, v=1.0, clamp=False)
+    return e == pytest.approx(0.6, rel=0.01)
+
+
+def _check_viscoelastic_dashpot_is_lammps_eta_n0():
+    """damping_law "viscoelastic": eta_n = eta_n0 m_eff sqrt(R* xi), R* = r_i r_j / (r_i + r_j) (LAMMPS's
+    ``damping viscoelastic``), eta_n0 = contact.viscoelastic_damping in 1/(m s)."""
+    from warpgran.contact import normal_dashpot
+
+    md, _ = _model(contact={"damping_law": "viscoelastic", "viscoelastic_damping": 2000.0})
+    r, xi, m_eff = 0.5 * D, 1e-3 * D, 3.0
+    harmonic = 2 * r * r / (r + r)  # the R of Eq. 16 the kernels take, a = sqrt(R xi)
+    eta = normal_dashpot("viscoelastic", a=(harmonic * xi) ** 0.5, kn=md.kn, cn=md.cn, m_eff=m_eff)
+    return eta == pytest.approx(2000.0 * m_eff * (r * r / (r + r) * xi) ** 0.5, rel=1e-12)
+
+
+def _run_profiles(**profiles):
+    from warpgran.workflow import RunProfiles
+
+    return RunProfiles.from_scene(_scene(profiles={"every": 1.0, **profiles}))
+
+
+def _check_escape_bound_in_diameters():
+    """safety.max_height: a grain above y = max_height d has left the box (the check's upper bound)."""
+    from warpgran.simulation import Simulation
+
+    sim = Simulation(_scene(safety={"max_height": 40.0}))
+    sim._init_escape_check()
+    return sim._y_hi == pytest.approx(40.0 * D, rel=1e-12)
 
 
 def _base_lift(jitter):

@@ -295,7 +295,11 @@ def numeric_range_problem(scene) -> tuple[str, float, str] | None:
                                            thickness=d)[0]]
     for mass in masses:
         if not lo <= mass <= hi:
-            key, val = ("grains.density", g.density)
+            from .scene import SCHEMA  # the culprit: the key farther from the paper's grains (m ~ rho d^3)
+
+            far_rho = abs(math.log(g.density / SCHEMA["grains"]["density"].default))
+            far_d = 3.0 * abs(math.log(d / SCHEMA["grains"]["diameter"].default))
+            key, val = ("grains.density", g.density) if far_rho >= far_d else ("grains.diameter", d)
             return key, val, (f"grain masses {masses[0]:.3g}..{masses[1]:.3g} kg leave the {lo:g}..{hi:g} range of "
                               f"precision '{prec}' (change grains.density or grains.diameter"
                               + (", or use scene.precision = 'float64')" if prec != "float64" else ")"))
