@@ -413,6 +413,16 @@ def _assign_device(device: str) -> str:
     return device
 
 
+def _worker_address() -> str | None:
+    """The address of the Dask worker running this batch, or None outside a Dask worker (local executor)."""
+    if "distributed" not in sys.modules:
+        return None
+    try:
+        return str(sys.modules["distributed"].get_worker().address)
+    except (ValueError, AttributeError):
+        return None
+
+
 def _device_name(device: str) -> str:
     """The card's name (Warp's), or the device string where Warp cannot say."""
     try:
@@ -464,11 +474,19 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
     """Run one batch with ``runner`` (module docstring) in its own folder under ``workdir`` and write each run's
     summary.json (and vbar.npz when the runner did not); returns the summaries. A runner that raises marks every
     run of the batch failed. ``wall_limit`` [s] is passed on to a runner that takes it (it then returns
-    "incomplete" runs, continued by a rerun)."""
+    "incomplete" runs, continued by a rerun). Runs already done (:func:`is_done`) are not run again: their
+    summaries are returned as they are (a Dask task run a second time, e.g. because the worker that held its
+    result was lost, runs only what has not finished)."""
     import numpy as np
 
     if _ASSIGNED_DEVICE is not None and str(device).startswith("cuda"):
         device = _ASSIGNED_DEVICE
+    finished = {c["run_id"]: read_summary(c["run_dir"]) for c in cases if is_done(c)}
+    if finished:
+        log.info("batch %d: %d of its %d run(s) already done: not run again", batch, len(finished), len(cases))
+    whole, cases = cases, [c for c in cases if c["run_id"] not in finished]
+    if not cases:
+        return [finished[c["run_id"]] for c in whole]
     for c in cases:
         Path(c["run_dir"]).mkdir(parents=True, exist_ok=True)
     wd = batch_workdir(workdir, cases)
@@ -494,7 +512,7 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
             np.savez(rd / "vbar.npz", times=np.asarray(r["times"], float), vbar=np.asarray(r["vbar"], float))
         times = r.get("times")
         reserved = ("times", "vbar", "status", "message", "device", "run_id", "case", "format", "batch", "runner",
-                    "host", "finished", "t_end", "n_samples", "device_name")
+                    "host", "worker", "finished", "t_end", "n_samples", "device_name")
         extra = {k: v for k, v in r.items() if k not in reserved
                  and (v is None or isinstance(v, (str, int, float, bool)))}
         summary = dict(format=SUMMARY_FORMAT, run_id=c["run_id"], status=status, message=r.get("message", ""),
@@ -503,13 +521,14 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
                        **{**{k: None for k in ("n_grains", "steps", "wall_s", "dt", "h_base", "surface")}, **extra},
                        t_end=float(times[-1]) if times is not None and len(times) else None,
                        n_samples=len(times) if times is not None else 0, device=str(device), device_name=name,
-                       host=socket.gethostname(),
+                       host=socket.gethostname(), worker=_worker_address(),
                        batch=dict(index=batch, size=len(cases), wall_s=wall, workdir=wd.name),
                        runner=f"{getattr(runner, '__module__', '?')}.{getattr(runner, '__name__', repr(runner))}",
                        finished=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
         _write_json(rd / SUMMARY, summary)
         out.append(summary)
-    return out
+    mine = {s["run_id"]: s for s in out}
+    return [finished.get(c["run_id"]) or mine[c["run_id"]] for c in whole]
 
 
 def default_runner():
@@ -588,8 +607,12 @@ def run_sweep(spec: Spec, *, out, device: str = "cpu", runner=None, client=None,
             futs[f] = k
             note("start", k, b)
         for f in as_completed(list(futs)):
-            k = futs[f]
+            k = futs.pop(f)
             f.result()
+            # let go of the finished task at once: a result that the client no longer wants is not computed
+            # again when the worker that holds it is lost (execute_batch would then skip its finished runs)
+            f.release()
+            del f
             note("end", k, batches[k])
             write_index()
     return write_index()

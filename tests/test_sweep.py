@@ -69,7 +69,7 @@ def results(out) -> dict:
     res = {}
     for rd in sorted(Path(out).glob("runs/*")):
         s = json.loads((rd / "summary.json").read_text())
-        for k in ("wall_s", "host", "finished", "batch", "device_name", "runner"):
+        for k in ("wall_s", "host", "worker", "finished", "batch", "device_name", "runner"):
             s.pop(k, None)
         s["case"]["identity"]["scene"] = Path(s["case"]["identity"]["scene"]).name
         with np.load(rd / "vbar.npz") as z:
@@ -179,6 +179,17 @@ def test_a_failed_run_is_reported_and_run_again(tmp_path):
     sweep.run_sweep(spec, out=tmp_path, runner=fake_runner)
     n = calls(tmp_path)
     assert all(n[c["run_id"]] == (2 if c["h"] == 10 else 1) for c in cases)
+
+
+def test_a_batch_executed_again_runs_only_its_unfinished_runs(tmp_path):
+    # what a Dask task run a second time (its worker lost after it finished) must do: no finished run again
+    spec = small_spec()
+    cases = sweep.expand(spec, tmp_path)[:3]
+    first = sweep.execute_batch(fake_runner, cases[:2], device="cpu", workdir=tmp_path / "work")
+    again = sweep.execute_batch(fake_runner, cases, device="cpu", workdir=tmp_path / "work")
+    assert calls(tmp_path) == {c["run_id"]: 1 for c in cases}
+    assert [s["run_id"] for s in again] == [c["run_id"] for c in cases] and again[:2] == first
+    assert all(s["status"] == "done" and s["worker"] is None for s in again)
 
 
 TINY = """
