@@ -58,11 +58,12 @@ profiles (``profiles.h5``, warpgran.measure layout), ``vbar.npz`` (times, vbar) 
 :func:`studies.serial_runner.run_batch_serial` (each alone, the reference).
 
 Results and resume. :func:`execute_batch` (wherever the batch runs) writes ``summary.json`` into each run_dir
-(the case, the runner's result without the arrays, the device, the batch, the time); ``vbar.npz`` too when
-the runner did not. A run whose summary says "done" for the same case (same identity keys) is finished: a
-rerun of the sweep skips it, and an interrupted sweep continues with the others (the runner resumes an
-interrupted run from its own checkpoints). Failed runs are run again. ``OUT/sweep.json`` indexes the runs
-(rewritten after every batch). Layout::
+(the case, the runner's result without the arrays, the device, the batch, the Dask worker's address or None,
+the time); ``vbar.npz`` too when the runner did not; runs of the batch already done are not run again. A run
+whose summary says "done" for the same case (same identity keys) is finished: a rerun of the sweep skips it,
+and an interrupted sweep continues with the others (the runner resumes an interrupted run from its own
+checkpoints). Failed runs are run again. ``OUT/sweep.json`` indexes the runs (rewritten after every batch).
+Layout::
 
     OUT/spec.toml               the spec as given
     OUT/sweep.json              {name, spec, device, runs: [{run_id, status, message, run_dir, groups}]}
@@ -71,13 +72,18 @@ interrupted run from its own checkpoints). Failed runs are run again. ``OUT/swee
 
 Executors. Local (default): batches one after another in this process, no server. Dask (``client=`` a
 ``distributed.Client``; the command's ``--dask local`` starts a ``LocalCluster`` of ``--workers`` workers,
-``--dask tcp://HOST:PORT`` joins a running scheduler): one task per batch. With a CUDA device tasks ask for
-the resource ``GPU = 1``: workers must declare it (``dask worker ADDRESS --resources GPU=1``, one per GPU,
-with CUDA_VISIBLE_DEVICES set so that each sees its own card as cuda:0); ``--dask local`` on CUDA starts one
-worker per card, declares the resource and gives worker k the card cuda:k. Run directories must be on a
-file system that the workers and this process share. Progress: the local executor reports each batch's
-advance (the command draws a bar per batch: tqdm when installed, else a line on stderr); the Dask one only
-the start and end of batches.
+``--dask tcp://HOST:PORT`` joins a running scheduler): one task per batch. With a CUDA device tasks ask for the
+resource ``GPU = 1``: workers must declare it (``dask worker ADDRESS --resources GPU=1``, one per GPU, with
+CUDA_VISIBLE_DEVICES set so that each sees its own card as cuda:0); ``--dask local`` on CUDA starts one worker
+per card, declares the resource and gives worker k the card cuda:k. Run directories must be on a file system
+that the workers and this process share. A worker lost in the middle of a sweep (its process killed, its
+machine gone) costs only the batch it was running: the scheduler gives that task to another worker (Dask's own
+rescheduling of a lost worker's tasks, up to ``distributed.scheduler.allowed-failures`` times; no ``retries=``,
+which concerns a task that raises, and a runner that raises gives failed runs instead); finished tasks are
+released at once, so that their results are not computed again, and a task run again skips the runs already
+done (``tests/test_sweep_dask.py`` kills a worker process). Progress: the local executor reports each batch's
+advance (the command draws a bar per batch: tqdm when installed, else a line on stderr); the Dask one only the
+start and end of batches.
 
 Exit status of the command: 0 every run done, 1 some run failed (or the analysis found nothing to
 analyse), 2 invalid spec or arguments, 3 runs left incomplete or pending by ``--wall-limit`` (run the same

@@ -62,3 +62,22 @@ def test_targets_table_meets_a_target_only_when_the_figure_reaches_the_goal(tmp_
     assert t5["met"] is False and abs(t5["value"] - 0.98) < 1e-12  # mobile grains only
     assert abs(t6["value"] - 2.0) < 1e-12 and "other" not in t6["source"]
     assert t13["value"] == 4e9 and t13["met"] is True  # the other card's 3D bed counts for target 1
+
+
+def test_dask_check_bound_is_the_longest_first_schedule_and_bits_are_compared_exactly(tmp_path):
+    import numpy as np
+
+    spec = importlib.util.spec_from_file_location("dask_check", ROOT / "benchmarks" / "dask_check.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    times = [2.56] * 4 + [1.66] * 4  # the batches of studies/specs/dask_gpu.toml, in 1e6 steps
+    assert mod.greedy_makespan(times, 1) == sum(times)
+    assert mod.greedy_makespan(times, 4) == 2.56 + 1.66  # one of each per worker: the speed-up bound is 4
+    assert mod.greedy_makespan(times, 8) == 2.56  # the longest batch bounds 8 workers: 16.88 / 2.56 = 6.6
+    assert mod.greedy_makespan([3.0, 3.0, 2.0, 2.0, 2.0], 2) == 7.0  # longest first, not the optimum (6)
+    v = np.linspace(0.0, 1.0, 11)
+    for name, vb in (("a", v), ("b", v.copy()), ("c", np.nextafter(v, 2.0))):
+        (tmp_path / name).mkdir()
+        np.savez(tmp_path / name / "vbar.npz", times=v, vbar=vb)
+    assert mod.vbar_same_bits(tmp_path / "a", tmp_path / "b")
+    assert not mod.vbar_same_bits(tmp_path / "a", tmp_path / "c")  # one ulp apart: not the same bits
