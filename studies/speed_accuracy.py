@@ -186,11 +186,11 @@ def knob_cases(scene_key: str, out: Path, *, seeds=(1, 2, 3), multiple: float = 
     96 d box), run for ``multiple`` T1 of Eq. 13 with the paper's rheology; run_dir OUT/SCENE/VARIANT/NAME."""
     from warpgran.batch import case_name
 
-    sys.path.insert(0, str(ROOT / "studies"))
-    from t1_quartz import t1_paper
+    sys.path.insert(0, str(ROOT))
+    from studies.sweep import nominal_t1
 
     sc_ = SCENES[scene_key]
-    T1 = t1_paper(sc_["h"], 0.1, sc_["theta"])
+    T1 = nominal_t1(sc_["h"], 0.1, sc_["theta"])
     cases = []
     for v in variants or knob_variants():
         for seed in seeds:

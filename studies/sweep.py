@@ -266,18 +266,11 @@ def resolve_scene(name: str, base_dir: Path | None, path="<spec>") -> Path:
 
 
 def case_scene(case: dict):
-    """The scene of a case: its base scene with the case's seed, d, h, theta (constant), precision, E, length."""
-    from warpgran import scene as sc
+    """The scene of a case (``warpgran.batch.case_scene``): its base scene with the case's seed, d, h, theta
+    (constant), precision, E and periodic length."""
+    from warpgran.batch import case_scene as scene_of
 
-    base = sc.load(case["scene"])
-    over = {"scene": {"seed": int(case["seed"]), "precision": case["precision"]},
-            "grains": {"diameter": float(case["d"])}, "packing": {"height": float(case["h"])},
-            "gravity": {"theta": float(case["theta"]), "schedule": "constant"}}
-    if case.get("youngs_modulus") is not None:
-        over["material"] = {"youngs_modulus": float(case["youngs_modulus"])}
-    if case.get("box_length") is not None:
-        over["box"] = {"length": float(case["box_length"])}
-    return base.replace(**over)
+    return scene_of(case)
 
 
 def nominal_t1(h: float, d: float, theta: float, *, beta: float = PAPER_RHEOLOGY["beta"],

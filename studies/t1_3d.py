@@ -116,8 +116,10 @@ def analyse(case: dict, row: dict, *, tol: float = 0.03, smooth: int = 3, mu_dep
       spread over depths;
     * T1 predicted [s]: Eq. 13 (``theory.t1``) with h_measured, s and the fitted beta; T1 measured [s]:
       ``theory.fit_exponential_t1`` of vbar(t) - v_inf for t >= 0.25 T1 (predicted, else guessed);
-    * steady profile: ``chute.bagnold_fit`` of the mean steady profile (b_star measured [m^-1/2 s^-1], max
-      relative deviation) against Eq. 12's b_star with the fitted rheology; base slip (``chute.base_slip``);
+    * steady profile: ``chute.bagnold_fit`` of the mean steady profile, v = A (H^alpha - y^alpha) with alpha free
+      (Eq. 11a: alpha = 1.5), and its rms deviation / v_surface; the surface velocity measured against Eq. 11a's
+      (2/3) b* H^1.5 with Eq. 12's b* of the fitted rheology and the fitted no-slip depth H; base slip
+      (``chute.base_slip``);
       I_steady, the core-averaged inertial number of the mean steady profile.
 
     A quantity that cannot be measured (no profile, no depth with enough points, too short a record) is None."""
@@ -133,8 +135,9 @@ def analyse(case: dict, row: dict, *, tol: float = 0.03, smooth: int = 3, mu_dep
     vbar = np.asarray(row.get("vbar") or [], float)
     out = dict(t_steady=None, steady=False, v_inf=None, h_measured=None, s=None, beta=None, beta_err=None,
                tan_theta_r=None, tan_theta_r_err=None, theta_r=None, t1_predicted=None, t1_predicted_err=None,
-               t1_measured=None, t1_measured_err=None, t1_ratio=None, b_star_measured=None,
-               b_star_predicted=None, bagnold_max_rel_dev=None, base_slip=None, I_steady=None)
+               t1_measured=None, t1_measured_err=None, t1_ratio=None, bagnold_alpha=None,
+               bagnold_alpha_err=None, bagnold_rms_dev=None, v_surface_measured=None, v_surface_eq11=None,
+               b_star_predicted=None, base_slip=None, I_steady=None)
     if len(t) < 4:
         return out
     every = float(np.median(np.diff(t)))
@@ -158,7 +161,7 @@ def analyse(case: dict, row: dict, *, tol: float = 0.03, smooth: int = 3, mu_dep
     flowing = [p for p in profiles if every - 1e-12 <= p.time <= t_end + 1e-12]
     fit = None
     try:
-        fit = chute.fit_mu_of_I_profiles(flowing, smooth=min(smooth, max(1, len(flowing) // 4)), I_min=1e-4,
+        fit = chute.fit_mu_of_I_profiles(flowing, mode="per_depth", smooth=min(smooth, max(1, len(flowing) // 4)), I_min=1e-4,
                                          depth_range=(mu_depths[0] * d, h_m - mu_depths[1] * d))
     except (ValueError, IndexError):
         pass
@@ -182,10 +185,13 @@ def analyse(case: dict, row: dict, *, tol: float = 0.03, smooth: int = 3, mu_dep
         out["t1_ratio"] = _f(out["t1_measured"] / out["t1_predicted"])
     avg = ms.average(steady_p)
     try:
-        bf = chute.bagnold_fit(avg)
-        out.update(b_star_measured=_f(bf["b_star"]), bagnold_max_rel_dev=_f(bf["max_rel_dev"]))
-    except (ValueError, ZeroDivisionError):
-        pass
+        bf = chute.bagnold_fit(avg, exclude_top=mu_depths[0] * d, exclude_bottom=mu_depths[1] * d)
+        out.update(bagnold_alpha=_f(bf["alpha"]), bagnold_alpha_err=_f(bf["alpha_err"]),
+                   bagnold_rms_dev=_f(bf["rms_dev"]), v_surface_measured=_f(bf["v_surface"]))
+        if out["b_star_predicted"] and bf["H"] > 0:
+            out["v_surface_eq11"] = _f(2.0 / 3.0 * out["b_star_predicted"] * bf["H"] ** 1.5)  # Eq. 11a at y = 0
+    except (ValueError, ZeroDivisionError) as e:
+        out["bagnold_error"] = str(e)
     out["base_slip"] = _f(chute.base_slip(avg)["slip"])
     out["I_steady"] = _f(ms.depth_average(avg, "inertial_number", top=0.1 * h_m, bottom=0.9 * h_m))
     return out
@@ -296,12 +302,13 @@ def format_summary(s: dict) -> str:
 # ----------------------------------------------------------------------------- command
 
 
-def run_group(cases, workdir: Path, *, device: str, progress=None, wall: float | None = None) -> list[dict]:
+def run_group(cases, workdir: Path, *, device: str, progress=None, wall: float | None = None,
+              bin_height: float = 1.0) -> list[dict]:
     """Run a group's cases with ``warpgran.batch.run_batch``, one batch per set of cases that can share one
     (``batch_key``: scenes of other widths or grain sizes cannot), one after the other, in ``workdir`` (one
     batch) or ``workdir/batch_w<width>_d<d>`` (several). ``wall`` [s] is the budget of the whole call: a batch
     that reaches it checkpoints; the batches after it are left for the next call (status "not started").
-    Returns the rows in the order of ``cases``."""
+    ``bin_height`` [d]: height of the profile bins. Returns the rows in the order of ``cases``."""
     from warpgran.batch import batch_key, case_name, case_scene, run_batch
 
     t0 = time.perf_counter()
@@ -318,7 +325,8 @@ def run_group(cases, workdir: Path, *, device: str, progress=None, wall: float |
                     cases[i]), times=[], vbar=[], n_grains=0, steps=0, batch_grains=0, device=device)
             continue
         wd = workdir if len(parts) == 1 else workdir / f"batch_w{float(sub[0]['width']):g}_d{float(sub[0]['d']):g}"
-        for i, r in zip(idx, run_batch(sub, device=device, workdir=wd, progress=progress, wall_limit=left)):
+        for i, r in zip(idx, run_batch(sub, device=device, workdir=wd, progress=progress, wall_limit=left,
+                                           dy=bin_height * float(sub[0]["d"]))):
             rows[i] = r
     return rows
 
@@ -338,6 +346,7 @@ def main(argv=None) -> int:
     ap.add_argument("--box-length", type=float, default=None, help="periodic length [d] (default 48)")
     ap.add_argument("--precision", default="mixed")
     ap.add_argument("--mu-depths", default="2,3", help="mu(I) fit from A d below the surface to B d above the base")
+    ap.add_argument("--bin-height", type=float, default=1.0, help="height of the profile bins [d]")
     a = ap.parse_args(argv)
     mu_depths = tuple(float(x) for x in a.mu_depths.split(","))
     if a.summary:
@@ -371,7 +380,8 @@ def main(argv=None) -> int:
             print(f"[{now - t0:7.1f} s] t = {x.time:8.3f} s  step {x.step_count}  running {len(x.running)}/"
                   f"{len(x.members)}", flush=True)
 
-    rows = run_group(cases, a.out / a.group, device=a.device, progress=progress, wall=a.wall)
+    rows = run_group(cases, a.out / a.group, device=a.device, progress=progress, wall=a.wall,
+                     bin_height=a.bin_height)
     wall = time.perf_counter() - t0
     for c, r in zip(cases, rows):
         r.update({k: (str(v) if isinstance(v, Path) else v) for k, v in c.items()})

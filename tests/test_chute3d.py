@@ -100,7 +100,7 @@ def test_tiny_3d_flow_accelerates_and_its_profiles_conserve_mass(flow):
 def test_tiny_3d_flow_gives_finite_mu_of_I_T1_and_bagnold_numbers(flow, tiny):
     sim, pr, profiles, t, v = flow
     d, theta = tiny.diameter, tiny.gravity.theta
-    fit = chute.fit_mu_of_I_profiles(profiles[1:], depth_range=(0.5 * d, profiles[1].thickness - 1.5 * d),
+    fit = chute.fit_mu_of_I_profiles(profiles[1:], mode="per_depth", depth_range=(0.5 * d, profiles[1].thickness - 1.5 * d),
                                      I_min=1e-4)
     assert fit.n_depths >= 1 and math.isfinite(fit.beta) and math.isfinite(fit.tan_theta_r)
     h = float(np.mean([p.thickness for p in profiles[1:]]))
@@ -114,7 +114,7 @@ def test_tiny_3d_flow_gives_finite_mu_of_I_T1_and_bagnold_numbers(flow, tiny):
     ef = fit_exponential_t1(t, v, v[-1] * 1.5, t_min=0.1)
     assert math.isfinite(ef.t1) and ef.t1 > 0
     bf = chute.bagnold_fit(ms.average(profiles[-3:]), exclude_bottom=1.5 * d)
-    assert math.isfinite(bf["b_star"]) and bf["b_star"] > 0
+    assert math.isfinite(bf["alpha"]) and bf["alpha"] > 0 and bf["v_surface"] > 0
     assert math.isfinite(chute.base_slip(profiles[-1])["slip"])
 
 

@@ -14,7 +14,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--group", "tiny", "--youngs-modulus", "3e6", "--box-length", "8", "--t1-multiple", "1", "--seeds", "1",
-        "--mu-depths", "0.5,1.5"]
+        "--mu-depths", "0.5,1.5", "--bin-height", "0.5"]  # half-d bins: 4 in the 4 d layer's bulk (Bagnold fit)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,8 @@ def test_tiny_group_runs_resumes_analyses_and_summarises(study, tmp_path, capsys
     for r in rows:
         assert r["dim"] == 3 and r["name"].endswith(f"_w{r['width']:g}")
         assert r["times"][-1] >= r["t1_guess"]
-        for k in ("v_inf", "h_measured", "s", "beta", "tan_theta_r", "t1_predicted", "t1_measured", "b_star_measured",
+        for k in ("v_inf", "h_measured", "s", "beta", "tan_theta_r", "t1_predicted", "t1_measured", "bagnold_alpha",
+                  "v_surface_measured",
                   "base_slip", "I_steady"):
             assert r[k] is not None and math.isfinite(r[k]), (k, r[k])
         assert 0.4 < r["s"] < 0.7 and abs(r["h_measured"] / 0.1 - 4) < 1.5 and r["v_inf"] > 0

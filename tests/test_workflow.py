@@ -204,7 +204,7 @@ def test_run_file_records_box_images_device_version_and_coordination(tmp_path):
     R, v = 0.05, 3.0
     scene = verify.impact_scene(verify.GLASS, radius=R, dim=2, dt=4e-5).replace(box={"length": 4.0},
                                                                                    time={"check_every": 50})
-    model, state = from_grains(scene, position=[[0.1, 1.0], [0.2, 5.0]], radius=[R, R], velocity=[[v, 0.0], [0, 0]],
+    model, state = from_grains(scene, position=[[0.1, 1.0], [0.2, 0.5]], radius=[R, R], velocity=[[v, 0.0], [0, 0]],
                                fixed=[False, True])
     sim = Simulation(scene, model=model, state=state)
     w = H5Writer(tmp_path / "fly.h5", sim)

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One short GPU call (Warp on PYTHONPATH): a study spec within a wall budget, then the batching benchmark in the
 # seconds kept for it; what comes back is packed into few files under $OUT (the device tool returns at most 8).
-#   bash studies/gpu_lease.sh BUDGET_SECONDS [SPEC] [BENCH_SECONDS]     (DEVICE=cpu for a check here)
+#   bash studies/gpu_study.sh BUDGET_SECONDS [SPEC] [BENCH_SECONDS]     (DEVICE=cpu for a check here)
 # Default spec: studies/specs/quartz_lease.toml; BENCH_SECONDS default 60 (0: no benchmark). A rerun on the warm
 # machine continues the study from /tmp/sq.
 set -u
