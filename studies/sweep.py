@@ -58,11 +58,12 @@ profiles (``profiles.h5``, warpgran.measure layout), ``vbar.npz`` (times, vbar) 
 :func:`studies.serial_runner.run_batch_serial` (each alone, the reference).
 
 Results and resume. :func:`execute_batch` (wherever the batch runs) writes ``summary.json`` into each run_dir
-(the case, the runner's result without the arrays, the device, the batch, the time); ``vbar.npz`` too when
-the runner did not. A run whose summary says "done" for the same case (same identity keys) is finished: a
-rerun of the sweep skips it, and an interrupted sweep continues with the others (the runner resumes an
-interrupted run from its own checkpoints). Failed runs are run again. ``OUT/sweep.json`` indexes the runs
-(rewritten after every batch). Layout::
+(the case, the runner's result without the arrays, the device, the batch, the Dask worker's address or None,
+the time); ``vbar.npz`` too when the runner did not; runs of the batch already done are not run again. A run
+whose summary says "done" for the same case (same identity keys) is finished: a rerun of the sweep skips it,
+and an interrupted sweep continues with the others (the runner resumes an interrupted run from its own
+checkpoints). Failed runs are run again. ``OUT/sweep.json`` indexes the runs (rewritten after every batch).
+Layout::
 
     OUT/spec.toml               the spec as given
     OUT/sweep.json              {name, spec, device, runs: [{run_id, status, message, run_dir, groups}]}
@@ -71,13 +72,18 @@ interrupted run from its own checkpoints). Failed runs are run again. ``OUT/swee
 
 Executors. Local (default): batches one after another in this process, no server. Dask (``client=`` a
 ``distributed.Client``; the command's ``--dask local`` starts a ``LocalCluster`` of ``--workers`` workers,
-``--dask tcp://HOST:PORT`` joins a running scheduler): one task per batch. With a CUDA device tasks ask for
-the resource ``GPU = 1``: workers must declare it (``dask worker ADDRESS --resources GPU=1``, one per GPU,
-with CUDA_VISIBLE_DEVICES set so that each sees its own card as cuda:0); ``--dask local`` on CUDA starts one
-worker per card, declares the resource and gives worker k the card cuda:k. Run directories must be on a
-file system that the workers and this process share. Progress: the local executor reports each batch's
-advance (the command draws a bar per batch: tqdm when installed, else a line on stderr); the Dask one only
-the start and end of batches.
+``--dask tcp://HOST:PORT`` joins a running scheduler): one task per batch. With a CUDA device tasks ask for the
+resource ``GPU = 1``: workers must declare it (``dask worker ADDRESS --resources GPU=1``, one per GPU, with
+CUDA_VISIBLE_DEVICES set so that each sees its own card as cuda:0); ``--dask local`` on CUDA starts one worker
+per card, declares the resource and gives worker k the card cuda:k. Run directories must be on a file system
+that the workers and this process share. A worker lost in the middle of a sweep (its process killed, its
+machine gone) costs only the batch it was running: the scheduler gives that task to another worker (Dask's own
+rescheduling of a lost worker's tasks, up to ``distributed.scheduler.allowed-failures`` times; no ``retries=``,
+which concerns a task that raises, and a runner that raises gives failed runs instead); finished tasks are
+released at once, so that their results are not computed again, and a task run again skips the runs already
+done (``tests/test_sweep_dask.py`` kills a worker process). Progress: the local executor reports each batch's
+advance (the command draws a bar per batch: tqdm when installed, else a line on stderr); the Dask one only the
+start and end of batches.
 
 Exit status of the command: 0 every run done, 1 some run failed (or the analysis found nothing to
 analyse), 2 invalid spec or arguments, 3 runs left incomplete or pending by ``--wall-limit`` (run the same
@@ -260,18 +266,11 @@ def resolve_scene(name: str, base_dir: Path | None, path="<spec>") -> Path:
 
 
 def case_scene(case: dict):
-    """The scene of a case: its base scene with the case's seed, d, h, theta (constant), precision, E, length."""
-    from warpgran import scene as sc
+    """The scene of a case (``warpgran.batch.case_scene``): its base scene with the case's seed, d, h, theta
+    (constant), precision, E and periodic length."""
+    from warpgran.batch import case_scene as scene_of
 
-    base = sc.load(case["scene"])
-    over = {"scene": {"seed": int(case["seed"]), "precision": case["precision"]},
-            "grains": {"diameter": float(case["d"])}, "packing": {"height": float(case["h"])},
-            "gravity": {"theta": float(case["theta"]), "schedule": "constant"}}
-    if case.get("youngs_modulus") is not None:
-        over["material"] = {"youngs_modulus": float(case["youngs_modulus"])}
-    if case.get("box_length") is not None:
-        over["box"] = {"length": float(case["box_length"])}
-    return base.replace(**over)
+    return scene_of(case)
 
 
 def nominal_t1(h: float, d: float, theta: float, *, beta: float = PAPER_RHEOLOGY["beta"],
@@ -413,6 +412,16 @@ def _assign_device(device: str) -> str:
     return device
 
 
+def _worker_address() -> str | None:
+    """The address of the Dask worker running this batch, or None outside a Dask worker (local executor)."""
+    if "distributed" not in sys.modules:
+        return None
+    try:
+        return str(sys.modules["distributed"].get_worker().address)
+    except (ValueError, AttributeError):
+        return None
+
+
 def _device_name(device: str) -> str:
     """The card's name (Warp's), or the device string where Warp cannot say."""
     try:
@@ -464,11 +473,19 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
     """Run one batch with ``runner`` (module docstring) in its own folder under ``workdir`` and write each run's
     summary.json (and vbar.npz when the runner did not); returns the summaries. A runner that raises marks every
     run of the batch failed. ``wall_limit`` [s] is passed on to a runner that takes it (it then returns
-    "incomplete" runs, continued by a rerun)."""
+    "incomplete" runs, continued by a rerun). Runs already done (:func:`is_done`) are not run again: their
+    summaries are returned as they are (a Dask task run a second time, e.g. because the worker that held its
+    result was lost, runs only what has not finished)."""
     import numpy as np
 
     if _ASSIGNED_DEVICE is not None and str(device).startswith("cuda"):
         device = _ASSIGNED_DEVICE
+    finished = {c["run_id"]: read_summary(c["run_dir"]) for c in cases if is_done(c)}
+    if finished:
+        log.info("batch %d: %d of its %d run(s) already done: not run again", batch, len(finished), len(cases))
+    whole, cases = cases, [c for c in cases if c["run_id"] not in finished]
+    if not cases:
+        return [finished[c["run_id"]] for c in whole]
     for c in cases:
         Path(c["run_dir"]).mkdir(parents=True, exist_ok=True)
     wd = batch_workdir(workdir, cases)
@@ -493,7 +510,9 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
         if status == "done" and r.get("times") is not None and not (rd / "vbar.npz").exists():
             np.savez(rd / "vbar.npz", times=np.asarray(r["times"], float), vbar=np.asarray(r["vbar"], float))
         times = r.get("times")
-        extra = {k: v for k, v in r.items() if k not in ("times", "vbar", "status", "message")
+        reserved = ("times", "vbar", "status", "message", "device", "run_id", "case", "format", "batch", "runner",
+                    "host", "worker", "finished", "t_end", "n_samples", "device_name")
+        extra = {k: v for k, v in r.items() if k not in reserved
                  and (v is None or isinstance(v, (str, int, float, bool)))}
         summary = dict(format=SUMMARY_FORMAT, run_id=c["run_id"], status=status, message=r.get("message", ""),
                        case=dict(identity=identity(c), groups=c.get("groups", []), t1_nominal=c.get("t1_nominal"),
@@ -501,13 +520,14 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
                        **{**{k: None for k in ("n_grains", "steps", "wall_s", "dt", "h_base", "surface")}, **extra},
                        t_end=float(times[-1]) if times is not None and len(times) else None,
                        n_samples=len(times) if times is not None else 0, device=str(device), device_name=name,
-                       host=socket.gethostname(),
+                       host=socket.gethostname(), worker=_worker_address(),
                        batch=dict(index=batch, size=len(cases), wall_s=wall, workdir=wd.name),
                        runner=f"{getattr(runner, '__module__', '?')}.{getattr(runner, '__name__', repr(runner))}",
                        finished=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
         _write_json(rd / SUMMARY, summary)
         out.append(summary)
-    return out
+    mine = {s["run_id"]: s for s in out}
+    return [finished.get(c["run_id"]) or mine[c["run_id"]] for c in whole]
 
 
 def default_runner():
@@ -586,8 +606,12 @@ def run_sweep(spec: Spec, *, out, device: str = "cpu", runner=None, client=None,
             futs[f] = k
             note("start", k, b)
         for f in as_completed(list(futs)):
-            k = futs[f]
+            k = futs.pop(f)
             f.result()
+            # let go of the finished task at once: a result that the client no longer wants is not computed
+            # again when the worker that holds it is lost (execute_batch would then skip its finished runs)
+            f.release()
+            del f
             note("end", k, batches[k])
             write_index()
     return write_index()
@@ -626,12 +650,14 @@ class _Bars:
     def __init__(self, quiet: bool = False):
         self.quiet = quiet
         self.bars = {}
-        try:
-            from tqdm import tqdm
+        self.tqdm = None
+        if sys.stderr.isatty():  # a bar on a terminal only: a redirected log gets plain lines, no \r
+            try:
+                from tqdm import tqdm
 
-            self.tqdm = tqdm
-        except ImportError:
-            self.tqdm = None
+                self.tqdm = tqdm
+            except ImportError:
+                pass
         self.last = 0.0
 
     def __call__(self, info: dict) -> None:
