@@ -533,9 +533,9 @@ def neighbor_cases(device="cpu"):
     exactly the brute-force all-pairs set (minimum image, ``brute_force_pairs``), each pair once in each of its two
     rows: 2D and 3D, grains straddling the periodic boundaries in x (and z), grains above the height hint the
     grid was sized for, boxes of fewer than three cells along x or z, and a size above
-    ``solver.CELL_LIST_MAX_GRAINS`` (where the default search is the hash grid)."""
+    ``neighbors.CELL_LIST_MAX_GRAINS`` (where the default search is the hash grid)."""
     from .build import draw_diameters
-    from .solver import CELL_LIST_MAX_GRAINS
+    from .neighbors import CELL_LIST_MAX_GRAINS
 
     rows = []
     for label, dim, n, (lx, ly, lz), hint in NEIGHBOUR_SETUPS:
@@ -568,7 +568,7 @@ def neighbor_cases(device="cpu"):
             entries = int(state.nbr_count.numpy().sum())
             search = "cell list" if cells else "hash grid" + (" (default)" if cells is None else "")
             what = f"neighbours, {search}, {dim}D N={n}" + (f" {label}" if label else "") + \
-                f" ({'x'.join(map(str, solver.grid_dims[:dim if dim == 3 else 2]))} cells)"
+                f" ({'x'.join(map(str, solver.neighbors.grid_dims[:dim if dim == 3 else 2]))} cells)"
             rows.append(_row(f"{what}: mismatched pairs vs brute force", len(got ^ ref), 0.0, 0.0, "pairs",
                              note=f"{len(ref)} pairs", absolute=True))
             rows.append(_row(f"{what}: row entries vs 2 x pairs (each pair once per row)", entries, 2 * len(ref),
