@@ -223,7 +223,7 @@ def make_state(model: Model, *, position, velocity=None, angular_velocity=None) 
     def arr(a, dtype, np_dtype=F):
         return wp.array(np.ascontiguousarray(a, dtype=np_dtype), dtype=dtype, device=dev)
 
-    V = wp.dtype_to_numpy(k.V)  # velocities are float64 in "mixed" too (kernels.py)
+    V = wp.dtype_to_numpy(k.V)  # velocities are float64 in "mixed" too (kernels/features.py)
 
     m = model.max_neighbors
     hi = pos.astype(F)

@@ -73,7 +73,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "dim": Key(int, 2, "", "2: balls moving in the x-y plane (the paper's case); 3: spheres", choices=(2, 3)),
         "seed": Key(int, 0, "", "seed of every random draw (sizes, packing)", lo=0),
         "preset": Key(str, "none", "", "speed/accuracy preset (warpgran/scenes/presets/NAME.toml: youngs_modulus, damping_rule, dt_factor, precision; each file's header states its cost and measured error): keys given in the scene win over the preset's", choices=("none", "paper", "balanced", "fast")),
-        "precision": Key(str, "mixed", "", "float32; float64; mixed: float32 forces with compensated (hi+lo float32) positions, which keep overlaps of stiff grains exact far from the origin, and float64 velocities, which take the small kicks of a short dt without bias (see kernels.py)", choices=("float32", "float64", "mixed")),
+        "precision": Key(str, "mixed", "", "float32; float64; mixed: float32 forces with compensated (hi+lo float32) positions, which keep overlaps of stiff grains exact far from the origin, and float64 velocities, which take the small kicks of a short dt without bias (see warpgran/kernels/features.py)", choices=("float32", "float64", "mixed")),
     },
     "grains": {
         "diameter": Key(_NUM, 0.1, "m", "mean grain diameter d", lo=0.0, lo_open=True),
