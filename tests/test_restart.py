@@ -151,7 +151,9 @@ def test_checkpoint_write_is_atomic_previous_kept_on_failure(tmp_path, monkeypat
     def boom(*a, **k):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(checkpoint.os, "fsync", boom)
+    from warpgran import paths
+
+    monkeypatch.setattr(paths.os, "fsync", boom)
     with pytest.raises(OSError):
         checkpoint.write_checkpoint(path, sim)
-    assert path.read_bytes() == before and not (tmp_path / "c.h5.tmp").exists()
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["c.h5"]  # no .tmp left

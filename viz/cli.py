@@ -62,9 +62,19 @@ def cmd_plot(args) -> int:
 def cmd_rrd(args) -> int:
     from .rerun_writer import RendererUnavailable, render_png, rrd_from_run
 
+    import os
+
     out = args.out or str(args.run).rsplit(".", 1)[0] + ".rrd"
     if (args.theta_r is None) != (args.beta is None):
         return _err("rrd: give both --theta-r and --beta (or --fit-theory)")
+    if os.path.islink(out):
+        return _err(f"rrd --out {out}: is a symbolic link; warpgran writes no file through a link")
+    if os.path.exists(out) and os.path.exists(args.run) and os.path.samefile(out, args.run):
+        return _err(f"rrd --out {out}: is the run file it reads; give another path")
+    if os.path.isdir(out):
+        return _err(f"rrd --out {out}: is a directory; give a file name")
+    if args.every is not None and args.every < 1:
+        return _err(f"rrd --every = {args.every}: an integer >= 1")
     try:
         rrd_from_run(args.run, out, every=args.every, force=args.force,
                      theta_r="fit" if args.fit_theory else args.theta_r,
@@ -126,6 +136,22 @@ def add_rrd_arguments(parser) -> None:
     g.add_argument("--rrd-beta", type=float, metavar="B", help="beta for the Eq. (11) envelope")
 
 
+def check_rrd_arguments(args) -> None:
+    """Raise :class:`VizError` (one line) for bad ``--rrd*`` options or a missing rerun-sdk, before a run
+    writes anything."""
+    if not getattr(args, "rrd", None):
+        return
+    every = getattr(args, "rrd_every", 1)
+    if every is None or int(every) < 1:
+        raise VizError(f"--rrd-every = {every}: an integer >= 1")
+    thr, beta = getattr(args, "rrd_theta_r", None), getattr(args, "rrd_beta", None)
+    if (thr is None) != (beta is None):
+        raise VizError("give both --rrd-theta-r and --rrd-beta for the Eq. (11) envelope")
+    from .rerun_writer import require_rerun
+
+    require_rerun()
+
+
 def attach_rrd(sim, args, *, force: bool | None = None):
     """If ``args.rrd``: create a :class:`viz.rerun_writer.RerunWriter`, append it to
     ``sim.writers``, log the initial frame and return it (close it with the run's status, as the
@@ -134,15 +160,10 @@ def attach_rrd(sim, args, *, force: bool | None = None):
     path = getattr(args, "rrd", None)
     if not path:
         return None
+    check_rrd_arguments(args)
     every = getattr(args, "rrd_every", 1)
-    if every is None or int(every) < 1:
-        raise VizError(f"--rrd-every = {every}: an integer >= 1")
     thr, beta = getattr(args, "rrd_theta_r", None), getattr(args, "rrd_beta", None)
-    if (thr is None) != (beta is None):
-        raise VizError("give both --rrd-theta-r and --rrd-beta for the Eq. (11) envelope")
-    from .rerun_writer import RerunWriter, require_rerun
-
-    require_rerun()
+    from .rerun_writer import RerunWriter
     w = RerunWriter(path, sim, every=int(every), theta_r=thr, beta=beta,
                     force=bool(getattr(args, "force", False) if force is None else force))
     sim.writers.append(w)

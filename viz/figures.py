@@ -222,6 +222,11 @@ class RunProfiles:
 
 
 def _open(path):
+    from warpgran.io import hdf5_truncation
+
+    why = hdf5_truncation(path)  # a truncated file would keep HDF5's SWMR reader retrying for minutes
+    if why:
+        raise VizError(why)
     try:
         return h5py.File(path, "r", swmr=True)
     except (OSError, ValueError):

@@ -7,6 +7,7 @@ All random draws come from one ``numpy.random.Generator`` seeded by
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -14,22 +15,47 @@ from .model import Model, State, make_model, make_state
 
 
 def draw_diameters(rng: np.random.Generator, n: int, *, d: float, sigma: float, lo: float, hi: float) -> np.ndarray:
-    """n diameters [m] from a Gaussian of mean d and std sigma*d, truncated to [lo*d, hi*d] by resampling.
+    """n diameters [m] from a Gaussian of mean d and std sigma*d, truncated to [lo*d, hi*d].
 
-    The paper (Sec. III): mean and standard deviation both equal to d, cut to 0.8d-1.2d.
+    The paper (Sec. III): mean and standard deviation both equal to d, cut to 0.8d-1.2d. Where the cut keeps
+    at least 5 % of the Gaussian (the paper's case keeps 16 %) draws outside are resampled; otherwise (a wide
+    Gaussian on a narrow cut) the truncated distribution is sampled by its inverse CDF, or as uniform where it
+    is flat to 1e-8 across the cut; ``lo == hi`` (or sigma = 0) gives equal grains. No case loops unboundedly.
     """
-    if sigma == 0.0:
-        return np.full(n, d)
-    out = np.empty(0)
-    while out.size < n:
-        x = rng.normal(1.0, sigma, size=max(2 * (n - out.size), 16))
-        out = np.concatenate([out, x[(x >= lo) & (x <= hi)]])
-    return out[:n] * d
+    if sigma == 0.0 or lo == hi:
+        return np.full(n, d if sigma == 0.0 else lo * d)
+    keep = 0.5 * (math.erf((hi - 1.0) / (sigma * math.sqrt(2.0))) - math.erf((lo - 1.0) / (sigma * math.sqrt(2.0))))
+    if keep >= 0.05:
+        out = np.empty(0)
+        while out.size < n:
+            x = rng.normal(1.0, sigma, size=max(2 * (n - out.size), 16))
+            out = np.concatenate([out, x[(x >= lo) & (x <= hi)]])
+        return out[:n] * d
+    if max(hi - 1.0, 1.0 - lo) / sigma < 1e-4:  # exp(-z^2/2) = 1 - 5e-9 at the edges: flat
+        return rng.uniform(lo, hi, n) * d
+    from scipy.special import ndtr, ndtri
+
+    a, b = ndtr((lo - 1.0) / sigma), ndtr((hi - 1.0) / sigma)
+    x = 1.0 + sigma * ndtri(rng.uniform(a, b, n))
+    return np.clip(x, lo, hi) * d
 
 
 def _draw(rng, n, scene):
     g = scene.grains
     return draw_diameters(rng, n, d=g.diameter, sigma=g.size_sigma, lo=g.size_min, hi=g.size_max)
+
+
+def _base_lattice(scene) -> tuple[int, int, float, float]:
+    """(nx, nz, dx, dz) of the base layers: grains per row along x and z, and their spacings [m] (nz = 1 in 2D)."""
+    b, d = scene.base, scene.grains.diameter
+    a = b.spacing * d
+    L = scene.box.length * d
+    nx = max(1, int(round(L / a)))
+    if scene.dim == 2:
+        return nx, 1, L / nx, 0.0
+    W = scene.box.width * d
+    nz = max(1, int(round(W / a)))
+    return nx, nz, L / nx, W / nz
 
 
 def make_base(rng: np.random.Generator, scene) -> tuple[np.ndarray, np.ndarray]:
@@ -41,10 +67,8 @@ def make_base(rng: np.random.Generator, scene) -> tuple[np.ndarray, np.ndarray]:
     Successive layers are shifted by half a spacing and stacked one spacing apart.
     """
     b, d = scene.base, scene.grains.diameter
-    L = scene.box.length * d
     a = b.spacing * d
-    nx = max(1, int(round(L / a)))
-    dx = L / nx
+    nx, nz, dx, dz = _base_lattice(scene)
     if scene.dim == 2:
         pos, rad = [], []
         for layer in range(b.layers):
@@ -54,9 +78,6 @@ def make_base(rng: np.random.Generator, scene) -> tuple[np.ndarray, np.ndarray]:
             pos.append(np.stack([x, y], 1))
             rad.append(0.5 * diam)
         return np.concatenate(pos), np.concatenate(rad)
-    W = scene.box.width * d
-    nz = max(1, int(round(W / a)))
-    dz = W / nz
     pos, rad = [], []
     for layer in range(b.layers):
         diam = _draw(rng, nx * nz, scene)
@@ -87,8 +108,9 @@ def _moments(scene):
     """<D^2>, <D^3> of the truncated Gaussian (numerically)."""
     g = scene.grains
     x = np.linspace(g.size_min, g.size_max, 2001)
-    w = np.exp(-0.5 * ((x - 1.0) / g.size_sigma) ** 2) if g.size_sigma > 0 else None
-    if w is None:
+    with np.errstate(over="ignore", under="ignore"):
+        w = np.exp(-0.5 * ((x - 1.0) / g.size_sigma) ** 2) if g.size_sigma > 0 else None
+    if w is None or not w.sum() > 0:  # no spread, or narrower than the grid: equal grains of diameter d
         return g.diameter**2, g.diameter**3
     w /= w.sum()
     return float((w * x**2).sum()) * g.diameter**2, float((w * x**3).sum()) * g.diameter**3
@@ -125,13 +147,80 @@ def make_loose_layer(rng: np.random.Generator, scene, n: int, y0: float) -> tupl
     return pos, 0.5 * diam
 
 
+def base_count(scene) -> int:
+    """Glued base grains the scene builds (0 without a base)."""
+    if not scene.base.enabled:
+        return 0
+    nx, nz, _, _ = _base_lattice(scene)
+    return nx * nz * scene.base.layers
+
+
+MAX_GRAINS = 2**31 - 1  # the kernels index grains with int32
+
+
+def memory_estimate(scene, n: int | None = None) -> int:
+    """Bytes a run of the scene needs (device arrays and host copies), within a factor of about 1.5.
+
+    Per grain: the State (positions hi + lo, velocities full and half step, spins, forces, torques, the build
+    positions, max_neighbors neighbour slots and shear histories) three times (the state, the last good copy,
+    the solver's undo copy), the Model's four arrays, the neighbour search's points and counts, and the host
+    arrays of the build and of one output frame (float64)."""
+    n = base_count(scene) + mobile_count(scene) if n is None else n
+    prec, dim, m = scene.scene.precision, scene.dim, scene.max_neighbors
+    f = 8 if prec == "float64" else 4
+    v = 4 if prec == "float32" else 8
+    ang = 1 if dim == 2 else 3
+    hist = (dim if dim == 3 else 1) * f
+    state = f * 4 * dim + v * 2 * (dim + ang) + f * (dim + ang) + 4 + m * (4 + hist)
+    per_grain = 3 * state + 4 * f + (3 * f + 16) + 8 * (4 * dim + 8)
+    return int(n * per_grain) + (64 << 20)  # + Warp's and Python's own
+
+
+def available_memory(device: str = "cpu") -> int | None:
+    """Bytes free for a run on ``device`` (host: MemAvailable, within a cgroup limit; CUDA: free device memory),
+    None if unknown."""
+    if device.startswith("cuda"):
+        try:
+            import warp as wp
+
+            return int(wp.get_device(device).free_memory)
+        except Exception:
+            return None
+    free = None
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    free = int(line.split()[1]) * 1024
+    except (OSError, ValueError):
+        pass
+    for limit, used in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                        ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        try:
+            cap = Path(limit).read_text().strip()
+            if cap != "max" and int(cap) < 1 << 60:
+                left = int(cap) - int(Path(used).read_text().strip())
+                free = left if free is None else min(free, left)
+            break
+        except (OSError, ValueError):
+            continue
+    return free
+
+
 def check_buildable(scene) -> None:
-    """Refuse (SceneError) a scene file that would build no grains."""
+    """Refuse (SceneError) a scene file that would build no grains, or more than the kernels can index."""
     from .scene import SceneError
 
-    if not scene.base.enabled and mobile_count(scene) == 0:
+    n_mobile = mobile_count(scene)
+    if not scene.base.enabled and n_mobile == 0:
         raise SceneError("packing.height", scene.packing.height,
                          "> 0 (or packing.count > 0, or base.enabled = true): the scene builds no grains")
+    n = base_count(scene) + n_mobile
+    if n > MAX_GRAINS:
+        key = "packing.count" if scene.packing.count > 0 else ("box.length" if n_mobile < base_count(scene)
+                                                               else "packing.height")
+        raise SceneError(key, getattr(getattr(scene, key.split(".")[0]), key.split(".")[1]),
+                         f"a value giving at most {MAX_GRAINS} grains (int32 indices); this one gives {n}")
 
 
 def build(scene, *, device: str = "cpu") -> tuple[Model, State]:

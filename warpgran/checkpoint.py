@@ -11,15 +11,22 @@ Restart does not recompute anything: the arrays are loaded as they were and
 stepping continues with the same kernels in the same order, so an interrupted and
 resumed run is bit-identical to an uninterrupted one on the same device.
 
-Atomicity: the file is written to ``<path>.tmp``, flushed and fsync'ed, then renamed
-over ``<path>`` (``os.replace``): the previous checkpoint stays complete until the
-new one is.
+Atomicity: the file is written to a fresh temporary file beside it (``.NAME.XXXXXXXX.tmp``,
+``O_EXCL``: a planted link is never followed; :func:`warpgran.paths.atomic_file`), flushed and
+fsync'ed, then renamed over ``<path>`` (``os.replace``): the previous checkpoint stays complete
+until the new one is.
+
+Integrity and identity (format ``warpgran-checkpoint/2``): the attribute ``sha256`` is a digest of
+every other attribute and every array (name, dtype, shape, bytes), checked on reading, so a changed
+byte is refused instead of resuming into another trajectory; ``run_id`` and ``scene_sha256`` are those
+of the run file the checkpoint belongs to. :func:`read_checkpoint` is the one place that opens
+checkpoints: every way one can be unreadable ends in :class:`CheckpointError` (one line).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
-import os
 from pathlib import Path
 
 import h5py
@@ -29,45 +36,85 @@ from . import __version__
 from . import scene as sc
 from .model import make_model
 
-FORMAT = "warpgran-checkpoint/1"
+FORMAT = "warpgran-checkpoint/2"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used (missing, not HDF5, truncated, corrupt, another scene's); one line."""
 STATE_FIELDS = ("position", "position_lo", "velocity", "angular_velocity", "force", "torque", "velocity_half",
                 "angular_velocity_half", "x_build", "nbr_count", "nbr_index", "nbr_hist", "step")
 
 
+def _digest(attrs: dict, arrays: dict) -> str:
+    """sha256 of the attributes (but 'sha256') and the arrays, in a canonical order."""
+    h = hashlib.sha256()
+    for k in sorted(attrs):
+        if k != "sha256":
+            h.update(repr((k, np.asarray(attrs[k]).tolist())).encode())
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(repr((k, a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def write_checkpoint(path: str | Path, sim) -> Path:
     """Write the complete state of ``sim`` to ``path`` atomically. Returns the path."""
+    from .io import scene_sha256
+    from .paths import atomic_file
+
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs.update(format=FORMAT, code_version=__version__, scene=sim.scene.to_json(),
-                           step=sim.step_count, time=sim.time, seed=sim.scene.scene.seed,
-                           device=str(sim.model.device), slope=sim.slope,
-                           slope_override=np.nan if sim.slope_override is None else sim.slope_override,
-                           **{f"solver_{k}": v for k, v in sim.solver.segment_state().items()})
-            g = f.create_group("state")
-            for name in STATE_FIELDS:
-                g.create_dataset(name, data=getattr(sim.state, name).numpy())
-            m = f.create_group("model")
-            m.create_dataset("radius", data=sim.model.radius_np)
-            m.create_dataset("fixed", data=sim.model.fixed_np)
-            f.flush()
-            os.fsync(f.id.get_vfd_handle())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    attrs = dict(format=FORMAT, code_version=__version__, scene=sim.scene.to_json(), step=sim.step_count,
+                 time=sim.time, seed=sim.scene.scene.seed, device=str(sim.model.device), slope=sim.slope,
+                 slope_override=np.nan if sim.slope_override is None else sim.slope_override,
+                 run_id=sim.run_id, scene_sha256=scene_sha256(sim.scene),
+                 **{f"solver_{k}": v for k, v in sim.solver.segment_state().items()})
+    arrays = {f"state/{name}": getattr(sim.state, name).numpy() for name in STATE_FIELDS}
+    arrays.update({"model/radius": sim.model.radius_np, "model/fixed": sim.model.fixed_np})
+    attrs["sha256"] = _digest(attrs, arrays)
+    with atomic_file(path) as fh, h5py.File(fh, "w", libver="latest") as f:
+        f.attrs.update(attrs)
+        for name, a in arrays.items():
+            f.create_dataset(name, data=a)
     return path
 
 
 def read_checkpoint(path: str | Path) -> dict:
-    """The checkpoint's arrays and attributes as a dict (host)."""
-    with h5py.File(path, "r") as f:
-        if f.attrs.get("format") != FORMAT:
-            raise ValueError(f"{path} is not a warpgran checkpoint")
-        out = {"attrs": dict(f.attrs), "state": {k: f["state"][k][()] for k in f["state"]},
-               "radius": f["model/radius"][()], "fixed": f["model/fixed"][()]}
-    out["scene"] = sc.from_dict(json.loads(out["attrs"]["scene"]))
+    """The checkpoint's arrays and attributes as a dict (host), its integrity checked.
+    Raises CheckpointError (one line) for every checkpoint that cannot be used."""
+    from .io import hdf5_truncation
+
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"checkpoint {path}: no such file")
+    why = hdf5_truncation(path)
+    if why:
+        raise CheckpointError(f"checkpoint {why}")
+    try:
+        with h5py.File(path, "r") as f:
+            fmt = f.attrs.get("format")
+            if fmt != FORMAT:
+                old = isinstance(fmt, str) and fmt.startswith("warpgran-checkpoint/")
+                raise CheckpointError(f"{path} is not a {FORMAT} checkpoint"
+                                      + (f" (it is {fmt}, written by an older warpgran without an integrity "
+                                         f"digest: restart the run)" if old else ""))
+            attrs = dict(f.attrs)
+            arrays = {f"state/{k}": f["state"][k][()] for k in STATE_FIELDS}
+            arrays.update({"model/radius": f["model/radius"][()], "model/fixed": f["model/fixed"][()]})
+    except CheckpointError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as e:
+        first = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        raise CheckpointError(f"checkpoint {path} is unreadable ({first}): it is damaged or not a checkpoint") from None
+    if attrs.get("sha256") != _digest(attrs, arrays):
+        raise CheckpointError(f"checkpoint {path} is corrupt: the sha256 digest of its arrays and attributes "
+                              f"does not match (a changed byte); it cannot be resumed from")
+    out = {"attrs": attrs, "state": {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("state/")},
+           "radius": arrays["model/radius"], "fixed": arrays["model/fixed"]}
+    try:
+        out["scene"] = sc.from_dict(json.loads(attrs["scene"]))
+    except (ValueError, KeyError, TypeError) as e:
+        raise CheckpointError(f"checkpoint {path}: its scene is invalid ({str(e)[:200]})") from None
     return out
 
 
@@ -78,7 +125,12 @@ def resume(path: str | Path, *, device: str = "cpu", scene=None):
     from .simulation import Simulation
 
     ck = read_checkpoint(path)
+    if scene is not None and scene != ck["scene"]:
+        raise CheckpointError(f"checkpoint {path} was written for a different scene (give the scene file and --set "
+                              f"options of the run that wrote it)")
     scene = scene or ck["scene"]
+    if len(ck["radius"]) != len(ck["fixed"]):
+        raise CheckpointError(f"checkpoint {path}: model/radius and model/fixed differ in length")
     model = make_model(scene, radius=ck["radius"], fixed=ck["fixed"], device=device)
     from .model import make_state
 
@@ -87,10 +139,11 @@ def resume(path: str | Path, *, device: str = "cpu", scene=None):
         arr = getattr(state, name)
         data = ck["state"][name]
         if tuple(arr.shape) != tuple(data.shape[: arr.ndim]):
-            raise ValueError(f"checkpoint array {name} has shape {data.shape}, the scene needs {arr.shape}")
+            raise CheckpointError(f"checkpoint array {name} has shape {data.shape}, the scene needs {arr.shape}")
         arr.assign(data)
     sim = Simulation(scene, device=device, model=model, state=state, initialize=False)
     a = ck["attrs"]
+    sim.run_id = str(a["run_id"])
     sim.set_slope(float(a["slope"]), override=False)
     if not np.isnan(a["slope_override"]):
         sim.slope_override = float(a["slope_override"])

@@ -1,23 +1,46 @@
-"""Command line: ``warpgran run | verify | theory | scene-doc | bench``.
+"""Command line: ``warpgran run | verify | theory | scene-doc | plot | rrd``.
 
-Exit status: 0 success, 2 invalid input (scene, arguments, existing output),
-3 the simulation failed (blow-up, neighbour overflow), 130 interrupted.
+Exit status (``EXIT_CODES``; also in ``warpgran --help`` and the README): every failure is one line on stderr
+starting with ``warpgran:``.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
+import math
 import os
 import shutil
 import signal
 import sys
 from pathlib import Path
 
+EXIT_CODES = {
+    0: "success (a run: every requested step done, the run file marked complete)",
+    1: "verify: a case missed its tolerance; rrd --screenshot: no renderer",
+    2: "invalid input, nothing written: scene, flags, paths (collisions, links, existing files without --force), "
+       "unreadable/corrupt/foreign checkpoint or run file on --resume",
+    3: "the simulation failed (blow-up, neighbour overflow, also at step 0): the run file is marked failed, "
+       "its last good state is in OUT.lastgood.h5",
+    4: "another warpgran process is writing the same output (its pid is named); nothing written",
+    5: "not enough memory (refused before allocating) or disk space / an I/O error while writing: the run file "
+       "is marked failed where it could be, no temporary file is left",
+    70: "internal error (a bug: please report it; WARPGRAN_TRACEBACK=1 shows the traceback)",
+    130: "interrupted by SIGINT (Ctrl-C): the run file is marked interrupted; with --out a checkpoint was "
+         "written: continue with --resume",
+    143: "terminated by SIGTERM: as 130",
+}
+MAX_STEPS = 2**62  # the device step counter is an int64
+
 
 def _err(msg: str, code: int = 2) -> int:
     print(f"warpgran: {msg}", file=sys.stderr)
     return code
+
+
+def _exit_epilog() -> str:
+    return "exit status:\n" + "\n".join(f"  {k:>3}  {v}" for k, v in EXIT_CODES.items())
 
 
 class _Parser(argparse.ArgumentParser):
@@ -52,127 +75,259 @@ def parse_overrides(items) -> dict:
     return out
 
 
-def cmd_run(args) -> int:
+def _load_scene(args):
+    """The scene with its --set overrides; raises SceneError / ValueError (one line)."""
     from . import scene as sc
-
     from .build import check_buildable
 
-    try:
-        scene = sc.load(args.scene)
-        if args.set:
-            scene = scene.replace(**parse_overrides(args.set))
-        check_buildable(scene)
-    except sc.SceneError as e:
-        return _err(str(e))
-    except ValueError as e:
-        return _err(f"--set: {e}")
+    scene = sc.load(args.scene)
+    if args.set:
+        try:
+            over = parse_overrides(args.set)
+        except ValueError as e:
+            raise ValueError(f"--set: {e}") from None
+        scene = scene.replace(**over)
+    check_buildable(scene)
+    return scene
+
+
+def _total_steps(args, scene) -> int:
+    """Steps the run ends at; raises ValueError (one line) for flags out of range."""
     if args.steps is not None and args.time is not None:
-        return _err("give --steps or --time, not both")
-    if args.steps is not None and args.steps < 0:
-        return _err(f"--steps = {args.steps}: a number >= 0")
-    if args.time is not None and not (args.time >= 0):
-        return _err(f"--time = {args.time}: a number >= 0 [s]")
-    if args.checkpoint_every is not None and args.checkpoint_every <= 0:
-        return _err(f"--checkpoint-every = {args.checkpoint_every}: a number of steps > 0")
-    out = Path(args.out) if args.out else None
-    ckpt = Path(args.checkpoint) if args.checkpoint else (out.with_suffix(".ckpt.h5") if out else None)
-    if args.resume:
-        if ckpt is None or not ckpt.exists():
-            return _err(f"--resume: no checkpoint {ckpt or '(give --out or --checkpoint)'}")
-    elif out is not None and out.exists() and not args.force:
-        return _err(f"output file {out} exists (use --force to overwrite, --resume to continue)")
+        raise ValueError("give --steps or --time, not both")
+    if args.steps is not None and not 0 <= args.steps <= MAX_STEPS:
+        raise ValueError(f"--steps = {args.steps}: a number of steps from 0 to {MAX_STEPS}")
+    if args.time is not None and not (math.isfinite(args.time) and args.time >= 0):
+        raise ValueError(f"--time = {args.time}: a finite number >= 0 [s]")
+    if args.checkpoint_every is not None and not 0 < args.checkpoint_every <= MAX_STEPS:
+        raise ValueError(f"--checkpoint-every = {args.checkpoint_every}: a number of steps > 0")
     total = args.steps if args.steps is not None else (
         int(round(args.time / scene.dt)) if args.time is not None else scene.time.steps)
-    for p in [x for x in (out, ckpt) if x is not None]:
-        parent = p.resolve().parent
-        if not parent.exists() or not os.access(parent, os.W_OK):
-            return _err(f"output directory {parent} does not exist or is not writable")
+    if total > MAX_STEPS:
+        raise ValueError(f"--time = {args.time} s is {total:.3g} steps of {scene.dt:.3g} s: more than the "
+                         f"{MAX_STEPS} a run can count")
+    return total
+
+
+def _check_memory(scene, device: str) -> tuple[int, int | None]:
+    """(bytes needed, bytes available); raises MemoryError (one line) if the run cannot fit."""
+    from .build import available_memory, memory_estimate
+
+    need, free = memory_estimate(scene), available_memory(device)
+    if free is not None and need > free:
+        raise MemoryError(f"the run needs about {need / 1e9:.3g} GB of memory on {device}, {free / 1e9:.3g} GB "
+                          f"are available: make the scene smaller (packing.height, box.length)")
+    return need, free
+
+
+def cmd_run(args) -> int:
+    from . import scene as sc
+    from .checkpoint import CheckpointError
+    from .io import RunFileError
+    from .paths import LockedError, PathError, RunLock, plan_run
+
+    try:
+        scene = _load_scene(args)
+        total = _total_steps(args, scene)
+        plan = plan_run(scene=args.scene, out=args.out, checkpoint=args.checkpoint, rrd=getattr(args, "rrd", None),
+                        checkpoint_every=args.checkpoint_every, resume=args.resume, force=args.force)
+        if getattr(args, "rrd", None):
+            from viz import cli as viz_cli  # the Rerun writer needs the viz extra (rerun-sdk)
+
+            viz_cli.check_rrd_arguments(args)
+    except (sc.SceneError, ValueError) as e:  # PathError and viz's VizError are ValueErrors
+        return _err(str(e))
+    if not args.device.startswith("cpu"):
+        import warp as wp
+
+        wp.config.log_level = wp.LOG_WARNING
+        try:
+            wp.get_device(args.device)
+        except Exception:
+            return _err(f"--device = {args.device!r}: not available here (devices: "
+                        + ", ".join(str(d) for d in wp.get_devices()) + ")")
+    elif args.device != "cpu":
+        return _err(f"--device = {args.device!r}: cpu or cuda:N")
+    try:
+        need, free = _check_memory(scene, args.device)
+    except MemoryError as e:
+        return _err(str(e), 5)
+    if args.resume:
+        from .checkpoint import read_checkpoint
+
+        try:
+            ck = read_checkpoint(plan.checkpoint)
+            if ck["scene"] != scene:
+                raise CheckpointError(f"--resume: checkpoint {plan.checkpoint} was written for a different scene "
+                                      f"(give the scene file and --set options of the run that wrote it)")
+            step0 = int(ck["attrs"]["step"])
+            if step0 > total:
+                raise CheckpointError(f"--resume: checkpoint {plan.checkpoint} is at step {step0}, beyond the "
+                                      f"{total} steps asked for (give --steps >= {step0})")
+            if plan.out is not None and plan.out.exists():
+                from .io import check_resume_target
+
+                check_resume_target(plan.out, run_id=str(ck["attrs"]["run_id"]), scene=scene, step=step0)
+        except (CheckpointError, RunFileError) as e:
+            return _err(str(e))
+        del ck
     if args.dry_run:
-        from .build import mobile_count
+        from .build import base_count, mobile_count
 
-        print(f"warpgran: {args.scene}: valid; about {mobile_count(scene)} mobile grains, {total} steps, "
-              f"dt {scene.dt:.4g} s")
+        try:
+            with RunLock(plan.locks):
+                pass
+        except LockedError as e:
+            return _err(str(e), 4)
+        except PathError as e:
+            return _err(str(e))
+        mem = f"memory about {need / 1e6:.3g} MB" + (f" of {free / 1e9:.3g} GB available" if free else "")
+        print(f"warpgran: {args.scene}: valid; about {mobile_count(scene)} mobile and {base_count(scene)} glued "
+              f"grains, {total} steps, dt {scene.dt:.4g} s, {mem}; writes {plan.describe()}")
         return 0
+    try:
+        with RunLock(plan.locks):
+            return _run(args, scene, plan, total)
+    except LockedError as e:
+        return _err(str(e), 4)
+    except PathError as e:
+        return _err(str(e))
 
+
+def _run(args, scene, plan, total: int) -> int:
+    """The run itself, under the writer lock (see cmd_run)."""
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
-    from .io import H5Writer
+    from .checkpoint import CheckpointError
+    from .io import H5Writer, RunFileError
     from .simulation import Interrupted, Simulation, SimulationError
 
-    try:
-        wp.get_device(args.device)
-    except Exception:
-        return _err(f"--device = {args.device!r}: not available here (devices: "
-                    + ", ".join(str(d) for d in wp.get_devices()) + ")")
-    if args.resume:
-        from .checkpoint import read_checkpoint, resume
-
-        if read_checkpoint(ckpt)["scene"] != scene:
-            return _err(f"--resume: checkpoint {ckpt} was written for a different scene")
-        sim = resume(ckpt, device=args.device, scene=scene)
-    else:
-        sim = Simulation(scene, device=args.device)
-    if out is not None:
-        need = _estimate_output_bytes(scene, total, sim.model.n)
-        free = shutil.disk_usage(out.resolve().parent).free
-        if need > free:
-            return _err(f"output needs about {need / 1e9:.3g} GB, {free / 1e9:.3g} GB free on {out.resolve().parent}")
-    steps = max(0, total - sim.step_count)
-    writer = None
-    if out is not None:
-        writer = H5Writer(out, sim, force=args.force, append=args.resume)
-        sim.writers.append(writer)
-        if not args.resume:
-            writer.write(sim)
+    out, ckpt = plan.out, plan.checkpoint
+    viz_errors: tuple = ()
     if getattr(args, "rrd", None):
-        from viz import cli as viz_cli  # the Rerun writer needs the viz extra (rerun-sdk)
+        from viz.figures import VizError
 
-        try:
-            viz_cli.attach_rrd(sim, args, force=args.force)
-        except viz_cli.VizError as e:
-            _close(sim, "failed")
-            return _err(str(e))
-    if ckpt is not None and args.checkpoint_every:
-        sim.checkpoint_path, sim.checkpoint_every = ckpt, args.checkpoint_every
-    print(f"warpgran: {scene.scene.name}: {sim.model.n} grains ({sim.model.n_fixed} glued), dim {scene.dim}, "
-          f"dt {scene.dt:.4g} s, steps {sim.step_count} -> {total} ({total * scene.dt:.4g} s) on {args.device}",
-          file=sys.stderr)
+        viz_errors = (VizError,)
+    caught: list[str] = []
+    sim = None
 
     def on_signal(signum, frame):
-        sim.stop_requested = signal.Signals(signum).name
+        caught.append(signal.Signals(signum).name)
+        if sim is not None:
+            sim.stop_requested = caught[0]
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        sim.run(steps, progress=not args.quiet)
-    except SimulationError as e:
-        _close(sim, "failed")
-        return _err(f"run failed: {e}" + (f"; frames so far are in {out}, the last good state in "
-                                          f"{out.with_suffix('.lastgood.h5')}" if out else ""), 3)
-    except Interrupted as e:
-        _close(sim, "interrupted")
-        return _err(f"interrupted: {e}; continue with --resume", 130 if "SIGINT" in str(e) else 143)
+        try:
+            if args.resume:
+                from .checkpoint import resume
+
+                sim = resume(ckpt, device=args.device, scene=scene)
+            else:
+                sim = Simulation(scene, device=args.device)
+        except (CheckpointError, RunFileError) as e:
+            return _err(str(e))
+        except SimulationError as e:
+            return _err(f"run failed at its start, nothing written: {e}", 3)
+        except MemoryError:
+            return _err(f"out of memory building {scene.scene.name} on {args.device}", 5)
+        if caught:
+            sim.stop_requested = caught[0]
+        if out is not None:
+            need = _estimate_output_bytes(scene, total, sim.model.n)
+            free = shutil.disk_usage(out.resolve().parent).free
+            if need > free:
+                return _err(f"output needs about {need / 1e9:.3g} GB, {free / 1e9:.3g} GB free on "
+                            f"{out.resolve().parent}", 5)
+        steps = max(0, total - sim.step_count)
+        try:
+            if out is not None:
+                writer = H5Writer(out, sim, force=args.force, append=args.resume)
+                sim.writers.append(writer)
+                if writer.frames == 0 or writer.f["frames/step"][writer.frames - 1] != sim.step_count:
+                    writer.write(sim)
+            if getattr(args, "rrd", None):
+                from viz import cli as viz_cli
+
+                viz_cli.attach_rrd(sim, args, force=args.force)
+        except (RunFileError, *viz_errors) as e:
+            _close(sim, "failed", str(e))
+            return _err(str(e))
+        except OSError as e:
+            _close(sim, "failed", f"could not write the outputs: {e}")
+            return _err(f"could not write the outputs: {_oserror(e)}", 5)
+        if ckpt is not None:  # a checkpoint every --checkpoint-every steps, and always on SIGINT/SIGTERM
+            sim.checkpoint_path, sim.checkpoint_every = ckpt, args.checkpoint_every or 0
+        print(f"warpgran: {scene.scene.name}: {sim.model.n} grains ({sim.model.n_fixed} glued), dim {scene.dim}, "
+              f"dt {scene.dt:.4g} s, steps {sim.step_count} -> {total} ({total * scene.dt:.4g} s) on {args.device}",
+              file=sys.stderr)
+        try:
+            sim.run(steps, progress=not args.quiet)
+        except SimulationError as e:
+            _close(sim, "failed")
+            w = next((w for w in sim.writers if hasattr(w, "lastgood_path")), None)
+            where = ""
+            if out is not None:
+                where = f"; frames so far are in {out}"
+                if w is not None and w.lastgood_path is not None:
+                    where += f", the last good state (step {sim.last_good_step}) in {w.lastgood_path}"
+            return _err(f"run failed: {e}{where}", 3)
+        except Interrupted as e:
+            done = ckpt is not None and ckpt.exists()
+            msg = (f"interrupted: {e}; " + (f"continue with --resume (checkpoint {ckpt})" if done else
+                                             "no checkpoint was written (give --out to be able to resume)"))
+            _close(sim, "interrupted", msg)
+            return _err(msg, 130 if "SIGINT" in str(e) else 143)
+        except OSError as e:
+            msg = f"could not write the outputs at step {sim.step_count}: {_oserror(e)}"
+            _close(sim, "failed", msg)
+            return _err(msg + ("; the run file is marked failed" if out is not None else ""), 5)
+        try:
+            for w in sim.writers:
+                if hasattr(w, "close"):
+                    w.close("complete")
+        except OSError as e:
+            _close(sim, "failed", f"could not finish the outputs: {e}")
+            return _err(f"could not finish the outputs: {_oserror(e)}", 5)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-    _close(sim, "complete")
     ke = sim.kinetic_energy()
     print(f"warpgran: done: t = {sim.time:.6g} s, kinetic energy {ke:.6g} J" + (f", wrote {out}" if out else ""),
           file=sys.stderr)
     return 0
 
 
-def _close(sim, status: str) -> None:
+def _oserror(e: OSError) -> str:
+    return e.strerror + (f": {e.filename}" if e.filename else "") if e.strerror else str(e).splitlines()[0][:300]
+
+
+def _close(sim, status: str, message: str | None = None) -> None:
+    """Close every writer with ``status`` (best effort: a writer that cannot be closed is skipped)."""
     for w in sim.writers:
         if hasattr(w, "close"):
-            w.close(status)
+            try:
+                if "message" in inspect.signature(w.close).parameters:
+                    w.close(status, message)
+                else:
+                    w.close(status)
+            except Exception:  # noqa: BLE001 - a full disk or a broken file must not hide the first error
+                pass
 
 
 def cmd_verify(args) -> int:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
-    from .verify import run_all
+    from .verify import CASES, run_all
+
+    if args.only is not None and not any(args.only in name for name in CASES):
+        return _err(f"verify --only {args.only!r}: no case name contains it; the cases are " + ", ".join(CASES))
+    try:
+        wp.get_device(args.device)
+    except Exception:
+        return _err(f"--device = {args.device!r}: not available here")
 
     rows = run_all(device=args.device, only=args.only)
     if args.json:
@@ -194,10 +349,12 @@ def cmd_scene_doc(args) -> int:
 
 
 def make_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="warpgran", description="Granular-flow DEM in NVIDIA Warp (Parez et al. 2016 chute flows)")
+    p = _Parser(prog="warpgran", description="Granular-flow DEM in NVIDIA Warp (Parez et al. 2016 chute flows)",
+                epilog=_exit_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    r = sub.add_parser("run", help="run a scene")
+    r = sub.add_parser("run", help="run a scene", epilog=_exit_epilog(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("scene", help="scene TOML file")
     r.add_argument("--device", default="cpu", help="cpu or cuda:0")
     r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
@@ -205,12 +362,14 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--steps", type=int, help="steps to run (default: time.steps of the scene)")
     r.add_argument("--time", type=float, help="simulated time to run [s]")
     r.add_argument("--out", help="HDF5 output file")
-    r.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    r.add_argument("--force", action="store_true",
+                   help="overwrite existing output files (the run file, its .xdmf/.lastgood.h5/.ckpt.h5, --rrd)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--checkpoint", help="checkpoint file (default: OUT with suffix .ckpt.h5)")
-    r.add_argument("--checkpoint-every", type=int, help="steps between checkpoints")
+    r.add_argument("--checkpoint-every", type=int, help="steps between checkpoints (needs --out or --checkpoint)")
     r.add_argument("--resume", action="store_true", help="continue from the checkpoint, appending to --out")
-    r.add_argument("--dry-run", action="store_true", help="validate the scene and the paths, run nothing")
+    r.add_argument("--dry-run", action="store_true",
+                   help="validate the scene, the paths, the memory and (with --resume) the checkpoint; run nothing")
     try:
         from viz import cli as viz_cli  # light: imports neither rerun nor matplotlib
 
@@ -237,8 +396,22 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = make_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    """Run a command; returns its exit status (``EXIT_CODES``): errors are one line on stderr, never a traceback
+    (but with WARPGRAN_TRACEBACK=1, for an internal error)."""
+    try:
+        args = make_parser().parse_args(argv)
+    except SystemExit as e:  # --help, or an argument error (already printed, one line)
+        return e.code if isinstance(e.code, int) else 2
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        return _err("interrupted (SIGINT) before the run started: nothing to resume", 130)
+    except Exception as e:  # noqa: BLE001 - the last resort: one line, a documented status
+        if os.environ.get("WARPGRAN_TRACEBACK") == "1":
+            raise
+        first = (str(e).splitlines() or [""])[0][:300]
+        return _err(f"internal error: {type(e).__name__}: {first} (a bug: please report it; WARPGRAN_TRACEBACK=1 "
+                    f"shows the traceback)", 70)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 Layout (format ``warpgran-run/1``; every dataset carries a ``unit`` attribute)::
 
     /                      attrs: format, code_version, scene (resolved scene, JSON), dim, dt [s],
-                                  thickness_2d [m]
+                                  thickness_2d [m], run_id (hex; the run's checkpoints carry the same),
+                                  scene_sha256 (of the scene JSON)
     /status                (1,) bytes: "running" | "complete" | "failed" | "interrupted" (a dataset,
                            so that it can change under SWMR)
     /message               (1,) bytes: the failure message, if any
@@ -17,18 +18,28 @@ Layout (format ``warpgran-run/1``; every dataset carries a ``unit`` attribute)::
     /frames/angular_velocity (T, N) in 2D (about z) or (T, N, 3)   rad/s
     /frames/contact_pressure (T, N)        Pa, per-grain contact stress (see kernels.contact_stress)
     /frames/coordination   (T, N)          contacts per grain
-    /last_good/...         on a failed run: the last state that passed the checks (same fields, no T axis)
+
+Every frame dataset carries an HDF5 ``fletcher32`` checksum per chunk (one frame): a corrupted frame cannot be
+read back silently. A failed run's last good state goes to the sidecar ``<run>.lastgood.h5`` (same fields, no T
+axis), whose path is then also recorded in ``/message``.
 
 Frames are appended and flushed one by one in SWMR mode, so a reader
 (``h5py.File(path, "r", swmr=True)``) sees every complete frame while the run
 goes on, and a killed run leaves a file holding every frame flushed before.
 A frame with a non-finite value is never written: the run stops first.
+
+Reading: :func:`open_run` is the one place that opens a run file for reading; it refuses a file shorter than its
+HDF5 superblock says (truncated, or cut while a writer extended it) at once, instead of letting HDF5's SWMR reader
+retry its metadata reads for minutes or read the missing bytes as zeros.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import stat
+import struct
 from pathlib import Path
 
 import h5py
@@ -43,6 +54,79 @@ class OutputExistsError(FileExistsError):
     pass
 
 
+class RunFileError(ValueError):
+    """A run file that cannot be read or continued (truncated, foreign, not HDF5); one line."""
+
+
+def scene_sha256(scene) -> str:
+    """Digest of a scene's resolved JSON: a run file and its checkpoints carry it (hex)."""
+    return hashlib.sha256(scene.to_json().encode()).hexdigest()
+
+
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def hdf5_truncation(path: str | Path) -> str | None:
+    """None for a file at least as long as its HDF5 superblock's end-of-file address; otherwise (or for a
+    file with no HDF5 superblock) one line saying why it cannot be read."""
+    path = Path(path)
+    try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            return f"{path} is not a regular file"
+        size = st.st_size
+        with open(path, "rb") as fh:
+            off = 0
+            while off + 64 <= size:
+                fh.seek(off)
+                head = fh.read(64)
+                if head[:8] == _HDF5_SIGNATURE:
+                    break
+                off = 512 if off == 0 else 2 * off
+            else:
+                return f"{path} is not an HDF5 file ({size} bytes, no HDF5 signature)"
+    except OSError as e:
+        return f"{path}: {e.strerror}"
+    version = head[8]
+    if version in (0, 1):
+        osz, start = head[13], (24 if version == 0 else 28)
+    elif version in (2, 3):
+        osz, start = head[9], 12
+    else:
+        return f"{path}: unknown HDF5 superblock version {version}"
+    if osz not in (2, 4, 8) or start + 3 * osz > len(head):
+        return f"{path}: corrupt HDF5 superblock"
+    fmt = {2: "<H", 4: "<I", 8: "<Q"}[osz]
+    base = struct.unpack_from(fmt, head, start)[0]
+    eof = struct.unpack_from(fmt, head, start + 2 * osz)[0]
+    if eof == (1 << (8 * osz)) - 1:
+        return None
+    if size < base + eof:
+        return (f"{path} is truncated: {size} bytes, its HDF5 header says {base + eof} (the file was cut, "
+                f"or its writer was killed while extending it)")
+    return None
+
+
+def open_run(path: str | Path, *, swmr: bool = True) -> h5py.File:
+    """A run file opened for reading (also one a SWMR writer has open or left open when killed).
+    Raises RunFileError at once for a missing, non-HDF5 or truncated file."""
+    path = Path(path)
+    if not path.exists():
+        raise RunFileError(f"{path}: no such file")
+    why = hdf5_truncation(path)
+    if why:
+        raise RunFileError(why)
+    try:
+        return h5py.File(path, "r")
+    except OSError:
+        if not swmr:
+            raise RunFileError(f"{path}: not a readable HDF5 file") from None
+    try:
+        return h5py.File(path, "r", swmr=True)
+    except OSError as e:
+        raise RunFileError(f"{path}: not a readable HDF5 file ({str(e).splitlines()[0][:200]})") from None
+
+
 class H5Writer:
     """Append frames of a Simulation to an HDF5 file (see module docstring for the layout)."""
 
@@ -53,16 +137,19 @@ class H5Writer:
             return
         if path.exists() and not force:
             raise OutputExistsError(f"output file {path} exists (use --force to overwrite)")
+        if path.is_symlink():
+            raise OutputExistsError(f"output file {path} is a symbolic link: warpgran writes no file through a link")
         path.parent.mkdir(parents=True, exist_ok=True)
         if not os.access(path.parent, os.W_OK):
             raise PermissionError(f"output directory {path.parent} is not writable")
         self.path = path
+        self.lastgood_path: Path | None = None
         md = sim.model
         n, dim = md.n, md.dim
         self.f = h5py.File(path, "w", libver="latest")
         f = self.f
         f.attrs.update(format=FORMAT, code_version=__version__, scene=sim.scene.to_json(), dim=dim, dt=md.dt,
-                       thickness_2d=md.thickness_2d)
+                       thickness_2d=md.thickness_2d, run_id=sim.run_id, scene_sha256=scene_sha256(sim.scene))
         f.create_dataset("status", data=np.array([b"running"], dtype="S32"))
         f.create_dataset("message", data=np.array([b""], dtype="S4096"))
         g = f.create_group("grains")
@@ -83,7 +170,8 @@ class H5Writer:
         }
         for name, (shape, dtype, unit) in self.fields.items():
             chunk = (1,) + shape if shape else (1024,)
-            ds = fr.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype, chunks=chunk)
+            ds = fr.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype, chunks=chunk,
+                                   fletcher32=True)
             ds.attrs["unit"] = unit
         f.swmr_mode = True
         f.flush()
@@ -95,6 +183,8 @@ class H5Writer:
         A file left by a killed SWMR writer keeps its "open for writing" flag and can then only be
         opened for reading (``swmr=True``); it is then copied, frame by frame, into a fresh file."""
         self.path = path
+        self.lastgood_path = None
+        check_resume_target(path, run_id=sim.run_id, scene=sim.scene, step=sim.step_count)
         try:
             self.f = h5py.File(path, "r+", libver="latest")
         except OSError:
@@ -108,6 +198,7 @@ class H5Writer:
             fr[name].resize(keep, axis=0)
         self.frames = keep
         self.f["status"][0] = b"running"
+        self.f["message"][0] = b""
         self.f.swmr_mode = True
         self.f.flush()
 
@@ -138,15 +229,23 @@ class H5Writer:
         self.frames += 1
 
     def failure(self, sim, message: str) -> None:
-        """Record the failure and, in SWMR-compatible form, nothing else: the last good state goes to a sidecar."""
-        self._set_status("failed", message)
+        """Record the failure and, in SWMR-compatible form, nothing else: the last good state goes to a sidecar
+        (written atomically; ``lastgood_path`` is set once it exists, and /message then names it)."""
         if sim.last_good is not None:
             side = self.path.with_suffix(".lastgood.h5")
-            with h5py.File(side, "w") as g:
-                g.attrs.update(format=FORMAT + "/last-good", scene=sim.scene.to_json(), step=sim.last_good_step,
-                               time=sim.last_good_step * sim.model.dt, message=message)
-                for k, v in self._frame(sim, sim.last_good).items():
-                    g.create_dataset(k, data=v)
+            try:
+                from .paths import atomic_file
+
+                with atomic_file(side) as fh, h5py.File(fh, "w") as g:
+                    g.attrs.update(format=FORMAT + "/last-good", scene=sim.scene.to_json(), step=sim.last_good_step,
+                                   time=sim.last_good_step * sim.model.dt, message=message, run_id=sim.run_id)
+                    for k, v in self._frame(sim, sim.last_good).items():
+                        g.create_dataset(k, data=v)
+                self.lastgood_path = side
+                message += f"; the last good state (step {sim.last_good_step}) is in {side}"
+            except OSError as e:
+                message += f"; the last good state could not be written ({e})"
+        self._set_status("failed", message)
 
     def _set_status(self, status: str, message: str | None = None) -> None:
         self.f["status"][0] = status.encode()
@@ -155,20 +254,54 @@ class H5Writer:
             self.f["message"][0] = message.encode()[:4096]
             self.f["message"].flush()
 
-    def close(self, status: str = "complete") -> None:
-        if self.f:
-            if self.f["status"][0] == b"running":
-                self._set_status(status)
-            self.f.flush()
-            self.f.close()
+    def close(self, status: str = "complete", message: str | None = None) -> None:
+        """Set the status (if still "running") and its message, close the file and rewrite the XDMF sidecar.
+        Raises OSError if the file could not be finished (its status may then still read "running")."""
+        if not self.f:
+            return
+        f = self.f
+        try:
+            if f["status"][0] == b"running":
+                self._set_status(status, message)
+            f.flush()
+        finally:
             self.f = None
-            write_xdmf(self.path)
+            f.close()
+        write_xdmf(self.path)
+
+
+def check_resume_target(path: Path, *, run_id: str, scene, step: int) -> None:
+    """Refuse (RunFileError) to continue a run file that is not the checkpoint's: truncated, not a warpgran run
+    file, another run's (run_id) or scene's (scene_sha256), or whose frames do not lead up to the checkpoint."""
+    with open_run(path) as f:
+        if f.attrs.get("format") != FORMAT or "frames" not in f or "status" not in f:
+            raise RunFileError(f"{path} is not a warpgran run file: move it away and --resume again "
+                               f"(a new run file is written from the checkpoint's step {step})")
+        rid = f.attrs.get("run_id")
+        if rid is None:
+            raise RunFileError(f"{path} has no run id (written by an older warpgran): it cannot be proven to belong "
+                               f"to the checkpoint; move it away and --resume again")
+        if str(rid) != str(run_id) or f.attrs.get("scene_sha256") != scene_sha256(scene):
+            raise RunFileError(f"{path} belongs to another run (run id {rid}, the checkpoint's is {run_id}): "
+                               f"give the run's own --out, or move the file away and --resume again")
+        try:
+            steps = f["frames/step"][()]
+        except (OSError, KeyError) as e:
+            raise RunFileError(f"{path}: its frames cannot be read ({str(e).splitlines()[0][:200]})") from None
+    if steps.size and (np.any(np.diff(steps) <= 0) or steps[0] < 0):
+        raise RunFileError(f"{path}: its frame steps are not increasing: the file is corrupt")
 
 
 def _recover(path: Path) -> None:
-    """Rewrite a run file whose writer was killed (readable with swmr=True only) as a closed file."""
-    tmp = path.with_name(path.name + ".recover")
-    with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
+    """Rewrite a run file whose writer was killed (readable with swmr=True only) as a closed file, atomically
+    (fletcher32 checksums verified on the way: a corrupt frame raises OSError instead of being copied)."""
+    from .paths import atomic_file
+
+    why = hdf5_truncation(path)
+    if why:
+        raise RunFileError(why)
+    with (h5py.File(path, "r", swmr=True) as src, atomic_file(path) as fh,
+          h5py.File(fh, "w", libver="latest") as dst):
         for k, v in src.attrs.items():
             dst.attrs[k] = v
         for name in src:
@@ -178,16 +311,15 @@ def _recover(path: Path) -> None:
                 for k in obj:
                     ds = obj[k]
                     maxshape = ds.maxshape
-                    g.create_dataset(k, data=ds[()], maxshape=maxshape, chunks=ds.chunks)
+                    g.create_dataset(k, data=ds[()], maxshape=maxshape, chunks=ds.chunks, fletcher32=ds.fletcher32)
                     g[k].attrs.update(dict(ds.attrs))
             else:
                 dst.create_dataset(name, data=obj[()])
-    os.replace(tmp, path)
 
 
 def read_frames(path: str | Path) -> dict:
     """All frames of a run file as numpy arrays, plus 'radius', 'fixed' and the scene dict."""
-    with h5py.File(path, "r", swmr=True) as f:
+    with open_run(path) as f:
         out = {k: f["frames"][k][()] for k in f["frames"]}
         out["radius"] = f["grains/radius"][()]
         out["fixed"] = f["grains/fixed"][()]
@@ -201,7 +333,7 @@ def write_xdmf(path: str | Path) -> Path:
     """An XDMF sidecar (``<run>.xdmf``) so that ParaView opens the grains of a run file directly
     (File > Open, "XDMF Reader"): one Polyvertex grid per frame with radius, velocity, contact pressure."""
     path = Path(path)
-    with h5py.File(path, "r", swmr=True) as f:
+    with open_run(path) as f:
         fr = f["frames"]
         T, N, dim = fr["position"].shape
         times = fr["time"][()]
@@ -235,6 +367,9 @@ def write_xdmf(path: str | Path) -> Path:
             + "</Grid>")
     xml = ('<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain><Grid Name="grains" GridType="Collection" '
            'CollectionType="Temporal">' + "".join(grids) + "</Grid></Domain></Xdmf>\n")
+    from .paths import atomic_file
+
     out = path.with_suffix(".xdmf")
-    out.write_text(xml)
+    with atomic_file(out) as fh:
+        fh.write(xml.encode())
     return out

@@ -46,10 +46,13 @@ class Key:
         if self.choices is not None:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         parts = []
+        def num(x):
+            return str(x) if isinstance(x, int) else f"{x:g}"
+
         if self.lo is not None:
-            parts.append(f"{'>' if self.lo_open else '>='} {self.lo:g}")
+            parts.append(f"{'>' if self.lo_open else '>='} {num(self.lo)}")
         if self.hi is not None:
-            parts.append(f"<= {self.hi:g}")
+            parts.append(f"<= {num(self.hi)}")
         t = self.type if isinstance(self.type, tuple) else (self.type,)
         kind = "/".join("number" if x in (int, float) else x.__name__ for x in t)
         kind = "number" if kind == "number/number" else kind
@@ -63,7 +66,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
         "name": Key(str, "scene", "", "free-form name of the scene"),
         "dim": Key(int, 2, "", "2: balls moving in the x-y plane (the paper's case); 3: spheres", choices=(2, 3)),
-        "seed": Key(int, 0, "", "seed of every random draw (sizes, packing)", lo=0),
+        "seed": Key(int, 0, "", "seed of every random draw (sizes, packing)", lo=0, hi=2**64 - 1),
         "precision": Key(str, "mixed", "", "float32; float64; mixed: float32 forces with compensated (hi+lo float32) positions, which keep overlaps of stiff grains exact far from the origin, and float64 velocities, which take the small kicks of a short dt without bias (see kernels.py)", choices=("float32", "float64", "mixed")),
     },
     "grains": {
@@ -268,6 +271,13 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError("packing.loose_spacing", scene.packing.loose_spacing, f">= grains.size_max ({g.size_max:g})")
     if scene.dim == 3 and g.inertia != "sphere":
         raise SceneError("grains.inertia", g.inertia, "'sphere' in 3D ('disk' is a 2D option)")
+    # minimum image: a grain must not reach two images of one neighbour (nor its own) across a periodic axis
+    reach = 2.0 * ((g.size_max if g.size_sigma > 0 else 1.0) + scene.neighbors.skin)
+    for key, L in [("box.length", scene.box.length)] + ([("box.width", scene.box.width)] if scene.dim == 3 else []):
+        if L < reach:
+            raise SceneError(key, L, f">= {reach:g} [d]: twice the neighbour cutoff (largest diameter "
+                                     f"grains.size_max + skin neighbors.skin); a shorter periodic box lets a grain "
+                                     f"touch its own or a neighbour's periodic image twice")
     from .contact import stable_dt  # local import: scene must not need warp
 
     dt_max = stable_dt(scene)
@@ -275,6 +285,43 @@ def _check_consistency(scene: Scene) -> None:
         key = "time.dt" if scene.time.dt is not None else "time.dt_factor"
         val = scene.time.dt if scene.time.dt is not None else scene.time.dt_factor
         raise SceneError(key, val, f"time step {scene.dt:.3g} s exceeds the stability bound {dt_max:.3g} s of the contact stiffness")
+    if scene.gravity.g > 0.0:
+        t_g = math.sqrt(g.diameter / scene.gravity.g)  # time to fall half a diameter from rest, about
+        if scene.dt < DT_FLOOR * t_g:
+            key, val = (("time.dt", scene.time.dt) if scene.time.dt is not None
+                        else ("material.youngs_modulus", scene.material.youngs_modulus))
+            raise SceneError(key, val, f"a value giving a time step of at least {DT_FLOOR:g} sqrt(d/g) = "
+                                       f"{DT_FLOOR * t_g:.3g} s; this one gives {scene.dt:.3g} s, with which no grain "
+                                       f"moves measurably in any practical number of steps")
+    _check_representable(scene)
+
+
+DT_FLOOR = 1e-9  # smallest time step accepted, in units of sqrt(d/g) (the paper's dt is 4e-5 of it)
+
+
+def _check_representable(scene: Scene) -> None:
+    """The kernels' coefficients (contact stiffness and damping, largest contact force, inverse masses) fit the
+    floating-point type the forces are computed in (float32 for "float32" and "mixed")."""
+    from .contact import contact_coefficients, grain_mass
+
+    g = scene.grains
+    f32 = scene.scene.precision != "float64"
+    limit = 1e36 if f32 else 1e300  # headroom below float32's 3.4e38 / float64's 1.8e308 for sums and products
+    r_min, r_max = 0.5 * g.size_min * g.diameter, 0.5 * max(g.size_max, 1.0) * g.diameter
+    m_min, i_min = grain_mass(r_min, g.density, dim=scene.dim, inertia=g.inertia, thickness=g.diameter)
+    kn, kt, cn, _ = contact_coefficients(scene)
+    xi = scene.safety.max_overlap * r_max
+    f_max = kn * math.sqrt(r_max * xi) * xi if scene.contact.law == "hertz_mindlin" else kn * xi
+    values = {"contact stiffness k_n": kn, "tangential stiffness k_t": kt, "damping c_n": cn,
+              "largest contact force": f_max, "inverse grain mass": 1.0 / float(m_min),
+              "inverse moment of inertia": 1.0 / float(i_min)}
+    for what, v in values.items():
+        if not (math.isfinite(v) and abs(v) < limit):
+            raise SceneError("scene.precision" if f32 else "grains.diameter",
+                             scene.scene.precision if f32 else g.diameter,
+                             f"values that {'float32' if f32 else 'float64'} arithmetic can hold: the {what} is "
+                             f"{v:.3g}, above {limit:g} (change grains.diameter, grains.density or the stiffness"
+                             + (', or use scene.precision = "float64")' if f32 else ")"))
 
 
 def load(path: str | Path) -> Scene:
@@ -285,6 +332,11 @@ def load(path: str | Path) -> Scene:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as e:
         raise SceneError("<file>", str(path), f"valid TOML ({e})") from None
+    except UnicodeDecodeError as e:
+        raise SceneError("<file>", str(path), f"a UTF-8 TOML text file (byte {e.start} is not UTF-8: a binary "
+                                              f"file?)") from None
+    except RecursionError:
+        raise SceneError("<file>", str(path), "valid TOML (nested too deeply)") from None
     except OSError as e:
         raise SceneError("<file>", str(path), f"a readable file ({e.strerror})") from None
     return from_dict(data)

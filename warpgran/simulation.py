@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import sys
 import time as _time
+import uuid
 
 import numpy as np
 import warp as wp
@@ -50,6 +51,7 @@ class Simulation:
             self.solver.initialize(state, self.control)
         self.solver.check(state)
         self.writers: list = []
+        self.run_id = uuid.uuid4().hex  # written to the run file and the checkpoints (resume() sets the original)
         self.checkpoint_path = None
         self.checkpoint_every = 0
         self.stop_requested: str | None = None  # set (e.g. by a signal handler) to stop between chunks
@@ -88,8 +90,8 @@ class Simulation:
             if ck:
                 n = min(n, ck - (self._step % ck))
             self._apply_schedule()
-            self.solver.step(self.state, self.control, n)
             try:
+                self.solver.step(self.state, self.control, n)
                 self.solver.check(self.state)
             except SimulationError as err:
                 self._fail(err)
@@ -141,9 +143,13 @@ class Simulation:
                 self.set_slope(theta, override=False)
 
     def _fail(self, err: Exception) -> None:
+        """Writers record the failure (and the last good state); one writer's own failure stops no other."""
         for w in self.writers:
             if hasattr(w, "failure"):
-                w.failure(self, str(err))
+                try:
+                    w.failure(self, str(err))
+                except OSError:
+                    pass
 
     def output(self) -> None:
         for w in self.writers:
