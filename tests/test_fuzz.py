@@ -74,8 +74,8 @@ def test_cli_answers_every_file_with_success_or_one_line_exit_2(tmp_path_factory
     err, out = io.StringIO(), io.StringIO()
     with redirect_stderr(err), redirect_stdout(out):
         code = cli.main(["run", str(p), "--dry-run", "--steps", "5"])
-    assert code in (0, 2)
-    if code == 2:
+    assert code in (0, 2, 5)  # 5: a fuzzed scene too large for this machine's memory (refused before allocating)
+    if code in (2, 5):
         assert err.getvalue().count("\n") == 1 and err.getvalue().startswith("warpgran: ")
     assert "Traceback" not in err.getvalue()
 

@@ -222,18 +222,14 @@ class RunProfiles:
 
 
 def _open(path):
-    from warpgran.io import hdf5_truncation
+    """A run file for reading (warpgran.io.open_run: also while its writer runs; a truncated or damaged file fails
+    at once instead of keeping HDF5's SWMR reader retrying for minutes)."""
+    from warpgran.io import RunFileError, open_run
 
-    why = hdf5_truncation(path)  # a truncated file would keep HDF5's SWMR reader retrying for minutes
-    if why:
-        raise VizError(why)
     try:
-        return h5py.File(path, "r", swmr=True)
-    except (OSError, ValueError):
-        try:
-            return h5py.File(path, "r")
-        except OSError as e:
-            raise VizError(f"{path}: not a readable HDF5 run file ({e})") from None
+        return open_run(path)
+    except RunFileError as e:
+        raise VizError(f"not a readable HDF5 run file: {e}") from None
 
 
 def load_profiles(path, *, label: str | None = None) -> RunProfiles:

@@ -60,7 +60,7 @@ def _digest(attrs: dict, arrays: dict) -> str:
 
 def write_checkpoint(path: str | Path, sim) -> Path:
     """Write the complete state of ``sim`` to ``path`` atomically. Returns the path."""
-    from .io import scene_sha256
+    from .io import fixed_strings, scene_sha256
     from .paths import atomic_file
 
     path = Path(path)
@@ -69,9 +69,10 @@ def write_checkpoint(path: str | Path, sim) -> Path:
                  slope_override=np.nan if sim.slope_override is None else sim.slope_override,
                  run_id=sim.run_id, scene_sha256=scene_sha256(sim.scene),
                  **{f"solver_{k}": v for k, v in sim.solver.segment_state().items()})
+    attrs = fixed_strings(attrs)  # no variable-length string: see io.fixed_strings
     arrays = {f"state/{name}": getattr(sim.state, name).numpy() for name in STATE_FIELDS}
     arrays.update({"model/radius": sim.model.radius_np, "model/fixed": sim.model.fixed_np})
-    attrs["sha256"] = _digest(attrs, arrays)
+    attrs["sha256"] = fixed_strings({"s": _digest(attrs, arrays)})["s"]
     with atomic_file(path) as fh, h5py.File(fh, "w", libver="latest") as f:
         f.attrs.update(attrs)
         for name, a in arrays.items():
@@ -82,7 +83,7 @@ def write_checkpoint(path: str | Path, sim) -> Path:
 def read_checkpoint(path: str | Path) -> dict:
     """The checkpoint's arrays and attributes as a dict (host), its integrity checked.
     Raises CheckpointError (one line) for every checkpoint that cannot be used."""
-    from .io import hdf5_truncation
+    from .io import hdf5_truncation, text
 
     path = Path(path)
     if not path.exists():
@@ -92,7 +93,7 @@ def read_checkpoint(path: str | Path) -> dict:
         raise CheckpointError(f"checkpoint {why}")
     try:
         with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("format")
+            fmt = text(f.attrs.get("format"))
             if fmt != FORMAT:
                 old = isinstance(fmt, str) and fmt.startswith("warpgran-checkpoint/")
                 raise CheckpointError(f"{path} is not a {FORMAT} checkpoint"
@@ -106,9 +107,10 @@ def read_checkpoint(path: str | Path) -> dict:
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as e:
         first = (str(e).splitlines() or [type(e).__name__])[0][:200]
         raise CheckpointError(f"checkpoint {path} is unreadable ({first}): it is damaged or not a checkpoint") from None
-    if attrs.get("sha256") != _digest(attrs, arrays):
+    if text(attrs.get("sha256")) != _digest(attrs, arrays):
         raise CheckpointError(f"checkpoint {path} is corrupt: the sha256 digest of its arrays and attributes "
                               f"does not match (a changed byte); it cannot be resumed from")
+    attrs = {k: text(v) if isinstance(v, (bytes, np.bytes_)) else v for k, v in attrs.items()}
     out = {"attrs": attrs, "state": {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("state/")},
            "radius": arrays["model/radius"], "fixed": arrays["model/fixed"]}
     try:

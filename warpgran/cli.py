@@ -264,7 +264,7 @@ def _run(args, scene, plan, total: int) -> int:
               file=sys.stderr)
         try:
             sim.run(steps, progress=not args.quiet)
-        except SimulationError as e:
+        except (SimulationError, FloatingPointError) as e:
             _close(sim, "failed")
             w = next((w for w in sim.writers if hasattr(w, "lastgood_path")), None)
             where = ""

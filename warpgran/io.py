@@ -35,6 +35,7 @@ retry its metadata reads for minutes or read the missing bytes as zeros.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -48,6 +49,7 @@ import numpy as np
 from . import __version__
 
 FORMAT = "warpgran-run/1"
+FRAME_FIELDS = ("step", "time", "position", "velocity", "angular_velocity", "contact_pressure", "coordination")
 
 
 class OutputExistsError(FileExistsError):
@@ -58,6 +60,20 @@ class RunFileError(ValueError):
     """A run file that cannot be read or continued (truncated, foreign, not HDF5); one line."""
 
 
+def fixed_strings(attrs: dict) -> dict:
+    """String attributes as fixed-length bytes: stored in the (checksummed) object header, where h5py's default
+    variable-length strings go to HDF5's global heap, which has no checksum and on which a changed byte can make
+    HDF5 loop for ever. Read them back with :func:`text`."""
+    return {k: np.bytes_(v.encode()) if isinstance(v, str) else v for k, v in attrs.items()}
+
+
+def text(value) -> str | None:
+    """A string attribute as str (fixed-length bytes decoded; None stays None)."""
+    if isinstance(value, (bytes, np.bytes_)):
+        return bytes(value).decode(errors="replace")
+    return None if value is None else str(value)
+
+
 def scene_sha256(scene) -> str:
     """Digest of a scene's resolved JSON: a run file and its checkpoints carry it (hex)."""
     return hashlib.sha256(scene.to_json().encode()).hexdigest()
@@ -66,10 +82,8 @@ def scene_sha256(scene) -> str:
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
-def hdf5_truncation(path: str | Path) -> str | None:
-    """None for a file at least as long as its HDF5 superblock's end-of-file address; otherwise (or for a
-    file with no HDF5 superblock) one line saying why it cannot be read."""
-    path = Path(path)
+def _superblock(path: Path) -> dict | str:
+    """{"size", "eof", "flags"} of an HDF5 file's superblock, or one line saying why it has none."""
     try:
         st = os.stat(path)
         if not stat.S_ISREG(st.st_mode):
@@ -89,42 +103,76 @@ def hdf5_truncation(path: str | Path) -> str | None:
         return f"{path}: {e.strerror}"
     version = head[8]
     if version in (0, 1):
-        osz, start = head[13], (24 if version == 0 else 28)
+        osz, start, flags = head[13], (24 if version == 0 else 28), int.from_bytes(head[20:24], "little")
     elif version in (2, 3):
-        osz, start = head[9], 12
+        osz, start, flags = head[9], 12, head[11]
     else:
-        return f"{path}: unknown HDF5 superblock version {version}"
-    if osz not in (2, 4, 8) or start + 3 * osz > len(head):
-        return f"{path}: corrupt HDF5 superblock"
+        return f"{path}: unknown HDF5 superblock version {version} (a damaged file?)"
+    if osz not in (2, 4, 8):
+        return f"{path}: damaged HDF5 superblock"
     fmt = {2: "<H", 4: "<I", 8: "<Q"}[osz]
     base = struct.unpack_from(fmt, head, start)[0]
     eof = struct.unpack_from(fmt, head, start + 2 * osz)[0]
-    if eof == (1 << (8 * osz)) - 1:
-        return None
-    if size < base + eof:
-        return (f"{path} is truncated: {size} bytes, its HDF5 header says {base + eof} (the file was cut, "
+    return {"size": size, "eof": None if eof == (1 << (8 * osz)) - 1 else base + eof, "flags": flags}
+
+
+def hdf5_truncation(path: str | Path) -> str | None:
+    """None for a file at least as long as its HDF5 superblock's end-of-file address; otherwise (or for a
+    file with no HDF5 superblock) one line saying why it cannot be read."""
+    sb = _superblock(Path(path))
+    if isinstance(sb, str):
+        return sb
+    if sb["eof"] is not None and sb["size"] < sb["eof"]:
+        return (f"{path} is truncated: {sb['size']} bytes, its HDF5 header says {sb['eof']} (the file was cut, "
                 f"or its writer was killed while extending it)")
     return None
 
 
+SWMR_READ_ATTEMPTS = 10  # HDF5's default for SWMR readers is 100, with growing sleeps: minutes on a damaged file
+
+
+def _swmr_fapl():
+    """A file-access property list limiting SWMR metadata read attempts (``H5Pset_metadata_read_attempts``, which
+    h5py does not wrap: called in the libhdf5 h5py loaded), or None where that library cannot be found."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as fh:
+            lib = next(ln.split()[-1] for ln in fh if "/libhdf5" in ln and "libhdf5_hl" not in ln
+                       and os.path.basename(ln.split()[-1]).startswith("libhdf5"))
+        fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
+        if ctypes.CDLL(lib).H5Pset_metadata_read_attempts(ctypes.c_int64(fapl.id), ctypes.c_uint(SWMR_READ_ATTEMPTS)) < 0:
+            return None
+        return fapl
+    except (OSError, StopIteration, AttributeError):
+        return None
+
+
 def open_run(path: str | Path, *, swmr: bool = True) -> h5py.File:
     """A run file opened for reading (also one a SWMR writer has open or left open when killed).
-    Raises RunFileError at once for a missing, non-HDF5 or truncated file."""
+    Raises RunFileError at once for a missing, non-HDF5, truncated or damaged file."""
     path = Path(path)
     if not path.exists():
         raise RunFileError(f"{path}: no such file")
+    sb = _superblock(path)
     why = hdf5_truncation(path)
     if why:
         raise RunFileError(why)
     try:
         return h5py.File(path, "r")
-    except OSError:
-        if not swmr:
-            raise RunFileError(f"{path}: not a readable HDF5 file") from None
-    try:
-        return h5py.File(path, "r", swmr=True)
     except OSError as e:
-        raise RunFileError(f"{path}: not a readable HDF5 file ({str(e).splitlines()[0][:200]})") from None
+        first = (str(e).splitlines() or [""])[0][:200]
+        if not swmr:
+            raise RunFileError(f"{path}: not a readable HDF5 file ({first})") from None
+    fapl = _swmr_fapl()
+    try:
+        if fapl is not None:
+            return h5py.File(h5py.h5f.open(os.fsencode(path), h5py.h5f.ACC_RDONLY | h5py.h5f.ACC_SWMR_READ, fapl=fapl))
+        if sb["flags"]:  # marked open by a writer: only a SWMR reader can open it (no retry limit here)
+            return h5py.File(path, "r", swmr=True)
+    except OSError as e:
+        first = (str(e).splitlines() or [""])[0][:200]
+    raise RunFileError(f"{path}: not a readable HDF5 file ({first}): it is damaged")
 
 
 class H5Writer:
@@ -148,8 +196,9 @@ class H5Writer:
         n, dim = md.n, md.dim
         self.f = h5py.File(path, "w", libver="latest")
         f = self.f
-        f.attrs.update(format=FORMAT, code_version=__version__, scene=sim.scene.to_json(), dim=dim, dt=md.dt,
-                       thickness_2d=md.thickness_2d, run_id=sim.run_id, scene_sha256=scene_sha256(sim.scene))
+        f.attrs.update(fixed_strings(dict(format=FORMAT, code_version=__version__, scene=sim.scene.to_json(), dim=dim,
+                                          dt=md.dt, thickness_2d=md.thickness_2d, run_id=sim.run_id,
+                                          scene_sha256=scene_sha256(sim.scene))))
         f.create_dataset("status", data=np.array([b"running"], dtype="S32"))
         f.create_dataset("message", data=np.array([b""], dtype="S4096"))
         g = f.create_group("grains")
@@ -193,7 +242,7 @@ class H5Writer:
         fr = self.f["frames"]
         steps = fr["step"][()]
         keep = int(np.searchsorted(steps, sim.step_count, side="right"))
-        self.fields = {name: (fr[name].shape[1:], fr[name].dtype, fr[name].attrs["unit"]) for name in fr}
+        self.fields = {name: (fr[name].shape[1:], fr[name].dtype, None) for name in FRAME_FIELDS}
         for name in fr:
             fr[name].resize(keep, axis=0)
         self.frames = keep
@@ -204,7 +253,7 @@ class H5Writer:
 
     @staticmethod
     def _ds(group, name, *, data, unit):
-        ds = group.create_dataset(name, data=data)
+        ds = group.create_dataset(name, data=data, fletcher32=data.size > 0)
         ds.attrs["unit"] = unit
         return ds
 
@@ -221,11 +270,21 @@ class H5Writer:
                 raise FloatingPointError(f"non-finite {k} at step {sim.step_count}: frame not written")
         data.update(step=sim.step_count, time=sim.time)
         fr = self.f["frames"]
-        for name in self.fields:
-            ds = fr[name]
-            ds.resize(self.frames + 1, axis=0)
-            ds[self.frames] = data[name]
-            ds.flush()
+        try:
+            for name in self.fields:
+                ds = fr[name]
+                ds.resize(self.frames + 1, axis=0)
+                ds[self.frames] = data[name]
+                ds.flush()
+        except BaseException:  # e.g. a full disk: leave no half-written frame behind (best effort)
+            try:
+                for name in self.fields:
+                    if fr[name].shape[0] > self.frames:
+                        fr[name].resize(self.frames, axis=0)
+                        fr[name].flush()
+            except Exception:  # noqa: BLE001 - the first error is the one to report
+                pass
+            raise
         self.frames += 1
 
     def failure(self, sim, message: str) -> None:
@@ -255,11 +314,18 @@ class H5Writer:
             self.f["message"].flush()
 
     def close(self, status: str = "complete", message: str | None = None) -> None:
-        """Set the status (if still "running") and its message, close the file and rewrite the XDMF sidecar.
-        Raises OSError if the file could not be finished (its status may then still read "running")."""
+        """Write the XDMF sidecar, set the status (if still "running") and its message, close the file.
+
+        For "complete" the sidecar comes first and its OSError propagates with the file still open and
+        "running" (the caller then closes it as "failed"): a file reads "complete" only once all is written."""
         if not self.f:
             return
         f = self.f
+        try:
+            write_xdmf(self.path, f)
+        except OSError:
+            if status == "complete":
+                raise
         try:
             if f["status"][0] == b"running":
                 self._set_status(status, message)
@@ -267,29 +333,41 @@ class H5Writer:
         finally:
             self.f = None
             f.close()
-        write_xdmf(self.path)
 
 
 def check_resume_target(path: Path, *, run_id: str, scene, step: int) -> None:
-    """Refuse (RunFileError) to continue a run file that is not the checkpoint's: truncated, not a warpgran run
-    file, another run's (run_id) or scene's (scene_sha256), or whose frames do not lead up to the checkpoint."""
-    with open_run(path) as f:
-        if f.attrs.get("format") != FORMAT or "frames" not in f or "status" not in f:
-            raise RunFileError(f"{path} is not a warpgran run file: move it away and --resume again "
-                               f"(a new run file is written from the checkpoint's step {step})")
-        rid = f.attrs.get("run_id")
-        if rid is None:
-            raise RunFileError(f"{path} has no run id (written by an older warpgran): it cannot be proven to belong "
-                               f"to the checkpoint; move it away and --resume again")
-        if str(rid) != str(run_id) or f.attrs.get("scene_sha256") != scene_sha256(scene):
-            raise RunFileError(f"{path} belongs to another run (run id {rid}, the checkpoint's is {run_id}): "
-                               f"give the run's own --out, or move the file away and --resume again")
-        try:
-            steps = f["frames/step"][()]
-        except (OSError, KeyError) as e:
-            raise RunFileError(f"{path}: its frames cannot be read ({str(e).splitlines()[0][:200]})") from None
-    if steps.size and (np.any(np.diff(steps) <= 0) or steps[0] < 0):
-        raise RunFileError(f"{path}: its frame steps are not increasing: the file is corrupt")
+    """Refuse (RunFileError) to continue a run file that is not the checkpoint's: truncated or damaged, not a
+    warpgran run file, another run's (run_id) or scene's (scene_sha256), or whose frames up to the checkpoint's
+    step do not read back intact (fletcher32)."""
+    again = "move it away and --resume again (a new run file is written from the checkpoint's step)"
+    try:
+        with open_run(path) as f:
+            if text(f.attrs.get("format")) != FORMAT or "status" not in f or "grains" not in f or "frames" not in f \
+                    or sorted(f["frames"]) != sorted(FRAME_FIELDS):
+                raise RunFileError(f"{path} is not a warpgran run file: {again}")
+            rid = text(f.attrs.get("run_id"))
+            if rid is None:
+                raise RunFileError(f"{path} has no run id (written by an older warpgran): it cannot be proven to "
+                                   f"belong to the checkpoint; {again}")
+            if rid != str(run_id) or text(f.attrs.get("scene_sha256")) != scene_sha256(scene):
+                raise RunFileError(f"{path} belongs to another run (run id {rid}, the checkpoint's is {run_id}): "
+                                   f"give the run's own --out, or {again}")
+            if int(f.attrs.get("dim", -1)) != scene.dim or float(f.attrs.get("dt", -1.0)) != scene.dt:
+                raise RunFileError(f"{path}: its dim/dt attributes do not match its scene: the file is damaged; {again}")
+            for name in f["grains"]:
+                f["grains"][name][()]  # read: HDF5 checks the fletcher32 checksums
+            fr = f["frames"]
+            steps = fr["step"][()]
+            if steps.size and (np.any(np.diff(steps) <= 0) or steps[0] < 0):
+                raise RunFileError(f"{path}: its frame steps are not increasing: the file is damaged; {again}")
+            for i in range(int(np.searchsorted(steps, step, side="right"))):  # the frames the run keeps
+                for name in fr:
+                    fr[name][i]
+    except RunFileError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as e:
+        first = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        raise RunFileError(f"{path} cannot be read back ({first}): the file is damaged; {again}") from None
 
 
 def _recover(path: Path) -> None:
@@ -297,10 +375,7 @@ def _recover(path: Path) -> None:
     (fletcher32 checksums verified on the way: a corrupt frame raises OSError instead of being copied)."""
     from .paths import atomic_file
 
-    why = hdf5_truncation(path)
-    if why:
-        raise RunFileError(why)
-    with (h5py.File(path, "r", swmr=True) as src, atomic_file(path) as fh,
+    with (open_run(path) as src, atomic_file(path) as fh,
           h5py.File(fh, "w", libver="latest") as dst):
         for k, v in src.attrs.items():
             dst.attrs[k] = v
@@ -329,11 +404,12 @@ def read_frames(path: str | Path) -> dict:
         return out
 
 
-def write_xdmf(path: str | Path) -> Path:
+def write_xdmf(path: str | Path, f: h5py.File | None = None) -> Path:
     """An XDMF sidecar (``<run>.xdmf``) so that ParaView opens the grains of a run file directly
-    (File > Open, "XDMF Reader"): one Polyvertex grid per frame with radius, velocity, contact pressure."""
+    (File > Open, "XDMF Reader"): one Polyvertex grid per frame with radius, velocity, contact pressure.
+    ``f``: the run file already open (by its writer)."""
     path = Path(path)
-    with open_run(path) as f:
+    with (open_run(path) if f is None else contextlib.nullcontext(f)) as f:
         fr = f["frames"]
         T, N, dim = fr["position"].shape
         times = fr["time"][()]

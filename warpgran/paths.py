@@ -139,6 +139,8 @@ def plan_run(*, scene: str | Path, out: str | Path | None, checkpoint: str | Pat
 
 
 def _flag(role: str) -> str:
+    if role.startswith("lock"):
+        return "lock file"
     return {"out": "--out", "checkpoint": "--checkpoint", "rrd": "--rrd", "the scene file": "scene"}.get(
         role, f"({role})")
 
