@@ -207,6 +207,17 @@ def test_resume_refuses_a_run_file_and_checkpoint_that_do_not_belong_together(wd
     assert _snapshot(wd) == before
 
 
+def test_resume_refuses_an_older_copy_of_the_run_file_missing_frames_before_the_checkpoint(wd, assets):
+    _plant(wd, assets, run=assets["own"], ckpt=assets["own.ckpt"])
+    with h5py.File(wd / "run.h5", "r+") as f:  # the frames up to step 0 only: a copy taken before step 2
+        for ds in f["frames"].values():
+            ds.resize(1, axis=0)
+    before = _snapshot(wd)
+    code, _, err = _resume(wd)
+    assert code == 2 and "older copy" in err, err
+    assert _snapshot(wd) == before
+
+
 def test_a_changed_byte_in_a_checkpoint_is_refused_not_resumed(wd, assets):
     ck = assets["own.ckpt"]
     with h5py.File(io.BytesIO(ck), "r") as f:  # a byte inside the positions

@@ -245,7 +245,7 @@ def _run(args, scene, plan, total: int) -> int:
             if out is not None:
                 writer = H5Writer(out, sim, force=args.force, append=args.resume)
                 sim.writers.append(writer)
-                if writer.frames == 0 or writer.f["frames/step"][writer.frames - 1] != sim.step_count:
+                if writer.frames == 0:  # a new file (also one resumed into): it starts with the current state
                     writer.write(sim)
             if getattr(args, "rrd", None):
                 from viz import cli as viz_cli

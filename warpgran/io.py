@@ -360,7 +360,12 @@ def check_resume_target(path: Path, *, run_id: str, scene, step: int) -> None:
             steps = fr["step"][()]
             if steps.size and (np.any(np.diff(steps) <= 0) or steps[0] < 0):
                 raise RunFileError(f"{path}: its frame steps are not increasing: the file is damaged; {again}")
-            for i in range(int(np.searchsorted(steps, step, side="right"))):  # the frames the run keeps
+            keep = int(np.searchsorted(steps, step, side="right"))  # the frames the run keeps
+            every = scene.time.output_every
+            if step > 0 and every > 0 and (keep == 0 or steps[keep - 1] < step - step % every):
+                raise RunFileError(f"{path}: its frames end at step {steps[keep - 1] if keep else 'none'}, before "
+                                   f"step {step - step % every} of the checkpoint's run (an older copy?): {again}")
+            for i in range(keep):
                 for name in fr:
                     fr[name][i]
     except RunFileError:
