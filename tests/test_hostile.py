@@ -301,6 +301,21 @@ def test_rrd_of_a_truncated_run_file_fails_at_once(wd, assets):
     assert code == 2 and time.perf_counter() - t0 < 10, err
 
 
+@pytest.mark.parametrize("argv", [["rrd", "run.h5", "--out", "run.h5", "--force"],
+                                  ["rrd", "run.h5", "--out", "hard.h5", "--force"],
+                                  ["rrd", "run.h5", "--out", "link.rrd", "--force"],
+                                  ["rrd", "run.h5", "--every", "0"],
+                                  ["plot", "4", "--run", "run.h5", "--out", "run.h5"]])
+def test_rrd_and_plot_never_write_over_the_run_file_they_read(wd, assets, argv):
+    (wd / "run.h5").write_bytes(assets["own"])
+    os.link(wd / "run.h5", wd / "hard.h5")
+    (wd / "link.rrd").symlink_to(wd / "run.h5")
+    before = _snapshot(wd)
+    code, _, err = _call(*[str(wd / a) if a.endswith((".h5", ".rrd")) else a for a in argv])
+    assert code == 2 and err.count("\n") == 1, err
+    assert _snapshot(wd) == before
+
+
 # ------------------------------------------------------------------------------------------------ 5. fatal errors
 @pytest.mark.parametrize("ckpt", [b"", b"not hdf5 at all" * 100, "truncated", "no-digest"])
 def test_every_unreadable_checkpoint_on_resume_is_one_line_exit_2(wd, assets, ckpt):

@@ -42,8 +42,15 @@ def _floats(text: str) -> list[float]:
 def cmd_plot(args) -> int:
     from .figures import make_figure
 
+    import os
+
     fig = str(args.figure).lower().removeprefix("fig")
     out = args.out or f"fig{fig}.png"
+    if os.path.islink(out) or os.path.isdir(out):
+        return _err(f"plot --out {out}: is a symbolic link or a directory; give a file name")
+    for src in (args.run or []) + (args.study or []):
+        if os.path.exists(out) and os.path.exists(src) and os.path.samefile(out, src):
+            return _err(f"plot --out {out}: is the input {src}; give another path")
     if fig != "6" and not args.run:
         return _err("plot: give --run RUN.h5 (one or more)")
     try:

@@ -40,7 +40,10 @@ def _err(msg: str, code: int = 2) -> int:
 
 
 def _exit_epilog() -> str:
-    return "exit status:\n" + "\n".join(f"  {k:>3}  {v}" for k, v in EXIT_CODES.items())
+    import textwrap
+
+    return "exit status:\n" + "\n".join(textwrap.fill(v, 100, initial_indent=f"  {k:>3}  ", subsequent_indent=" " * 7)
+                                         for k, v in EXIT_CODES.items())
 
 
 class _Parser(argparse.ArgumentParser):
