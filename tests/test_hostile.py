@@ -638,7 +638,7 @@ def test_hostile_flags_and_file_states_end_in_a_correct_run_or_a_one_line_docume
         _put(out, c["out_state"], "run", assets, victim, c["flip_at"])
     if ckpt is not None and ckpt != out and ckpt.name != "tiny.toml":
         _put(ckpt, c["ckpt_state"], "ckpt", assets, victim, c["flip_at"] // 7)
-    if c["sidecar"] == "xdmf" and out is not None and c["out"] not in (".", "tiny.toml"):
+    if c["sidecar"] == "xdmf" and out is not None and c["out"] not in (".", "tiny.toml") and out.parent.is_dir():
         out.with_suffix(".xdmf").write_text("user data")
     if c["sidecar"] == "links":
         for name in (".run.h5.tmp", "run.ckpt.h5.tmp", "run.h5.recover", "run.h5.lock"):
@@ -699,12 +699,13 @@ def test_hostile_flags_and_file_states_end_in_a_correct_run_or_a_one_line_docume
     assert victim.read_text() == "keep me"
     # no byte of a pre-existing file changed, unless --force or --resume names it as the run's output
     named = set()
-    if (c["force"] or c["resume"]) and out is not None:
-        named = {out, out.with_suffix(".xdmf"), out.with_suffix(".lastgood.h5")}
+    if c["force"] or c["resume"]:
+        if out is not None:
+            named |= {out, out.with_suffix(".xdmf"), out.with_suffix(".lastgood.h5")}
         if ckpt is not None:
             named.add(ckpt)
-        if c["rrd"] is not None:
-            named.add(wd / "r.rrd" if c["rrd"] != "same" else out)
+        if c["rrd"] is not None and c["force"]:
+            named.add(wd / "r.rrd" if c["rrd"] != "same" or out is None else out)
     for p, sig in before.items():
         if p not in named:
             assert after.get(p) == sig, (p, code, err)
