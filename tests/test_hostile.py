@@ -508,6 +508,11 @@ def test_links_planted_at_temporary_or_output_names_are_never_followed(wd, tmp_p
 @pytest.mark.parametrize("sets,needle", [
     (["material.youngs_modulus=1e300"], "time step"), (["box.length=1.5"], "periodic"),
     (["time.dt=1e-20"], "time step"), (["gravity.g=0", "material.youngs_modulus=1e300"], "float32"),
+    # masses or stiffnesses beyond float64 (no stability bound): the key furthest from the paper's value is named
+    (["material.youngs_modulus=1e308"], "material.youngs_modulus"), (["grains.density=1e-300"], "grains.density"),
+    (["grains.density=1e300"], "grains.density"), (["grains.diameter=1e-160"], "grains.diameter"),
+    (["grains.diameter=1e150", "scene.precision=float64"], "grains.diameter"),
+    (["contact.law=linear", "contact.linear_stiffness=1e308"], "contact.linear_stiffness"),
 ])
 def test_values_that_make_a_run_meaningless_are_refused(wd, sets, needle):
     code, _, err = _call("run", wd / "tiny.toml", "--dry-run", *[a for s in sets for a in ("--set", s)])
@@ -647,7 +652,7 @@ def test_hostile_flags_and_file_states_end_in_a_correct_run_or_a_one_line_docume
     argv = ["run", wd / "tiny.toml", "--quiet", "--device", c["device"]]
     if out is not None:
         argv += ["--out", out]
-    if c["ckpt"] is not None:
+    if c["ckpt"] is not None and ckpt is not None:  # ("same" without --out: no flag; never the string "None")
         argv += ["--checkpoint", ckpt]
     for flag, key in (("--steps", "steps"), ("--time", "time"), ("--checkpoint-every", "every")):
         if c[key] is not None:
@@ -682,7 +687,7 @@ def test_hostile_flags_and_file_states_end_in_a_correct_run_or_a_one_line_docume
         fault = _SigintAtFirstChunk()
     t0 = time.perf_counter()
     try:
-        with fault:
+        with fault, contextlib.chdir(wd):  # a relative path the run writes lands in wd, where it is checked
             code, stdout, err = _call(*argv)
     finally:
         if held is not None:

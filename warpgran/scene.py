@@ -280,7 +280,18 @@ def _check_consistency(scene: Scene) -> None:
                                      f"touch its own or a neighbour's periodic image twice")
     from .contact import stable_dt  # local import: scene must not need warp
 
-    dt_max = stable_dt(scene)
+    import numpy as np
+
+    try:
+        with np.errstate(all="ignore"):
+            dt_max = stable_dt(scene)
+    except (ZeroDivisionError, OverflowError, ValueError):
+        dt_max = math.nan
+    if not (math.isfinite(dt_max) and dt_max > 0.0):
+        key, val = _most_extreme(scene)
+        raise SceneError(key, val, "a value with which the grain masses, moments of inertia and contact stiffness "
+                                   "(from grains.diameter, grains.density, the material and contact keys) are "
+                                   "numbers float64 arithmetic can hold")
     if scene.dt > dt_max:
         key = "time.dt" if scene.time.dt is not None else "time.dt_factor"
         val = scene.time.dt if scene.time.dt is not None else scene.time.dt_factor
@@ -296,6 +307,19 @@ def _check_consistency(scene: Scene) -> None:
     _check_representable(scene)
 
 
+def _most_extreme(scene: Scene) -> tuple[str, Any]:
+    """The key (and value) of the mass and stiffness keys furthest, in decades, from the paper's value."""
+    ref = {"grains.diameter": 0.1, "grains.density": 2500.0, "material.youngs_modulus": 1.31e10,
+           "material.damping": 0.8, "contact.linear_stiffness": 1e6, "contact.linear_damping": 1.0}
+
+    def decades(key):
+        v = abs(getattr(getattr(scene, key.split(".")[0]), key.split(".")[1]))
+        return abs(math.log10(v / ref[key])) if v > 0 else 0.0
+
+    key = max(ref, key=decades)
+    return key, getattr(getattr(scene, key.split(".")[0]), key.split(".")[1])
+
+
 DT_FLOOR = 1e-9  # smallest time step accepted, in units of sqrt(d/g) (the paper's dt is 4e-5 of it)
 
 
@@ -308,13 +332,20 @@ def _check_representable(scene: Scene) -> None:
     f32 = scene.scene.precision != "float64"
     limit = 1e36 if f32 else 1e300  # headroom below float32's 3.4e38 / float64's 1.8e308 for sums and products
     r_min, r_max = 0.5 * g.size_min * g.diameter, 0.5 * max(g.size_max, 1.0) * g.diameter
-    m_min, i_min = grain_mass(r_min, g.density, dim=scene.dim, inertia=g.inertia, thickness=g.diameter)
+    import numpy as np
+
+    with np.errstate(all="ignore"):
+        m_min, i_min = (float(x) for x in grain_mass(r_min, g.density, dim=scene.dim, inertia=g.inertia,
+                                                      thickness=g.diameter))
     kn, kt, cn, _ = contact_coefficients(scene)
     xi = scene.safety.max_overlap * r_max
-    f_max = kn * math.sqrt(r_max * xi) * xi if scene.contact.law == "hertz_mindlin" else kn * xi
+    try:
+        f_max = kn * math.sqrt(r_max * xi) * xi if scene.contact.law == "hertz_mindlin" else kn * xi
+    except OverflowError:
+        f_max = math.inf
     values = {"contact stiffness k_n": kn, "tangential stiffness k_t": kt, "damping c_n": cn,
-              "largest contact force": f_max, "inverse grain mass": 1.0 / float(m_min),
-              "inverse moment of inertia": 1.0 / float(i_min)}
+              "largest contact force": f_max, "inverse grain mass": 1.0 / m_min if m_min > 0 else math.inf,
+              "inverse moment of inertia": 1.0 / i_min if i_min > 0 else math.inf}
     for what, v in values.items():
         if not (math.isfinite(v) and abs(v) < limit):
             raise SceneError("scene.precision" if f32 else "grains.diameter",
