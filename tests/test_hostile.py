@@ -36,7 +36,7 @@ from hypothesis import strategies as st
 from warpgran import cli
 from warpgran import scene as sc
 from warpgran.build import draw_diameters
-from warpgran.io import H5Writer, open_run, read_frames
+from warpgran.io import FRAME_FIELDS, H5Writer, open_run, read_frames
 from warpgran.paths import RunLock, lock_path
 
 TINY = """\
@@ -351,7 +351,7 @@ def test_a_full_disk_while_writing_frames_is_exit_5_the_file_failed_no_partial_f
     def setitem(self, key, value):
         if self.name.startswith("/frames/"):
             calls["n"] += 1
-            if calls["n"] > 7 * 2:  # the third frame
+            if calls["n"] > len(FRAME_FIELDS) * 2:  # the third frame
                 _enospc()
         return orig(self, key, value)
 
@@ -386,13 +386,29 @@ def test_a_full_disk_while_writing_a_checkpoint_keeps_the_previous_one_and_no_te
     assert not [p for p in wd.iterdir() if p.name.endswith((".tmp", ".lock"))]
 
 
-def test_a_run_whose_xdmf_sidecar_cannot_be_written_is_not_marked_complete(wd):
+@pytest.mark.parametrize("fail_at", ["create", "frame", "close"])
+def test_a_run_whose_xdmf_sidecar_cannot_be_written_is_not_marked_complete(wd, fail_at):
     from warpgran import io as wio
 
-    with mock.patch.object(wio, "write_xdmf", lambda *a, **k: _enospc()):
+    orig, calls, closing = wio._replace_text, collections.Counter(), []
+    orig_close = wio.H5Writer.close
+
+    def replace_text(path, text):  # the live XDMF: at creation, after each frame, at close
+        calls["n"] += 1
+        if {"create": calls["n"] == 1, "frame": calls["n"] == 3, "close": bool(closing)}[fail_at]:
+            _enospc()
+        return orig(path, text)
+
+    def close(self, *a, **k):
+        closing.append(1)
+        return orig_close(self, *a, **k)
+
+    with mock.patch.object(wio, "_replace_text", replace_text), mock.patch.object(wio.H5Writer, "close", close):
         code, _, err = _call("run", wd / "tiny.toml", "--out", wd / "run.h5", "--quiet")
-    assert code == 5, err
+    assert code == 5 and "No space left" in err.strip().splitlines()[-1], err
+    _one_line_error(code, err)
     assert _status(wd / "run.h5") == "failed"
+    assert not [p for p in wd.iterdir() if p.name.endswith((".tmp", ".lock"))]
 
 
 @pytest.mark.parametrize("argv,needle", [
@@ -507,7 +523,7 @@ def test_links_planted_at_temporary_or_output_names_are_never_followed(wd, tmp_p
 # ------------------------------------------------------------------------------------------------ 8. values
 @pytest.mark.parametrize("sets,needle", [
     (["material.youngs_modulus=1e300"], "time step"), (["box.length=1.5"], "periodic"),
-    (["time.dt=1e-20"], "time step"), (["gravity.g=0", "material.youngs_modulus=1e300"], "float32"),
+    (["time.dt=1e-20"], "time step"), (["gravity.g=0", "material.youngs_modulus=1e300"], "precision 'mixed'"),
     # masses or stiffnesses beyond float64 (no stability bound): the key furthest from the paper's value is named
     (["material.youngs_modulus=1e308"], "material.youngs_modulus"), (["grains.density=1e-300"], "grains.density"),
     (["grains.density=1e300"], "grains.density"), (["grains.diameter=1e-160"], "grains.diameter"),
@@ -517,6 +533,123 @@ def test_links_planted_at_temporary_or_output_names_are_never_followed(wd, tmp_p
 def test_values_that_make_a_run_meaningless_are_refused(wd, sets, needle):
     code, _, err = _call("run", wd / "tiny.toml", "--dry-run", *[a for s in sets for a in ("--set", s)])
     assert code == 2 and needle in err and err.count("\n") == 1, err
+
+
+# ------------------------------------------------------------------------------------------------ 9. other writers
+@pytest.fixture(scope="module")
+def bed(tmp_path_factory):
+    """A prepared state of the tiny scene (warpgran-prepared/1, HDF5 with its digest), as bytes."""
+    from warpgran.chute import save_prepared
+    from warpgran.simulation import Simulation
+
+    d = tmp_path_factory.mktemp("bed")
+    save_prepared(Simulation(sc.from_dict(__import__("tomllib").loads(TINY))), d / "bed.h5", ke_ratio=0.0)
+    return (d / "bed.h5").read_bytes()
+
+
+@pytest.mark.parametrize("argv", [
+    ["prepare", "tiny.toml", "--out", "tiny.toml", "--force"],       # the scene file
+    ["prepare", "tiny.toml", "--out", "hard.h5", "--force"],         # a hard link to it
+    ["prepare", "tiny.toml", "--out", "link.h5", "--force"],         # a symbolic link
+    ["prepare", "tiny.toml", "--out", "sub"],                        # a directory
+    ["prepare", "tiny.toml", "--out", "bed.h5"],                     # exists, no --force
+    ["prepare", "tiny.toml", "--out", "missing/bed.h5"],
+    ["run", "tiny.toml", "--from", "bed.h5", "--out", "bed.h5", "--force"],  # the prepared state it reads
+    ["run", "tiny.toml", "--from", "bed.h5", "--out", "run.h5", "--checkpoint", "bed.h5", "--force"],
+    ["run", "tiny.toml", "--from", "bed.h5", "--out", "run.h5", "--resume"],  # both
+    ["export", "run.h5", "--format", "lammps", "--out", "run.h5", "--force"],  # the run file it reads
+    ["export", "run.h5", "--format", "extxyz", "--out", "hard-run.h5", "--force"],
+    ["export", "run.h5", "--format", "lammps", "--out", "link.h5", "--force"],
+    ["export", "run.h5", "--format", "lammps", "--out", "sub"],
+    ["export", "run.h5", "--format", "lammps", "--out", "x.dump"],  # exists, no --force
+])
+def test_prepare_run_from_and_export_never_write_over_their_inputs_or_through_links(wd, assets, bed, argv):
+    (wd / "sub").mkdir()
+    (wd / "bed.h5").write_bytes(bed)
+    (wd / "run.h5").write_bytes(assets["own"])
+    (wd / "x.dump").write_text("mine")
+    os.link(wd / "tiny.toml", wd / "hard.h5")
+    os.link(wd / "run.h5", wd / "hard-run.h5")
+    (wd / "link.h5").symlink_to(wd / "x.dump")
+    before = _snapshot(wd)
+    code, _, err = _call(*[str(wd / a) if "." in a or a in ("sub",) else a for a in argv])
+    assert code == 2 and err.count("\n") == 1, err
+    assert _snapshot(wd) == before
+
+
+@pytest.mark.parametrize("state,needle", [("truncated", "truncated"), ("flipped", "corrupt"), ("garbage", "not a"),
+                                          ("empty", "not a"), ("directory", "directory"), ("absent", "no such")])
+def test_run_from_an_unusable_prepared_state_is_one_line_exit_2_and_writes_nothing(wd, bed, state, needle):
+    p = wd / "bed.h5"
+    if state == "truncated":
+        p.write_bytes(bed[: len(bed) * 2 // 3])
+    elif state == "flipped":
+        with h5py.File(io.BytesIO(bed), "r") as f:
+            off = f["position"].id.get_offset()
+        b = bytearray(bed)
+        b[off + 5] ^= 0x04
+        p.write_bytes(bytes(b))
+    elif state == "garbage":
+        p.write_bytes(np.random.default_rng(0).bytes(3000))
+    elif state == "empty":
+        p.write_bytes(b"")
+    elif state == "directory":
+        p.mkdir()
+    before = _snapshot(wd)
+    code, _, err = _call("run", wd / "tiny.toml", "--from", p, "--out", wd / "run.h5", "--quiet")
+    assert code == 2 and needle in err and err.count("\n") == 1, err
+    assert _snapshot(wd) == before
+
+
+def test_run_from_an_intact_prepared_state_runs(wd, bed):
+    (wd / "bed.h5").write_bytes(bed)
+    code, _, err = _call("run", wd / "tiny.toml", "--from", wd / "bed.h5", "--out", wd / "run.h5", "--quiet")
+    assert code == 0 and _status(wd / "run.h5") == "complete", err
+
+
+def test_export_of_a_damaged_run_file_is_exit_2_and_a_full_disk_exit_5_leaving_no_file(wd, assets):
+    own = assets["own"]
+    (wd / "cut.h5").write_bytes(own[: len(own) // 2])
+    code, _, err = _call("export", wd / "cut.h5", "--format", "lammps", "--out", wd / "cut.dump")
+    assert code == 2 and "truncated" in err and err.count("\n") == 1, err
+    (wd / "run.h5").write_bytes(own)
+    with mock.patch("os.fsync", _enospc):
+        code, _, err = _call("export", wd / "run.h5", "--format", "extxyz", "--out", wd / "run.xyz")
+    assert code == 5 and "No space left" in err and err.count("\n") == 1, err
+    assert sorted(p.name for p in wd.iterdir()) == ["cut.h5", "run.h5", "tiny.toml"]
+    code, _, err = _call("export", wd / "run.h5", "--format", "extxyz", "--out", wd / "run.xyz")
+    assert code == 0 and (wd / "run.xyz").read_text().count("Properties=") == 3, err
+
+
+@pytest.mark.parametrize("command", ["prepare", "export", "study"])
+def test_a_second_writer_of_a_prepared_state_export_or_study_directory_is_exit_4(wd, assets, command):
+    (wd / "run.h5").write_bytes(assets["own"])
+    target = {"prepare": wd / "bed.h5", "export": wd / "run.dump", "study": wd / "study" / "study"}[command]
+    target.parent.mkdir(exist_ok=True)
+    argv = {"prepare": ["prepare", wd / "tiny.toml", "--out", target, "--quiet"],
+            "export": ["export", wd / "run.h5", "--format", "lammps", "--out", target],
+            "study": ["study", Path(__file__).resolve().parents[1] / "studies/specs/tiny_cpu.toml", "--out",
+                      target.parent, "--quiet"]}[command]
+    before = _snapshot(wd)
+    held = RunLock([lock_path(target)])  # as a running writer holds it
+    held.acquire()
+    try:
+        code, _, err = _call(*argv)
+    finally:
+        held.release()
+    assert code == 4 and f"pid={os.getpid()}" in err and err.count("\n") == 1, err
+    assert _snapshot(wd) == before
+
+
+def test_study_out_that_is_a_file_or_link_is_refused(wd):
+    spec = Path(__file__).resolve().parents[1] / "studies/specs/tiny_cpu.toml"
+    (wd / "f").write_text("mine")
+    (wd / "l").symlink_to(wd / "f")
+    for out in ("f", "l"):
+        before = _snapshot(wd)
+        code, _, err = _call("study", spec, "--out", wd / out, "--quiet")
+        assert code == 2 and err.count("\n") == 1 and "give a directory" in err, err
+        assert _snapshot(wd) == before
 
 
 # ------------------------------------------------------------------------------------------------ docs

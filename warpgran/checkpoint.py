@@ -41,6 +41,8 @@ FORMAT = "warpgran-checkpoint/2"
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used (missing, not HDF5, truncated, corrupt, another scene's); one line."""
+
+
 STATE_FIELDS = ("position", "position_lo", "velocity", "angular_velocity", "force", "torque", "velocity_half",
                 "angular_velocity_half", "x_build", "nbr_count", "nbr_index", "nbr_hist", "step")
 
@@ -72,6 +74,8 @@ def write_checkpoint(path: str | Path, sim) -> Path:
     attrs = fixed_strings(attrs)  # no variable-length string: see io.fixed_strings
     arrays = {f"state/{name}": getattr(sim.state, name).numpy() for name in STATE_FIELDS}
     arrays.update({"model/radius": sim.model.radius_np, "model/fixed": sim.model.fixed_np})
+    if getattr(sim, "image_tracker", None) is not None:  # periodic image counts (frame_data.ImageTracker)
+        arrays["image"] = sim.image_tracker.numpy()
     attrs["sha256"] = fixed_strings({"s": _digest(attrs, arrays)})["s"]
     with atomic_file(path) as fh, h5py.File(fh, "w", libver="latest") as f:
         f.attrs.update(attrs)
@@ -102,6 +106,8 @@ def read_checkpoint(path: str | Path) -> dict:
             attrs = dict(f.attrs)
             arrays = {f"state/{k}": f["state"][k][()] for k in STATE_FIELDS}
             arrays.update({"model/radius": f["model/radius"][()], "model/fixed": f["model/fixed"][()]})
+            if "image" in f:  # periodic image counts (frame_data.ImageTracker), where the run tracks them
+                arrays["image"] = f["image"][()]
     except CheckpointError:
         raise
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as e:
@@ -112,7 +118,7 @@ def read_checkpoint(path: str | Path) -> dict:
                               f"does not match (a changed byte); it cannot be resumed from")
     attrs = {k: text(v) if isinstance(v, (bytes, np.bytes_)) else v for k, v in attrs.items()}
     out = {"attrs": attrs, "state": {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("state/")},
-           "radius": arrays["model/radius"], "fixed": arrays["model/fixed"]}
+           "radius": arrays["model/radius"], "fixed": arrays["model/fixed"], "image": arrays.get("image")}
     try:
         out["scene"] = sc.from_dict(json.loads(attrs["scene"]))
     except (ValueError, KeyError, TypeError) as e:
@@ -144,6 +150,10 @@ def resume(path: str | Path, *, device: str = "cpu", scene=None):
             raise CheckpointError(f"checkpoint array {name} has shape {data.shape}, the scene needs {arr.shape}")
         arr.assign(data)
     sim = Simulation(scene, device=device, model=model, state=state, initialize=False)
+    if ck["image"] is not None:
+        from .frame_data import ImageTracker
+
+        ImageTracker(sim, image=ck["image"])
     a = ck["attrs"]
     sim.run_id = str(a["run_id"])
     sim.set_slope(float(a["slope"]), override=False)

@@ -1,7 +1,9 @@
-"""Command line: ``warpgran run | verify | theory | scene-doc | plot | rrd``.
+"""Command line: ``warpgran prepare | run | plot | export | verify | theory | scene-doc | rrd | study``.
 
 Exit status (``EXIT_CODES``; also in ``warpgran --help`` and the README): every failure is one line on stderr
-starting with ``warpgran:``.
+starting with ``warpgran:``. New commands live in their own modules: ``prepare`` and ``run --from`` in
+warpgran/workflow.py, ``export`` in warpgran/export.py, ``plot``/``rrd`` in viz/cli.py, ``study`` in
+studies/sweep.py; every file they write is planned by warpgran/paths.py.
 """
 
 from __future__ import annotations
@@ -18,17 +20,21 @@ from pathlib import Path
 
 EXIT_CODES = {
     0: "success (a run: every requested step done, the run file marked complete)",
-    1: "verify: a case missed its tolerance; rrd --screenshot: no renderer",
+    1: "verify: a case missed its tolerance; rrd --screenshot: no renderer; study: a run failed, or the analysis "
+       "found nothing to analyse",
     2: "invalid input, nothing written: scene, flags, paths (collisions, links, existing files without --force), "
-       "unreadable/corrupt/foreign checkpoint or run file on --resume",
+       "unreadable/corrupt/foreign checkpoint, run file or prepared state (--resume, --from, export, plot, rrd)",
     3: "the simulation failed (blow-up, neighbour overflow, also at step 0): the run file is marked failed, "
-       "its last good state is in OUT.lastgood.h5",
-    4: "another warpgran process is writing the same output (its pid is named); nothing written",
+       "its last good state is in OUT.lastgood.h5; prepare: not at rest in --max-time; study: runs left "
+       "incomplete by --wall-limit (run it again to continue)",
+    4: "another warpgran process is writing the same output (run, prepare, export, or study directory; its pid is "
+       "named); nothing written",
     5: "not enough memory (refused before allocating) or disk space / an I/O error while writing: the run file "
        "is marked failed where it could be, no temporary file is left",
     70: "internal error (a bug: please report it; WARPGRAN_TRACEBACK=1 shows the traceback)",
     130: "interrupted by SIGINT (Ctrl-C): the run file is marked interrupted; with --out a checkpoint was "
-         "written: continue with --resume",
+         "written: continue with --resume (a study: run it again)",
+    141: "the reader of stdout went away (warpgran scene-doc | head): nothing more is printed",
     143: "terminated by SIGTERM: as 130",
 }
 MAX_STEPS = 2**62  # the device step counter is an int64
@@ -76,6 +82,16 @@ def parse_overrides(items) -> dict:
             v = value.strip()
         out.setdefault(section, {})[name] = v
     return out
+
+
+def scene_path(arg) -> Path:
+    """The file of a scene argument (a path, or a packaged scene name): an input no output may overwrite."""
+    from . import scene as sc
+
+    try:
+        return sc.resolve(arg)
+    except sc.SceneError:
+        return Path(arg)
 
 
 def _load_scene(args):
@@ -132,8 +148,11 @@ def cmd_run(args) -> int:
     try:
         scene = _load_scene(args)
         total = _total_steps(args, scene)
-        plan = plan_run(scene=args.scene, out=args.out, checkpoint=args.checkpoint, rrd=getattr(args, "rrd", None),
-                        checkpoint_every=args.checkpoint_every, resume=args.resume, force=args.force)
+        if args.resume and args.from_:
+            raise ValueError("give --resume or --from, not both (a resumed run continues from its checkpoint)")
+        plan = plan_run(scene=scene_path(args.scene), out=args.out, checkpoint=args.checkpoint,
+                        rrd=getattr(args, "rrd", None), checkpoint_every=args.checkpoint_every, resume=args.resume,
+                        force=args.force, inputs={"the prepared state (--from)": args.from_} if args.from_ else None)
         if getattr(args, "rrd", None):
             from viz import cli as viz_cli  # the Rerun writer needs the viz extra (rerun-sdk)
 
@@ -164,9 +183,13 @@ def cmd_run(args) -> int:
                 raise CheckpointError(f"--resume: checkpoint {plan.checkpoint} was written for a different scene "
                                       f"(give the scene file and --set options of the run that wrote it)")
             step0 = int(ck["attrs"]["step"])
-            if step0 > total:
-                raise CheckpointError(f"--resume: checkpoint {plan.checkpoint} is at step {step0}, beyond the "
-                                      f"{total} steps asked for (give --steps >= {step0})")
+            from types import SimpleNamespace
+
+            from .workflow import check_end
+
+            if (msg := check_end(total, SimpleNamespace(step_count=step0, time=float(ck["attrs"]["time"])),
+                                 scene)) is not None:
+                raise CheckpointError(f"{msg} (checkpoint {plan.checkpoint})")
             if plan.out is not None and plan.out.exists():
                 from .io import check_resume_target
 
@@ -202,9 +225,10 @@ def _run(args, scene, plan, total: int) -> int:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
+    from . import workflow
     from .checkpoint import CheckpointError
-    from .io import H5Writer, RunFileError
-    from .simulation import Interrupted, Simulation, SimulationError
+    from .io import RunFileError
+    from .simulation import Interrupted, SimulationError
 
     out, ckpt = plan.out, plan.checkpoint
     viz_errors: tuple = ()
@@ -228,8 +252,8 @@ def _run(args, scene, plan, total: int) -> int:
 
                 sim = resume(ckpt, device=args.device, scene=scene)
             else:
-                sim = Simulation(scene, device=args.device)
-        except (CheckpointError, RunFileError) as e:
+                sim = workflow.make_simulation(scene, device=args.device, from_=args.from_)
+        except (CheckpointError, RunFileError, ValueError) as e:  # ValueError: --from, naming the file
             return _err(str(e))
         except SimulationError as e:
             return _err(f"run failed at its start, nothing written: {e}", 3)
@@ -237,6 +261,8 @@ def _run(args, scene, plan, total: int) -> int:
             return _err(f"out of memory building {scene.scene.name} on {args.device}", 5)
         if caught:
             sim.stop_requested = caught[0]
+        if (msg := workflow.check_end(total, sim, scene)) is not None:
+            return _err(msg)
         if out is not None:
             need = _estimate_output_bytes(scene, total, sim.model.n)
             free = shutil.disk_usage(out.resolve().parent).free
@@ -246,10 +272,9 @@ def _run(args, scene, plan, total: int) -> int:
         steps = max(0, total - sim.step_count)
         try:
             if out is not None:
-                writer = H5Writer(out, sim, force=args.force, append=args.resume)
-                sim.writers.append(writer)
+                writer = workflow.run_writer(out, sim, force=args.force, append=args.resume, contacts=args.contacts)
                 if writer.frames == 0:  # a new file (also one resumed into): it starts with the current state
-                    writer.write(sim)
+                    sim.output()  # the first frame (and profile)
             if getattr(args, "rrd", None):
                 from viz import cli as viz_cli
 
@@ -332,16 +357,22 @@ def cmd_verify(args) -> int:
     except Exception:
         return _err(f"--device = {args.device!r}: not available here")
 
-    rows = run_all(device=args.device, only=args.only)
+    rows = run_all(device=args.device, only=args.only, progress=True)
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
+        checked = [r for r in rows if not r.get("reported")]
         w = max(len(r["case"]) for r in rows)
         print(f"{'case':<{w}}  {'simulated':>13}  {'analytic':>13}  {'rel.err':>9}  {'tol':>7}  ok")
-        for r in rows:
+        for r in checked:
             print(f"{r['case']:<{w}}  {r['simulated']:>13.6g}  {r['analytic']:>13.6g}  {r['rel_error']:>9.2e}  "
                   f"{r['tolerance']:>7.1e}  {'yes' if r['passed'] else 'NO'}")
-    return 0 if all(r["passed"] for r in rows) else 1
+        reported = [r for r in rows if r.get("reported")]
+        if reported:
+            print("\nreported (no independent reference; not counted as verified):")
+            for r in reported:
+                print(f"{r['case']:<{w}}  {r['simulated']:>13.6g}  {r['note']}")
+    return 0 if all(r["passed"] for r in rows if not r.get("reported")) else 1
 
 
 def cmd_scene_doc(args) -> int:
@@ -352,13 +383,17 @@ def cmd_scene_doc(args) -> int:
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from . import __version__, export, workflow
+
     p = _Parser(prog="warpgran", description="Granular-flow DEM in NVIDIA Warp (Parez et al. 2016 chute flows)",
                 epilog=_exit_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"warpgran {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    workflow.register(sub)
 
     r = sub.add_parser("run", help="run a scene", epilog=_exit_epilog(),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    r.add_argument("scene", help="scene TOML file")
+    r.add_argument("scene", help="scene TOML file or packaged scene name (e.g. paper_fig2)")
     r.add_argument("--device", default="cpu", help="cpu or cuda:0")
     r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a scene key (TOML value), e.g. --set material.youngs_modulus=1e8 (repeatable)")
@@ -373,6 +408,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", action="store_true", help="continue from the checkpoint, appending to --out")
     r.add_argument("--dry-run", action="store_true",
                    help="validate the scene, the paths, the memory and (with --resume) the checkpoint; run nothing")
+    workflow.add_run_arguments(r)
     try:
         from viz import cli as viz_cli  # light: imports neither rerun nor matplotlib
 
@@ -390,25 +426,34 @@ def make_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("scene-doc", help="print the scene reference (every key, default, unit, range)")
     d.set_defaults(func=cmd_scene_doc)
 
+    st = sub.add_parser("study", add_help=False, prefix_chars="+",  # its options: studies.sweep (imported on use)
+                        help="run a sweep of chute flows from a TOML spec and analyse it (warpgran study --help)")
+    st.add_argument("args", nargs="*")
+    st.set_defaults(func=lambda a: __import__("studies.sweep", fromlist=["main"]).main(a.args))
+
     from .theory import cli as theory_cli
 
     theory_cli.register(sub)
     if viz_cli is not None:
         viz_cli.register(sub)
+    export.register(sub)
     return p
 
 
 def main(argv=None) -> int:
     """Run a command; returns its exit status (``EXIT_CODES``): errors are one line on stderr, never a traceback
-    (but with WARPGRAN_TRACEBACK=1, for an internal error)."""
+    (but with WARPGRAN_TRACEBACK=1, for an internal error); a reader that closed the pipe ends it with 141."""
+    from .workflow import call_guarded, configure_logging
+
     try:
         args = make_parser().parse_args(argv)
-    except SystemExit as e:  # --help, or an argument error (already printed, one line)
+    except SystemExit as e:  # --help, --version, or an argument error (already printed, one line)
         return e.code if isinstance(e.code, int) else 2
+    configure_logging(quiet=bool(getattr(args, "quiet", False)))
     try:
-        return int(args.func(args) or 0)
+        return call_guarded(args.func, args)
     except KeyboardInterrupt:
-        return _err("interrupted (SIGINT) before the run started: nothing to resume", 130)
+        return _err("interrupted (SIGINT) before any output was written: nothing to resume", 130)
     except Exception as e:  # noqa: BLE001 - the last resort: one line, a documented status
         if os.environ.get("WARPGRAN_TRACEBACK") == "1":
             raise

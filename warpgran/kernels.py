@@ -54,6 +54,12 @@ class Features:
     tangential: str = "history"  # "history" | "viscous" | "none"
     rotation: bool = True
     fixed: bool = True  # some grains are glued (infinite mass)
+    # several independent scenes in one model (warpgran.batch): gravity per grain (each scene its own slope) and
+    # grid points offset in y by scene (neighbour search never pairs grains of different scenes)
+    batched: bool = False
+    wall: str = "grain"  # glued grains' material in contacts with mobile ones: "grain" or "rigid" (contact.py)
+    damping: str = "eq16"  # normal dashpot law: "eq16" | "viscoelastic" | "tsuji" (contact.py)
+    tangential_damping: bool = False  # dashpot on the history shear spring (eta_t = c_t eta_n)
 
     @classmethod
     def from_scene(cls, scene) -> "Features":
@@ -66,6 +72,9 @@ class Features:
             tangential=tangential,
             rotation=bool(c.rotation) and tangential != "none",
             fixed=bool(scene.base.enabled),
+            wall=scene.base.wall,
+            damping=c.damping_law if c.law == "hertz_mindlin" else "eq16",
+            tangential_damping=tangential == "history" and c.tangential_damping > 0.0,
         )
 
 
@@ -96,6 +105,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
     TANGENTIAL = features.tangential
     ROTATION = features.rotation
     FIXED = features.fixed
+    BATCHED = features.batched
+    DAMPING = features.damping
+    TDAMP = features.tangential_damping
     # "mixed": positions are carried as float32 pairs hi + lo (compensated summation), so that a
     # position of 10 m keeps ~1e-12 m resolution and float32 overlaps of 1e-4 d stay exact
     COMP = features.precision == "mixed"
@@ -104,6 +116,8 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # of them, a bias of up to ~7 % on the acceleration of a grain (verify.free_flight,
     # tests/test_verification.py); forces stay float32
     V = wp.float64 if features.precision in ("float64", "mixed") else F
+    RIGID = features.wall == "rigid"
+    from .contact import RIGID_WALL_FACTOR  # E* and G* of a grain on a rigid wall over those of two grains
     vel = wp.types.vector(length=DIM, dtype=V)
     kernel, func = feature_module("warpgran.kernels", features)
 
@@ -227,6 +241,59 @@ def build_kernels(features: Features) -> SimpleNamespace:
 
     # ------------------------------------------------------------- pair force
 
+    # the normal dashpot eta_n [N s/m] of F_n = F_ne + eta_n dxi/dt (contact.normal_dashpot; a = sqrt(R xi), or 1
+    # for the linear law; cn as contact.normal_damping_coefficient)
+    if DAMPING == "viscoelastic":
+
+        @func
+        def normal_dashpot(a: F, kn: F, cn: F, m_eff: F):
+            return cn * a * m_eff  # eta_n0 a_LAMMPS m_eff, cn = eta_n0 / sqrt(2), a_LAMMPS = a / sqrt(2)
+
+    elif DAMPING == "tsuji":
+
+        @func
+        def normal_dashpot(a: F, kn: F, cn: F, m_eff: F):
+            return cn * wp.sqrt(m_eff * kn * a)  # alpha(e) sqrt(m_eff F_ne / xi), cn = alpha(e)
+
+    else:
+
+        @func
+        def normal_dashpot(a: F, kn: F, cn: F, m_eff: F):
+            return cn * a  # Eq. 16: gamma_SI sqrt(R xi)
+
+    if DIM == 2:
+
+        @func
+        def damped_tangent_spring(s: F, n: vec, vt: vec, dt: F, kt: F, fmax: F, eta: F):
+            """tangent_spring with a dashpot: F_t = -k_t s - eta v_t, capped at mu F_n; when capped, s is reset so
+            that -k_t s - eta v_t is the capped force (Luding 2008 Eq. 20, LAMMPS linear_history)."""
+            t = vec(-n[1], n[0])
+            u = wp.dot(vt, t)
+            s_new = s + u * dt
+            ft = -kt * s_new - eta * u
+            if wp.abs(ft) > fmax:
+                ft = wp.sign(ft) * fmax
+                s_new = -(ft + eta * u) / kt
+            return ft * t, s_new
+
+    else:
+
+        @func
+        def damped_tangent_spring(s: vec3, n: vec, vt: vec, dt: F, kt: F, fmax: F, eta: F):
+            """The 3D tangent_spring (history kept in the tangent plane) with the dashpot of the 2D one."""
+            s_old = wp.length(s)
+            s_t = s - wp.dot(s, n) * n
+            s_tl = wp.length(s_t)
+            if s_tl > F(0.0):
+                s_t = s_t * (s_old / s_tl)
+            s_new = s_t + vt * dt
+            ft = -kt * s_new - eta * vt
+            fl = wp.length(ft)
+            if fl > fmax:
+                ft = ft * (fmax / fl)
+                s_new = (ft + eta * vt) * (F(-1.0) / kt)
+            return ft, s_new
+
     @func
     def pair_force(
         dx: vec,  # x_a - x_b (minimum image)
@@ -265,9 +332,13 @@ def build_kernels(features: Features) -> SimpleNamespace:
         vn = wp.dot(vc, n)  # = -dxi/dt
         if wp.static(HERTZ):
             a = wp.sqrt(F(2.0) * ra * rb / rsum * xi)  # sqrt(R_ij xi), R_ij harmonic mean
-            fn = a * (kn * xi - cn * vn)
+            if wp.static(DAMPING == "eq16"):
+                fn = a * (kn * xi - cn * vn)
+            else:
+                fn = a * kn * xi - normal_dashpot(a, kn, cn, m_eff) * vn
             kt_eff = kt * a
         else:
+            a = F(1.0)
             fn = kn * xi - cn * vn
             kt_eff = kt
         fn = wp.max(fn, F(0.0))
@@ -277,7 +348,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
         s_new = hist_zero()
         if wp.static(TANGENTIAL != "none"):
             vt = vc - vn * n
-            if wp.static(TANGENTIAL == "history"):
+            if wp.static(TANGENTIAL == "history" and TDAMP):
+                ft, s_new = damped_tangent_spring(s, n, vt, dt, kt_eff, mu * fn, ct * normal_dashpot(a, kn, cn, m_eff))
+            elif wp.static(TANGENTIAL == "history"):
                 ft, s_new = tangent_spring(s, n, vt, dt, kt_eff, mu * fn)
             else:
                 # viscous Coulomb: F_t = -min(mu F_n, c_t |v_t|) v_t/|v_t|; c_t <= 0: critical damping of k_t
@@ -311,6 +384,15 @@ def build_kernels(features: Features) -> SimpleNamespace:
             wp.where(swap, ri, rj), m_eff, s, dt, kn, kt, cn, mu, ct)
         return sgn * fo, wp.where(swap, tb, ta), s_new, fn, ov, sgn * dab
 
+    @func
+    def pair_scale(im_a: F, im_b: F):
+        """Factor on k_n and k_t of a pair: RIGID_WALL_FACTOR where a glued grain (inverse mass 0) touches a
+        grain and the scene's walls are rigid (base.wall), else 1 (compiled out)."""
+        if wp.static(RIGID):
+            if im_a == F(0.0) or im_b == F(0.0):
+                return F(RIGID_WALL_FACTOR)
+        return F(1.0)
+
     # --------------------------------------------------------------- kernels
 
     @func
@@ -334,6 +416,13 @@ def build_kernels(features: Features) -> SimpleNamespace:
             w[i] = wn
 
     @func
+    def gravity_of(gravity: wp.array(dtype=vec), i: int):
+        """Gravity on grain i [m/s^2]: one vector for the model, or one per grain in a batch of scenes."""
+        if wp.static(BATCHED):
+            return gravity[i]
+        return gravity[0]
+
+    @func
     def allowance(tau_g: F, skin: F, reach: F):
         """Largest safe displacement relative to the reference flow after a time tau whose profile shear times tau
         is tau_g: (skin - 2 r_max G tau) / (2 (1 + G tau)) (derivation in Solver.step); skin/2 at rest."""
@@ -351,7 +440,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ii = F(0.0)
         if wp.static(ROTATION):
             ii = inv_inertia[i]
-        return inv_mass[i], x[i], lo, x_build[i], u_ref[i], ii, gravity[0], ref_g[0]
+        return inv_mass[i], x[i], lo, x_build[i], u_ref[i], ii, gravity_of(gravity, i), ref_g[0]
 
     @func
     def drift_apply(
@@ -544,8 +633,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
             if k + 2 < cnt:
                 j2 = nbr_index[k + 2, i]
             m_eff = F(1.0) / (im + imj)
+            ksc = pair_scale(im, imj)
             fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, vi, vj, wi, wj, ri, rj, m_eff,
-                                                   sj, dt, kn, kt, cn, mu, ct, box)
+                                                   sj, dt, kn * ksc, kt * ksc, cn, mu, ct, box)
             fsum = fsum + fo
             tsum = tsum + to
             if wp.static(TANGENTIAL == "history"):
@@ -636,7 +726,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ii = F(0.0)
         if wp.static(ROTATION):
             ii = inv_inertia[i]
-        g = gravity[0]
+        g = gravity_of(gravity, i)
         fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
                                        box, dt, kn, kt, cn, mu, ct, max_overlap, status)
         vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, dt)
@@ -700,7 +790,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ii = F(0.0)
         if wp.static(ROTATION):
             ii = inv_inertia[i]
-        g = gravity[0]
+        g = gravity_of(gravity, i)
         fsum, tsum, vi, wi = force_sum(i, x, x_lo, v_half, w_half, radius, inv_mass, nbr_count, nbr_index, nbr_hist,
                                        box, dt, kn, kt, cn, mu, ct, max_overlap, status)
         vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, dt)
@@ -763,8 +853,9 @@ def build_kernels(features: Features) -> SimpleNamespace:
             wj = w_half[j]
         rj = radius[j]
         m_eff = F(1.0) / (imi + inv_mass[j])
+        ksc = pair_scale(imi, inv_mass[j])
         fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, vi, v_half[j], wi, wj, ri, rj, m_eff,
-                                               s, dt, kn, kt, cn, mu, ct, box)
+                                               s, dt, kn * ksc, kt * ksc, cn, mu, ct, box)
         slot_force[k, i] = fo
         if wp.static(ROTATION):
             slot_torque[k, i] = to
@@ -844,58 +935,76 @@ def build_kernels(features: Features) -> SimpleNamespace:
     # ------------------------------------------------------------ neighbours
 
     @kernel
-    def grid_points(x: wp.array(dtype=vec), z_scale: F, points: wp.array(dtype=vec3), x_build: wp.array(dtype=vec),
-                    rebuild_count: wp.array(dtype=wp.int32)):
+    def grid_points(x: wp.array(dtype=vec), z_scale: F, grid_offset: wp.array(dtype=F), points: wp.array(dtype=vec3),
+                    x_build: wp.array(dtype=vec), rebuild_count: wp.array(dtype=wp.int32)):
+        """Grid points of the neighbour search; in a batch, scene k's grains are lifted by k times the scene span
+        (``grid_offset``, a whole number of cells above twice the cutoff), so no cell or query mixes scenes."""
         i = wp.tid()
         if i == 0:
             rebuild_count[0] = rebuild_count[0] + 1
-        points[i] = to_grid_point(x[i], z_scale)
+        p = to_grid_point(x[i], z_scale)
+        if wp.static(BATCHED):
+            p[1] = p[1] + grid_offset[i]
+        points[i] = p
         x_build[i] = x[i]
 
     @kernel
-    def ref_accumulate(x: wp.array(dtype=vec), v: wp.array(dtype=vel), inv_mass: wp.array(dtype=F), cell: F,
-                       sum_v: wp.array(dtype=F), count: wp.array(dtype=F)):
-        """Sums of v_x and of mobile grains per horizontal bin (height ``cell``) for the reference flow."""
+    def ref_accumulate(x: wp.array(dtype=vec), v: wp.array(dtype=vel), inv_mass: wp.array(dtype=F),
+                       scene: wp.array(dtype=wp.int32), cell: F, nb: int, sum_v: wp.array(dtype=F),
+                       count: wp.array(dtype=F)):
+        """Sums of v_x and of mobile grains per horizontal bin (height ``cell``) for the reference flow: ``nb``
+        bins per scene (a batch: scene k's bins from k nb)."""
         i = wp.tid()
         if inv_mass[i] == F(0.0):
             return
-        nb = sum_v.shape[0]
-        b = wp.clamp(int(wp.floor(x[i][1] / cell)), 0, nb - 1)
+        k = int(0)
+        if wp.static(BATCHED):
+            k = scene[i]
+        b = k * nb + wp.clamp(int(wp.floor(x[i][1] / cell)), 0, nb - 1)
         wp.atomic_add(sum_v, b, F(v[i][0]))
         wp.atomic_add(count, b, F(1.0))
 
     @kernel
-    def ref_finalize(sum_v: wp.array(dtype=F), count: wp.array(dtype=F), cell: F, ref_v: wp.array(dtype=F),
+    def ref_finalize(sum_v: wp.array(dtype=F), count: wp.array(dtype=F), cell: F, nb: int, ref_v: wp.array(dtype=F),
                      ref_g: wp.array(dtype=F)):
         """Mean v_x per bin (an empty bin takes the value below it) and the largest slope between bin centres
-        (the Lipschitz constant of the piecewise-linear profile); clears the sums. One thread."""
-        nb = sum_v.shape[0]
+        (the Lipschitz constant of the piecewise-linear profile); clears the sums. One thread per scene; in a
+        batch G is the largest over scenes (``ref_g`` zeroed before)."""
+        s = wp.tid()
         prev = F(0.0)
         g = F(0.0)
-        for b in range(nb):
+        for b in range(s * nb, (s + 1) * nb):
             m = prev
             if count[b] > F(0.0):
                 m = sum_v[b] / count[b]
-            if b > 0:
+            if b > s * nb:
                 g = wp.max(g, wp.abs(m - prev) / cell)
             ref_v[b] = m
             prev = m
             sum_v[b] = F(0.0)
             count[b] = F(0.0)
-        ref_g[0] = g
+        if wp.static(BATCHED):
+            wp.atomic_max(ref_g, 0, g)
+        else:
+            ref_g[0] = g
 
     @kernel
-    def ref_assign(x_build: wp.array(dtype=vec), ref_v: wp.array(dtype=F), cell: F, u_ref: wp.array(dtype=F)):
-        """u_ref[i]: the reference profile, interpolated linearly between bin centres, at the grain's height."""
+    def ref_assign(x_build: wp.array(dtype=vec), scene: wp.array(dtype=wp.int32), ref_v: wp.array(dtype=F), cell: F,
+                   nb: int, u_ref: wp.array(dtype=F)):
+        """u_ref[i]: the reference profile of the grain's scene, interpolated linearly between bin centres, at the
+        grain's height at the rebuild."""
         i = wp.tid()
-        nb = ref_v.shape[0]
-        t = wp.clamp(x_build[i][1] / cell - F(0.5), F(0.0), F(nb - 1))
-        b = wp.min(int(wp.floor(t)), nb - 2)
+        y = x_build[i][1]
+        k = int(0)
+        if wp.static(BATCHED):
+            k = scene[i]
         if nb < 2:
-            u_ref[i] = ref_v[0]
+            u_ref[i] = ref_v[k * nb]
             return
+        t = wp.clamp(y / cell - F(0.5), F(0.0), F(nb - 1))
+        b = wp.min(int(wp.floor(t)), nb - 2)
         a = t - F(b)
-        u_ref[i] = (F(1.0) - a) * ref_v[b] + a * ref_v[b + 1]
+        u_ref[i] = (F(1.0) - a) * ref_v[k * nb + b] + a * ref_v[k * nb + b + 1]
 
     @func
     def list_candidate(i: int, j: int, xi_: vec, ri: F, x: wp.array(dtype=vec), radius: wp.array(dtype=F), skin: F,
@@ -941,6 +1050,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
     @kernel
     def build_neighbors(
         grid: wp.uint64,
+        points: wp.array(dtype=vec3),
         x: wp.array(dtype=vec),
         radius: wp.array(dtype=F),
         inv_mass: wp.array(dtype=F),
@@ -968,7 +1078,7 @@ def build_kernels(features: Features) -> SimpleNamespace:
         n = int(0)
         overflow = int(0)
         # a sphere of radius R in space spans R * z_scale in grid z: enlarge the query when z_scale > 1
-        query = wp.hash_grid_query(grid, to_grid_point(xi_, z_scale), (ri + r_max + skin) * wp.max(z_scale, F(1.0)))
+        query = wp.hash_grid_query(grid, points[i], (ri + r_max + skin) * wp.max(z_scale, F(1.0)))
         j = int(0)
         while wp.hash_grid_query_next(query, j):
             if j == i:
@@ -1130,13 +1240,15 @@ def build_kernels(features: Features) -> SimpleNamespace:
             if wp.static(ROTATION):
                 wj = w_half[j]
             m_eff = F(1.0) / (inv_mass[i] + inv_mass[j])
+            ksc = pair_scale(inv_mass[i], inv_mass[j])
             loi = vec()
             loj = vec()
             if wp.static(COMP):
                 loi = x_lo[i]
                 loj = x_lo[j]
             fo, to, s_new, fn, xi, d = contact_on(i, j, xi_, x[j], loi, loj, v_half[i], v_half[j], wi, wj, ri,
-                                                  radius[j], m_eff, nbr_hist[k, i], F(0.0), kn, kt, cn, mu, ct, box)
+                                                  radius[j], m_eff, nbr_hist[k, i], F(0.0), kn * ksc, kt * ksc, cn, mu,
+                                                  ct, box)
             if xi > F(0.0):
                 dist = wp.length(d)
                 p = p + (ri - F(0.5) * xi) * wp.dot(fo, d) / dist
@@ -1151,6 +1263,6 @@ def build_kernels(features: Features) -> SimpleNamespace:
         ref_accumulate=ref_accumulate, ref_finalize=ref_finalize, ref_assign=ref_assign,
         build_neighbors=build_neighbors, copy_neighbors=copy_neighbors, cell_bin=cell_bin,
         cell_fill=cell_fill, build_neighbors_cells=build_neighbors_cells,
-        contact_stress=contact_stress, pair_force=pair_force, contact_on=contact_on,
+        contact_stress=contact_stress, pair_force=pair_force, contact_on=contact_on, pair_scale=pair_scale,
         separation=separation,
     )

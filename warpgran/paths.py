@@ -79,8 +79,9 @@ def lock_path(p: Path) -> Path:
 
 def plan_run(*, scene: str | Path, out: str | Path | None, checkpoint: str | Path | None = None,
              rrd: str | Path | None = None, checkpoint_every: int | None = None, resume: bool = False,
-             force: bool = False) -> RunPaths:
-    """The checked plan of a run's files (see the module docstring); raises PathError."""
+             force: bool = False, inputs: dict | None = None) -> RunPaths:
+    """The checked plan of a run's files (see the module docstring); raises PathError. ``inputs``: other files
+    the run reads, {what: path} (e.g. {"the prepared state (--from)": "bed.h5"}), which no output may be."""
     if out is not None and (str(out).endswith(os.sep) or Path(out).is_dir()):
         raise PathError(f"--out {out}: is a directory; give a file name, e.g. --out {Path(out) / 'run.h5'}")
     outp = Path(out) if out is not None else None
@@ -94,42 +95,9 @@ def plan_run(*, scene: str | Path, out: str | Path | None, checkpoint: str | Pat
     if outp is not None:
         plan.xdmf, plan.lastgood = outp.with_suffix(".xdmf"), outp.with_suffix(".lastgood.h5")
     plan.locks = [lock_path(p) for p in (plan.out, plan.checkpoint, plan.rrd) if p is not None]
-
-    writes = plan.writes()
-    seen: dict[str, str] = {}
-    inputs = {_key(plan.scene): "the scene file"}
-    for role, p in writes.items():
-        k = _key(p)
-        if k in inputs:
-            raise PathError(f"{p} is {inputs[k]} and would be {_role(role)}: give another path")
-        if k in seen:
-            raise PathError(f"{p} would be both {_role(seen[k])} and {_role(role)}: give distinct paths")
-        seen[k] = role
-    # hard links and other spellings of one file: compare inodes of what exists
-    inodes: dict[tuple[int, int], str] = {}
-    for role, p in [("the scene file", plan.scene)] + list(writes.items()):
-        try:
-            st = os.stat(p)
-        except OSError:
-            continue
-        ino = (st.st_dev, st.st_ino)
-        if ino in inodes:
-            raise PathError(f"{p} ({_role(role)}) is the same file as {inodes[ino]} (a hard link): give distinct "
-                            f"paths")
-        inodes[ino] = f"{p} ({_role(role)})"
-
-    for role, p in writes.items():
-        _check_writable_target(role, p)
-        if role.startswith("lock"):
-            continue
-        exists = os.path.lexists(p)
-        if not exists:
-            continue
-        own = resume and role in ("out", "xdmf", "lastgood", "checkpoint")
-        if not (own or force):
-            what = "" if role == "out" else f" (the run's {role} file)"
-            raise PathError(f"{p} exists{what}: use --force to overwrite it"
-                            + (", --resume to continue the run" if role in ("out", "checkpoint") else ""))
+    ins = {"the scene file": plan.scene, **{k: Path(v) for k, v in (inputs or {}).items() if v is not None}}
+    check_writes(plan.writes(), inputs=ins, force=force,
+                 own=("out", "xdmf", "lastgood", "checkpoint") if resume else (), resume_hint=True)
     if resume:
         if not ck.exists():
             raise PathError(f"--resume: no checkpoint {ck}")
@@ -138,11 +106,63 @@ def plan_run(*, scene: str | Path, out: str | Path | None, checkpoint: str | Pat
     return plan
 
 
+def plan_outputs(outputs: dict, *, inputs: dict, force: bool = False) -> list[Path]:
+    """Check the files a command other than ``run`` writes ({role: path}, e.g. {"out": "bed.h5"}) as
+    :func:`plan_run` does (distinct, not an input, no link or directory, a writable directory, existing only
+    with ``force``); returns their lock files (for :class:`RunLock`). Raises PathError."""
+    outs = {r: Path(p) for r, p in outputs.items()}
+    locks = [lock_path(p) for p in outs.values()]
+    check_writes({**outs, **{f"lock of {p.name}": p for p in locks}},
+                 inputs={k: Path(v) for k, v in inputs.items() if v is not None}, force=force)
+    return locks
+
+
+def check_writes(writes: dict, *, inputs: dict, force: bool, own=(), resume_hint: bool = False) -> None:
+    """The checks of :func:`plan_run` on {role: path} written and {what: path} read; ``own``: roles that may
+    exist without ``force`` (the run's own files on --resume); ``resume_hint``: the refusal of an existing
+    run file or checkpoint mentions --resume."""
+    seen: dict[str, str] = {}
+    ins = {_key(p): what for what, p in inputs.items()}
+    for role, p in writes.items():
+        k = _key(p)
+        if k in ins:
+            raise PathError(f"{p} is {ins[k]} and would be {_role(role)}: give another path")
+        if k in seen:
+            raise PathError(f"{p} would be both {_role(seen[k])} and {_role(role)}: give distinct paths")
+        seen[k] = role
+    # hard links and other spellings of one file: compare inodes of what exists
+    inodes: dict[tuple[int, int], tuple[bool, str]] = {}
+    for is_input, role, p in ([(True, w, p) for w, p in inputs.items()]
+                              + [(False, r, p) for r, p in writes.items()]):
+        try:
+            st = os.stat(p) if is_input else os.lstat(p)  # a written path that is a symbolic link: refused below
+        except OSError:
+            continue
+        ino = (st.st_dev, st.st_ino)
+        if ino in inodes:
+            if is_input and inodes[ino][0]:  # two inputs may be one file
+                continue
+            raise PathError(f"{p} ({_role(role)}) is the same file as {inodes[ino][1]} (a hard link): give "
+                            f"distinct paths")
+        inodes[ino] = (is_input, f"{p} ({_role(role)})")
+
+    for role, p in writes.items():
+        _check_writable_target(role, p)
+        if role.startswith("lock"):
+            continue
+        if not os.path.lexists(p):
+            continue
+        if not (role in own or force):
+            what = "" if role == "out" else f" (the run's {role} file)" if role in _ROLE else f" ({role})"
+            raise PathError(f"{p} exists{what}: use --force to overwrite it"
+                            + (", --resume to continue the run" if resume_hint and role in ("out", "checkpoint")
+                               else ""))
+
+
 def _flag(role: str) -> str:
     if role.startswith("lock"):
         return "lock file"
-    return {"out": "--out", "checkpoint": "--checkpoint", "rrd": "--rrd", "the scene file": "scene"}.get(
-        role, f"({role})")
+    return {"out": "--out", "checkpoint": "--checkpoint", "rrd": "--rrd", "the scene file": "scene"}.get(role, role)
 
 
 _ROLE = {"out": "the run file (--out)", "xdmf": "its XDMF sidecar (OUT.xdmf)",
@@ -293,4 +313,5 @@ def _read_holder(fd: int, raw: bool = False) -> str:
     return text or "holder unknown"
 
 
-__all__ = ["PathError", "LockedError", "RunPaths", "plan_run", "atomic_file", "RunLock", "lock_path"]
+__all__ = ["PathError", "LockedError", "RunPaths", "plan_run", "plan_outputs", "check_writes", "atomic_file", "RunLock",
+           "lock_path"]

@@ -41,8 +41,11 @@ class Key:
     lo_open: bool = False  # lower bound exclusive
     choices: tuple | None = None
     optional: bool = False  # None allowed (means "derive it")
+    items: tuple | None = None  # type list: the allowed elements (a non-empty list of distinct ones)
 
     def allowed(self) -> str:
+        if self.items is not None:
+            return "a non-empty list of distinct names from " + ", ".join(repr(c) for c in self.items)
         if self.choices is not None:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         parts = []
@@ -61,12 +64,17 @@ class Key:
 
 _NUM = (int, float)
 
+# coarse-grained profile fields (warpgran.measure.FIELDS, checked equal by tests/test_workflow.py)
+PROFILE_FIELDS = ("velocity", "solid_fraction", "normal_stress", "shear_stress", "normal_stress_kinetic",
+                  "shear_stress_kinetic", "shear_rate", "inertial_number", "friction")
+
 # Section -> key -> Key. The paper's quartz (Parez et al. 2016, Sec. III) are the defaults.
 SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
         "name": Key(str, "scene", "", "free-form name of the scene"),
         "dim": Key(int, 2, "", "2: balls moving in the x-y plane (the paper's case); 3: spheres", choices=(2, 3)),
         "seed": Key(int, 0, "", "seed of every random draw (sizes, packing)", lo=0, hi=2**64 - 1),
+        "preset": Key(str, "none", "", "speed/accuracy preset (warpgran/scenes/presets/NAME.toml: youngs_modulus, damping_rule, dt_factor, precision; each file's header states its cost and measured error): keys given in the scene win over the preset's", choices=("none", "paper", "balanced", "fast")),
         "precision": Key(str, "mixed", "", "float32; float64; mixed: float32 forces with compensated (hi+lo float32) positions, which keep overlaps of stiff grains exact far from the origin, and float64 velocities, which take the small kicks of a short dt without bias (see kernels.py)", choices=("float32", "float64", "mixed")),
     },
     "grains": {
@@ -81,7 +89,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "youngs_modulus": Key(_NUM, 1.31e10, "Pa", "Young's modulus E (Eq. 16)", lo=0.0, lo_open=True),
         "poisson_ratio": Key(_NUM, 0.235, "[-]", "Poisson ratio nu (Eq. 16)", lo=0.0, hi=0.49),
         "friction": Key(_NUM, 0.5, "[-]", "grain-grain Coulomb friction mu_gg (Eq. 16)", lo=0.0, hi=10.0),
-        "damping": Key(_NUM, 0.8, "[d sqrt(rho E)]", "normal damping gamma of Eq. 16 in units of d*sqrt(rho*E): gamma_SI = damping*d*sqrt(rho*E)", lo=0.0),
+        "damping": Key(_NUM, 0.8, "[d sqrt(rho E)]", "normal damping gamma of Eq. 16 in units of d*sqrt(rho*E): gamma_SI = damping*d*sqrt(rho*E) (damping_law 'eq16')", lo=0.0),
+        "damping_rule": Key(str, "fixed", "", "how gamma follows E (damping_law 'eq16'): fixed: gamma_SI = damping*d*sqrt(rho*E); restitution: gamma_SI = damping*(E/damping_reference_modulus)^(1/10)*d*sqrt(rho*E), which keeps the restitution e(v) of grains of the reference modulus at every impact speed when E is softened (derivation in contact.py)", choices=("fixed", "restitution")),
+        "damping_reference_modulus": Key(_NUM, 1.31e10, "Pa", "damping_rule 'restitution': the modulus E_ref whose restitution is kept (the paper's quartz)", lo=0.0, lo_open=True),
     },
     "contact": {
         "law": Key(str, "hertz_mindlin", "", "normal/tangential contact law", choices=("hertz_mindlin", "linear")),
@@ -91,6 +101,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "linear_stiffness": Key(_NUM, 1.0e6, "N/m", "linear law: normal spring k_n", lo=0.0, lo_open=True),
         "linear_tangential_ratio": Key(_NUM, 2.0 / 7.0, "[-]", "linear law: k_t / k_n", lo=0.0, hi=10.0),
         "linear_damping": Key(_NUM, 0.0, "N s/m", "linear law: normal dashpot c_n", lo=0.0),
+        "damping_law": Key(str, "eq16", "", "normal dashpot eta_n of F_n = F_ne + eta_n dxi/dt (hertz_mindlin law; contact.py): eq16: gamma_SI sqrt(R xi) (the paper); viscoelastic: viscoelastic_damping * a * m_eff, a = sqrt(R* xi) the contact radius (LAMMPS 'damping viscoelastic'); tsuji: alpha(restitution) * sqrt(m_eff F_ne/xi) (LAMMPS 'damping tsuji')", choices=("eq16", "viscoelastic", "tsuji")),
+        "viscoelastic_damping": Key(_NUM, 0.0, "1/(m s)", "damping_law 'viscoelastic': eta_n0 (LAMMPS's damping coefficient of the normal model)", lo=0.0),
+        "restitution": Key(_NUM, 0.9, "[-]", "damping_law 'tsuji': target restitution e of Tsuji's alpha(e) (reached without the no-attraction clamp; with it, e is higher at small e: see contact.tsuji_alpha)", lo=0.0, hi=1.0),
+        "tangential_damping": Key(_NUM, 0.0, "[-]", "tangential 'history': dashpot eta_t = tangential_damping * eta_n added to the shear spring before the Coulomb cap (LAMMPS x_gamma,t); 0: none", lo=0.0, hi=10.0),
         "viscous_friction": Key(_NUM, 0.0, "N s/m", "tangential 'viscous': friction coefficient c_t of F_t = -min(mu F_n, c_t |v_t|); 0 = derived from the normal stiffness (critical damping)", lo=0.0),
     },
     "box": {
@@ -102,6 +116,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "spacing": Key(_NUM, 1.0, "[-]", "centre spacing of base grains in units of their mean diameter (< 1 overlaps them, > 1 leaves gaps: rougher)", lo=0.5, hi=2.0),
         "layers": Key(int, 1, "", "number of glued layers", lo=1, hi=4),
         "jitter": Key(_NUM, 0.1, "[d]", "random vertical offset of base grains (roughness)", lo=0.0, hi=1.0),
+        "wall": Key(str, "grain", "", "material of the glued grains in a contact with a mobile grain: grain (the grains' own: E* = E / (2 (1 - nu^2)), the paper's rough base); rigid (infinitely stiff: E* = E / (1 - nu^2) from the mobile grain alone, and the same for the Mindlin G*; damping unchanged)", choices=("grain", "rigid")),
     },
     "packing": {
         "height": Key(_NUM, 12.0, "[d]", "target layer thickness h above the base (the number of grains is derived)", lo=0.0),
@@ -124,12 +139,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "output_every": Key(int, 0, "", "steps between output frames (0: 20 frames per run)", lo=0),
         "check_every": Key(int, 200, "", "steps between blow-up checks (bounds the steps run after a failure)", lo=1, hi=100000),
     },
+    "profiles": {
+        "every": Key(_NUM, 0.0, "s", "time between the coarse-grained depth profiles that `warpgran run` records into the run file's /profiles group (warpgran.measure; the figures of `warpgran plot` read them); 0: none", lo=0.0),
+        "bin_height": Key(_NUM, 1.0, "[d]", "height of the depth bins (slabs over the whole periodic length)", lo=0.05, hi=20.0),
+        "fields": Key(list, PROFILE_FIELDS, "", "fields recorded (units in docs of warpgran.measure: velocity m/s, stresses Pa, shear_rate 1/s, the others dimensionless); depth, time, step, free surface, slope and mass per bin are always written", items=PROFILE_FIELDS),
+    },
     "neighbors": {
         "skin": Key(_NUM, 0.2, "[d]", "Verlet skin: pairs closer than r_i+r_j+skin are listed; rebuild after a displacement of skin/2", lo=0.0, lo_open=True, hi=2.0),
         "max_neighbors": Key(int, 0, "", "slots per grain (0: 16 in 2D, 48 in 3D); overflow stops the run", lo=0, hi=256),
     },
     "safety": {
         "max_overlap": Key(_NUM, 0.25, "[r]", "overlap, as a fraction of the smaller radius, that stops the run as a blow-up", lo=0.0, lo_open=True, hi=1.0),
+        "max_height": Key(_NUM, 1000.0, "[d]", "a mobile grain whose centre rises above this height (y = max_height*d), or falls below the bottom of the glued base (without a base: below -max_height*d), has left the box: the run stops naming it", lo=1.0),
     },
 }
 
@@ -160,6 +181,7 @@ class Scene:
     packing: Any
     gravity: Any
     time: Any
+    profiles: Any
     neighbors: Any
     safety: Any
 
@@ -174,9 +196,11 @@ class Scene:
 
     @property
     def damping_si(self) -> float:
-        """gamma of Eq. 16 in Pa*s: the reduced value times d*sqrt(rho*E) (units of d, rho, E)."""
-        g = self.grains
-        return float(self.material.damping * g.diameter * math.sqrt(g.density * self.material.youngs_modulus))
+        """gamma of Eq. 16 in Pa*s: the reduced value times d*sqrt(rho*E) (units of d, rho, E), under
+        ``material.damping_rule`` (``contact.damping_si``)."""
+        from .contact import damping_si
+
+        return damping_si(self)
 
     @property
     def dt(self) -> float:
@@ -191,25 +215,28 @@ class Scene:
         return self.neighbors.max_neighbors or (16 if self.dim == 2 else 48)
 
     def slope_at(self, t: float) -> float:
-        """Slope theta(t) [deg] of the gravity schedule at time t [s]."""
-        g = self.gravity
-        if g.schedule == "constant":
-            return float(g.theta)
-        if g.schedule == "step":
-            return float(g.theta if t < g.t_switch else g.theta_end)
-        sign = 1.0 if g.theta_end >= g.theta else -1.0
-        theta = g.theta + sign * g.ramp_rate * max(0.0, t - g.t_switch)
-        return float(min(theta, g.theta_end) if sign > 0 else max(theta, g.theta_end))
+        """Slope theta(t) [deg] of the gravity schedule at time t [s] (:func:`slope_at`)."""
+        return slope_at(self.gravity, t)
 
     def to_dict(self) -> dict:
-        return {name: dataclasses.asdict(getattr(self, name)) for name in SCHEMA}
+        """Nested plain dict (lists for list keys): what ``from_dict`` and the JSON of ``to_json`` take."""
+        out = {}
+        for name in SCHEMA:
+            sec = dataclasses.asdict(getattr(self, name))
+            out[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in sec.items()}
+        return out
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True)
 
     def replace(self, **sections: dict) -> "Scene":
-        """A new validated scene with some keys changed: ``scene.replace(time={"steps": 10})``."""
+        """A new validated scene with some keys changed: ``scene.replace(time={"steps": 10})``. Setting
+        ``scene.preset`` applies the preset's keys over the scene's (keys given in the same call still win)."""
         d = self.to_dict()
+        name = sections.get("scene", {}).get("preset") if isinstance(sections.get("scene"), dict) else None
+        if name is not None and name != "none":
+            for sec, kv in preset(name).items():
+                d[sec].update(kv)
         for sec, kv in sections.items():
             if sec not in d:
                 raise SceneError(sec, kv, "unknown section; sections are " + ", ".join(SCHEMA))
@@ -222,6 +249,11 @@ def _check_value(key: str, spec: Key, value: Any) -> Any:
         if spec.optional:
             return None
         raise SceneError(key, value, spec.allowed())
+    if spec.items is not None:
+        if (not isinstance(value, (list, tuple)) or not value or len(set(map(str, value))) != len(value)
+                or any(not isinstance(v, str) or v not in spec.items for v in value)):
+            raise SceneError(key, value, spec.allowed())
+        return tuple(value)
     types = spec.type if isinstance(spec.type, tuple) else (spec.type,)
     # bool is a subclass of int: refuse it where a number is wanted, and numbers where a bool is.
     if isinstance(value, bool) != (bool in types) or not isinstance(value, types):
@@ -239,10 +271,41 @@ def _check_value(key: str, spec: Key, value: Any) -> Any:
     return value
 
 
+PRESET_DIR = Path(__file__).parent / "scenes" / "presets"
+
+
+def preset(name: str) -> dict:
+    """The sections and keys a preset sets (``PRESET_DIR/NAME.toml``)."""
+    choices = SCHEMA["scene"]["preset"].choices
+    if name not in choices or name == "none":
+        raise SceneError("scene.preset", name, SCHEMA["scene"]["preset"].allowed())
+    with open(PRESET_DIR / f"{name}.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    if "preset" in data.get("scene", {}):
+        raise SceneError("scene.preset", name, "a preset file that sets no preset itself")
+    return data
+
+
+def _with_preset(data: dict) -> dict:
+    """``data`` over the keys of the preset it names (keys given in ``data`` win)."""
+    given = data.get("scene", {})
+    name = given.get("preset", "none") if isinstance(given, dict) else "none"
+    if name == "none" or not isinstance(name, str):
+        return data
+    out = {sec: dict(kv) for sec, kv in preset(name).items()}
+    for sec, kv in data.items():
+        if isinstance(kv, dict) and isinstance(out.get(sec), dict):
+            out[sec].update(kv)
+        else:
+            out[sec] = kv
+    return out
+
+
 def from_dict(data: dict) -> Scene:
-    """Validate a nested dict (as read from TOML) into a :class:`Scene`."""
+    """Validate a nested dict (as read from TOML) into a :class:`Scene`; ``scene.preset`` fills the keys not given."""
     if not isinstance(data, dict):
         raise SceneError("<root>", type(data).__name__, "a table of sections")
+    data = _with_preset(data)
     for sec in data:
         if sec not in SCHEMA:
             raise SceneError(str(sec), data[sec] if not isinstance(data[sec], dict) else "{...}",
@@ -271,93 +334,92 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError("packing.loose_spacing", scene.packing.loose_spacing, f">= grains.size_max ({g.size_max:g})")
     if scene.dim == 3 and g.inertia != "sphere":
         raise SceneError("grains.inertia", g.inertia, "'sphere' in 3D ('disk' is a 2D option)")
-    # minimum image: a grain must not reach two images of one neighbour (nor its own) across a periodic axis
-    reach = 2.0 * ((g.size_max if g.size_sigma > 0 else 1.0) + scene.neighbors.skin)
+    c, m = scene.contact, scene.material
+    if c.law == "linear" and m.damping_rule != "fixed":
+        raise SceneError("material.damping_rule", m.damping_rule, "'fixed' with contact.law = 'linear' (the rule scales the Hertz damping with E)")
+    if c.law == "linear" and c.damping_law != "eq16":
+        raise SceneError("contact.damping_law", c.damping_law, "'eq16' with contact.law = 'linear' (linear_damping is its dashpot)")
+    if c.tangential_damping > 0.0 and c.tangential != "history":
+        raise SceneError("contact.tangential_damping", c.tangential_damping, f"0 with contact.tangential = {c.tangential!r} (a dashpot of the 'history' shear spring; 'viscous' has viscous_friction)")
+    # minimum image: a grain must not touch two images of one neighbour (nor its own image) across a periodic axis
+    # (the contacts are those of the nearest image; the neighbour search lists each pair once, also in boxes of
+    # fewer than three cells)
+    reach = 2.0 * (g.size_max if g.size_sigma > 0 else 1.0)
     for key, L in [("box.length", scene.box.length)] + ([("box.width", scene.box.width)] if scene.dim == 3 else []):
         if L < reach:
-            raise SceneError(key, L, f">= {reach:g} [d]: twice the neighbour cutoff (largest diameter "
-                                     f"grains.size_max + skin neighbors.skin); a shorter periodic box lets a grain "
-                                     f"touch its own or a neighbour's periodic image twice")
-    from .contact import stable_dt  # local import: scene must not need warp
-
+            raise SceneError(key, L, f">= {reach:g} [d]: twice the largest contact distance (grains.size_max); "
+                                     f"in a shorter periodic box a grain touches two periodic images of one "
+                                     f"neighbour (or its own image), and the nearest-image contact sees only one")
     import numpy as np
 
-    try:
-        with np.errstate(all="ignore"):
+    from .contact import numeric_range_problem, stable_dt  # local import: scene must not need warp
+
+    with np.errstate(all="ignore"):  # numpy's overflow warnings: the refusals below say it in one line
+        try:
+            problem = numeric_range_problem(scene)
+        except (ZeroDivisionError, OverflowError, ValueError):
+            problem = (*_most_extreme(scene), "a value with which the grain masses and contact force are numbers "
+                                              "float64 arithmetic can hold")
+        if problem is not None:
+            raise SceneError(*problem)
+        try:
             dt_max = stable_dt(scene)
-    except (ZeroDivisionError, OverflowError, ValueError):
-        dt_max = math.nan
-    if not (math.isfinite(dt_max) and dt_max > 0.0):
+        except (ZeroDivisionError, OverflowError, ValueError):
+            dt_max = math.nan
+    if not (math.isfinite(dt_max) and dt_max > 0.0):  # extreme sizes or moduli: masses and stiffnesses out of range
         key, val = _most_extreme(scene)
         raise SceneError(key, val, "a value with which the grain masses, moments of inertia and contact stiffness "
                                    "(from grains.diameter, grains.density, the material and contact keys) are "
-                                   "numbers float64 arithmetic can hold")
+                                   "numbers float64 arithmetic can hold: the stability bound of the time step "
+                                   "cannot be computed")
     if scene.dt > dt_max:
         key = "time.dt" if scene.time.dt is not None else "time.dt_factor"
         val = scene.time.dt if scene.time.dt is not None else scene.time.dt_factor
-        raise SceneError(key, val, f"time step {scene.dt:.3g} s exceeds the stability bound {dt_max:.3g} s of the contact stiffness")
-    if scene.gravity.g > 0.0:
-        t_g = math.sqrt(g.diameter / scene.gravity.g)  # time to fall half a diameter from rest, about
-        if scene.dt < DT_FLOOR * t_g:
-            key, val = (("time.dt", scene.time.dt) if scene.time.dt is not None
-                        else ("material.youngs_modulus", scene.material.youngs_modulus))
-            raise SceneError(key, val, f"a value giving a time step of at least {DT_FLOOR:g} sqrt(d/g) = "
-                                       f"{DT_FLOOR * t_g:.3g} s; this one gives {scene.dt:.3g} s, with which no grain "
-                                       f"moves measurably in any practical number of steps")
-    _check_representable(scene)
+        raise SceneError(key, val, f"time step {scene.dt:.3g} s exceeds the stability bound {dt_max:.3g} s of the contact stiffness (contact.stable_dt: time.dt_factor <= {dt_max / (scene.dt / scene.time.dt_factor) if scene.time.dt is None else dt_max / (g.diameter * math.sqrt(g.density / m.youngs_modulus)):.4g})")
 
 
-def _most_extreme(scene: Scene) -> tuple[str, Any]:
-    """The key (and value) of the mass and stiffness keys furthest, in decades, from the paper's value."""
+def _most_extreme(scene: Scene, keys=None) -> tuple[str, Any]:
+    """The key (and value) among ``keys`` (default: the mass and stiffness keys) furthest, in decades, from the
+    paper's value: the one to name when their combination leaves the range of floating-point numbers."""
     ref = {"grains.diameter": 0.1, "grains.density": 2500.0, "material.youngs_modulus": 1.31e10,
            "material.damping": 0.8, "contact.linear_stiffness": 1e6, "contact.linear_damping": 1.0}
 
+    def value(key):
+        sec, name = key.split(".")
+        return getattr(getattr(scene, sec), name)
+
     def decades(key):
-        v = abs(getattr(getattr(scene, key.split(".")[0]), key.split(".")[1]))
-        return abs(math.log10(v / ref[key])) if v > 0 else 0.0
+        v = abs(value(key))
+        return abs(math.log10(v / ref[key])) if 0 < v < math.inf else 0.0
 
-    key = max(ref, key=decades)
-    return key, getattr(getattr(scene, key.split(".")[0]), key.split(".")[1])
-
-
-DT_FLOOR = 1e-9  # smallest time step accepted, in units of sqrt(d/g) (the paper's dt is 4e-5 of it)
+    key = max(keys or ref, key=decades)
+    return key, value(key)
 
 
-def _check_representable(scene: Scene) -> None:
-    """The kernels' coefficients (contact stiffness and damping, largest contact force, inverse masses) fit the
-    floating-point type the forces are computed in (float32 for "float32" and "mixed")."""
-    from .contact import contact_coefficients, grain_mass
+SCENES_DIR = Path(__file__).resolve().parent / "scenes"
 
-    g = scene.grains
-    f32 = scene.scene.precision != "float64"
-    limit = 1e36 if f32 else 1e300  # headroom below float32's 3.4e38 / float64's 1.8e308 for sums and products
-    r_min, r_max = 0.5 * g.size_min * g.diameter, 0.5 * max(g.size_max, 1.0) * g.diameter
-    import numpy as np
 
-    with np.errstate(all="ignore"):
-        m_min, i_min = (float(x) for x in grain_mass(r_min, g.density, dim=scene.dim, inertia=g.inertia,
-                                                      thickness=g.diameter))
-    kn, kt, cn, _ = contact_coefficients(scene)
-    xi = scene.safety.max_overlap * r_max
-    try:
-        f_max = kn * math.sqrt(r_max * xi) * xi if scene.contact.law == "hertz_mindlin" else kn * xi
-    except OverflowError:
-        f_max = math.inf
-    values = {"contact stiffness k_n": kn, "tangential stiffness k_t": kt, "damping c_n": cn,
-              "largest contact force": f_max, "inverse grain mass": 1.0 / m_min if m_min > 0 else math.inf,
-              "inverse moment of inertia": 1.0 / i_min if i_min > 0 else math.inf}
-    for what, v in values.items():
-        if not (math.isfinite(v) and abs(v) < limit):
-            raise SceneError("scene.precision" if f32 else "grains.diameter",
-                             scene.scene.precision if f32 else g.diameter,
-                             f"values that {'float32' if f32 else 'float64'} arithmetic can hold: the {what} is "
-                             f"{v:.3g}, above {limit:g} (change grains.diameter, grains.density or the stiffness"
-                             + (', or use scene.precision = "float64")' if f32 else ")"))
+def packaged_scenes() -> list[str]:
+    """Names of the scenes shipped in ``warpgran/scenes`` (``load("paper_fig2")`` reads one)."""
+    return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+
+
+def resolve(path: str | Path) -> Path:
+    """A scene path: the file if it exists, else a packaged scene of that name (``paper_fig2`` or
+    ``paper_fig2.toml`` -> ``warpgran/scenes/paper_fig2.toml``); SceneError naming the packaged ones if neither."""
+    p = Path(path)
+    if p.exists() or len(p.parts) != 1:
+        return p
+    cand = SCENES_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
+    if cand.exists():
+        return cand
+    raise SceneError("<file>", str(path), "a readable scene file or a packaged scene name (one of "
+                     + ", ".join(packaged_scenes()) + ")")
 
 
 def load(path: str | Path) -> Scene:
-    """Read and validate a scene TOML file."""
-    path = Path(path)
+    """Read and validate a scene TOML file, or a packaged scene by name (:func:`resolve`)."""
+    path = resolve(path)
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
@@ -383,6 +445,73 @@ def schema_markdown() -> str:
     for sec, keys in SCHEMA.items():
         lines += [f"## [{sec}]", "", "| key | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
         for k, spec in keys.items():
-            lines.append(f"| `{k}` | `{spec.default!r}` | {spec.unit} | {spec.allowed()} | {spec.doc} |")
+            default = "all" if spec.items is not None and list(spec.default) == list(spec.items) else repr(spec.default)
+            lines.append(f"| `{k}` | `{default}` | {spec.unit} | {spec.allowed()} | {spec.doc} |")
         lines.append("")
-    return "\n".join(lines)
+    return "\n".join(lines + NOTES)
+
+
+NOTES = [
+    "## Notes",
+    "",
+    "**Damping.** `contact.damping_law` picks the normal dashpot eta_n of F_n = F_ne + eta_n dxi/dt (clamped >= 0, "
+    "as LAMMPS's `limit_damping`); formulas and derivations in `warpgran/contact.py`. From LAMMPS `pair_style "
+    "granular` with `hertz/material E eta_n0 nu`: `damping viscoelastic` is `damping_law = \"viscoelastic\"` with "
+    "`viscoelastic_damping = eta_n0` [1/(m s)]; `damping tsuji` with restitution e is `damping_law = \"tsuji\"`, "
+    "`restitution = e` (alpha(e) as LAMMPS's code, including its sqrt(2)); `tangential ... x_gamma,t` is "
+    "`tangential_damping = x_gamma,t` (history model). `material.damping_rule = \"restitution\"` scales the paper's "
+    "gamma by (E / damping_reference_modulus)^(1/10), which keeps the restitution e(v) of the reference grains at "
+    "every speed when E is softened; `\"fixed\"` keeps gamma (a softened grain then dissipates more: e = 0.53 "
+    "against 0.66 at 1 m/s for E = 1e8 Pa). Each law is checked against its collision ODE: `warpgran verify --only "
+    "damping`.",
+    "",
+    "**Presets.** `scene.preset = \"paper\" | \"balanced\" | \"fast\"` sets youngs_modulus, damping_rule, "
+    "dt_factor and precision from `warpgran/scenes/presets/NAME.toml` (keys in the scene win); each file's header "
+    "states its cost and its measured error (not yet measured: the trade study of issue 16 fills it in).",
+    "",
+    "**Refused before a run.** A time step above `contact.stable_dt` (the message gives the largest "
+    "`time.dt_factor`); numbers the precision cannot carry: grain masses or the contact force at the overlap cap "
+    "outside 1e-30..1e30 (float32 forces) or 1e-290..1e290 (float64), and, under gravity, a step that moves a grain "
+    "at sqrt(g d) by less than the resolution of positions (e.g. `youngs_modulus = 1e300`). **Stopped during a run**, "
+    "naming the grains: overlaps above `safety.max_overlap`, non-finite positions, neighbour overflow, and grains "
+    "that leave the box (above `safety.max_height`, or below the glued base).",
+    "",
+]
+
+
+# ----------------------------------------------------------------------------- the slope schedule
+
+
+def _gravity_key(gravity, key: str):
+    """A [gravity] key of a Scene's section, or of a (partial) dict such as a scene's JSON, with the SCHEMA default."""
+    if isinstance(gravity, dict):
+        return gravity.get(key, SCHEMA["gravity"][key].default)
+    return getattr(gravity, key)
+
+
+def slope_at(gravity, t: float) -> float:
+    """Slope theta(t) [deg] at time t [s] of a gravity schedule (``Scene.gravity`` or the [gravity] dict of a
+    scene's JSON; missing keys take their defaults): ``constant`` theta; ``step`` theta before t_switch,
+    theta_end from it; ``ramp`` from theta at t_switch towards theta_end at ramp_rate [deg/s], then theta_end."""
+    theta, end = float(_gravity_key(gravity, "theta")), float(_gravity_key(gravity, "theta_end"))
+    kind, ts = _gravity_key(gravity, "schedule"), float(_gravity_key(gravity, "t_switch"))
+    if kind == "constant":
+        return theta
+    if kind == "step":
+        return theta if t < ts else end
+    sign = 1.0 if end >= theta else -1.0
+    th = theta + sign * float(_gravity_key(gravity, "ramp_rate")) * max(0.0, t - ts)
+    return min(th, end) if sign > 0 else max(th, end)
+
+
+def slope_phases(gravity, t_end: float) -> list:
+    """Constant-slope phases (t0, t1, theta) [s, s, deg] of a gravity schedule up to t_end [s], the slopes from
+    :func:`slope_at`: ``constant`` one phase; ``step`` [0, t_switch) and [t_switch, t_end] (one phase when
+    t_switch is outside (0, t_end)); ``ramp`` is not piecewise constant: one phase at its initial slope."""
+    t_end = float(t_end)
+    if _gravity_key(gravity, "schedule") == "step":
+        ts = float(_gravity_key(gravity, "t_switch"))
+        if 0.0 < ts < t_end:
+            return [(0.0, ts, slope_at(gravity, 0.0)), (ts, t_end, slope_at(gravity, ts))]
+        return [(0.0, t_end, slope_at(gravity, 0.0))]
+    return [(0.0, t_end, slope_at(gravity, 0.0))]

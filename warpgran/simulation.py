@@ -15,16 +15,16 @@ writers receive the last good state (kept on the device, copied at each check).
 
 from __future__ import annotations
 
-import sys
-import time as _time
 import uuid
 
 import numpy as np
 import warp as wp
 
 from .build import build
+from .escape import escape_kernel
 from .model import Control, Model, State, make_control
 from .solver import SimulationError, Solver
+
 
 
 class Interrupted(RuntimeError):
@@ -52,9 +52,12 @@ class Simulation:
         self.solver.check(state)
         self.writers: list = []
         self.run_id = uuid.uuid4().hex  # written to the run file and the checkpoints (resume() sets the original)
+        self._written: dict = {}  # id(writer) -> step of its last write (a writer writes a step once)
+        self.chunk_hooks: list = []  # hook(sim) after every chunk that passed the checks (e.g. io.ImageTracker)
         self.checkpoint_path = None
         self.checkpoint_every = 0
         self.stop_requested: str | None = None  # set (e.g. by a signal handler) to stop between chunks
+        self._init_escape_check()
         self.last_good: State | None = state.clone() if keep_last_good else None
         self._step = int(state.step.numpy()[0])
         self.last_good_step = self._step
@@ -73,9 +76,12 @@ class Simulation:
 
     # ------------------------------------------------------------------ run
     def run(self, steps: int, *, output_every: int | None = None, progress: bool = False, callback=None) -> None:
-        """Advance ``steps`` steps. Writers are called every ``output_every`` steps and at the end;
-        ``callback(sim)`` every ``output_every`` steps; a checkpoint is written every
-        ``checkpoint_every`` steps when ``checkpoint_path`` is set.
+        """Advance ``steps`` steps. Writers are called every ``output_every`` steps and at the end (a writer
+        with an ``every_steps`` attribute > 0 keeps its own interval instead); ``callback(sim)`` every
+        ``output_every`` steps; a checkpoint is written every ``checkpoint_every`` steps when
+        ``checkpoint_path`` is set; ``chunk_hooks`` (callables ``hook(sim)``) run after every chunk of
+        steps that passed the checks. ``progress``: a bar (``warpgran.progress``: tqdm on a terminal,
+        log lines elsewhere).
 
         Raises SimulationError on a failure (writers get ``failure``), and Interrupted when
         ``stop_requested`` is set (after writing a checkpoint and the current frame)."""
@@ -83,51 +89,106 @@ class Simulation:
         ck = self.checkpoint_every if self.checkpoint_path else 0
         check = self.scene.time.check_every
         end = self._step + steps
-        t0, s0 = _time.perf_counter(), self._step
-        last_print = t0
-        while self._step < end:
-            n = min(check, every - (self._step % every), end - self._step)
-            if ck:
-                n = min(n, ck - (self._step % ck))
-            self._apply_schedule()
-            try:
-                self.solver.step(self.state, self.control, n)
-                self.solver.check(self.state)
-            except SimulationError as err:
-                self._fail(err)
-                raise
-            self._step += n
-            if self.last_good is not None:
-                self.last_good.assign(self.state)
-                self.last_good_step = self._step
-            if self._step % every == 0:
-                self.output()
-                if callback is not None:
-                    callback(self)
-            if ck and self._step % ck == 0:
-                self.write_checkpoint()
-            if self.stop_requested:
-                if self._step % every != 0:
-                    self.output()
-                if self.checkpoint_path:
-                    self.write_checkpoint()
-                raise Interrupted(f"{self.stop_requested} at step {self._step} (t = {self.time:.6g} s)"
-                                  + (f"; checkpoint {self.checkpoint_path}" if self.checkpoint_path else ""))
-            if progress:
-                now = _time.perf_counter()
-                if now - last_print > 0.5 or self._step >= end:
-                    last_print = now
-                    rate = (self._step - s0) / max(now - t0, 1e-9)
-                    eta = (end - self._step) / max(rate, 1e-9)
-                    frac = (self._step - s0) / max(steps, 1)
-                    bar = "#" * int(30 * frac)
-                    sys.stderr.write(f"\r[{bar:<30}] {self._step - s0}/{steps} steps  {rate:,.0f} steps/s  "
-                                     f"{rate * self.model.n:.3g} grain-steps/s  ETA {eta:,.1f} s ")
-                    sys.stderr.flush()
-        if steps > 0 and self._step % every != 0:
-            self.output()  # the final state is always a frame
+        s0 = self._step
+        bar = None
         if progress:
-            sys.stderr.write("\n")
+            from .progress import progress_bar
+
+            bar = progress_bar(steps, desc=self.scene.scene.name, unit="steps")
+        try:
+            while self._step < end:
+                n = min(check, every - (self._step % every), end - self._step)
+                for e in self._writer_intervals():
+                    n = min(n, e - (self._step % e))
+                if ck:
+                    n = min(n, ck - (self._step % ck))
+                self._apply_schedule()
+                try:  # the step itself raises SimulationError too (e.g. a neighbour overflow at a rebuild)
+                    self.solver.step(self.state, self.control, n)
+                    self._launch_escape_check()
+                    self.solver.check(self.state)  # synchronises: the escape flags are on the host after it
+                    self._check_escape()
+                except SimulationError as err:
+                    self._fail(err)
+                    raise
+                self._step += n
+                for hook in self.chunk_hooks:
+                    hook(self)
+                if self.last_good is not None:
+                    self.last_good.assign(self.state)
+                    self.last_good_step = self._step
+                self.output(every=every)
+                if self._step % every == 0 and callback is not None:
+                    callback(self)
+                if ck and self._step % ck == 0:
+                    self.write_checkpoint()
+                if self.stop_requested:
+                    self.output(every=every, final=True)
+                    if self.checkpoint_path:
+                        self.write_checkpoint()
+                    raise Interrupted(f"{self.stop_requested} at step {self._step} (t = {self.time:.6g} s)"
+                                      + (f"; checkpoint {self.checkpoint_path}" if self.checkpoint_path else ""))
+                if bar is not None:
+                    bar.update(n)
+            if steps > 0:
+                self.output(every=every, final=True)  # the final state is always a frame
+        finally:
+            if bar is not None:
+                if self._step > s0:
+                    bar.set_postfix_str(f"{(self._step - s0) * self.model.n:.3g} grain-steps")
+                bar.close()
+
+    def _writer_intervals(self) -> list[int]:
+        return [int(e) for e in (getattr(w, "every_steps", 0) for w in self.writers) if e]
+
+    # ------------------------------------------------------- box escapes
+    def _init_escape_check(self) -> None:
+        """Bounds of the box in y: below the bottom of the glued grains (without any: -safety.max_height d), above
+        safety.max_height d."""
+        md = self.model
+        d = self.scene.diameter
+        h = float(self.scene.safety.max_height) * d
+        base = md.fixed_np & np.isfinite(md.radius_np)
+        self._has_base = bool(base.any())
+        if self._has_base:
+            y = self.state.position.numpy()[base, 1].astype(np.float64)
+            self._y_lo = float(np.min(y - md.radius_np[base]))
+        else:
+            self._y_lo = -h
+        self._y_hi = h
+        dev = md.device
+        self._escape = wp.zeros(2, dtype=wp.int32, device=dev)
+        self._escape_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=wp.get_device(dev).is_cuda)
+        self._escape_fn = escape_kernel(md.features)
+
+    def _launch_escape_check(self) -> None:
+        md = self.model
+        self._escape.fill_(md.n)
+        F = md.kernels.F
+        wp.launch(self._escape_fn, md.n, inputs=[self.state.position, md.inv_mass, F(self._y_lo), F(self._y_hi),
+                                                 self._escape], device=md.device)
+        wp.copy(self._escape_host, self._escape)
+
+    def _check_escape(self) -> None:
+        below, above = (int(v) for v in self._escape_host.numpy())
+        n = self.model.n
+        if below == n and above == n:
+            return
+        i = min(below, above)
+        x = self.state.position.numpy()[i]
+        v = self.state.velocity.numpy()[i]
+        step = int(self.state.step.numpy()[0])
+        where = (f"grain {i} at x = {np.array2string(x, precision=4)} m (velocity {np.array2string(v, precision=3)} "
+                 f"m/s) left the box at or before step {step} (t = {step * self.model.dt:.6g} s): ")
+        if i == below:
+            why = (f"it is below the bottom of the glued base (y < {self._y_lo:.4g} m): it fell through a gap "
+                   "(base.spacing > 1 leaves gaps) or was pushed through (lower time.dt_factor or raise "
+                   "material.youngs_modulus)" if self._has_base else
+                   f"it fell below -safety.max_height = {-self.scene.safety.max_height:g} d ({self._y_lo:.4g} m)")
+        else:
+            why = (f"it rose above safety.max_height = {self.scene.safety.max_height:g} d ({self._y_hi:.4g} m): it "
+                   "was flung out (a blow-up, or raise safety.max_height if such flights are meant)")
+        raise SimulationError(where + why)
 
     def write_checkpoint(self) -> None:
         from .checkpoint import write_checkpoint
@@ -151,9 +212,18 @@ class Simulation:
                 except OSError:
                     pass
 
-    def output(self) -> None:
+    def output(self, *, every: int | None = None, final: bool = False) -> None:
+        """Call the writers that are due at this step: all of them without ``every``; else those whose
+        interval (``every_steps``, or ``every``) divides the step, or, with ``final``, every writer that
+        has not written this step yet."""
         for w in self.writers:
+            e = getattr(w, "every_steps", 0) or every
+            if e is not None and not final and self._step % e != 0:
+                continue
+            if self._written.get(id(w)) == self._step:
+                continue
             w.write(self)
+            self._written[id(w)] = self._step
 
     # ------------------------------------------------------------- readback
     def numpy(self) -> dict:
@@ -182,18 +252,17 @@ class Simulation:
         return p.numpy(), c.numpy()
 
     def kinetic_energy(self) -> float:
-        """Translational + rotational kinetic energy of the mobile grains [J]."""
+        """Translational + rotational kinetic energy of the mobile grains [J] (``contact.kinetic_energy``)."""
+        from .contact import kinetic_energy
+
         s = self.numpy()
         md = self.model
         mob = ~md.fixed_np
-        m = md.mass_np[mob]
-        ke = 0.5 * float(np.sum(m * np.sum(s["velocity"][mob] ** 2, axis=1)))
+        inertia = w = None
         if md.features.rotation:
             inertia = 1.0 / np.maximum(md.inv_inertia.numpy()[mob].astype(np.float64), 1e-300)
             w = s["angular_velocity"][mob]
-            w2 = w**2 if w.ndim == 1 else np.sum(w**2, axis=1)
-            ke += 0.5 * float(np.sum(inertia * w2))
-        return ke
+        return kinetic_energy(md.mass_np[mob], s["velocity"][mob], inertia=inertia, angular_velocity=w)
 
     def set_slope(self, theta_deg: float, *, override: bool = True) -> None:
         """Tilt gravity to theta [deg] from the base normal (takes effect at the next step).

@@ -6,8 +6,11 @@ Every case returns rows ``{"case", "simulated", "analytic", "rel_error", "tolera
 Particle-impact benchmarks follow Chung & Ooi (2011, Granular Matter 13:643),
 tests 1-4, with their materials; the analytic values are Hertz theory
 (Johnson 1985) for the simulated material pair and the rigid-body impulse
-result. A "wall" is a glued grain of radius 1e4 R (a flat of the same
-material: Hertz's E* = E / (2 (1 - nu^2)) for that pair).
+result. A "wall" is a glued grain of radius 1e4 R: a flat of the same material
+(``base.wall = "grain"``: Hertz's E* = E / (2 (1 - nu^2)) for that pair), or, in the rigid
+reading of test 2 (Chung & Ooi's own: a sphere on a rigid plane), an infinitely stiff flat
+(``base.wall = "rigid"``), compared with the closed-form Hertz impact on a plane:
+E* = E / (1 - nu^2) (:func:`warpgran.contact.effective_modulus` with E2 = inf), R* = R, m* = m.
 """
 
 from __future__ import annotations
@@ -32,31 +35,42 @@ WALL = 1.0e4  # wall radius in grain radii
 
 
 def _row(case, simulated, analytic, tol, unit="", note="", *, absolute=False):
+    """A verified row: the simulated value against an independent analytic or exact one."""
     err = abs(simulated - analytic) if absolute else abs(simulated - analytic) / max(abs(analytic), 1e-300)
     return {"case": case, "simulated": float(simulated), "analytic": float(analytic), "rel_error": float(err),
-            "tolerance": float(tol), "passed": bool(err <= tol), "unit": unit, "note": note}
+            "tolerance": float(tol), "passed": bool(err <= tol), "unit": unit, "note": note, "reported": False}
+
+
+def _reported(case, simulated, unit="", note=""):
+    """A reported row: a simulated value without an independent reference (not counted as verified:
+    ``passed`` is None and ``warpgran verify`` prints it in a separate section)."""
+    return {"case": case, "simulated": float(simulated), "analytic": None, "rel_error": None, "tolerance": None,
+            "passed": None, "unit": unit, "note": note, "reported": True}
 
 
 def impact_scene(mat: dict, *, radius: float, dim: int = 3, dt: float, friction: float = 0.0, damping: float = 0.0,
-                 law: str = "hertz_mindlin", tangential: str = "history", precision: str = "float64", **contact):
-    """A scene for few-body tests: no gravity, no base, a long periodic box, explicit dt [s]."""
+                 law: str = "hertz_mindlin", tangential: str = "history", precision: str = "float64",
+                 wall: str = "grain", inertia: str = "sphere", **contact):
+    """A scene for few-body tests: no gravity, no base, a long periodic box, explicit dt [s]; ``wall``: the
+    material of glued grains (base.wall: "grain" or "rigid"); ``inertia``: grains.inertia."""
     d = 2.0 * radius
     return sc.from_dict({
         "scene": {"dim": dim, "precision": precision},
-        "grains": {"diameter": d, "density": mat["density"], "size_sigma": 0.0},
+        "grains": {"diameter": d, "density": mat["density"], "size_sigma": 0.0, "inertia": inertia},
         "material": {"youngs_modulus": mat["youngs_modulus"], "poisson_ratio": mat["poisson_ratio"],
                      "friction": friction, "damping": damping},
         "contact": {"law": law, "tangential": tangential, **contact},
         "box": {"length": 1000.0, "width": 1000.0},
-        "base": {"enabled": False},
+        "base": {"enabled": False, "wall": wall},
         "packing": {"height": 0.0},
         "gravity": {"g": 0.0},
         "time": {"dt": dt},
     })
 
 
-def run_pair(scene, *, position, radius, velocity, fixed=None, angular_velocity=None, steps: int, device="cpu"):
-    """Integrate a few grains, recording per step: overlap of grains 0-1, |F| on grain 0, state of grain 0.
+def run_pair(scene, *, position, radius, velocity, fixed=None, angular_velocity=None, steps: int, device="cpu",
+             record: bool = True):
+    """Integrate a few grains, recording per step (``record``): overlap of grains 0-1, |F| on grain 0.
 
     Returns dict of arrays (one entry per step) and the final host state."""
     model, state = from_grains(scene, position=position, radius=radius, velocity=velocity, fixed=fixed,
@@ -66,6 +80,9 @@ def run_pair(scene, *, position, radius, velocity, fixed=None, angular_velocity=
     solver.initialize(state, control)
     rec = {"overlap": [], "force": [], "v0": [], "w0": [], "x": [], "v": [], "w": []}
     r = np.asarray(radius, float)
+    if not record:
+        solver.step(state, control, steps)
+        steps = 0
     for _ in range(steps):
         solver.step(state, control, 1)
         x = state.position.numpy().astype(np.float64)
@@ -82,15 +99,23 @@ def hertz_pair_cases(device="cpu"):
     """Chung & Ooi tests 1-2: elastic normal impact, sphere-sphere and sphere-flat; duration, max overlap, max force."""
     rows = []
     setups = [
-        ("test1 sphere-sphere glass", GLASS, 0.010, 10.0, False),
-        ("test1 sphere-sphere limestone", LIMESTONE, 0.010, 10.0, False),
-        ("test2 sphere-wall aluminium", ALUMINIUM, 0.10, 0.2, True),
-        ("test2 sphere-wall magnesium", MAGNESIUM, 0.10, 0.2, True),
+        ("test1 sphere-sphere glass", GLASS, 0.010, 10.0, None),
+        ("test1 sphere-sphere limestone", LIMESTONE, 0.010, 10.0, None),
+        ("test2 sphere-wall aluminium", ALUMINIUM, 0.10, 0.2, "grain"),
+        ("test2 sphere-wall magnesium", MAGNESIUM, 0.10, 0.2, "grain"),
+        ("test2 sphere-rigid plane aluminium", ALUMINIUM, 0.10, 0.2, "rigid"),
+        ("test2 sphere-rigid plane magnesium", MAGNESIUM, 0.10, 0.2, "rigid"),
     ]
     for name, mat, R, v, wall in setups:
         m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
-        estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
-        if wall:
+        E, nu = mat["youngs_modulus"], mat["poisson_ratio"]
+        estar = ct.effective_modulus(E, nu, E, nu)
+        if wall == "rigid":  # Chung & Ooi's plane: rigid and flat (R* = R)
+            Rw = WALL * R
+            ref = ct.hertz_impact(m_eff=m, r_eff=R, e_eff=ct.effective_modulus(E, nu, math.inf), v=v)
+            pos = [[0.0, 0.0, 0.0], [0.0, -(R + Rw) - 1e-3 * R, 0.0]]
+            rad, vel, fixed = [R, Rw], [[0.0, -v, 0.0], [0.0, 0.0, 0.0]], [False, True]
+        elif wall:
             Rw = WALL * R
             ref = ct.hertz_impact(m_eff=m, r_eff=R * Rw / (R + Rw), e_eff=estar, v=v)
             pos = [[0.0, 0.0, 0.0], [0.0, -(R + Rw) - 1e-3 * R, 0.0]]
@@ -101,7 +126,7 @@ def hertz_pair_cases(device="cpu"):
             rad, vel, fixed = [R, R], [[v, 0.0, 0.0], [-v, 0.0, 0.0]], None
         dt = ref["duration"] / 2000.0
         gap_steps = int(1e-3 * R / (v if wall else 2 * v) / dt) + 1
-        scene = impact_scene(mat, radius=R, dt=dt)
+        scene = impact_scene(mat, radius=R, dt=dt, wall=wall or "grain")
         res = run_pair(scene, position=pos, radius=rad, velocity=vel, fixed=fixed, steps=2000 + 2 * gap_steps + 200,
                        device=device)
         ov = res["overlap"]
@@ -140,33 +165,181 @@ def restitution_cases(device="cpu"):
     return rows
 
 
-def hertz_restitution_curve(speeds=(0.01, 0.1, 1.0, 10.0), *, mat=None, radius=0.05, damping=0.8, device="cpu"):
+QUARTZ = dict(youngs_modulus=1.31e10, poisson_ratio=0.235, density=2500.0)  # the paper's grains (scene defaults)
+
+
+def hertz_restitution_curve(speeds=(0.01, 0.1, 1.0, 10.0), *, mat=None, radius=0.05, damping=0.8, dim=3,
+                            wall=False, inertia="sphere", device="cpu"):
     """Normal restitution of the paper's damped Hertz contact (Eq. 16, gamma in units of d sqrt(rho E))
-    for head-on impacts of two equal grains at relative speed ``speeds`` [m/s]. Returns a list of e."""
-    mat = mat or dict(youngs_modulus=1.31e10, poisson_ratio=0.235, density=2500.0)
+    for head-on impacts at relative speed ``speeds`` [m/s]: two equal grains, or (``wall``) one grain on a glued
+    grain of radius 1e4 r (a flat). Returns a list of e."""
+    mat = mat or QUARTZ
     out = []
-    m = 4.0 / 3.0 * math.pi * radius**3 * mat["density"]
-    estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
     for v in speeds:
-        ref = ct.hertz_impact(m_eff=m / 2.0, r_eff=radius / 2.0, e_eff=estar, v=v)
+        ref = _damped_impact_reference(mat, radius=radius, damping=damping, dim=dim, wall=wall, inertia=inertia,
+                                       v=v)
         dt = ref["duration"] / 1000.0
-        scene = impact_scene(mat, radius=radius, dt=dt, damping=damping)
-        res = run_pair(scene, position=[[0, 0, 0], [2 * radius + 1e-9, 0, 0]], radius=[radius, radius],
-                       velocity=[[v / 2, 0, 0], [-v / 2, 0, 0]], steps=1600, device=device)
-        vel = res["state"].velocity.numpy()
-        out.append(float((vel[1, 0] - vel[0, 0]) / v))
+        scene = impact_scene(mat, radius=radius, dt=dt, damping=damping, dim=dim, inertia=inertia)
+        z = [0.0] * (dim - 2)
+        if wall:
+            rw = WALL * radius
+            pos = [[0.0, 0.0, *z], [0.0, -(radius + rw) - 1e-9, *z]]
+            rad, vel, fixed = [radius, rw], [[0.0, -v, *z], [0.0, 0.0, *z]], [False, True]
+        else:
+            pos = [[0.0, 0.0, *z], [2 * radius + 1e-9, 0.0, *z]]
+            rad, vel, fixed = [radius, radius], [[v / 2, 0.0, *z], [-v / 2, 0.0, *z]], None
+        res = run_pair(scene, position=pos, radius=rad, velocity=vel, fixed=fixed, steps=1600, device=device,
+                       record=False)
+        u = res["state"].velocity.numpy()
+        out.append(float(u[0, 1] / v) if wall else float((u[1, 0] - u[0, 0]) / v))
     return out
 
 
+def _damped_impact_reference(mat, *, radius, damping, dim, wall, inertia, v):
+    """Hertz duration (elastic) and the damped-ODE restitution (contact.damped_hertz_restitution) of the impacts
+    of ``hertz_restitution_curve``, from the material alone: m = 4/3 pi r^3 rho (sphere) or pi r^2 (2 r) rho
+    (2D disk of length d), E* = E / (2 (1 - nu^2)), R* = r/2 (pair) or r Rw/(r + Rw) (wall), m_eff = m/2 or m,
+    gamma = damping d sqrt(rho E) (the paper's units, contact.py)."""
+    rho, E, nu = mat["density"], mat["youngs_modulus"], mat["poisson_ratio"]
+    m = (math.pi * radius**2 * 2.0 * radius if inertia == "disk" else 4.0 / 3.0 * math.pi * radius**3) * rho
+    estar = ct.effective_modulus(E, nu)  # E / (2 (1 - nu^2))
+    if wall:
+        rw = WALL * radius
+        m_eff, r_eff = m, radius * rw / (radius + rw)
+    else:
+        m_eff, r_eff = m / 2.0, radius / 2.0
+    gamma = damping * 2.0 * radius * math.sqrt(rho * E)
+    ref = ct.hertz_impact(m_eff=m_eff, r_eff=r_eff, e_eff=estar, v=v)
+    ref["restitution"] = ct.damped_hertz_restitution(m_eff=m_eff, r_eff=r_eff, e_eff=estar, gamma=gamma, v=v)
+    return ref
+
+
 def paper_damping_cases(device="cpu"):
-    speeds = (1e-6, 1e-5, 1e-3, 0.1, 1.0, 10.0)
-    e = hertz_restitution_curve(speeds, device=device)
-    rows = [_row(f"paper damping: restitution at {v:g} m/s (reported)", ei, ei, 0.0, "1",
-                 note="Eq. 16 with gamma = 0.8 d sqrt(rho E), d = 0.1 m quartz") for v, ei in zip(speeds, e)]
-    rows.append(_row("paper damping: restitution decreases with speed", float(np.all(np.diff(e) < 0)), 1.0, 0.0))
-    # Kuwabara-Kono damping: 1 - e ~ v^(1/5) at small speed; e -> 1 as v -> 0
-    slope = math.log((1 - e[1]) / (1 - e[0])) / math.log(speeds[1] / speeds[0])
-    rows.append(_row("paper damping: 1-e ~ v^(1/5) at low speed (exponent)", slope, 0.2, 0.05, "1"))
+    """The paper's damped Hertz contact (quartz, d = 0.1 m, gamma = 0.8 d sqrt(rho E)): the simulated 1 - e at
+    speeds from 1e-6 to 10 m/s against the ODE of the contact law (contact.damped_hertz_restitution), for a
+    sphere pair (3D) and a 2D disk on a flat (glued grain); monotone in v; the Kuwabara-Kono exponent."""
+    rows = []
+    setups = [("sphere pair 3D", dict(dim=3, wall=False, inertia="sphere"), (1e-6, 1e-5, 1e-3, 0.1, 1.0, 10.0)),
+              ("2D disk on a flat", dict(dim=2, wall=True, inertia="disk"), (1e-4, 0.1, 3.0))]
+    for name, kw, speeds in setups:
+        e = hertz_restitution_curve(speeds, device=device, **kw)
+        for v, ei in zip(speeds, e):
+            ref = _damped_impact_reference(QUARTZ, radius=0.05, damping=0.8, v=v, **kw)["restitution"]
+            rows.append(_row(f"paper damping, {name}: 1 - e at {v:g} m/s vs the contact ODE", 1.0 - ei, 1.0 - ref,
+                             1e-3, "1", note=f"e = {ei:.6f}; ODE e = {ref:.6f}"))
+        if len(speeds) > 3:
+            rows.append(_row(f"paper damping, {name}: restitution decreases with speed",
+                             float(np.all(np.diff(e) < 0)), 1.0, 0.0))
+            # Kuwabara-Kono damping: 1 - e ~ v^(1/5) at small speed; e -> 1 as v -> 0
+            slope = math.log((1 - e[1]) / (1 - e[0])) / math.log(speeds[1] / speeds[0])
+            rows.append(_row(f"paper damping, {name}: 1-e ~ v^(1/5) at low speed (exponent)", slope, 0.2, 0.05, "1"))
+    return rows
+
+
+def collision_restitution_sim(scene, *, radius: float, v: float, steps: int, device="cpu") -> float:
+    """Restitution of a head-on collision of two equal grains of ``radius`` [m] at relative speed v [m/s] in
+    ``scene`` (an ``impact_scene``), run for ``steps`` steps in one call: e = (v_1 - v_0) / v after the contact."""
+    model, state = from_grains(scene, position=[[0, 0, 0], [2 * radius + 1e-9 * radius, 0, 0]], radius=[radius, radius],
+                               velocity=[[v / 2, 0, 0], [-v / 2, 0, 0]], device=device)
+    control = make_control(model)
+    solver = Solver(model, height_hint=4.0 * radius)
+    solver.initialize(state, control)
+    solver.step(state, control, steps)
+    solver.check(state)
+    vel = state.velocity.numpy()
+    return float((vel[1, 0] - vel[0, 0]) / v)
+
+
+QUARTZ = dict(youngs_modulus=1.31e10, poisson_ratio=0.235, density=2500.0)  # the paper's grains (Sec. III)
+
+
+def damping_law_restitution(law: str, *, v: float, youngs_modulus: float = QUARTZ["youngs_modulus"],
+                            per_contact: int = 300, simulate: bool = True, device="cpu", **keys) -> tuple[float, float]:
+    """(engine, ODE) restitution of a head-on collision of two of the paper's grains (d = 0.1 m) at relative speed
+    v [m/s] under ``contact.damping_law = law``; ``keys`` are material or contact keys (damping, damping_rule,
+    viscoelastic_damping, restitution). dt = Hertz contact duration / ``per_contact``. The ODE is
+    ``contact.collision_restitution`` with the scene's coefficients (independent of the kernels); simulate=False
+    returns (nan, ODE)."""
+    mat = {**QUARTZ, "youngs_modulus": youngs_modulus}
+    radius = 0.05
+    m = 4.0 / 3.0 * math.pi * radius**3 * mat["density"]
+    estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
+    dt = ct.hertz_impact(m_eff=m / 2.0, r_eff=radius / 2.0, e_eff=estar, v=v)["duration"] / per_contact
+    material = {k: keys.pop(k) for k in ("damping_rule", "damping_reference_modulus") if k in keys}
+    scene = impact_scene(mat, radius=radius, dt=dt, damping=keys.pop("damping", 0.8), damping_law=law, **keys)
+    if material:
+        scene = scene.replace(material=material)
+    kn, _, cn, _ = ct.contact_coefficients(scene)
+    e_ode = ct.collision_restitution(law, m_eff=m / 2.0, r_ij=radius, kn=kn, cn=cn, v=v)
+    if not simulate:
+        return float("nan"), e_ode
+    e_sim = collision_restitution_sim(scene, radius=radius, v=v, steps=int(1.7 * per_contact), device=device)
+    return e_sim, e_ode
+
+
+def tangential_damping_decay(ratio: float, *, periods: float = 4.0, device="cpu") -> tuple[float, float]:
+    """(engine, exact) decay of the tangential oscillation of a loaded contact with the dashpot
+    ``contact.tangential_damping = ratio``: a paper grain (d = 0.1 m, E = 1e8 Pa) resting by gravity on a glued
+    one (2D, rotation off, eq16 damping) is kicked sideways at 1e-4 m/s; at its static overlap xi_s the contact is
+    the linear oscillator m x'' = -k_t a x - ratio eta_n(a) x' (a = sqrt(R xi_s), eta_n = gamma_SI a), whose
+    amplitude sqrt(x^2 + ((x' + zeta w x)/w_d)^2) decays exactly as (u0/w_d) exp(-zeta w t). Returns that
+    amplitude after ``periods`` periods over u0/w_d, simulated and exact."""
+    mat = {**QUARTZ, "youngs_modulus": 1e8}
+    radius, u0, g = 0.05, 1e-4, 9.81
+    scene = impact_scene(mat, radius=radius, dim=2, dt=1e-9, friction=0.5, damping=0.8,
+                         rotation=False, tangential_damping=ratio)
+    kn, kt, cn, _ = ct.contact_coefficients(scene)
+    m = 4.0 / 3.0 * math.pi * radius**3 * mat["density"]
+    xi_s = (m * g / (kn * math.sqrt(radius))) ** (2.0 / 3.0)  # k_n sqrt(R xi) xi = m g, R = r for equal radii
+    a = math.sqrt(radius * xi_s)
+    k, eta = kt * a, ratio * ct.normal_dashpot("eq16", a=a, kn=kn, cn=cn, m_eff=m)
+    w = math.sqrt(k / m)
+    zeta = eta / (2.0 * math.sqrt(k * m))
+    w_d = w * math.sqrt(1.0 - zeta**2)
+    dt = 2.0 * math.pi / w_d / 150.0  # 150 steps a period
+    scene = scene.replace(time={"dt": dt}, gravity={"g": g})
+    y0 = 2.0 * radius - xi_s
+    model, state = from_grains(scene, position=[[0.0, y0], [0.0, 0.0]], radius=[radius, radius],
+                               velocity=[[u0, 0.0], [0.0, 0.0]], fixed=[False, True], device=device)
+    control = make_control(model)
+    control.set_gravity(g, 0.0, 2)
+    solver = Solver(model, height_hint=4.0 * radius)
+    solver.initialize(state, control)
+    steps = int(round(periods * 150))
+    solver.step(state, control, steps)
+    solver.check(state)
+    box = model.box[0]
+    x = (float(state.position.numpy()[0, 0]) + 0.5 * box) % box - 0.5 * box  # minimum image (periodic in x)
+    u = float(state.velocity.numpy()[0, 0])
+    amp = math.sqrt(x**2 + ((u + zeta * w * x) / w_d) ** 2) / (u0 / w_d)
+    return amp, math.exp(-zeta * w * steps * dt)
+
+
+def damping_cases(device="cpu"):
+    """Each normal damping law against its collision ODE at 0.1, 1, 10 m/s; the restitution rule keeps quartz's
+    e(v) at E = 1e8 Pa; Tsuji's rebound against its target (reported); the tangential dashpot's decay."""
+    rows = []
+    speeds = (0.1, 1.0, 10.0)
+    laws = [("eq16 gamma=0.8 quartz", "eq16", {}),
+            ("eq16 restitution rule E=1e8", "eq16", {"youngs_modulus": 1e8, "damping_rule": "restitution"}),
+            ("viscoelastic eta_n0=1e6", "viscoelastic", {"viscoelastic_damping": 1e6}),
+            ("tsuji e=0.5", "tsuji", {"restitution": 0.5})]
+    for name, law, keys in laws:
+        for v in speeds if "rule" not in name else (1.0,):  # the rule's e(v) is quartz's at all speeds: ODE tests
+            e_sim, e_ode = damping_law_restitution(law, v=v, device=device, **dict(keys))
+            rows.append(_row(f"damping {name}: restitution at {v:g} m/s vs ODE", e_sim, e_ode, 1e-3, "1",
+                             note="head-on, d = 0.1 m, 300 steps per contact; ODE: contact.collision_restitution"))
+            if name.startswith("eq16 restitution"):
+                _, e_quartz = damping_law_restitution("eq16", v=v, simulate=False)
+                rows.append(_row(f"damping rule 'restitution': e at 1e8 Pa = e of quartz at {v:g} m/s", e_sim,
+                                 e_quartz, 1e-3, "1", note="engine at E = 1e8 Pa against the quartz ODE"))
+            if law == "tsuji" and v == 1.0:
+                rows.append(_row(f"damping {name}: rebound with the no-attraction clamp at {v:g} m/s (reported)",
+                                 e_sim, e_sim, 0.0, "1", note=f"target {keys['restitution']}: reached without clamp"))
+    for ratio in (0.0, 1.0):
+        sim, exact = tangential_damping_decay(ratio, device=device)
+        rows.append(_row(f"tangential damping x_t={ratio:g}: oscillation amplitude after 4 periods", sim, exact, 0.01,
+                         "1", note="loaded contact, E = 1e8 Pa, rotation off; exact damped oscillator"))
     return rows
 
 
@@ -177,7 +350,7 @@ def oblique_cases(device="cpu"):
     rows = []
     mat, R, v, mu = ALUMINA, 0.0025, 3.9, 0.092
     m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
-    estar = mat["youngs_modulus"] / (2.0 * (1.0 - mat["poisson_ratio"] ** 2))
+    estar = ct.effective_modulus(mat["youngs_modulus"], mat["poisson_ratio"])
     Rw = WALL * R
     ref = ct.hertz_impact(m_eff=m, r_eff=R * Rw / (R + Rw), e_eff=estar, v=v)
     dt = ref["duration"] / 1500.0
@@ -287,9 +460,12 @@ def conservation_cases(device="cpu"):
     # --- angular momentum: oblique frictional collision of two spinning spheres (3D), away from walls
     mat, R = GLASS, 0.01
     m = 4.0 / 3.0 * math.pi * R**3 * mat["density"]
-    ref = ct.hertz_impact(m_eff=m / 2, r_eff=R / 2, e_eff=mat["youngs_modulus"] / (2 * (1 - 0.04)), v=2.0)
+    estar = ct.effective_modulus(mat["youngs_modulus"], mat["poisson_ratio"])
+    ref = ct.hertz_impact(m_eff=m / 2, r_eff=R / 2, e_eff=estar, v=2.0)
     scene = impact_scene(mat, radius=R, dt=ref["duration"] / 500, friction=0.3, damping=0.8)
-    pos = np.array([[0.0, 0.0, 0.0], [2 * R + 1e-5, 0.8 * R, 0.3 * R]])
+    # the second sphere just out of contact (1e-5 R) in an oblique direction: they collide within the run
+    direction = np.array([2.0, 0.8, 0.3]) / np.linalg.norm([2.0, 0.8, 0.3])
+    pos = np.array([[0.0, 0.0, 0.0], (2 * R + 1e-5 * R) * direction])
     vel = np.array([[1.0, 0.2, 0.0], [-1.0, 0.0, 0.1]])
     w = np.array([[0.0, 50.0, 100.0], [20.0, 0.0, -80.0]])
     res = run_pair(scene, position=pos + 1.0, radius=[R, R], velocity=vel, angular_velocity=w, steps=800,
@@ -305,41 +481,98 @@ def conservation_cases(device="cpu"):
     scale = float(np.linalg.norm(m * np.cross(pos + 1.0, vel)).sum() + inertia * np.abs(w).sum())
     rows.append(_row("angular momentum: frictional oblique collision, |dL| / L", float(np.linalg.norm(L1 - L0)) / scale,
                      0.0, 1e-10, "1", absolute=True))
+    # and the collision did happen, with friction: the spins changed
+    dw = float(np.linalg.norm(s.angular_velocity.numpy() - w) / np.linalg.norm(w))
+    rows.append(_row("angular momentum case: the spheres collided (max overlap / R > 1e-3, |dw| / |w| > 1e-3)",
+                     float(res["overlap"].max() / R > 1e-3 and dw > 1e-3), 1.0, 0.0, "1",
+                     note=f"max overlap / R = {res['overlap'].max() / R:.3g}, |dw| / |w| = {dw:.3g}"))
     return rows
 
 
+def brute_force_pairs(position, radius, box, skin: float, *, dim: int) -> set[tuple[int, int]]:
+    """All pairs (i < j) with |x_i - x_j| < r_i + r_j + skin, minimum image along x (and z in 3D): the O(N^2)
+    reference of the neighbour search, in row blocks (host, float64)."""
+    x = np.asarray(position, dtype=np.float64)
+    r = np.asarray(radius, dtype=np.float64)
+    box = np.asarray(box, dtype=np.float64)
+    out = set()
+    block = max(1, 4_000_000 // max(len(r), 1))
+    for a in range(0, len(r), block):
+        d2 = np.zeros((len(r[a:a + block]), len(r)))
+        for ax in range(dim):
+            dx = x[a:a + block, None, ax] - x[None, :, ax]
+            if ax != 1:
+                dx -= box[ax] * np.round(dx / box[ax])
+            d2 += dx * dx
+        cut = r[a:a + block, None] + r[None, :] + skin
+        ii, jj = np.nonzero(d2 < cut * cut)
+        ii = ii + a
+        keep = ii < jj
+        out.update(zip(ii[keep].tolist(), jj[keep].tolist()))
+    return out
+
+
+# (label, dim, grains, box (x, y extent, z) in d, height hint in d (None: Solver's default))
+NEIGHBOUR_SETUPS = (
+    ("", 2, 300, (10.0, 10.0, 0.0), "box"),
+    ("", 2, 2000, (40.0, 40.0, 0.0), "box"),
+    ("", 3, 400, (6.0, 6.0, 4.2), "box"),
+    ("", 3, 1500, (9.0, 9.0, 6.3), "box"),
+    ("above the height hint", 2, 600, (12.0, 30.0, 0.0), 3.0),
+    ("above the height hint", 3, 500, (6.0, 20.0, 5.0), 2.0),
+    ("1 cell in x", 2, 40, (2.5, 20.0, 0.0), "box"),
+    ("2 cells in x", 2, 60, (3.5, 20.0, 0.0), "box"),
+    ("1 x 2 cells in x, z", 3, 60, (2.5, 12.0, 3.5), "box"),
+    ("2 x 1 cells in x, z", 3, 60, (3.5, 12.0, 2.5), "box"),
+    ("above the cell-list threshold", 2, 17000, (117.0, 117.0, 0.0), "box"),
+)
+
+
 def neighbor_cases(device="cpu"):
-    """The hash-grid neighbour set equals the brute-force all-pairs set (minimum image), 2D and 3D."""
+    """Both neighbour searches (Warp's wp.HashGrid and the counting-sort cell list, ``Solver.cell_list``) list
+    exactly the brute-force all-pairs set (minimum image, ``brute_force_pairs``), each pair once in each of its two
+    rows: 2D and 3D, grains straddling the periodic boundaries in x (and z), grains above the height hint the
+    grid was sized for, boxes of fewer than three cells along x or z, and a size above
+    ``solver.CELL_LIST_MAX_GRAINS`` (where the default search is the hash grid)."""
+    from .build import draw_diameters
+    from .solver import CELL_LIST_MAX_GRAINS
+
     rows = []
-    for dim, n, L in ((2, 300, 10.0), (2, 2000, 40.0), (3, 400, 6.0), (3, 1500, 9.0)):
+    for label, dim, n, (lx, ly, lz), hint in NEIGHBOUR_SETUPS:
         rng = np.random.default_rng(n + dim)
         scene = sc.from_dict({"scene": {"dim": dim, "precision": "float64"}, "grains": {"diameter": 1.0},
                               "material": {"youngs_modulus": 1e7},
-                              "box": {"length": L, "width": L * 0.7}, "base": {"enabled": False},
+                              "box": {"length": lx, "width": lz or 1.0}, "base": {"enabled": False},
                               "packing": {"height": 0.0}, "gravity": {"g": 0.0}, "neighbors": {"max_neighbors": 64}})
-        box = np.array([L, 1.0, 0.7 * L][:dim])
-        x = rng.uniform(0.0, 1.0, (n, dim)) * np.array([L, L, 0.7 * L][:dim])
-        x[:10, 0] = rng.uniform(-0.3, 0.3, 10) % L  # straddling the periodic boundary
-        from .build import draw_diameters
-
+        box = np.array([lx, 1.0, lz][:dim])
+        x = rng.uniform(0.0, 1.0, (n, dim)) * np.array([lx, ly, lz][:dim])
+        k = min(10, n // 4)
+        x[:k, 0] = rng.uniform(-0.3, 0.3, k) % lx  # straddling the periodic boundary in x
+        if dim == 3:
+            x[k:2 * k, 2] = rng.uniform(-0.3, 0.3, k) % lz  # and in z
         r = 0.5 * draw_diameters(rng, n, d=1.0, sigma=1.0, lo=0.8, hi=1.2)
-        # thin the density so no grain has too many neighbours
         model, state = from_grains(scene, position=x, radius=r, device=device)
-        solver = Solver(model, height_hint=L)
-        solver.rebuild(state)
-        solver.check(state)
-        got = solver.neighbor_pairs(state)
-        xs = state.position.numpy().astype(np.float64)
-        dx = xs[:, None, :] - xs[None, :, :]
-        for ax in [0] + ([2] if dim == 3 else []):
-            dx[..., ax] -= box[ax] * np.round(dx[..., ax] / box[ax])
-        dist = np.linalg.norm(dx, axis=-1)
-        cut = r[:, None] + r[None, :] + model.skin
-        ii, jj = np.nonzero(np.triu(dist < cut, 1))
-        ref = set(zip(ii.tolist(), jj.tolist()))
-        rows.append(_row(f"neighbours {dim}D N={n}: pairs found vs brute force", len(got), len(ref), 0.0, "pairs"))
-        rows.append(_row(f"neighbours {dim}D N={n}: mismatched pairs", len(got ^ ref), 0.0, 0.0, "pairs",
-                         absolute=True))
+        ref = None
+        for cells in (None, False, True):
+            solver = Solver(model, height_hint=ly if hint == "box" else hint)
+            if cells is None:
+                if n <= CELL_LIST_MAX_GRAINS:
+                    continue  # the default is the cell list, checked below
+                assert not solver.cell_list, "the default search above the threshold is the hash grid"
+            solver.cell_list = cells
+            solver.rebuild(state)
+            solver.check(state)
+            if ref is None:
+                ref = brute_force_pairs(state.position.numpy(), r, box, model.skin, dim=dim)
+            got = solver.neighbor_pairs(state)
+            entries = int(state.nbr_count.numpy().sum())
+            search = "cell list" if cells else "hash grid" + (" (default)" if cells is None else "")
+            what = f"neighbours, {search}, {dim}D N={n}" + (f" {label}" if label else "") + \
+                f" ({'x'.join(map(str, solver.grid_dims[:dim if dim == 3 else 2]))} cells)"
+            rows.append(_row(f"{what}: mismatched pairs vs brute force", len(got ^ ref), 0.0, 0.0, "pairs",
+                             note=f"{len(ref)} pairs", absolute=True))
+            rows.append(_row(f"{what}: row entries vs 2 x pairs (each pair once per row)", entries, 2 * len(ref),
+                             0.0, "entries"))
     return rows
 
 
@@ -427,8 +660,8 @@ def settle_cases(device="cpu"):
     return [
         _row(f"settling: {int(mob.sum())}-grain 2D pile, KE/(M g d) after {steps} steps", ke, 0.0, 1e-6, "1",
              absolute=True),
-        _row("settling: max overlap / d (reported)", xi_max / d, xi_max / d, 0.0, "1",
-             note="E = 1e7 Pa; overlap scales as (rho g h / E)^(2/3)"),
+        _reported("settling: max overlap / d", xi_max / d, "1",
+                  note="E = 1e7 Pa; overlap scales as (rho g h / E)^(2/3); no independent reference"),
     ]
 
 
@@ -436,6 +669,7 @@ CASES = {
     "hertz": hertz_pair_cases,
     "restitution": restitution_cases,
     "paper-damping": paper_damping_cases,
+    "damping-laws": damping_cases,
     "oblique": oblique_cases,
     "conservation": conservation_cases,
     "neighbours": neighbor_cases,
@@ -445,11 +679,16 @@ CASES = {
 }
 
 
-def run_all(device="cpu", only: str | None = None) -> list[dict]:
-    wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
+def run_all(device="cpu", only: str | None = None, *, progress: bool = False) -> list[dict]:
+    """The rows of every case (those whose name contains ``only``); ``progress``: a bar over the cases
+    (``warpgran.progress``: tqdm on a terminal, one log line per case elsewhere)."""
+    from .progress import progress_bar
+
+    names = [n for n in CASES if not only or only in n]
     rows = []
-    for name, fn in CASES.items():
-        if only and only not in name:
-            continue
-        rows += fn(device=device)
+    with progress_bar(len(names), desc="verify", unit="cases", disable=not progress, log_every=0.0) as bar:
+        for name in names:
+            bar.set_postfix_str(name)
+            rows += CASES[name](device=device)
+            bar.update(1)
     return rows

@@ -9,7 +9,8 @@ Pure numpy/scipy (no warp).  Submodules:
 """
 
 from .fd import FDResult, solve_fd
-from .fit import ExponentialFit, T1Fit, fit_exponential_t1, fit_t1
+from .fit import (ExponentialFit, ExponentialFreeFit, T1Fit, fit_exponential_t1, fit_exponential_t1_free,
+                  fit_exponential_t1_per_depth, fit_t1)
 from .solution import (
     FlowParams,
     Solution,
@@ -42,8 +43,11 @@ __all__ = [
     "velocity_first_order",
     "fit_t1",
     "fit_exponential_t1",
+    "fit_exponential_t1_per_depth",
+    "fit_exponential_t1_free",
     "T1Fit",
     "ExponentialFit",
+    "ExponentialFreeFit",
     "solve_fd",
     "FDResult",
 ]
