@@ -544,7 +544,12 @@ def bed(tmp_path_factory):
 
     d = tmp_path_factory.mktemp("bed")
     save_prepared(Simulation(sc.from_dict(__import__("tomllib").loads(TINY))), d / "bed.h5", ke_ratio=0.0)
-    return (d / "bed.h5").read_bytes()
+    return _Bytes((d / "bed.h5").read_bytes())
+
+
+class _Bytes(bytes):
+    def __repr__(self):  # hypothesis prints the fixtures of a failing case
+        return f"<{len(self)} bytes>"
 
 
 @pytest.mark.parametrize("argv", [
@@ -693,6 +698,8 @@ _hostile = {
     "rrd": _often([None], "r.rrd", "same", weight=15),
     "device": _often(["cpu"], "cuda:9", weight=30),
     "junk": _often([None], ["--steps", "x"], ["--bogus"], weight=30),
+    "from_": _often([None], "bed", "bed-flipped", "bed-truncated", "run", "out", weight=20),  # run --from FILE
+    "contacts": _often([False], True, weight=8),
     "fault": _often([None], "frame-enospc", "fsync-enospc", "sigint", weight=5),
     "fault_at": st.integers(0, 30),
     "flip_at": st.integers(0, 10**6),
@@ -711,7 +718,8 @@ _plausible = {**_hostile,
               "sets": st.sampled_from([[], [], ["time.output_every=1"], ["scene.seed=3"], ["time.check_every=1"]]),
               "rrd": _often([None], "r.rrd", weight=10),
               "device": st.just("cpu"),
-              "junk": st.just(None)}
+              "junk": st.just(None),
+              "from_": _often([None], "bed", weight=6)}
 cases = st.one_of(st.fixed_dictionaries(_hostile), st.fixed_dictionaries(_plausible))
 
 
@@ -761,7 +769,8 @@ def _expected_total(c) -> int | None:
           derandomize=os.environ.get("WARPGRAN_HOSTILE_RANDOM") != "1",
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(c=cases)
-def test_hostile_flags_and_file_states_end_in_a_correct_run_or_a_one_line_documented_error(assets, tmp_path_factory, c):
+def test_hostile_flags_and_file_states_end_in_a_correct_run_or_a_one_line_documented_error(assets, bed, tmp_path_factory,
+                                                                                           c):
     base = tmp_path_factory.mktemp("h")
     wd, vd = base / "wd", base / "victim"
     wd.mkdir()
@@ -776,7 +785,8 @@ def test_hostile_flags_and_file_states_end_in_a_correct_run_or_a_one_line_docume
         _put(out, c["out_state"], "run", assets, victim, c["flip_at"])
     if ckpt is not None and ckpt != out and ckpt.name != "tiny.toml":
         _put(ckpt, c["ckpt_state"], "ckpt", assets, victim, c["flip_at"] // 7)
-    if c["sidecar"] == "xdmf" and out is not None and c["out"] not in (".", "tiny.toml") and out.parent.is_dir():
+    if c["sidecar"] == "xdmf" and out is not None and c["out"] not in (".", "tiny.toml") and out.parent.is_dir() \
+            and not out.with_suffix(".xdmf").is_dir():
         out.with_suffix(".xdmf").write_text("user data")
     if c["sidecar"] == "links":
         for name in (".run.h5.tmp", "run.ckpt.h5.tmp", "run.h5.recover", "run.h5.lock"):
@@ -795,6 +805,17 @@ def test_hostile_flags_and_file_states_end_in_a_correct_run_or_a_one_line_docume
         argv += ["--set", s]
     if c["rrd"] is not None:
         argv += ["--rrd", out if c["rrd"] == "same" and out is not None else wd / "r.rrd"]
+    if c["from_"] is not None:  # a prepared state: intact, changed, cut, a run file, or the output itself
+        src = out if c["from_"] == "out" and out is not None else wd / "bed.h5"
+        if c["from_"] != "out":
+            b = bytearray(assets["own"] if c["from_"] == "run" else bed)
+            if c["from_"] == "bed-flipped":
+                b[len(b) // 2 + c["flip_at"] % (len(b) // 2)] ^= 1 << (c["flip_at"] % 8)
+            elif c["from_"] == "bed-truncated":
+                b = b[: 1 + c["flip_at"] % (len(b) - 1)]
+            src.write_bytes(bytes(b))
+        argv += ["--from", src]
+    argv += ["--contacts"] * c["contacts"]
     argv += c["junk"] or []
 
     before = _snapshot(wd, vd)
