@@ -8,7 +8,8 @@ Two estimators:
   given or a free parameter (``v_inf=None``), over a stated window t_min <= t <= t_max;
   :func:`fit_exponential_t1_per_depth` does it for each depth separately (T1(y)).
 * :func:`fit_exponential_t1_free` fits v(t) = v_inf - A exp(-t/T1) with v_inf a free parameter
-  (fixing v_inf at a late mean of a record that has not quite converged biases T1 low).
+  (fixing v_inf at a late mean of a record that has not quite converged biases T1 low); it is the one
+  implementation of the free fit (``fit_exponential_t1(v_inf=None)`` returns its result).
 
 Uncertainties are standard errors from the least-squares Jacobian J at the optimum:
 cov = (J^T J)^-1 * chi2/(m - p) (scaled by the residual variance, as scipy's curve_fit does with
@@ -200,34 +201,29 @@ def fit_exponential_t1(t, v, v_inf=None, *, t_min: float = 0.0, t_max: float = m
     """Fit v(t) = v_inf + A exp(-t/T1) (one T1 shared by all columns) and return T1 [s].
 
     t: times [s] (nt,).  v: velocities [m/s], (nt,) or (nt, m) for m depths.  v_inf: the final (steady)
-    velocity, scalar or (m,), or None: a free parameter per column (fitted with T1 and A; its error is in
-    ``v_inf_err``). Only t_min <= t <= t_max is used (skip the early stage where the faster modes n > 1
+    velocity, scalar or (m,), or None: a free parameter per column (:func:`fit_exponential_t1_free`; its error
+    is in ``v_inf_err``). Only t_min <= t <= t_max is used (skip the early stage where the faster modes n > 1
     matter: t_min ~ 0.25 T1; stop at the end of the acceleration phase). Uncertainties from the Jacobian
     scaled by the residual variance (samples assumed independent: for correlated samples they are lower
     bounds).
     """
+    if v_inf is None:  # one estimator of the free fit: fit_exponential_t1_free, in this result's conventions
+        return _as_exponential_fit(fit_exponential_t1_free(t, v, t_min=t_min, t_max=t_max, t1_guess=t1_guess))
     t = np.asarray(t, dtype=float).ravel()
     v = np.asarray(v, dtype=float)
     one_d = v.ndim == 1
     v = v.reshape(t.size, -1)
     m = v.shape[1]
-    free = v_inf is None
     keep = (t >= t_min) & (t <= t_max) & np.all(np.isfinite(v), axis=1)
     t, v = t[keep], v[keep]
-    if t.size < (4 if free else 3):
-        raise ValueError(f"need at least {4 if free else 3} samples with t_min <= t <= t_max "
+    if t.size < 3:
+        raise ValueError(f"need at least 3 samples with t_min <= t <= t_max "
                          f"(t_min = {t_min:g} s, t_max = {t_max:g} s); got {t.size}")
-    if free:
-        tail = t >= t.min() + 0.8 * (t.max() - t.min())
-        vinf0 = v[tail].mean(axis=0)
-    else:
-        vinf0 = np.broadcast_to(np.asarray(v_inf, dtype=float), (m,)).astype(float)
+    vinf0 = np.broadcast_to(np.asarray(v_inf, dtype=float), (m,)).astype(float)
     dv = v - vinf0[None, :]
     if t1_guess is None:  # log-linear regression on the strongest column
         j = int(np.argmax(np.abs(dv).max(axis=0)))
         good = np.abs(dv[:, j]) > 1e-3 * np.abs(dv[:, j]).max()
-        if free:  # the tail itself defines v_inf0: leave it out
-            good &= t < t.min() + 0.6 * (t.max() - t.min())
         if good.sum() >= 2:
             slope = np.polyfit(t[good], np.log(np.abs(dv[good, j])), 1)[0]
             t1_guess = -1.0 / slope if slope < 0 else (t.max() - t.min())
@@ -236,13 +232,10 @@ def fit_exponential_t1(t, v, v_inf=None, *, t_min: float = 0.0, t_max: float = m
     t1_guess = float(t1_guess) if t1_guess > 0 else 1.0
     tref = t.min()
     a_guess = dv[np.argmin(t)]
-    vscale = max(float(np.abs(v).max()), 1e-300)
-    npar = 1 + m + (m if free else 0)
+    npar = 1 + m
 
     def unpack(x):
-        T1, A = x[0] * t1_guess, x[1:1 + m]
-        vi = vinf0 + (x[1 + m:] * vscale if free else 0.0)
-        return T1, A, vi
+        return x[0] * t1_guess, x[1:1 + m], vinf0
 
     def model(x):
         T1, A, vi = unpack(x)
@@ -258,11 +251,9 @@ def fit_exponential_t1(t, v, v_inf=None, *, t_min: float = 0.0, t_max: float = m
         J[:, :, 0] = A[None, :] * e * (t[:, None] - tref) / T1 ** 2 * t1_guess
         for k in range(m):
             J[:, k, 1 + k] = e[:, k]
-            if free:
-                J[:, k, 1 + m + k] = vscale
         return J.reshape(t.size * m, npar)
 
-    x0 = np.r_[1.0, a_guess, np.zeros(m if free else 0)]
+    x0 = np.r_[1.0, a_guess]
     res = least_squares(resid, x0, jac=jac, x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14)
     dof = v.size - res.x.size
     cov_x = _covariance(res, dof, absolute_sigma=False)
@@ -273,20 +264,32 @@ def fit_exponential_t1(t, v, v_inf=None, *, t_min: float = 0.0, t_max: float = m
     G[0, 0] = t1_guess
     G[1:1 + m, 0] = -A * fac * tref / T1 ** 2 * t1_guess
     G[1:1 + m, 1:1 + m] = np.eye(m) * fac
-    if free:
-        G[1 + m:, 1 + m:] = np.eye(m) * vscale
     cov = G @ cov_x @ G.T
     err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     rms = float(np.sqrt(np.mean(res.fun ** 2)))
     amp, amp_err = A * fac, err[1:1 + m]
-    vi_err = err[1 + m:] if free else np.zeros(m)
+    vi_err = np.zeros(m)
     if one_d:
         amp, amp_err, vi, vi_err = (a.reshape(()) for a in (amp, amp_err, vi, vi_err))
     return ExponentialFit(t1=float(T1), t1_err=float(err[0]), amplitude=np.asarray(amp),
                           amplitude_err=np.asarray(amp_err), residual_rms=rms, dof=int(dof),
                           covariance=cov, success=bool(res.success), v_inf=np.asarray(vi),
-                          v_inf_err=np.asarray(vi_err), v_inf_free=free, t_min=float(t.min()),
+                          v_inf_err=np.asarray(vi_err), v_inf_free=False, t_min=float(t.min()),
                           t_max=float(t.max()), n_samples=int(t.size))
+
+
+def _as_exponential_fit(f: "ExponentialFreeFit") -> ExponentialFit:
+    """A free fit as an ExponentialFit: v - v_inf = A exp(-t/T1) (A = -A_free), covariance of
+    (t1, amplitudes..., v_inf...)."""
+    m = np.asarray(f.v_inf).size
+    order = np.r_[0, 1 + m + np.arange(m), 1 + np.arange(m)]
+    sign = np.r_[1.0, -np.ones(m), np.ones(m)]
+    cov = f.covariance[np.ix_(order, order)] * np.outer(sign, sign)
+    return ExponentialFit(t1=f.t1, t1_err=f.t1_err, amplitude=-np.asarray(f.amplitude),
+                          amplitude_err=np.asarray(f.amplitude_err), residual_rms=f.residual_rms, dof=f.dof,
+                          covariance=cov, success=f.success, v_inf=np.asarray(f.v_inf),
+                          v_inf_err=np.asarray(f.v_inf_err), v_inf_free=True, t_min=f.t_min, t_max=f.t_max,
+                          n_samples=f.n_samples)
 
 
 def fit_exponential_t1_per_depth(t, v, v_inf=None, *, t_min: float = 0.0, t_max: float = math.inf,
