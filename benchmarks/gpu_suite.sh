@@ -2,6 +2,8 @@
 # The GPU measurements, in one command on the GPU machine (PYTHONPATH must hold Warp and the repo):
 #     bash benchmarks/gpu_suite.sh BUDGET_SECONDS [PART ...]      (no PART: all, in the order below)
 #     bash benchmarks/gpu_suite.sh 1000 targets                    (every GPU target of issue 5, then their table)
+#     bash benchmarks/gpu_suite.sh 560 batch_bench study             (issue 13: batching targets, then the quartz study)
+#     BEFORE=.gpu/before bash benchmarks/gpu_suite.sh 560 before_after   (issue 15: the tree before the split, same card)
 # Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last, ending
 # with issue 5's targets against what was measured (benchmarks/targets.py).
 set -uo pipefail
@@ -73,6 +75,26 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
         --scheme per_contact --cell-list 1 --shear 1 $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     headline) part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" ${HL_ARGS:-} \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
+    batch_bench)  # issue 13's batching targets: 64 x 96 d, 256 x 12 d against serial, a batch of one
+      part batch_bench 200 python benchmarks/batch_bench.py --device cuda:0 --steps 4000 --warm 1000 --copies 64 \
+        --small 256 --serial ${BB_SERIAL:-16} --json "$OUT/batch_bench.json" ;;
+    study)  # a study spec (default: the quartz set that one lease affords) within what is left; a rerun continues
+      local l; l=$(( $(left) - 30 )); (( l > ${STUDY_S:-540} )) && l=${STUDY_S:-540}
+      part study $(( l + 20 )) python -m warpgran.cli study ${STUDY_SPEC:-studies/specs/quartz_gpu.toml} --device cuda:0 \
+        --out "$KEEP/study" --wall-limit "$l" --quiet
+      (cd "$KEEP/study" && tar czf "$OUT/study.tgz" --exclude='*.ckpt*' --exclude='*.lock' .) ;;
+    before_after)  # the same probes from an older tree (BEFORE, e.g. git archive cc06303 unpacked under .gpu/before)
+      local tree=${BEFORE:-.gpu/before} k
+      [ -d "$tree/warpgran" ] || { echo "== before_after: no tree at $tree" | tee -a "$OUT/summary.txt"; return; }
+      for k in 1 2; do  # alternated, twice, on the same card
+        part latency_before_$k 120 env PYTHONPATH="/tmp/site:$tree" python "$tree/benchmarks/latency_probe.py" \
+          --device cuda:0 --json "$OUT/latency_before_$k.json"
+        part latency_after_$k 120 python benchmarks/latency_probe.py --device cuda:0 --json "$OUT/latency_after_$k.json"
+      done
+      part bench_before 150 env PYTHONPATH="/tmp/site:$tree" python "$tree/benchmarks/bench.py" --device cuda:0 --dims 2 \
+        --sizes 10000,1000000 --settle 40000 --chunk 1000 --repeat 3 --json "$OUT/bench_before.json"
+      part bench_after 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,1000000 --settle 40000 \
+        --chunk 1000 --repeat 3 --json "$OUT/bench_after.json" ;;
     *) echo "unknown part $1" | tee -a "$OUT/summary.txt" ;;
   esac
 }

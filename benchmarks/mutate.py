@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # the CPU subset, fastest first (-x stops at the first failure, so a mutant caught early costs little)
 TESTS = ("tests/test_theory.py tests/test_scene.py tests/test_contact_physics.py tests/test_verification.py "
-         "tests/test_t1_study.py tests/test_run.py")
+         "tests/test_t1_analysis.py tests/test_run.py")
 
 # (name, file, old text, new text, what it breaks): each old text must occur exactly once in the file
 MUTATIONS = [

@@ -5,5 +5,5 @@
 * :mod:`studies.serial_runner` - the reference batch runner (each scene of a batch run alone).
 * :mod:`studies.t1_analysis` - T1 per run, the collapse on Eq. (13), the power-law fit, Fig. 6, the table.
 
-The other modules here (``t1_scaling.py``, ``chute_targets.py``, ``speed_accuracy.py``) are scripts.
+The other modules here (``chute_targets.py``, ``speed_accuracy.py``, ``t1_3d.py``, ``paper_flow.py``) are scripts.
 """
