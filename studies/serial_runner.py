@@ -50,9 +50,11 @@ def _init_warp():
 
 
 def _replace_npz(path: Path, **arrays) -> None:
-    tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    """Atomically (warpgran.paths.atomic_file: a fresh temporary file renamed over path)."""
+    from warpgran.paths import atomic_file
+
+    with atomic_file(path) as fh:
+        np.savez(fh, **arrays)
 
 
 def _stored(case: dict, rd: Path):
@@ -149,7 +151,9 @@ def run_case(case: dict, *, device: str = "cpu", progress=None, checkpoint_wall_
     result = dict(status="done", message="", n_grains=int(sim.model.n), steps=int(sim.step_count),
                   wall_s=time.perf_counter() - t_start, dt=float(sim.model.dt), h_base=float(pr.base_level),
                   surface=float(profiles[-1].surface))
-    (rd / RESULT).write_text(json.dumps(_jsonable({**result, "identity": identity(case)}), indent=1))
+    from .sweep import _write_json
+
+    _write_json(rd / RESULT, {**result, "identity": identity(case)})
     for p in (part_p, part_v, ckpt) + (() if keep_prepared else (prep,)):
         p.unlink(missing_ok=True)
     return {**result, "times": times, "vbar": vbar}

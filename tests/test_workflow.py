@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from warpgran import scene as sc
+from warpgran.io import text  # string attributes are fixed-length bytes (warpgran.io.fixed_strings)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -107,7 +108,7 @@ def test_prepare_writes_a_state_at_rest_by_the_documented_criterion(workflow):
     z = load_prepared(workflow["bed"])
     assert z["format"] == PREPARED_FORMAT
     with h5py.File(workflow["bed"]) as f:
-        assert f.attrs["format"] == PREPARED_FORMAT and f["position"].attrs["unit"] == "m"
+        assert text(f.attrs["format"]) == PREPARED_FORMAT and f["position"].attrs["unit"] == "m"
     meta = z["meta"]
     assert meta["ke_ratio"] < meta["ke_tol"] == 1e-6  # K = KE / (N m g d) below the tolerance, after the relaxation
     assert z["scene"]["gravity"]["theta"] == 0.0  # sedimented under vertical gravity
@@ -215,7 +216,7 @@ def test_run_file_records_box_images_device_version_and_coordination(tmp_path):
     L = 4.0 * 2 * R
     with h5py.File(tmp_path / "fly.h5") as f:
         assert np.allclose(f.attrs["box_length"], [L, 0.0]) and list(f.attrs["periodic"]) == [True, False]
-        assert f.attrs["code_version"] == warpgran.__version__ and f.attrs["device"] == "cpu"
+        assert text(f.attrs["code_version"]) == warpgran.__version__ and text(f.attrs["device"]) == "cpu"
         assert list(f["grains/glued"][()]) == [0, 1]
         x, img, t = f["frames/position"][()], f["frames/image"][()], f["frames/time"][()]
         assert f["frames/mean_coordination"].shape == t.shape and f["frames/image"].attrs["unit"] == "1"

@@ -31,7 +31,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import time as _time
 from pathlib import Path
 
@@ -452,10 +451,10 @@ class Batch:
                     arrays[f"p{k}_{f}"] = np.array([getattr(p, f) for p in m.profiles])
         meta = dict(format=BATCH_FORMAT, step=int(self._step), segment=self.solver.segment_state(),
                     members=members, scenes=[s.to_json() for s in self.scenes], wall_s=self.wall_s)
-        tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-        with open(tmp, "wb") as fh:
+        from .paths import atomic_file
+
+        with atomic_file(path) as fh:  # a fresh temporary file renamed over path: a kill leaves the previous one
             np.savez(fh, meta=json.dumps(meta), **arrays)
-        os.replace(tmp, path)
         return path
 
     def restore(self, path) -> None:
@@ -628,6 +627,7 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     ``workdir/batch.ckpt.npz``), message, times, vbar, n_grains, steps, wall_s, dt, h_base [m] (top of the glued
     base), surface [m] (last profile)."""
     from .chute import save_prepared  # noqa: F401  (format shared with chute.prepare's files)
+    from .paths import atomic_file
 
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
@@ -641,10 +641,11 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     if not all(p.exists() for p in prep_paths):
         prepared = prepare_batch(scenes, device=device, progress=say)
         for p, s, g in zip(prep_paths, scenes, prepared):
-            np.savez_compressed(p, format="warpgran-prepared/1", scene=s.to_json(),
-                                meta=json.dumps(dict(ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"])),
-                                **{k: g[k] for k in ("position", "velocity", "angular_velocity", "radius", "fixed",
-                                                     "nbr_count", "nbr_index", "nbr_hist")})
+            with atomic_file(p) as fh:  # all or nothing: a half-written file would count as prepared on a rerun
+                np.savez_compressed(fh, format="warpgran-prepared/1", scene=s.to_json(),
+                                    meta=json.dumps(dict(ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"])),
+                                    **{k: g[k] for k in ("position", "velocity", "angular_velocity", "radius",
+                                                         "fixed", "nbr_count", "nbr_index", "nbr_hist")})
     prep_wall = _time.perf_counter() - t0
     b = Batch.from_prepared(prep_paths, scenes, device=device, names=[case_name(c) for c in cases],
                             durations=[float(c["duration"]) for c in cases], every=[float(c["every"]) for c in cases],
@@ -662,7 +663,8 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     rows = []
     for c, m, p in zip(cases, b.members, dirs):
         status = m.status if m.status != "running" else "incomplete"
-        np.savez(p / "vbar.npz", times=np.asarray(m.times), vbar=np.asarray(m.vbar))
+        with atomic_file(p / "vbar.npz") as fh:
+            np.savez(fh, times=np.asarray(m.times), vbar=np.asarray(m.vbar))
         if m.profiles:
             ms.save_profiles(p / "profiles.h5", m.profiles, profiler=b.profiler(b.members.index(m)),
                              sim=_MemberView(b, m))

@@ -28,10 +28,10 @@ tells the base apart), Ly the grains' vertical extent and Lz = W (3D) or d (2D).
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 FORMATS = ("lammps", "extxyz")
@@ -67,13 +67,14 @@ def parse_frames(spec: str | None, n: int) -> range:
 
 
 def _open(path):
+    """A run file for reading (:func:`warpgran.io.open_run`, the one opener: also while its writer runs; a
+    truncated or damaged file is refused at once)."""
+    from .io import RunFileError, open_run
+
     try:
-        return h5py.File(path, "r", swmr=True)
-    except (OSError, ValueError):
-        try:
-            return h5py.File(path, "r")
-        except OSError as e:
-            raise ExportError(f"{path}: not a readable HDF5 run file ({e})") from None
+        return open_run(path)
+    except RunFileError as e:
+        raise ExportError(str(e)) from None
 
 
 def _fmt(dtype) -> str:
@@ -82,31 +83,47 @@ def _fmt(dtype) -> str:
 
 def export_run(run, out, *, fmt: str, frames: str | None = None, force: bool = False) -> int:
     """Write the selected frames of run file ``run`` to ``out`` in format ``fmt`` (lammps | extxyz).
-    Returns the number of frames written. ExportError on bad input."""
+    Returns the number of frames written. ExportError on bad input (also a damaged run file), LockedError
+    when another warpgran process writes ``out``, OSError when ``out`` cannot be written (nothing is left
+    behind: the frames go to a temporary file renamed over ``out`` when complete)."""
     if fmt not in FORMATS:
         raise ExportError(f"--format {fmt!r}: one of {', '.join(FORMATS)}")
     run, out = Path(run), Path(out)
     if not run.exists():
         raise ExportError(f"{run}: no such run file")
-    if out.exists() and not force:
-        raise ExportError(f"output file {out} exists (use --force to overwrite)")
-    with _open(run) as f:
-        if "frames" not in f or "position" not in f["frames"]:
-            raise ExportError(f"{run}: no /frames/position (not a warpgran run file)")
-        fr = f["frames"]
-        T, N, dim = fr["position"].shape
-        sel = parse_frames(frames, T)
-        scene = json.loads(f.attrs["scene"])
-        d = float(scene["grains"]["diameter"])
-        L = float(scene["box"]["length"]) * d
-        W = float(scene["box"]["width"]) * d if dim == 3 else d
-        radius = f["grains/radius"][()]
-        glued = f["grains/fixed"][()].astype(bool)
-        pfmt = _fmt(fr["position"].dtype)
-        have = set(fr)
-        tmp = out.with_name(out.name + ".tmp")
-        with open(tmp, "w") as fh:
-            for t in sel:
+    from .paths import PathError, RunLock, atomic_file, plan_outputs
+
+    try:  # the output is not the run file (also through a link), no link, no directory; exists only with force
+        locks = plan_outputs({"the export (--out)": out}, inputs={"the run file": run}, force=force)
+    except PathError as e:
+        raise ExportError(str(e)) from None
+
+    def damaged(e: Exception) -> ExportError:
+        first = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        return ExportError(f"{run} cannot be read ({first}): the file is damaged")
+
+    with RunLock(locks), _open(run) as f:
+        try:
+            if "frames" not in f or "position" not in f["frames"]:
+                raise ExportError(f"{run}: no /frames/position (not a warpgran run file)")
+            fr = f["frames"]
+            T, N, dim = fr["position"].shape
+            sel = parse_frames(frames, T)
+            scene = json.loads(f.attrs["scene"])
+            d = float(scene["grains"]["diameter"])
+            L = float(scene["box"]["length"]) * d
+            W = float(scene["box"]["width"]) * d if dim == 3 else d
+            radius = f["grains/radius"][()]
+            glued = f["grains/fixed"][()].astype(bool)
+            pfmt = _fmt(fr["position"].dtype)
+            have = set(fr)
+        except (OSError, KeyError, TypeError, ValueError) as e:
+            if isinstance(e, ExportError):
+                raise
+            raise damaged(e) from None
+
+        def frame(t):
+            try:
                 x = np.zeros((N, 3))
                 x[:, :dim] = fr["position"][t]
                 v = np.zeros((N, 3))
@@ -122,7 +139,14 @@ def export_run(run, out, *, fmt: str, frames: str | None = None, force: bool = F
                     img[:, :dim] = fr["image"][t]
                 p = fr["contact_pressure"][t] if "contact_pressure" in have else np.zeros(N)
                 c = fr["coordination"][t] if "coordination" in have else np.zeros(N, np.int64)
-                step, time = int(fr["step"][t]), float(fr["time"][t])
+                return x, v, w, img, p, c, int(fr["step"][t]), float(fr["time"][t])
+            except (OSError, KeyError, TypeError, ValueError) as e:  # HDF5's checksum of a damaged frame
+                raise damaged(e) from None
+
+        with atomic_file(out) as raw:
+            fh = io.TextIOWrapper(raw, encoding="utf-8", newline="\n")
+            for t in sel:
+                x, v, w, img, p, c, step, time = frame(t)
                 ylo, yhi = float(np.min(x[:, 1] - radius)), float(np.max(x[:, 1] + radius))
                 zlo, zhi = (0.0, W) if dim == 3 else (-0.5 * W, 0.5 * W)
                 if fmt == "lammps":
@@ -142,17 +166,24 @@ def export_run(run, out, *, fmt: str, frames: str | None = None, force: bool = F
                              f"Properties={props}\n")
                     body = np.column_stack([x, v, w, radius, glued, img, p, c])
                     np.savetxt(fh, body, fmt="X " + " ".join([pfmt] * 9 + ["%.17g"] + ["%d"] * 4 + [pfmt, "%d"]))
-        tmp.replace(out)
+            fh.flush()
+            fh.detach()  # atomic_file closes (fsyncs, renames) the binary file
     return len(sel)
 
 
 def cmd_export(args) -> int:
     from .cli import _err
 
+    from .paths import LockedError
+
     try:
         n = export_run(args.run, args.out, fmt=args.format, frames=args.frames, force=args.force)
     except ExportError as e:
         return _err(str(e))
+    except LockedError as e:
+        return _err(str(e), 4)
+    except OSError as e:  # writing the output (a full disk...): no partial file is left
+        return _err(f"could not write {args.out}: {e.strerror or e}", 5)
     import sys
 
     print(f"warpgran: wrote {n} frames to {args.out} ({args.format})", file=sys.stderr)

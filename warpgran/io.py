@@ -5,7 +5,8 @@ Layout (format ``warpgran-run/1``; every dataset carries a ``unit`` attribute)::
     /                      attrs: format, code_version, warp_version, device (e.g. "cpu", "cuda:0"),
                                   device_name, scene (resolved scene, JSON), dim, dt [s], thickness_2d [m],
                                   box_length (dim,) [m] (the periodic lengths; 0 along the open y axis),
-                                  periodic (dim,) bool
+                                  periodic (dim,) bool, run_id (hex; the run's checkpoints carry the same),
+                                  scene_sha256 (of the scene JSON); strings are fixed-length (see fixed_strings)
     /status                (1,) bytes: "running" | "complete" | "failed" | "interrupted" (a dataset,
                            so that it can change under SWMR)
     /message               (1,) bytes: the failure message, if any
@@ -28,12 +29,19 @@ Layout (format ``warpgran-run/1``; every dataset carries a ``unit`` attribute)::
                            int32 (i < j), normal_force (M,) N, tangential_force (M, dim) N (on i),
                            normal (M, dim) unit vector from j to i (frame_data.contact_list)
     /profiles/...          with a [profiles] section (``warpgran run``): warpgran.measure's layout
-    /last_good/...         on a failed run: the last state that passed the checks (same fields, no T axis)
+
+Every frame dataset carries an HDF5 ``fletcher32`` checksum per chunk (one frame): a corrupted frame cannot be
+read back silently. A failed run's last good state goes to the sidecar ``<run>.lastgood.h5`` (same fields, no T
+axis), whose path is then also recorded in ``/message``.
 
 Frames are appended and flushed one by one in SWMR mode, so a reader
 (``h5py.File(path, "r", swmr=True)``) sees every complete frame while the run
 goes on, and a killed run leaves a file holding every frame flushed before.
 A frame with a non-finite value is never written: the run stops first.
+
+Reading: :func:`open_run` is the one place that opens a run file for reading; it refuses a file shorter than its
+HDF5 superblock says (truncated, or cut while a writer extended it) at once, instead of letting HDF5's SWMR reader
+retry its metadata reads for minutes or read the missing bytes as zeros.
 
 XDMF sidecar (``run.xdmf``, for ParaView's XDMF reader): written when the file is created and
 rewritten atomically (a temporary file renamed over it) after frames are appended (after each of the
@@ -45,8 +53,11 @@ writer closed; a file left by a killed writer opens with ``h5py.File(path, "r", 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import stat
+import struct
 import time as _time
 from pathlib import Path
 
@@ -56,10 +67,131 @@ import numpy as np
 from . import __version__
 
 FORMAT = "warpgran-run/1"
+FRAME_FIELDS = ("step", "time", "position", "velocity", "angular_velocity", "contact_pressure", "coordination",
+                "mean_coordination", "image")
 
 
 class OutputExistsError(FileExistsError):
     pass
+
+
+class RunFileError(ValueError):
+    """A run file that cannot be read or continued (truncated, foreign, not HDF5); one line."""
+
+
+def fixed_strings(attrs: dict) -> dict:
+    """String attributes as fixed-length bytes: stored in the (checksummed) object header, where h5py's default
+    variable-length strings go to HDF5's global heap, which has no checksum and on which a changed byte can make
+    HDF5 loop for ever. Read them back with :func:`text`."""
+    return {k: np.bytes_(v.encode()) if isinstance(v, str) else v for k, v in attrs.items()}
+
+
+def text(value) -> str | None:
+    """A string attribute as str (fixed-length bytes decoded; None stays None)."""
+    if isinstance(value, (bytes, np.bytes_)):
+        return bytes(value).decode(errors="replace")
+    return None if value is None else str(value)
+
+
+def scene_sha256(scene) -> str:
+    """Digest of a scene's resolved JSON: a run file and its checkpoints carry it (hex)."""
+    return hashlib.sha256(scene.to_json().encode()).hexdigest()
+
+
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _superblock(path: Path) -> dict | str:
+    """{"size", "eof", "flags"} of an HDF5 file's superblock, or one line saying why it has none."""
+    try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            return f"{path} is not a regular file"
+        size = st.st_size
+        with open(path, "rb") as fh:
+            off = 0
+            while off + 64 <= size:
+                fh.seek(off)
+                head = fh.read(64)
+                if head[:8] == _HDF5_SIGNATURE:
+                    break
+                off = 512 if off == 0 else 2 * off
+            else:
+                return f"{path} is not an HDF5 file ({size} bytes, no HDF5 signature)"
+    except OSError as e:
+        return f"{path}: {e.strerror}"
+    version = head[8]
+    if version in (0, 1):
+        osz, start, flags = head[13], (24 if version == 0 else 28), int.from_bytes(head[20:24], "little")
+    elif version in (2, 3):
+        osz, start, flags = head[9], 12, head[11]
+    else:
+        return f"{path}: unknown HDF5 superblock version {version} (a damaged file?)"
+    if osz not in (2, 4, 8):
+        return f"{path}: damaged HDF5 superblock"
+    fmt = {2: "<H", 4: "<I", 8: "<Q"}[osz]
+    base = struct.unpack_from(fmt, head, start)[0]
+    eof = struct.unpack_from(fmt, head, start + 2 * osz)[0]
+    return {"size": size, "eof": None if eof == (1 << (8 * osz)) - 1 else base + eof, "flags": flags}
+
+
+def hdf5_truncation(path: str | Path) -> str | None:
+    """None for a file at least as long as its HDF5 superblock's end-of-file address; otherwise (or for a
+    file with no HDF5 superblock) one line saying why it cannot be read."""
+    sb = _superblock(Path(path))
+    if isinstance(sb, str):
+        return sb
+    if sb["eof"] is not None and sb["size"] < sb["eof"]:
+        return (f"{path} is truncated: {sb['size']} bytes, its HDF5 header says {sb['eof']} (the file was cut, "
+                f"or its writer was killed while extending it)")
+    return None
+
+
+SWMR_READ_ATTEMPTS = 10  # HDF5's default for SWMR readers is 100, with growing sleeps: minutes on a damaged file
+
+
+def _swmr_fapl():
+    """A file-access property list limiting SWMR metadata read attempts (``H5Pset_metadata_read_attempts``, which
+    h5py does not wrap: called in the libhdf5 h5py loaded), or None where that library cannot be found."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as fh:
+            lib = next(ln.split()[-1] for ln in fh if "/libhdf5" in ln and "libhdf5_hl" not in ln
+                       and os.path.basename(ln.split()[-1]).startswith("libhdf5"))
+        fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
+        if ctypes.CDLL(lib).H5Pset_metadata_read_attempts(ctypes.c_int64(fapl.id), ctypes.c_uint(SWMR_READ_ATTEMPTS)) < 0:
+            return None
+        return fapl
+    except (OSError, StopIteration, AttributeError):
+        return None
+
+
+def open_run(path: str | Path, *, swmr: bool = True) -> h5py.File:
+    """A run file opened for reading (also one a SWMR writer has open or left open when killed).
+    Raises RunFileError at once for a missing, non-HDF5, truncated or damaged file."""
+    path = Path(path)
+    if not path.exists():
+        raise RunFileError(f"{path}: no such file")
+    sb = _superblock(path)
+    why = hdf5_truncation(path)
+    if why:
+        raise RunFileError(why)
+    try:
+        return h5py.File(path, "r")
+    except OSError as e:
+        first = (str(e).splitlines() or [""])[0][:200]
+        if not swmr:
+            raise RunFileError(f"{path}: not a readable HDF5 file ({first})") from None
+    fapl = _swmr_fapl()
+    try:
+        if fapl is not None:
+            return h5py.File(h5py.h5f.open(os.fsencode(path), h5py.h5f.ACC_RDONLY | h5py.h5f.ACC_SWMR_READ, fapl=fapl))
+        if sb["flags"]:  # marked open by a writer: only a SWMR reader can open it (no retry limit here)
+            return h5py.File(path, "r", swmr=True)
+    except OSError as e:
+        first = (str(e).splitlines() or [""])[0][:200]
+    raise RunFileError(f"{path}: not a readable HDF5 file ({first}): it is damaged")
 
 
 class H5Writer:
@@ -82,10 +214,13 @@ class H5Writer:
             return
         if path.exists() and not force:
             raise OutputExistsError(f"output file {path} exists (use --force to overwrite)")
+        if path.is_symlink():
+            raise OutputExistsError(f"output file {path} is a symbolic link: warpgran writes no file through a link")
         path.parent.mkdir(parents=True, exist_ok=True)
         if not os.access(path.parent, os.W_OK):
             raise PermissionError(f"output directory {path.parent} is not writable")
         self.path = path
+        self.lastgood_path: Path | None = None
         md = sim.model
         n, dim = md.n, md.dim
         self.f = h5py.File(path, "w", libver="latest")
@@ -93,10 +228,11 @@ class H5Writer:
         import warp as wp
 
         periodic = np.array([True, False, True][:dim])
-        f.attrs.update(format=FORMAT, code_version=__version__, warp_version=wp.config.version,
-                       device=str(md.device), device_name=str(wp.get_device(md.device).name),
-                       scene=sim.scene.to_json(), dim=dim, dt=md.dt, thickness_2d=md.thickness_2d,
-                       box_length=np.where(periodic, md.box, 0.0), periodic=periodic)
+        f.attrs.update(fixed_strings(dict(
+            format=FORMAT, code_version=__version__, warp_version=wp.config.version, device=str(md.device),
+            device_name=str(wp.get_device(md.device).name), scene=sim.scene.to_json(), dim=dim, dt=md.dt,
+            thickness_2d=md.thickness_2d, box_length=np.where(periodic, md.box, 0.0), periodic=periodic,
+            run_id=sim.run_id, scene_sha256=scene_sha256(sim.scene))))
         f.create_dataset("status", data=np.array([b"running"], dtype="S32"))
         f.create_dataset("message", data=np.array([b""], dtype="S4096"))
         g = f.create_group("grains")
@@ -120,7 +256,8 @@ class H5Writer:
         }
         for name, (shape, dtype, unit) in self.fields.items():
             chunk = (1,) + shape if shape else (1024,)
-            ds = fr.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype, chunks=chunk)
+            ds = fr.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype, chunks=chunk,
+                                   fletcher32=True)
             ds.attrs["unit"] = unit
         if contacts:
             from .frame_data import ContactsOutput
@@ -132,7 +269,13 @@ class H5Writer:
         f.flush()
         self.frames = 0
         self.times: list[float] = []
-        self._write_xdmf()
+        try:
+            self._write_xdmf()
+        except OSError as e:  # e.g. a full disk: the file says so, and is closed (no writer holds it)
+            self._set_status("failed", f"could not write the XDMF sidecar: {e}")
+            self.f = None
+            f.close()
+            raise
 
     def _reopen(self, path: Path, sim) -> None:
         """Continue a file after a restart: drop frames later than the checkpoint's step.
@@ -140,6 +283,8 @@ class H5Writer:
         A file left by a killed SWMR writer keeps its "open for writing" flag and can then only be
         opened for reading (``swmr=True``); it is then copied, frame by frame, into a fresh file."""
         self.path = path
+        self.lastgood_path = None
+        check_resume_target(path, run_id=sim.run_id, scene=sim.scene, step=sim.step_count)
         try:
             self.f = h5py.File(path, "r+", libver="latest")
         except OSError:
@@ -148,7 +293,7 @@ class H5Writer:
         fr = self.f["frames"]
         steps = fr["step"][()]
         keep = int(np.searchsorted(steps, sim.step_count, side="right"))
-        self.fields = {name: (fr[name].shape[1:], fr[name].dtype, fr[name].attrs["unit"]) for name in fr}
+        self.fields = {name: (fr[name].shape[1:], fr[name].dtype, fr[name].attrs.get("unit")) for name in FRAME_FIELDS}
         for name in fr:
             fr[name].resize(keep, axis=0)
         self.frames = keep
@@ -160,12 +305,13 @@ class H5Writer:
         for x in self.extras:
             x.reopen(self.f, sim)
         self.f["status"][0] = b"running"
+        self.f["message"][0] = b""
         self.f.swmr_mode = True
         self.f.flush()
 
     @staticmethod
     def _ds(group, name, *, data, unit):
-        ds = group.create_dataset(name, data=data)
+        ds = group.create_dataset(name, data=data, fletcher32=data.size > 0)
         ds.attrs["unit"] = unit
         return ds
 
@@ -184,14 +330,24 @@ class H5Writer:
         data.update(step=sim.step_count, time=sim.time, image=self.images.numpy(),
                     mean_coordination=float(np.mean(data["coordination"][mob])) if mob.any() else 0.0)
         fr = self.f["frames"]
-        for x in self.extras:
-            if hasattr(x, "write_frame"):
-                x.write_frame(self.f, sim)
-        for name in self.fields:
-            ds = fr[name]
-            ds.resize(self.frames + 1, axis=0)
-            ds[self.frames] = data[name]
-            ds.flush()
+        try:
+            for x in self.extras:
+                if hasattr(x, "write_frame"):
+                    x.write_frame(self.f, sim)
+            for name in self.fields:
+                ds = fr[name]
+                ds.resize(self.frames + 1, axis=0)
+                ds[self.frames] = data[name]
+                ds.flush()
+        except BaseException:  # e.g. a full disk: leave no half-written frame behind (best effort)
+            try:
+                for name in self.fields:
+                    if fr[name].shape[0] > self.frames:
+                        fr[name].resize(self.frames, axis=0)
+                        fr[name].flush()
+            except Exception:  # noqa: BLE001 - the first error is the one to report
+                pass
+            raise
         self.frames += 1
         self.times.append(float(sim.time))
         if self.frames <= 100 or _time.perf_counter() - self._xdmf_time >= 2.0:
@@ -206,15 +362,23 @@ class H5Writer:
         self._xdmf_time = _time.perf_counter()
 
     def failure(self, sim, message: str) -> None:
-        """Record the failure and, in SWMR-compatible form, nothing else: the last good state goes to a sidecar."""
-        self._set_status("failed", message)
+        """Record the failure and, in SWMR-compatible form, nothing else: the last good state goes to a sidecar
+        (written atomically; ``lastgood_path`` is set once it exists, and /message then names it)."""
         if sim.last_good is not None:
             side = self.path.with_suffix(".lastgood.h5")
-            with h5py.File(side, "w") as g:
-                g.attrs.update(format=FORMAT + "/last-good", scene=sim.scene.to_json(), step=sim.last_good_step,
-                               time=sim.last_good_step * sim.model.dt, message=message)
-                for k, v in self._frame(sim, sim.last_good).items():
-                    g.create_dataset(k, data=v)
+            try:
+                from .paths import atomic_file
+
+                with atomic_file(side) as fh, h5py.File(fh, "w") as g:
+                    g.attrs.update(format=FORMAT + "/last-good", scene=sim.scene.to_json(), step=sim.last_good_step,
+                                   time=sim.last_good_step * sim.model.dt, message=message, run_id=sim.run_id)
+                    for k, v in self._frame(sim, sim.last_good).items():
+                        g.create_dataset(k, data=v)
+                self.lastgood_path = side
+                message += f"; the last good state (step {sim.last_good_step}) is in {side}"
+            except OSError as e:
+                message += f"; the last good state could not be written ({e})"
+        self._set_status("failed", message)
 
     def _set_status(self, status: str, message: str | None = None) -> None:
         self.f["status"][0] = status.encode()
@@ -223,40 +387,92 @@ class H5Writer:
             self.f["message"][0] = message.encode()[:4096]
             self.f["message"].flush()
 
-    def close(self, status: str = "complete") -> None:
-        if self.f:
-            if self.f["status"][0] == b"running":
-                self._set_status(status)
-            self.f.flush()
+    def close(self, status: str = "complete", message: str | None = None) -> None:
+        """Write the XDMF sidecar, set the status (if still "running") and its message, close the file.
+
+        For "complete" the sidecar comes first and its OSError propagates with the file still open and
+        "running" (the caller then closes it as "failed"): a file reads "complete" only once all is written."""
+        if not self.f:
+            return
+        f = self.f
+        try:
             self._write_xdmf()
-            self.f.close()
+        except OSError:
+            if status == "complete":
+                raise
+        try:
+            if f["status"][0] == b"running":
+                self._set_status(status, message)
+            f.flush()
+        finally:
             self.f = None
+            f.close()
+
+
+def check_resume_target(path: Path, *, run_id: str, scene, step: int) -> None:
+    """Refuse (RunFileError) to continue a run file that is not the checkpoint's: truncated or damaged, not a
+    warpgran run file, another run's (run_id) or scene's (scene_sha256), or whose frames up to the checkpoint's
+    step do not read back intact (fletcher32)."""
+    again = "move it away and --resume again (a new run file is written from the checkpoint's step)"
+    try:
+        with open_run(path) as f:
+            if text(f.attrs.get("format")) != FORMAT or "status" not in f or "grains" not in f or "frames" not in f \
+                    or sorted(f["frames"]) != sorted(FRAME_FIELDS):
+                raise RunFileError(f"{path} is not a warpgran run file: {again}")
+            rid = text(f.attrs.get("run_id"))
+            if rid is None:
+                raise RunFileError(f"{path} has no run id (written by an older warpgran): it cannot be proven to "
+                                   f"belong to the checkpoint; {again}")
+            if rid != str(run_id) or text(f.attrs.get("scene_sha256")) != scene_sha256(scene):
+                raise RunFileError(f"{path} belongs to another run (run id {rid}, the checkpoint's is {run_id}): "
+                                   f"give the run's own --out, or {again}")
+            if int(f.attrs.get("dim", -1)) != scene.dim or float(f.attrs.get("dt", -1.0)) != scene.dt:
+                raise RunFileError(f"{path}: its dim/dt attributes do not match its scene: the file is damaged; {again}")
+            for name in f["grains"]:
+                f["grains"][name][()]  # read: HDF5 checks the fletcher32 checksums
+            fr = f["frames"]
+            steps = fr["step"][()]
+            if steps.size and (np.any(np.diff(steps) <= 0) or steps[0] < 0):
+                raise RunFileError(f"{path}: its frame steps are not increasing: the file is damaged; {again}")
+            keep = int(np.searchsorted(steps, step, side="right"))  # the frames the run keeps
+            every = scene.time.output_every
+            if step > 0 and every > 0 and (keep == 0 or steps[keep - 1] < step - step % every):
+                raise RunFileError(f"{path}: its frames end at step {steps[keep - 1] if keep else 'none'}, before "
+                                   f"step {step - step % every} of the checkpoint's run (an older copy?): {again}")
+            for i in range(keep):
+                for name in fr:
+                    fr[name][i]
+    except RunFileError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as e:
+        first = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        raise RunFileError(f"{path} cannot be read back ({first}): the file is damaged; {again}") from None
 
 
 def _recover(path: Path) -> None:
-    """Rewrite a run file whose writer was killed (readable with swmr=True only) as a closed file."""
-    tmp = path.with_name(path.name + ".recover")
-    with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
-        for k, v in src.attrs.items():
-            dst.attrs[k] = v
+    """Rewrite a run file whose writer was killed (readable with swmr=True only) as a closed file, atomically
+    (fletcher32 checksums verified on the way: a corrupt frame raises OSError instead of being copied)."""
+    from .paths import atomic_file
+
+    def copy(src: h5py.Group, dst: h5py.Group) -> None:  # groups at any depth (e.g. /profiles/<field>/...)
+        dst.attrs.update(dict(src.attrs))
         for name in src:
             obj = src[name]
             if isinstance(obj, h5py.Group):
-                g = dst.create_group(name)
-                g.attrs.update(dict(obj.attrs))
-                for k in obj:
-                    ds = obj[k]
-                    maxshape = ds.maxshape
-                    g.create_dataset(k, data=ds[()], maxshape=maxshape, chunks=ds.chunks)
-                    g[k].attrs.update(dict(ds.attrs))
+                copy(obj, dst.create_group(name))
             else:
-                dst.create_dataset(name, data=obj[()])
-    os.replace(tmp, path)
+                ds = dst.create_dataset(name, data=obj[()], maxshape=obj.maxshape, chunks=obj.chunks,
+                                        fletcher32=obj.fletcher32)
+                ds.attrs.update(dict(obj.attrs))
+
+    with (open_run(path) as src, atomic_file(path) as fh,
+          h5py.File(fh, "w", libver="latest") as dst):
+        copy(src, dst)
 
 
 def read_frames(path: str | Path) -> dict:
     """All frames of a run file as numpy arrays, plus 'radius', 'fixed' and the scene dict."""
-    with h5py.File(path, "r", swmr=True) as f:
+    with open_run(path) as f:
         out = {k: f["frames"][k][()] for k in f["frames"]}
         out["radius"] = f["grains/radius"][()]
         out["fixed"] = f["grains/fixed"][()]
@@ -267,10 +483,12 @@ def read_frames(path: str | Path) -> dict:
 
 
 def _replace_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (a temporary file renamed over it)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    """Write ``text`` to ``path`` atomically (:func:`warpgran.paths.atomic_file`: a fresh temporary file with a
+    random name, renamed over it; a link planted at a temporary name is never followed)."""
+    from .paths import atomic_file
+
+    with atomic_file(path) as fh:
+        fh.write(text.encode())
 
 
 def xdmf_text(name: str, *, times, n: int, dim: int, prec: int, ang3: bool, names=(), grains=()) -> str:
@@ -321,7 +539,7 @@ def write_xdmf(path: str | Path) -> Path:
     directly (File > Open, "XDMF Reader"). The run writer keeps it up to date itself; this is for files
     made otherwise (e.g. recovered)."""
     path = Path(path)
-    with h5py.File(path, "r", swmr=True) as f:
+    with open_run(path) as f:
         fr = f["frames"]
         T, N, dim = fr["position"].shape
         xml = xdmf_text(path.name, times=fr["time"][()], n=N, dim=dim, prec=fr["position"].dtype.itemsize,

@@ -259,15 +259,14 @@ def write_profiles(path, profiles, *, attrs: dict, group: str = "profiles", forc
 
 
 def _open(path):
-    import h5py
+    """A run file for reading (:func:`warpgran.io.open_run`: also while its writer runs; a truncated or damaged
+    file fails at once instead of keeping HDF5's SWMR reader retrying for minutes)."""
+    from .io import RunFileError, open_run
 
     try:
-        return h5py.File(path, "r", swmr=True)
-    except (OSError, ValueError):
-        try:
-            return h5py.File(path, "r")
-        except OSError as e:
-            raise ProfilesError(f"{path}: not a readable HDF5 file ({e})") from None
+        return open_run(path)
+    except RunFileError as e:
+        raise ProfilesError(str(e)) from None
 
 
 def read_profiles(path, group: str = "profiles") -> dict:
@@ -278,6 +277,14 @@ def read_profiles(path, group: str = "profiles") -> dict:
     path = str(path)
     if not Path(path).exists():
         raise ProfilesError(f"{path}: no such run file")
+    try:
+        return _read_profiles(path, group)
+    except (OSError, KeyError, TypeError) as e:  # a damaged file (HDF5's checksums, missing objects)
+        first = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        raise ProfilesError(f"{path}: /{group} cannot be read ({first}): the file is damaged") from None
+
+
+def _read_profiles(path: str, group: str) -> dict:
     with _open(path) as f:
         if group not in f:
             raise ProfilesError(f"{path}: no /{group} group (coarse-grained profiles, written by "

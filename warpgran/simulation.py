@@ -15,6 +15,8 @@ writers receive the last good state (kept on the device, copied at each check).
 
 from __future__ import annotations
 
+import uuid
+
 import numpy as np
 import warp as wp
 
@@ -49,6 +51,7 @@ class Simulation:
             self.solver.initialize(state, self.control)
         self.solver.check(state)
         self.writers: list = []
+        self.run_id = uuid.uuid4().hex  # written to the run file and the checkpoints (resume() sets the original)
         self._written: dict = {}  # id(writer) -> step of its last write (a writer writes a step once)
         self.chunk_hooks: list = []  # hook(sim) after every chunk that passed the checks (e.g. io.ImageTracker)
         self.checkpoint_path = None
@@ -100,8 +103,8 @@ class Simulation:
                 if ck:
                     n = min(n, ck - (self._step % ck))
                 self._apply_schedule()
-                self.solver.step(self.state, self.control, n)
-                try:
+                try:  # the step itself raises SimulationError too (e.g. a neighbour overflow at a rebuild)
+                    self.solver.step(self.state, self.control, n)
                     self._launch_escape_check()
                     self.solver.check(self.state)  # synchronises: the escape flags are on the host after it
                     self._check_escape()
@@ -201,9 +204,13 @@ class Simulation:
                 self.set_slope(theta, override=False)
 
     def _fail(self, err: Exception) -> None:
+        """Writers record the failure (and the last good state); one writer's own failure stops no other."""
         for w in self.writers:
             if hasattr(w, "failure"):
-                w.failure(self, str(err))
+                try:
+                    w.failure(self, str(err))
+                except OSError:
+                    pass
 
     def output(self, *, every: int | None = None, final: bool = False) -> None:
         """Call the writers that are due at this step: all of them without ``every``; else those whose
