@@ -87,7 +87,9 @@ start and end of batches.
 
 Exit status of the command: 0 every run done, 1 some run failed (or the analysis found nothing to
 analyse), 2 invalid spec or arguments, 3 runs left incomplete or pending by ``--wall-limit`` (run the same
-command again to continue), 130 interrupted (finished runs are kept; run it again to continue).
+command again to continue), 4 another warpgran study writes the same OUT (its pid is named; the lock file is
+``OUT/study.lock``), 130 interrupted (finished runs are kept; run it again to continue). The JSON files are
+written atomically (a fresh temporary file renamed over them: :func:`warpgran.paths.atomic_file`).
 """
 
 from __future__ import annotations
@@ -398,9 +400,12 @@ def _jsonable(x):
 
 
 def _write_json(path: Path, data) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_jsonable(data), indent=1))
-    os.replace(tmp, path)
+    """Atomically: a fresh temporary file (random name, O_EXCL: no planted link is followed) renamed over path."""
+    from warpgran.paths import atomic_file
+
+    text = json.dumps(_jsonable(data), indent=1)
+    with atomic_file(path) as fh:
+        fh.write(text.encode())
 
 
 _ASSIGNED_DEVICE: str | None = None  # set on a Dask worker by start_dask (worker k of a local cluster: cuda:k)
@@ -508,7 +513,10 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
         rd = Path(c["run_dir"])
         status = r.get("status", "failed")
         if status == "done" and r.get("times") is not None and not (rd / "vbar.npz").exists():
-            np.savez(rd / "vbar.npz", times=np.asarray(r["times"], float), vbar=np.asarray(r["vbar"], float))
+            from warpgran.paths import atomic_file
+
+            with atomic_file(rd / "vbar.npz") as fh:
+                np.savez(fh, times=np.asarray(r["times"], float), vbar=np.asarray(r["vbar"], float))
         times = r.get("times")
         reserved = ("times", "vbar", "status", "message", "device", "run_id", "case", "format", "batch", "runner",
                     "host", "worker", "finished", "t_end", "n_samples", "device_name")
@@ -553,7 +561,10 @@ def run_sweep(spec: Spec, *, out, device: str = "cpu", runner=None, client=None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if spec.text:
-        (out / "spec.toml").write_text(spec.text)
+        from warpgran.paths import atomic_file
+
+        with atomic_file(out / "spec.toml") as fh:
+            fh.write(spec.text.encode())
     runner = runner or default_runner()
     cases = expand(spec, out)
     todo = [c for c in cases if not is_done(c)]
@@ -722,6 +733,31 @@ def _runner(name: str):
     return default_runner()
 
 
+def _sweep(a, spec, out: Path, runner, err) -> int:
+    """The sweep of ``warpgran study`` (under the study lock): 0 all done, 1 some failed, 3 some left, 130."""
+    client = cluster = None
+    t0 = time.perf_counter()
+    try:
+        if a.dask:
+            client, cluster = start_dask(a.dask, device=a.device, workers=a.workers)
+        index = run_sweep(spec, out=out, device=a.device, runner=runner, client=client, max_grains=a.max_grains,
+                          max_scenes=a.max_scenes, progress=_Bars(a.quiet), wall_limit=a.wall_limit)
+    except KeyboardInterrupt:
+        return err(f"interrupted; finished runs are kept in {out}: run the same command again to continue", 130)
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    bad = [r for r in index["runs"] if r["status"] != "done"]
+    print(f"warpgran study: {len(index['runs']) - len(bad)}/{len(index['runs'])} runs done in {out} "
+          f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    for r in bad:
+        print(f"warpgran study: {r['run_id']}: {r['status']}: {r['message']}", file=sys.stderr)
+    rc = 1 if any(r["status"] == "failed" for r in bad) else (3 if bad else 0)
+    return rc
+
+
 def main(argv=None) -> int:
     p = make_parser()
     try:
@@ -787,26 +823,28 @@ def main(argv=None) -> int:
     studies_log.setLevel(logging.INFO)
     rc = 0
     if not a.analysis_only:
-        client = cluster = None
-        t0 = time.perf_counter()
+        from warpgran.paths import LockedError, PathError, RunLock
+
+        if out.exists() and not out.is_dir() or out.is_symlink():
+            return err(f"--out {out}: is {'a symbolic link' if out.is_symlink() else 'a file'}; give a directory "
+                       f"(new or of this study)")
         try:
-            if a.dask:
-                client, cluster = start_dask(a.dask, device=a.device, workers=a.workers)
-            index = run_sweep(spec, out=out, device=a.device, runner=runner, client=client, max_grains=a.max_grains,
-                              max_scenes=a.max_scenes, progress=_Bars(a.quiet), wall_limit=a.wall_limit)
-        except KeyboardInterrupt:
-            return err(f"interrupted; finished runs are kept in {out}: run the same command again to continue", 130)
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            return err(f"--out {out}: {e.strerror}")
+        lock = RunLock([out / "study.lock"])  # one study writes OUT at a time
+        try:
+            lock.acquire()
+        except LockedError as e:
+            return err(str(e), 4)
+        except PathError as e:
+            return err(str(e))
+        try:
+            rc = _sweep(a, spec, out, runner, err)
         finally:
-            if client is not None:
-                client.close()
-            if cluster is not None:
-                cluster.close()
-        bad = [r for r in index["runs"] if r["status"] != "done"]
-        print(f"warpgran study: {len(index['runs']) - len(bad)}/{len(index['runs'])} runs done in {out} "
-              f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
-        for r in bad:
-            print(f"warpgran study: {r['run_id']}: {r['status']}: {r['message']}", file=sys.stderr)
-        rc = 1 if any(r["status"] == "failed" for r in bad) else (3 if bad else 0)
+            lock.release()
+        if rc == 130:
+            return rc
     if not a.no_analysis:
         from . import t1_analysis
 

@@ -576,7 +576,7 @@ class RerunWriter(Writer):
         self._rec.text(f"run failed at step {sim.step_count}: {message}", level="ERROR")
         self._rec.close("failed")
 
-    def close(self, status: str = "complete") -> None:
+    def close(self, status: str = "complete", message: str | None = None) -> None:
         if self._rec.closed:
             return
         if status == "complete" and self._rec.last_step != self.sim.step_count:

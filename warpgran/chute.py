@@ -291,10 +291,15 @@ def prepare(scene, *, device: str = "cpu", path=None, ke_tol: float = 1e-6, drag
 def save_prepared(sim, path, **meta) -> Path:
     """Save the grains and neighbour lists of ``sim`` (format warpgran-prepared/1): positions, velocities,
     spins, radii, glued flags, neighbour lists with shear history, the scene (JSON) and ``meta``. A path
-    ending in ``.h5``/``.hdf5`` gets an HDF5 file (root attributes format, scene, meta, code_version; one
-    dataset per array, with a ``unit`` attribute), any other an npz file. Positions are hi + lo in float64
-    with "mixed" precision (``State.numpy``)."""
+    ending in ``.h5``/``.hdf5`` gets an HDF5 file (root attributes format, scene, meta, code_version, device and
+    ``sha256``, a digest of the other attributes and the arrays, checked by :func:`load_prepared`; one dataset
+    per array, with a ``unit`` attribute), any other an npz file (at exactly ``path``; zip's CRC32 checks its
+    members). Written atomically (a fresh temporary file renamed over ``path``: :func:`warpgran.paths.atomic_file`).
+    Positions are hi + lo in float64 with "mixed" precision (``State.numpy``)."""
     from . import __version__
+    from .checkpoint import _digest
+    from .io import fixed_strings
+    from .paths import atomic_file
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -306,40 +311,63 @@ def save_prepared(sim, path, **meta) -> Path:
         import h5py
 
         units = dict(position="m", velocity="m/s", angular_velocity="rad/s", radius="m", nbr_hist="m")
-        tmp = path.with_name(path.name + ".tmp")
-        with h5py.File(tmp, "w") as f:
-            f.attrs.update(format=PREPARED_FORMAT, scene=sim.scene.to_json(), meta=json.dumps(meta),
-                           code_version=__version__, device=str(md.device))
+        attrs = fixed_strings(dict(format=PREPARED_FORMAT, scene=sim.scene.to_json(), meta=json.dumps(meta),
+                                   code_version=__version__, device=str(md.device)))
+        attrs["sha256"] = fixed_strings({"s": _digest(attrs, arrays)})["s"]
+        with atomic_file(path) as fh, h5py.File(fh, "w") as f:
+            f.attrs.update(attrs)
             for k, v in arrays.items():
                 f.create_dataset(k, data=v).attrs["unit"] = units.get(k, "1")
-        tmp.replace(path)
         return path
-    np.savez_compressed(path, format=PREPARED_FORMAT, scene=sim.scene.to_json(), meta=json.dumps(meta), **arrays)
+    with atomic_file(path) as fh:
+        np.savez_compressed(fh, format=PREPARED_FORMAT, scene=sim.scene.to_json(), meta=json.dumps(meta), **arrays)
     return path
 
 
 def load_prepared(path) -> dict:
     """The arrays and the scene dict of a prepared file (HDF5 or npz, see :func:`save_prepared`);
-    ValueError if it is not one."""
+    ValueError (one line) if it is not one, or is truncated, damaged or changed (its digest)."""
     import h5py
 
+    from .checkpoint import _digest
+    from .io import hdf5_truncation, text
+
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory, not a {PREPARED_FORMAT} file")
     if h5py.is_hdf5(path):
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("format") != PREPARED_FORMAT:
-                raise ValueError(f"{path}: not a {PREPARED_FORMAT} file (format {f.attrs.get('format')!r})")
-            out = {k: f[k][()] for k in PREPARED_ARRAYS}
-            out.update(format=PREPARED_FORMAT, scene=f.attrs["scene"], meta=f.attrs["meta"])
+        why = hdf5_truncation(path)
+        if why:
+            raise ValueError(why)
+        try:
+            with h5py.File(path, "r") as f:
+                fmt = text(f.attrs.get("format"))
+                if fmt != PREPARED_FORMAT:
+                    raise ValueError(f"{path}: not a {PREPARED_FORMAT} file (format {fmt!r})")
+                attrs = dict(f.attrs)
+                out = {k: f[k][()] for k in PREPARED_ARRAYS}
+        except (OSError, KeyError, TypeError, RuntimeError) as e:
+            first = (str(e).splitlines() or [type(e).__name__])[0][:200]
+            raise ValueError(f"{path}: unreadable ({first}): it is damaged or not a {PREPARED_FORMAT} file") from None
+        if "sha256" in attrs and text(attrs["sha256"]) != _digest(attrs, out):  # files before the digest: none
+            raise ValueError(f"{path} is corrupt: the sha256 digest of its arrays and attributes does not match "
+                             f"(a changed byte); prepare it again")
+        out.update(format=PREPARED_FORMAT, scene=text(attrs.get("scene")), meta=text(attrs.get("meta")))
     else:
         try:
             with np.load(path, allow_pickle=False) as z:
                 out = {k: z[k] for k in z.files}
-        except (OSError, ValueError) as e:
-            raise ValueError(f"{path}: not a {PREPARED_FORMAT} file ({e})") from None
-    if str(out.get("format")) != PREPARED_FORMAT:
+        except Exception as e:  # noqa: BLE001 - zip's errors (BadZipFile, zlib.error, EOFError...): not a prepared file
+            first = (str(e).splitlines() or [type(e).__name__])[0][:200]
+            raise ValueError(f"{path}: not a {PREPARED_FORMAT} file ({first})") from None
+    if str(out.get("format")) != PREPARED_FORMAT or any(k not in out for k in PREPARED_ARRAYS):
         raise ValueError(f"{path}: not a {PREPARED_FORMAT} file")
-    out["scene"] = json.loads(str(out["scene"]))
-    out["meta"] = json.loads(str(out["meta"]))
+    try:
+        out["scene"] = json.loads(str(out["scene"]))
+        out["meta"] = json.loads(str(out["meta"]))
+        int(out["scene"]["scene"]["dim"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{path}: its scene or meta attribute is damaged ({str(e)[:200]})") from None
     return out
 
 

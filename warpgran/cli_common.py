@@ -1,6 +1,8 @@
 """What the command's modules share (``warpgran.cli``, ``warpgran.workflow``, ``warpgran.export``): the one-line
-error, ``SECTION.KEY=VALUE`` overrides, and the solver's options from flags and environment variables (the only
-place where warpgran reads the environment). Imports no command module, so that none imports another back.
+error, ``SECTION.KEY=VALUE`` overrides, the scene of a command (``_load_scene``, ``scene_path``: the input no output
+may overwrite), the memory check before a run or a preparation (``_check_memory``, exit 5), and the solver's options
+from flags and environment variables (with cli.py, the only place where warpgran reads the environment). Imports
+no command module, so that none imports another back.
 """
 
 from __future__ import annotations
@@ -8,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
 
 
 def _err(msg: str, code: int = 2) -> int:
@@ -85,3 +88,40 @@ def parse_overrides(items) -> dict:
             v = value.strip()
         out.setdefault(section, {})[name] = v
     return out
+
+
+def scene_path(arg) -> Path:
+    """The file of a scene argument (a path, or a packaged scene name): an input no output may overwrite."""
+    from . import scene as sc
+
+    try:
+        return sc.resolve(arg)
+    except sc.SceneError:
+        return Path(arg)
+
+
+def _load_scene(args):
+    """The scene with its --set overrides; raises SceneError / ValueError (one line)."""
+    from . import scene as sc
+    from .build import check_buildable
+
+    scene = sc.load(args.scene)
+    if args.set:
+        try:
+            over = parse_overrides(args.set)
+        except ValueError as e:
+            raise ValueError(f"--set: {e}") from None
+        scene = scene.replace(**over)
+    check_buildable(scene)
+    return scene
+
+
+def _check_memory(scene, device: str) -> tuple[int, int | None]:
+    """(bytes needed, bytes available); raises MemoryError (one line) if the run cannot fit."""
+    from .build import available_memory, memory_estimate
+
+    need, free = memory_estimate(scene), available_memory(device)
+    if free is not None and need > free:
+        raise MemoryError(f"the run needs about {need / 1e9:.3g} GB of memory on {device}, {free / 1e9:.3g} GB "
+                          f"are available: make the scene smaller (packing.height, box.length)")
+    return need, free

@@ -368,7 +368,7 @@ class ProfileWriter(Writer):
         if self.profiler.n_samples >= self.average:
             self._emit(self.profiler.flush())
 
-    def close(self, status: str = "complete") -> None:
+    def close(self, status: str = "complete", message: str | None = None) -> None:
         if self.profiler is not None and self.profiler.n_samples > 0 and self._sim is not None:
             self._emit(self.profiler.flush())
         if self._file is not None:

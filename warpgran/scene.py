@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import warnings
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,10 +49,13 @@ class Key:
         if self.choices is not None:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         parts = []
+        def num(x):
+            return str(x) if isinstance(x, int) else f"{x:g}"
+
         if self.lo is not None:
-            parts.append(f"{'>' if self.lo_open else '>='} {self.lo:g}")
+            parts.append(f"{'>' if self.lo_open else '>='} {num(self.lo)}")
         if self.hi is not None:
-            parts.append(f"<= {self.hi:g}")
+            parts.append(f"<= {num(self.hi)}")
         t = self.type if isinstance(self.type, tuple) else (self.type,)
         kind = "/".join("number" if x in (int, float) else x.__name__ for x in t)
         kind = "number" if kind == "number/number" else kind
@@ -71,7 +73,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
         "name": Key(str, "scene", "", "free-form name of the scene"),
         "dim": Key(int, 2, "", "2: balls moving in the x-y plane (the paper's case); 3: spheres", choices=(2, 3)),
-        "seed": Key(int, 0, "", "seed of every random draw (sizes, packing)", lo=0),
+        "seed": Key(int, 0, "", "seed of every random draw (sizes, packing)", lo=0, hi=2**64 - 1),
         "preset": Key(str, "none", "", "speed/accuracy preset (warpgran/scenes/presets/NAME.toml: youngs_modulus, damping_rule, dt_factor, precision; each file's header states its cost and measured error): keys given in the scene win over the preset's", choices=("none", "paper", "balanced", "fast")),
         "precision": Key(str, "mixed", "", "float32; float64; mixed: float32 forces with compensated (hi+lo float32) positions, which keep overlaps of stiff grains exact far from the origin, and float64 velocities, which take the small kicks of a short dt without bias (see warpgran/kernels/features.py)", choices=("float32", "float64", "mixed")),
     },
@@ -339,26 +341,59 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError("contact.damping_law", c.damping_law, "'eq16' with contact.law = 'linear' (linear_damping is its dashpot)")
     if c.tangential_damping > 0.0 and c.tangential != "history":
         raise SceneError("contact.tangential_damping", c.tangential_damping, f"0 with contact.tangential = {c.tangential!r} (a dashpot of the 'history' shear spring; 'viscous' has viscous_friction)")
+    # minimum image: a grain must not touch two images of one neighbour (nor its own image) across a periodic axis
+    # (the contacts are those of the nearest image; the neighbour search lists each pair once, also in boxes of
+    # fewer than three cells)
+    reach = 2.0 * (g.size_max if g.size_sigma > 0 else 1.0)
+    for key, L in [("box.length", scene.box.length)] + ([("box.width", scene.box.width)] if scene.dim == 3 else []):
+        if L < reach:
+            raise SceneError(key, L, f">= {reach:g} [d]: twice the largest contact distance (grains.size_max); "
+                                     f"in a shorter periodic box a grain touches two periodic images of one "
+                                     f"neighbour (or its own image), and the nearest-image contact sees only one")
+    import numpy as np
+
     from .contact import numeric_range_problem, stable_dt  # local import: scene must not need warp
 
-    problem = numeric_range_problem(scene)
-    if problem is not None:
-        raise SceneError(*problem)
-    dt_max = stable_dt(scene)
-    try:
-        with warnings.catch_warnings():  # numpy's overflow warnings: the refusal below says it in one line
-            warnings.simplefilter("ignore", RuntimeWarning)
+    with np.errstate(all="ignore"):  # numpy's overflow warnings: the refusals below say it in one line
+        try:
+            problem = numeric_range_problem(scene)
+        except (ZeroDivisionError, OverflowError, ValueError):
+            problem = (*_most_extreme(scene), "a value with which the grain masses and contact force are numbers "
+                                              "float64 arithmetic can hold")
+        if problem is not None:
+            raise SceneError(*problem)
+        try:
             dt_max = stable_dt(scene)
-    except (OverflowError, ZeroDivisionError):
-        dt_max = float("nan")
-    if not math.isfinite(dt_max) or dt_max <= 0.0:  # extreme sizes or moduli: masses and stiffnesses out of range
-        raise SceneError("grains.diameter", g.diameter, "a size whose masses and contact stiffness are finite numbers "
-                         "(with material.youngs_modulus and grains.density): the stability bound of the time step "
-                         "cannot be computed")
+        except (ZeroDivisionError, OverflowError, ValueError):
+            dt_max = math.nan
+    if not (math.isfinite(dt_max) and dt_max > 0.0):  # extreme sizes or moduli: masses and stiffnesses out of range
+        key, val = _most_extreme(scene)
+        raise SceneError(key, val, "a value with which the grain masses, moments of inertia and contact stiffness "
+                                   "(from grains.diameter, grains.density, the material and contact keys) are "
+                                   "numbers float64 arithmetic can hold: the stability bound of the time step "
+                                   "cannot be computed")
     if scene.dt > dt_max:
         key = "time.dt" if scene.time.dt is not None else "time.dt_factor"
         val = scene.time.dt if scene.time.dt is not None else scene.time.dt_factor
         raise SceneError(key, val, f"time step {scene.dt:.3g} s exceeds the stability bound {dt_max:.3g} s of the contact stiffness (contact.stable_dt: time.dt_factor <= {dt_max / (scene.dt / scene.time.dt_factor) if scene.time.dt is None else dt_max / (g.diameter * math.sqrt(g.density / m.youngs_modulus)):.4g})")
+
+
+def _most_extreme(scene: Scene, keys=None) -> tuple[str, Any]:
+    """The key (and value) among ``keys`` (default: the mass and stiffness keys) furthest, in decades, from the
+    paper's value: the one to name when their combination leaves the range of floating-point numbers."""
+    ref = {"grains.diameter": 0.1, "grains.density": 2500.0, "material.youngs_modulus": 1.31e10,
+           "material.damping": 0.8, "contact.linear_stiffness": 1e6, "contact.linear_damping": 1.0}
+
+    def value(key):
+        sec, name = key.split(".")
+        return getattr(getattr(scene, sec), name)
+
+    def decades(key):
+        v = abs(value(key))
+        return abs(math.log10(v / ref[key])) if 0 < v < math.inf else 0.0
+
+    key = max(keys or ref, key=decades)
+    return key, value(key)
 
 
 SCENES_DIR = Path(__file__).resolve().parent / "scenes"
@@ -390,6 +425,11 @@ def load(path: str | Path) -> Scene:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as e:
         raise SceneError("<file>", str(path), f"valid TOML ({e})") from None
+    except UnicodeDecodeError as e:
+        raise SceneError("<file>", str(path), f"a UTF-8 TOML text file (byte {e.start} is not UTF-8: a binary "
+                                              f"file?)") from None
+    except RecursionError:
+        raise SceneError("<file>", str(path), "valid TOML (nested too deeply)") from None
     except OSError as e:
         raise SceneError("<file>", str(path), f"a readable file ({e.strerror})") from None
     return from_dict(data)

@@ -15,6 +15,8 @@ writers receive the last good state (kept on the device, copied at each check).
 
 from __future__ import annotations
 
+import uuid
+
 import numpy as np
 import warp as wp
 
@@ -50,6 +52,7 @@ class Simulation:
             self.solver.initialize(state, self.control)
         self.solver.check(state)
         self.writers: list = []  # warpgran.writers.Writer objects (frames, profiles, checkpoints, recordings)
+        self.run_id = uuid.uuid4().hex  # written to the run file and the checkpoints (resume() sets the original)
         self._written: dict = {}  # id(writer) -> step of its last write (a writer writes a step once)
         self.chunk_hooks: list = []  # hook(sim) after every chunk that passed the checks (e.g. io.ImageTracker)
         self.stop_requested: str | None = None  # set (e.g. by a signal handler) to stop between chunks
@@ -96,8 +99,8 @@ class Simulation:
                 for e in self._writer_intervals():
                     n = min(n, e - (self._step % e))
                 self._apply_schedule()
-                self.solver.step(self.state, self.control, n)
-                try:
+                try:  # the step itself raises SimulationError too (e.g. a neighbour overflow at a rebuild)
+                    self.solver.step(self.state, self.control, n)
                     self._launch_escape_check()
                     self.solver.check(self.state)  # synchronises: the escape flags are on the host after it
                     self._check_escape()
@@ -110,12 +113,14 @@ class Simulation:
                 if self.last_good is not None:
                     self.last_good.assign(self.state)
                     self.last_good_step = self._step
+                stop = self.stop_requested  # read once, before the writers: a stop that arrives while they
+                # write is handled after the next chunk, so the writers that see this stop all see it set
                 self.output(every=every)
                 if self._step % every == 0 and callback is not None:
                     callback(self)
-                if self.stop_requested:
+                if stop:
                     self.output(every=every, final=True)
-                    raise Interrupted(f"{self.stop_requested} at step {self._step} (t = {self.time:.6g} s)")
+                    raise Interrupted(f"{stop} at step {self._step} (t = {self.time:.6g} s)")
                 if bar is not None:
                     bar.update(n)
             if steps > 0:
@@ -187,8 +192,12 @@ class Simulation:
                 self.set_slope(theta, override=False)
 
     def _fail(self, err: Exception) -> None:
+        """Writers record the failure (and the last good state); one writer's own failure stops no other."""
         for w in self.writers:
-            w.failure(self, str(err))
+            try:
+                w.failure(self, str(err))
+            except OSError:  # e.g. a full disk: the run's own error is the one to report
+                pass
 
     def output(self, *, every: int | None = None, final: bool = False) -> None:
         """Call the writers that are due at this step: all of them without ``every``; else those whose

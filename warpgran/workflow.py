@@ -127,7 +127,7 @@ class RunProfiles(Writer, FileExtra):
         if self.group is not None:
             pf.append(self.group, self.profiler.profile(sim.state))
 
-    def close(self, status: str = "complete") -> None:
+    def close(self, status: str = "complete", message: str | None = None) -> None:
         self.group = None
 
 
@@ -187,43 +187,52 @@ def check_end(total: int, sim, scene) -> str | None:
 
 def cmd_prepare(args) -> int:
     from . import scene as sc
-    from .build import check_buildable
-    from .cli_common import _err, parse_overrides, solver_options
+    from .cli_common import _check_memory, _err, _load_scene, scene_path, solver_options
+    from .paths import LockedError, PathError, RunLock, plan_outputs
 
     try:
-        scene = sc.load(args.scene)
-        if args.set:
-            scene = scene.replace(**parse_overrides(args.set))
-        check_buildable(scene)
-    except sc.SceneError as e:
+        scene = _load_scene(args)  # the scene with --set (one-line errors naming the key)
+        options = solver_options(args)  # flags over the environment (cli_common reads it)
+    except (sc.SceneError, ValueError) as e:
         return _err(str(e))
-    except ValueError as e:
-        return _err(f"--set: {e}")
     out = Path(args.out)
-    if out.exists() and not args.force:
-        return _err(f"output file {out} exists (use --force to overwrite)")
-    parent = out.resolve().parent
-    if not parent.exists() or not os.access(parent, os.W_OK):
-        return _err(f"output directory {parent} does not exist or is not writable")
+    try:  # not the scene file, no link or directory, exists only with --force (warpgran/paths.py)
+        locks = plan_outputs({"the prepared state (--out)": out}, inputs={"the scene file": scene_path(args.scene)},
+                             force=args.force)
+    except PathError as e:
+        return _err(str(e))
     for name in ("ke_tol", "max_time", "relax_time"):
         v = getattr(args, name)
         if v is not None and not v > 0:
             return _err(f"--{name.replace('_', '-')} = {v}: a number > 0")
     import warp as wp
 
-    from . import chute
-    from .simulation import SimulationError
-
     try:
         wp.get_device(args.device)
     except Exception:
         return _err(f"--device = {args.device!r}: not available here (devices: "
                     + ", ".join(str(d) for d in wp.get_devices()) + ")")
-    kw = {k: getattr(args, k) for k in ("ke_tol", "max_time", "relax_time") if getattr(args, k) is not None}
     try:
-        options = solver_options(args)
-    except ValueError as e:
+        _check_memory(scene, args.device)
+    except MemoryError as e:
+        return _err(str(e), 5)
+    try:
+        with RunLock(locks):  # one writer of --out (exit 4 names the other)
+            return _prepare(args, scene, out, options)
+    except LockedError as e:
+        return _err(str(e), 4)
+    except PathError as e:
         return _err(str(e))
+
+
+def _prepare(args, scene, out: Path, options) -> int:
+    """The preparation itself, under the writer lock of ``out`` (see cmd_prepare); ``options``: the
+    ``SolverOptions`` of the command."""
+    from . import chute
+    from .cli_common import _err
+    from .simulation import SimulationError
+
+    kw = {k: getattr(args, k) for k in ("ke_tol", "max_time", "relax_time") if getattr(args, k) is not None}
     log.info(f"{scene.scene.name}: sedimentation under vertical gravity until at rest "
              f"(K = KE / (N m g d) < {kw.get('ke_tol', 1e-6):g}, with drag, then after a relaxation without) "
              f"on {args.device}")
@@ -234,6 +243,8 @@ def cmd_prepare(args) -> int:
         return _err(f"prepare failed: {e}", 3)
     except RuntimeError as e:
         return _err(f"{e} (raise --max-time, or --ke-tol)", 3)
+    except OSError as e:  # the state could not be written (a full disk...): no partial file is left
+        return _err(f"could not write {out}: {e.strerror or e}", 5)
     d = scene.diameter
     print(f"warpgran: prepared {prep.sim.model.n} grains ({prep.sim.model.n_fixed} glued) in {prep.time:.4g} s "
           f"({prep.steps} steps): K = {prep.ke_ratio:.3g} < {prep.ke_tol:g}, layer h = {prep.thickness / d:.4g} d, "

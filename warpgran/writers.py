@@ -16,8 +16,12 @@ class Writer:
       run's ``output_every``.
     - ``write(sim)``: at every output step (at most once per step), and at the end of a run or when it is
       stopped (``Simulation.output(final=True)``).
-    - ``failure(sim, message)``: the run stopped on a ``SimulationError`` (before the error propagates).
-    - ``close(status)``: the run is over: "complete", "failed" or "interrupted" (the command line calls it).
+    - ``failure(sim, message)``: the run stopped on a ``SimulationError`` (before the error propagates). The
+      Simulation catches an ``OSError`` of one writer's ``failure`` (a full disk...), so that it stops neither the
+      other writers nor the run's own error.
+    - ``close(status, message=None)``: the run is over: "complete", "failed" or "interrupted", with the line
+      that says why where there is one (the command line calls it: strictly for "complete", where an ``OSError``
+      means the outputs are not whole; best effort, every writer, for the others).
     """
 
     every_steps: int = 0
@@ -28,7 +32,7 @@ class Writer:
     def failure(self, sim, message: str) -> None:
         """Nothing by default."""
 
-    def close(self, status: str = "complete") -> None:
+    def close(self, status: str = "complete", message: str | None = None) -> None:
         """Nothing by default."""
 
 
@@ -52,10 +56,11 @@ class FileExtra:
         """Nothing by default."""
 
 
-def close_all(writers, status: str = "complete") -> None:
-    """``close(status)`` on every writer."""
+def close_all(writers, status: str = "complete", message: str | None = None) -> None:
+    """``close(status, message)`` on every writer, in order; the first exception propagates (the caller decides:
+    ``warpgran.cli`` closes the rest as "failed", best effort)."""
     for w in writers:
-        w.close(status)
+        w.close(status, message)
 
 
 __all__ = ["Writer", "FileExtra", "close_all"]
