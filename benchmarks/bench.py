@@ -8,13 +8,22 @@ softened grains (E = 1e8 Pa: the contact network, and so the work per step, is t
 of a settled bed; the stiffness only sets dt) before timing. Timing: ``Solver.step`` of
 ``--chunk`` steps, called ``--repeat`` times after three warm-up calls (graph captures), synchronised
 at both ends. Also prints the bytes a step must move at least (state read/written once,
-the neighbour list and history read once) against the copy bandwidth.
+the neighbour list and history read once) against the copy bandwidth, and the bytes it moves if no neighbour's
+data were found in a cache (each listed neighbour's position, velocity, spin, radius and inverse mass read from
+memory): the measured rate between the two says how much of the neighbour gather the caches absorb.
+
+Spatial sorting (issue 19, ``warpgran.sorter``): ``--sort-every 0,500`` times each value on the same settled bed
+(0: unsorted, the baseline), ``--sort-key`` the order, ``--shuffle`` builds the bed in a random grain order (the
+memory order of a long-mixed flow; the lattice order of a fresh bed is already nearly spatial). A sorted timing
+includes the sorter's two permutations per ``Solver.step`` call (use a long ``--chunk``); their own cost is
+reported (``permute_us``: one permutation of every array, measured; ``permute_bytes_per_grain``: what it moves).
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime
+import itertools
 import json
 import math
 import platform
@@ -22,6 +31,20 @@ import time
 
 import numpy as np
 import warp as wp
+
+
+def shuffled(sim, seed: int = 0):
+    """The same bed with its grains in a random memory order (a new Simulation; velocities and lists rebuilt)."""
+    from warpgran.model import make_model, make_state
+    from warpgran.simulation import Simulation
+
+    md = sim.model
+    perm = np.random.default_rng(seed).permutation(md.n)
+    h = sim.numpy()
+    model = make_model(sim.scene, radius=md.radius_np[perm], fixed=md.fixed_np[perm], device=md.device)
+    state = make_state(model, position=h["position"][perm], velocity=h["velocity"][perm],
+                       angular_velocity=h["angular_velocity"][perm])
+    return Simulation(sim.scene, device=md.device, model=model, state=state, keep_last_good=False)
 
 
 def bed_scene(*, dim: int, n_target: int, precision: str = "mixed", **over):
@@ -87,6 +110,44 @@ def min_bytes_per_grain(sim) -> float:
     return per
 
 
+def no_reuse_bytes_per_grain(sim) -> float:
+    """``min_bytes_per_grain`` plus, per listed neighbour, the neighbour data the force gather reads (x, its low
+    part with "mixed", v_half, w_half, radius, 1/m) as if none came from a cache: an upper bound of the traffic."""
+    md = sim.model
+    fb = 8 if md.features.precision == "float64" else 4
+    vb = 4 if md.features.precision == "float32" else 8  # velocities are float64 in "mixed"
+    d = md.dim
+    a = 1 if d == 2 else 3
+    per_nb = fb * d + vb * d + fb * a + 2 * fb
+    if md.features.precision == "mixed":
+        per_nb += fb * d
+    nb = float(sim.state.nbr_count.numpy().mean())
+    return min_bytes_per_grain(sim) + nb * per_nb
+
+
+def permute_bytes_per_grain(sim) -> float:
+    """Bytes one permutation of the sorter moves per grain: each per-grain array gathered into a buffer and
+    copied back (4 passes of its size), the lists likewise (``warpgran.sorter.Sorter._permute``)."""
+    srt = sim.solver.sorter
+    st = sim.state
+    arrays = [a for a, _ in srt.arrays(st, sim.control)] + [st.nbr_count, st.nbr_index, st.nbr_hist]
+    return 4.0 * sum(a.capacity for a in arrays) / sim.model.n
+
+
+def time_permutation(sim, repeat: int = 3) -> float:
+    """Seconds of one permutation of every array (an enter + leave pair of the sorter, halved)."""
+    srt, st, ct = sim.solver.sorter, sim.state, sim.control
+    if srt.identity:
+        return float("nan")
+    wp.synchronize_device(sim.model.device)
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        srt.enter(st, ct)
+        srt.leave(st, ct)
+    wp.synchronize_device(sim.model.device)
+    return (time.perf_counter() - t0) / (2 * repeat)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--device", default="cpu")
@@ -99,6 +160,10 @@ def main(argv=None):
     p.add_argument("--schemes", default="", help="comma-separated Solver.scheme values timed on each bed (default: "
                                                  "the solver's choice)")
     p.add_argument("--copy-bandwidth", type=float, default=0.0, help="measured copy bandwidth [B/s] (0: measure)")
+    p.add_argument("--sort-every", default="0", help="comma-separated Solver.sort_every values timed on each bed "
+                                                     "(steps between spatial sorts; 0: unsorted)")
+    p.add_argument("--sort-key", default="morton", help="Solver.sort_key: morton or cell")
+    p.add_argument("--shuffle", action="store_true", help="time the settled bed in a random grain order")
     p.add_argument("--json")
     a = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING  # no init banner or module-load lines on stdout
@@ -117,24 +182,40 @@ def main(argv=None):
                 sim = Simulation(scene, device=a.device, keep_last_good=False)
                 ke = settle(sim, a.settle)
                 t_settle = time.perf_counter() - t0
-                for scheme in a.schemes.split(",") if a.schemes else [None]:
+                if a.shuffle:
+                    sim = shuffled(sim)
+                schemes = a.schemes.split(",") if a.schemes else [None]
+                for scheme, sort_every in itertools.product(schemes, [int(x) for x in a.sort_every.split(",")]):
                     sim.solver.scheme = scheme or None
+                    sim.solver.sort_key = a.sort_key
+                    sim.solver.sort_every = sort_every  # 0 drops the sorter: the grains in their own order
                     sec = time_steps(sim, a.chunk, a.repeat)
                     nb = min_bytes_per_grain(sim)
                     row = {"N": sim.model.n, "dim": dim, "precision": prec,
                            "features": "hertz_mindlin+history+rotation", "scheme": sim.solver.scheme,
+                           "sort_every": sort_every, "sort_key": a.sort_key if sort_every else None,
+                           "shuffled": bool(a.shuffle), "chunk": a.chunk,
                            "grain_steps_per_s": sim.model.n / sec, "us_per_step": sec * 1e6,
-                           "bytes_per_s_min": nb * sim.model.n / sec, "copy_bandwidth": bw, "ke_over_mgd": ke,
+                           "bytes_per_grain_min": nb, "bytes_per_grain_no_reuse": no_reuse_bytes_per_grain(sim),
+                           "bytes_per_s_min": nb * sim.model.n / sec,
+                           "bytes_per_s_no_reuse": no_reuse_bytes_per_grain(sim) * sim.model.n / sec,
+                           "copy_bandwidth": bw, "ke_over_mgd": ke,
                            "settle_s": t_settle, "mean_neighbors": float(sim.state.nbr_count.numpy().mean()),
                            "device": card}
+                    if sort_every:
+                        row.update(sorts=sim.solver.sorter.sorts, permute_us=time_permutation(sim) * 1e6,
+                                   permute_bytes_per_grain=permute_bytes_per_grain(sim))
                     rows.append(row)
                     print(json.dumps(row), flush=True)
     date = datetime.date.today().isoformat()
     print(f"\n{card}, {date}, warp {wp.__version__}")
-    print(f"{'N':>9} {'dim':>3} {'prec':>7} {'scheme':>11} {'grain-steps/s':>14} {'us/step':>9} {'>=B/s':>9} {'of copy':>7} {'KE/Mgd':>8}")
+    print(f"{'N':>9} {'dim':>3} {'prec':>7} {'scheme':>11} {'sort':>5} {'grain-steps/s':>14} {'us/step':>9} {'>=B/s':>9} "
+          f"{'of copy':>7} {'no-reuse':>8} {'perm us':>8} {'KE/Mgd':>8}")
     for r in rows:
-        print(f"{r['N']:>9} {r['dim']:>3} {r['precision']:>7} {r['scheme']:>11} {r['grain_steps_per_s']:>14.3e} {r['us_per_step']:>9.2f} "
-              f"{r['bytes_per_s_min']:>9.2e} {r['bytes_per_s_min'] / bw:>7.1%} {r['ke_over_mgd']:>8.1e}")
+        print(f"{r['N']:>9} {r['dim']:>3} {r['precision']:>7} {r['scheme']:>11} {r['sort_every']:>5} "
+              f"{r['grain_steps_per_s']:>14.3e} {r['us_per_step']:>9.2f} {r['bytes_per_s_min']:>9.2e} "
+              f"{r['bytes_per_s_min'] / bw:>7.1%} {r['bytes_per_s_no_reuse'] / bw:>8.1%} "
+              f"{r.get('permute_us', float('nan')):>8.1f} {r['ke_over_mgd']:>8.1e}")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump({"device": card, "date": date, "rows": rows}, fh, indent=1)

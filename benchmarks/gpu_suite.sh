@@ -4,6 +4,7 @@
 #     bash benchmarks/gpu_suite.sh 1000 targets                    (every GPU target of issue 5, then their table)
 #     bash benchmarks/gpu_suite.sh 560 batch_bench study             (issue 13: batching targets, then the quartz study)
 #     BEFORE=.gpu/before bash benchmarks/gpu_suite.sh 560 before_after   (issue 15: the tree before the split, same card)
+#     bash benchmarks/gpu_suite.sh 560 bench_sort                    (issue 19: spatial sorting at 1M grains, before/after)
 # Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last, ending
 # with issue 5's targets against what was measured (benchmarks/targets.py).
 set -uo pipefail
@@ -45,6 +46,10 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     bench2d) part bench2d 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 10000,1000000 --settle 100000 --chunk 1000 --repeat 5 --json "$OUT/bench2d.json" ;;
     bench_schemes) part bench_schemes 240 python benchmarks/bench.py --device cuda:0 --dims ${BS_DIMS:-2,3} --sizes ${BS_SIZES:-10000,100000,1000000} --settle 40000 --chunk 1000 --repeat 3 --schemes per_contact,fused,two_pass --json "$OUT/bench_schemes.json" ;;
     bench3d) part bench3d 120 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 1000000 --settle 60000 --chunk 1000 --repeat 3 --json "$OUT/bench3d.json" ;;
+    bench_sort)  # issue 19: spatial sorting at 1M grains, unsorted baseline and sorted on the same bed, lattice order then shuffled
+      part bench_sort2d 200 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --settle 100000 --chunk 1000 --repeat 5 --sort-every 0,1000,0 --json "$OUT/bench_sort2d.json"
+      part bench_sort2d_shuffled 200 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --settle 100000 --chunk 1000 --repeat 5 --sort-every 0,1000,0 --shuffle --json "$OUT/bench_sort2d_shuffled.json"
+      part bench_sort3d 200 python benchmarks/bench.py --device cuda:0 --dims 3 --sizes 1000000 --settle 60000 --chunk 1000 --repeat 3 --sort-every 0,1000,0 --shuffle --json "$OUT/bench_sort3d.json" ;;
     bench_prec) part bench_prec 150 python benchmarks/bench.py --device cuda:0 --dims 2 --sizes 1000000 --precision float32,float64 --settle 100000 --chunk 1000 --repeat 3 --json "$OUT/bench_prec.json" ;;
     vs_warp) part vs_warp 120 python benchmarks/vs_warp_example.py --device cuda:0 --sizes 32x64x32,72x128x64 --frames 20 --steps 5000 --settle 2000 --json "$OUT/vs_warp.json" ;;
     tests_cuda)  # every CUDA-capable test (tests/conftest.py: marker "device") on the card; -rA names each that passed

@@ -442,6 +442,9 @@ class Batch:
         arrays = {f"state_{k}": v.numpy() for k, v in st.__dict__.items()}
         arrays["inv_mass"] = self.model.inv_mass.numpy()
         arrays["inv_inertia"] = self.model.inv_inertia.numpy()
+        order = self.solver.sort_order()
+        if order is not None:  # the spatial sorter's order (the state itself is in grain order)
+            arrays["sort_order"] = order
         members = []
         for k, m in enumerate(self.members):
             members.append(dict(name=m.name, status=m.status, message=m.message, slope=m.slope,
@@ -472,6 +475,8 @@ class Batch:
                 v.assign(z[f"state_{k}"])
             self.model.inv_mass.assign(z["inv_mass"])
             self.model.inv_inertia.assign(z["inv_inertia"])
+            if "sort_order" in z.files:
+                self.solver.set_sort_order(z["sort_order"])
             for k, (m, d) in enumerate(zip(self.members, meta["members"])):
                 m.status, m.message, m.times, m.vbar = d["status"], d["message"], list(d["times"]), list(d["vbar"])
                 if d["slope"] == d["slope"]:

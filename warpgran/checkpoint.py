@@ -5,7 +5,9 @@ velocities (full and half step), angular velocities, forces and torques of the l
 step, the neighbour list with the per-contact shear history and the positions of the
 last neighbour build — plus the model's radii and glued flags, the step counter,
 the time, the resolved scene (JSON), the code version and the seed (the run itself
-draws no random numbers after the build).
+draws no random numbers after the build). With the spatial sorter on (``SolverOptions.sort_every``), the
+state is still in the original grain order (the sorted order lives inside ``Solver.step``); the sorter's
+order (``solver/sort_order``) and the steps since its last sort (``solver_sort_since``) are saved with it.
 
 Restart does not recompute anything: the arrays are loaded as they were and
 stepping continues with the same kernels in the same order, so an interrupted and
@@ -81,6 +83,9 @@ def write_checkpoint(path: str | Path, sim) -> Path:
     arrays.update({"model/radius": sim.model.radius_np, "model/fixed": sim.model.fixed_np})
     if getattr(sim, "image_tracker", None) is not None:  # periodic image counts (frame_data.ImageTracker)
         arrays["image"] = sim.image_tracker.numpy()
+    order = sim.solver.sort_order()
+    if order is not None:  # the spatial sorter's order (warpgran.sorter; the state itself is in grain order)
+        arrays["solver/sort_order"] = order
     attrs["sha256"] = fixed_strings({"s": _digest(attrs, arrays)})["s"]
     with atomic_file(path) as fh, h5py.File(fh, "w", libver="latest") as f:
         f.attrs.update(attrs)
@@ -132,6 +137,8 @@ def read_checkpoint(path: str | Path) -> dict:
             arrays.update({"model/radius": f["model/radius"][()], "model/fixed": f["model/fixed"][()]})
             if "image" in f:  # periodic image counts (frame_data.ImageTracker), where the run tracks them
                 arrays["image"] = f["image"][()]
+            if "solver/sort_order" in f:  # the spatial sorter's order, where the run sorts
+                arrays["solver/sort_order"] = f["solver/sort_order"][()]
     except CheckpointError:
         raise
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as e:
@@ -142,7 +149,8 @@ def read_checkpoint(path: str | Path) -> dict:
                               f"does not match (a changed byte); it cannot be resumed from")
     attrs = {k: text(v) if isinstance(v, (bytes, np.bytes_)) else v for k, v in attrs.items()}
     out = {"attrs": attrs, "state": {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("state/")},
-           "radius": arrays["model/radius"], "fixed": arrays["model/fixed"], "image": arrays.get("image")}
+           "radius": arrays["model/radius"], "fixed": arrays["model/fixed"], "image": arrays.get("image"),
+           "sort_order": arrays.get("solver/sort_order")}
     try:
         out["scene"] = sc.from_dict(json.loads(attrs["scene"]))
     except (ValueError, KeyError, TypeError) as e:
@@ -190,4 +198,15 @@ def resume(path: str | Path, *, device: str = "cpu", scene=None, solver_options=
     seg = {k[len("solver_"):]: int(v) for k, v in a.items() if k.startswith("solver_")}
     if seg:
         sim.solver.set_segment_state(seg)
+    # the spatial sorter's order and steps since its last sort (segment_state's sort_since): the same slots in
+    # the steps to come, so the same sums; a run resumed with another sort_every continues correctly, not bit
+    # for bit
+    if ck["sort_order"] is not None:
+        if len(ck["sort_order"]) != model.n:
+            raise CheckpointError(f"checkpoint {path}: solver/sort_order has {len(ck['sort_order'])} grains, the "
+                                  f"model {model.n}")
+        try:
+            sim.solver.set_sort_order(ck["sort_order"])
+        except ValueError as e:
+            raise CheckpointError(f"checkpoint {path}: {e}") from None
     return sim

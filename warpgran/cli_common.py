@@ -35,6 +35,9 @@ def add_solver_arguments(parser) -> None:
                         "(default: by size; environment WARPGRAN_CELL_LIST=1|0)")
     g.add_argument("--no-graph", action="store_true",
                    help="launch kernels one by one instead of a captured graph (debugging; WARPGRAN_GRAPH=0)")
+    g.add_argument("--sort-every", type=int, default=None, metavar="STEPS",
+                   help="sort the grains in space every STEPS steps (memory locality of large systems; the "
+                        "results agree to round-off with an unsorted run; 0: off, the default)")
 
 
 def _env_switch(env, name: str, meaning: str) -> bool | None:
@@ -68,7 +71,10 @@ def solver_options(args=None, environ=None):
             cell_list = bool(args.cell_list)
         if getattr(args, "no_graph", False):
             use_graph = False
-    return SolverOptions(scheme=scheme, cell_list=cell_list, use_graph=use_graph)
+    sort_every = getattr(args, "sort_every", None) if args is not None else None
+    if sort_every is not None and sort_every < 0:
+        raise ValueError(f"--sort-every {sort_every}: a whole number of steps >= 1 between sorts, or 0 (off)")
+    return SolverOptions(scheme=scheme, cell_list=cell_list, use_graph=use_graph, sort_every=sort_every or 0)
 
 
 def parse_overrides(items) -> dict:

@@ -9,9 +9,11 @@ reads when it wants (``Solver.check``, ``Solver.read_status``).
 
 Speed knobs (none changes the physics; measured in docs/benchmarks.md) are the fields of ``SolverOptions``,
 passed as ``Simulation(..., solver_options=...)``: ``scheme``, ``cell_list``, ``use_graph``, ``shear_reference``
-(the rebuild test), ``backoff`` (segment lengths), ``max_segment``, ``launch_steps``; each is also an attribute
-of ``Solver`` that may be changed between runs. The library reads no environment variable: the command line
-maps its flags and the environment onto the options (``cli.solver_options``).
+(the rebuild test), ``backoff`` (segment lengths), ``max_segment``, ``launch_steps``, and ``sort_every`` /
+``sort_key`` (the spatial sorter, ``warpgran.sorter``: the grains in cell order inside ``Solver.step``, in the
+original order outside; it changes the summation order, so the last bits); each is also an attribute of
+``Solver`` that may be changed between runs. The library reads no environment variable: the command line maps its
+flags and the environment onto the options (``cli.solver_options``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import warp as wp
 from .kernels import STATUS_NAN, STATUS_NEIGHBOR_OVERFLOW, STATUS_OK, STATUS_OVERLAP
 from .model import Control, Model, State
 from .neighbors import NeighborList
+from .sorter import SORT_KEYS, Sorter
 
 wp.set_module_options({"enable_backward": False})  # nothing here is differentiated: no adjoint code
 
@@ -52,6 +55,12 @@ class SolverOptions:
     - ``backoff``: after an undo, hold segments at half its length for a while (``Solver.step``).
     - ``max_segment``: longest segment [steps] between rebuilds (an undo discards at most this many steps).
     - ``launch_steps``: steps (whole segments) per graph launch, one host synchronisation each.
+    - ``sort_every``: steps between spatial sorts of the grains (``warpgran.sorter``; 0: off, the default),
+      counted from the first step the solver takes with it (a sort then, and every ``sort_every`` steps, a
+      launch ending there). It changes the summation order of the forces, so a sorted run agrees with an
+      unsorted one to round-off, not bit for bit (and is bit-identical to itself, however split or resumed).
+    - ``sort_key``: the order of the sort, ``"morton"`` (Z-order of the neighbour cells, default) or
+      ``"cell"`` (the cell list's row-major order); see ``warpgran.sorter.SORT_KEYS``.
     """
 
     scheme: str | None = None
@@ -61,6 +70,8 @@ class SolverOptions:
     backoff: bool = True
     max_segment: int = 1024
     launch_steps: int = 256
+    sort_every: int = 0
+    sort_key: str = "morton"
 
     def __post_init__(self):
         if self.scheme is not None and self.scheme not in SCHEMES:
@@ -74,6 +85,12 @@ class SolverOptions:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"SolverOptions.{name} = {v!r}: a whole number of steps >= 1")
+        v = self.sort_every
+        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+            raise ValueError(f"SolverOptions.sort_every = {v!r}: a whole number of steps >= 1 between spatial "
+                             f"sorts, or 0 (off)")
+        if self.sort_key not in SORT_KEYS:
+            raise ValueError(f"SolverOptions.sort_key = {self.sort_key!r}: expected one of {', '.join(SORT_KEYS)}")
 
 
 class Solver:
@@ -127,6 +144,10 @@ class Solver:
                                 reach=F(2.0 * model.r_max))
         self._step_params_0 = fill(k.StepParams, box=self.box, dt=F(0.0), skin=F(model.skin),
                                    reach=F(2.0 * model.r_max))  # forces without motion (initialize)
+        # the spatial sorter (None: off); it keeps the grains in cell order inside step() only
+        self.sorter: Sorter | None = None
+        self._sort_key = opts.sort_key
+        self.sort_every = opts.sort_every
         self._bundles_cache: dict = {}  # id(state) -> (state, its bundles)
         self._grains_cache: dict = {}  # (id of x, x_lo, v_half, w_half) -> (arrays, Grains)
 
@@ -161,7 +182,42 @@ class Solver:
         """The options in force now (the attributes below may have been changed since construction)."""
         return SolverOptions(scheme=self.scheme, cell_list=self.cell_list, use_graph=self.use_graph,
                              shear_reference=self.shear_reference, backoff=self.backoff,
-                             max_segment=int(self.max_segment), launch_steps=int(self.launch_steps))
+                             max_segment=int(self.max_segment), launch_steps=int(self.launch_steps),
+                             sort_every=self.sort_every, sort_key=self.sort_key)
+
+    @property
+    def sort_every(self) -> int:
+        """Steps between spatial sorts of the grains (``self.sorter``, ``warpgran.sorter``); 0: off. Set between
+        runs: 0 drops the sorter (the arrays are in the original order outside a step), another value keeps its
+        order or starts one (sorting at the next launch)."""
+        return 0 if self.sorter is None else self.sorter.every
+
+    @sort_every.setter
+    def sort_every(self, steps: int) -> None:
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
+            raise ValueError(f"sort_every = {steps!r} (Solver.sort_every, SolverOptions.sort_every, --sort-every): "
+                             "a whole number of steps >= 1 between sorts, or 0 (off)")
+        if steps == 0:
+            self.sorter = None
+        elif self.sorter is not None:
+            self.sorter.every = steps
+        else:
+            self.sorter = Sorter(self.model, self.neighbors, self.status, every=steps, key=self._sort_key)
+
+    @property
+    def sort_key(self) -> str:
+        """The order of the spatial sort (``warpgran.sorter.SORT_KEYS``); changing it starts a new sorter."""
+        return self._sort_key
+
+    @sort_key.setter
+    def sort_key(self, key: str) -> None:
+        if key not in SORT_KEYS:
+            raise ValueError(f"sort_key = {key!r} (Solver.sort_key, SolverOptions.sort_key): expected one of "
+                             f"{', '.join(SORT_KEYS)}")
+        if key != self._sort_key:
+            self._sort_key = key
+            if self.sorter is not None:
+                self.sorter = Sorter(self.model, self.neighbors, self.status, every=self.sorter.every, key=key)
 
     @property
     def cell_list(self) -> bool:
@@ -365,9 +421,9 @@ class Solver:
         undone from a device copy and retried with segments four times shorter; segments double (up
         to ``max_segment``, and with ``backoff`` to half the length of the last undo until
         ``PROBE_SEGMENTS`` quiet segments at that ceiling) after a launch in which no grain used half
-        the allowance of a segment twice as long. Results do not depend on when lists are rebuilt (unlisted pairs are out of
-        contact; sums run in the sorted list order), so the segment length changes no bit of the
-        trajectory.
+        the allowance of a segment twice as long. Results do not depend on when lists are rebuilt
+        (unlisted pairs are out of contact; sums run in the sorted list order), so the segment length
+        changes no bit of the trajectory.
 
         The allowance. Classic (``shear_reference = False``): every displacement below skin/2, so no
         pair closes by more than the skin. Relative to the mean flow (default): at each rebuild the
@@ -378,10 +434,33 @@ class Solver:
         bracket when they touch), so every |d| < (skin - 2 r_max G tau) / (2 (1 + G tau)) is safe: in
         a shear flow, where grains 20 m/s apart in absolute terms barely move relative to their
         neighbours, rebuilds are 3-4x rarer (docs/benchmarks.md); at rest it is the classic test.
+
+        With a ``sorter`` (``SolverOptions.sort_every``), the call first puts the arrays into the sorted order,
+        sorts every ``sort_every`` steps exactly (a launch ends there; the next starts with a rebuild), and ends
+        (also on an error) by putting every array, and the status's grain indices, back into the original grain
+        order (``warpgran.sorter``). The sorts fall on the same steps however the run is split into calls,
+        launches and segments, so a sorted run too is bit-identical to itself split differently (on the CPU).
         """
+        srt = self.sorter
+        if srt is None or steps < 1:
+            self._steps(state, control, steps)
+            return
+        srt.enter(state, control)
+        try:
+            self._steps(state, control, steps)
+        finally:
+            srt.leave(state, control)
+
+    def _steps(self, state: State, control: Control, steps: int) -> None:
+        """The launches of ``step`` (the arrays in the sorter's order, if any)."""
+        srt = self.sorter
         done = 0
         while done < steps:
             left = steps - done
+            if srt is not None:
+                if srt.due():
+                    srt.sort(state, control)  # a launch boundary: the launch starts with a neighbour rebuild
+                left = min(left, srt.every - srt.since)  # the launch ends where the next sort is due
             seg = min(self.segment, left)
             count = 1
             while 2 * count * seg <= min(left, max(self.launch_steps, seg)):
@@ -404,6 +483,8 @@ class Solver:
                 continue
             done += seg * count
             self.rebuilds += count
+            if srt is not None:
+                srt.advance(seg * count)
             if not flags[0] and seg == self.segment:
                 top = min(self._ceiling, self.max_segment) if self.backoff else self.max_segment
                 if 2 * seg <= top:
@@ -416,13 +497,30 @@ class Solver:
 
     def segment_state(self) -> dict:
         """The adaptive segment length and its backoff ceiling (for checkpoints: a resumed run then rebuilds its
-        lists at the same steps as an uninterrupted one)."""
-        return {"segment": int(self.segment), "ceiling": int(self._ceiling), "quiet": int(self._quiet)}
+        lists at the same steps as an uninterrupted one); with a sorter, ``sort_since``, the steps since its last
+        sort (its order is ``sort_order``)."""
+        d = {"segment": int(self.segment), "ceiling": int(self._ceiling), "quiet": int(self._quiet)}
+        if self.sorter is not None:
+            d["sort_since"] = int(self.sorter.since)
+        return d
 
     def set_segment_state(self, d: dict) -> None:
         self.segment = int(d.get("segment", self.segment))
         self._ceiling = int(d.get("ceiling", self._ceiling))
         self._quiet = int(d.get("quiet", self._quiet))
+        if self.sorter is not None and "sort_since" in d:
+            self.sorter.since = int(d["sort_since"])
+
+    def sort_order(self) -> np.ndarray | None:
+        """The sorter's order (slot inside a step -> original grain id) on the host, None without a sorter (for
+        checkpoints: with ``segment_state``'s ``sort_since``, what a bit-identical continuation needs)."""
+        return None if self.sorter is None else self.sorter.order_numpy()
+
+    def set_sort_order(self, order) -> None:
+        """Continue with a checkpoint's sort order (``sort_order``); ignored without a sorter (the arrays are in
+        the original order either way: an unsorted continuation is correct, not bit-identical)."""
+        if self.sorter is not None and order is not None:
+            self.sorter.set_order(order)
 
     # ---------------------------------------------------------------- checks
 
