@@ -83,9 +83,9 @@ def _contact_rows(state) -> dict:
     return {(i, int(idx[k, i])): hist[k, i].copy() for i in range(len(cnt)) for k in range(cnt[i])}
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-def test_a_sort_carries_every_contact_and_its_shear_spring(dim, device):
-    scene = _demo() if dim == 2 else _scene3d()
+@pytest.mark.parametrize("dim, precision", [(2, "float64"), (3, "float64"), (2, "float32"), (3, "mixed")])
+def test_a_sort_carries_every_contact_and_its_shear_spring(dim, precision, device):
+    scene = (_demo() if dim == 2 else _scene3d()).replace(scene={"precision": precision})
     sim = Simulation(scene, device=device, keep_last_good=False)
     sim.run(1600 if dim == 2 else 1200, output_every=400)
     st, sol = sim.state, sim.solver
@@ -100,7 +100,8 @@ def test_a_sort_carries_every_contact_and_its_shear_spring(dim, device):
     inv = np.argsort(order)
     assert np.mean(order != np.arange(len(order))) > 0.3
     np.testing.assert_array_equal(st.position.numpy(), before["position"][order])
-    np.testing.assert_array_equal(st.velocity_half.numpy(), before["velocity_half"][order])
+    for k in ("position_lo", "velocity_half", "angular_velocity", "force"):
+        np.testing.assert_array_equal(getattr(st, k).numpy(), before[k][order], err_msg=k)
     np.testing.assert_array_equal(sim.model.radius.numpy(), radius0[order])
     idx, cnt = st.nbr_index.numpy(), st.nbr_count.numpy()
     for s in range(len(cnt)):
@@ -114,8 +115,8 @@ def test_a_sort_carries_every_contact_and_its_shear_spring(dim, device):
         # (along t = z x n, n and the relative velocity both turn) does not
         np.testing.assert_array_equal(h_new, -h if (turned and dim == 3) else h)
     sorter.leave(st, sim.control)  # back into the grain order: every bit as before
-    for k in ("position", "velocity", "angular_velocity", "force", "torque", "velocity_half", "x_build",
-              "nbr_count"):
+    for k in ("position", "position_lo", "velocity", "angular_velocity", "force", "torque", "velocity_half",
+              "angular_velocity_half", "x_build", "nbr_count"):
         np.testing.assert_array_equal(getattr(st, k).numpy(), before[k], err_msg=k)
     assert _contact_rows(st).keys() == rows0.keys()
     for key, h in _contact_rows(st).items():
@@ -251,6 +252,30 @@ def test_a_batch_sorts_each_scene_within_its_own_block():
         assert mp.status == ms.status == "done"
         assert np.abs(np.array(mp.vbar) - np.array(ms.vbar)).max() < TOL * np.sqrt(a.gravity.g * a.diameter)
     assert np.abs(plain.state.position.numpy() - srt.state.position.numpy()).max() < TOL * a.diameter
+
+
+def test_a_sorted_batch_resumed_from_its_checkpoint_is_bit_identical(tmp_path):
+    from warpgran.batch import Batch
+
+    a = sc.load(ROOT / "warpgran" / "scenes" / "chute_small.toml").replace(
+        scene={"seed": 5, "precision": "float64"}, box={"length": 12.0}, packing={"height": 5.0},
+        material={"youngs_modulus": 1.0e7}, gravity={"theta": 24.0, "schedule": "constant"})
+    b = a.replace(scene={"seed": 6}, packing={"height": 6.0}, gravity={"theta": 20.0})
+    kw = dict(durations=[2000 * a.dt] * 2, every=[100 * a.dt] * 2, solver_options=SolverOptions(sort_every=150))
+    full = Batch.from_scenes([a, b], **kw)
+    full.run()
+    part = Batch.from_scenes([a, b], **kw)
+    part.run(max_steps=1000)  # the grains in contact since ~400 steps
+    ck = part.write_checkpoint(tmp_path / "b.ckpt.npz")
+    with np.load(ck) as z:
+        assert np.mean(z["sort_order"] != np.arange(len(z["sort_order"]))) > 0.3
+    again = Batch.from_scenes([a, b], **kw)
+    again.restore(ck)
+    again.run()
+    for k, v in vars(full.state).items():
+        np.testing.assert_array_equal(getattr(again.state, k).numpy(), v.numpy(), err_msg=k)
+    for m1, m2 in zip(full.members, again.members):
+        assert m1.times == m2.times and m1.vbar == m2.vbar
 
 
 def test_sorting_is_off_by_default_and_its_options_are_checked():
