@@ -39,7 +39,7 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from .kernels import STATUS_OK, Features, feature_module, types_for
+from .kernels import STATUS_OK, Features, build_kernels, feature_module
 
 SORT_KEYS = ("morton", "cell")
 
@@ -47,9 +47,8 @@ SORT_KEYS = ("morton", "cell")
 @functools.lru_cache(maxsize=None)
 def sorter_kernels(features: Features) -> SimpleNamespace:
     """The sorter's kernels for ``features`` (a Warp module of their own: compiled only when sorting is on)."""
-    F, vec, vec3, ang, hist = types_for(features)
-    V = wp.float64 if features.precision in ("float64", "mixed") else F
-    vel = wp.types.vector(length=features.dim, dtype=V)
+    ns = build_kernels(features)  # the step's types (velocities are float64 in "mixed")
+    F, vec, vec3, vel, ang, hist = ns.F, ns.vec, ns.vec3, ns.vel, ns.ang, ns.hist
     DIM = features.dim
     kernel, func = feature_module("warpgran.sorter", features)
     i64 = wp.int64
