@@ -8,7 +8,7 @@ Usage::
     python benchmarks/dask_check.py killed STUDY --record F --ref REF [--json F]
 
 ``compare``: every run of the study folder OTHER (a sweep on N workers) against the same run in REF (the same
-spec on one worker): vbar.npz (times, vbar) the same bits, and the run's row of ``studies.t1_analysis``
+spec on one worker): vbar.npz (times, vbar) the same bits, and the run's row of ``warpgran.studies.t1_analysis``
 (``analyse_run``: T1 measured with v_inf free when steady, beta, s, h, T1 of Eq. 13, ...) the same but for the
 wall time; then the speed-up wall_ref / wall_other and its ideal for these batches: the sum of REF's batch
 times over the longest-first greedy schedule of them on N workers (what Dask does with tasks submitted longest
@@ -41,9 +41,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from studies import sweep  # noqa: E402
+from warpgran.studies import sweep  # noqa: E402
 
-# row keys that differ between two executions of the same run (studies.t1_analysis.analyse_run)
+# row keys that differ between two executions of the same run (warpgran.studies.t1_analysis.analyse_run)
 VOLATILE = ("wall_s",)
 
 
@@ -83,7 +83,7 @@ def batch_times(study) -> list[float]:
 
 
 def compare(ref, other, *, workers: int, wall_ref: float, wall_other: float) -> dict:
-    from studies import t1_analysis
+    from warpgran.studies import t1_analysis
 
     ra, rb = runs(ref), runs(other)
     rows = []

@@ -10,7 +10,7 @@
 #
 # scale: a warm-up (the kernel cache: one short batch on one worker), then the spec on 1 worker and on N workers
 #        (a fresh cluster each), wall times of the sweeps, the speed-up and its bound for these batches, and per run
-#        the same bits of v(t) (vbar.npz) and the same studies.t1_analysis row (T1, beta, s, h; wall time aside).
+#        the same bits of v(t) (vbar.npz) and the same warpgran.studies.t1_analysis row (T1, beta, s, h; wall time aside).
 # kill:  the spec on N workers once more; once a worker has finished a batch and runs another, its process is
 #        killed (SIGKILL; workers run without a nanny, so it stays dead); checks that every run ends done, that
 #        no run finished before the kill runs again, that the killed worker's batches finish on the others, and

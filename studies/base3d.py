@@ -27,10 +27,6 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
 BASES = ((1.0, 0.3, 1), (1.1, 0.3, 1), (1.3, 0.3, 2), (1.5, 0.3, 2))  # spacing [d], jitter [d], layers
 
 
@@ -54,7 +50,7 @@ def main(argv=None) -> int:
     from warpgran import scene as sc
     from warpgran.batch import Batch, prepare_batch
 
-    base = sc.load(ROOT / "warpgran/scenes/paper3d_h24_w16.toml")
+    base = sc.load("paper3d_h24_w16")
     scenes = [base.replace(scene={"name": f"base_{sp:g}_{ji:g}_{la}"}, box={"length": a.length, "width": a.width},
                            packing={"height": a.h}, material={"youngs_modulus": a.youngs_modulus},
                            gravity={"theta": a.theta, "schedule": "constant"},

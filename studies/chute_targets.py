@@ -42,10 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-SCENES = ROOT / "warpgran" / "scenes"
+from warpgran.scene import SCENES_DIR as SCENES  # noqa: E402 (the packaged scenes; no warp import)
 
 
 # ----------------------------------------------------------------------------- setup

@@ -21,9 +21,6 @@ import json
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
 
 def cmd_summarize(a) -> int:
     from warpgran import analysis as an

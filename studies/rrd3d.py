@@ -8,7 +8,7 @@ Usage::
 
 The scene (``--scene``, default ``warpgran/scenes/paper3d_h24_w16.toml``; ``--h``, ``--length``, ``--width`` [d],
 ``--theta`` [deg], ``--youngs-modulus`` [Pa] override it) is sedimented (``chute.prepare``) and flowed from rest for
-``--time`` s; a frame every ``--every`` s is recorded by ``viz.rerun_writer.RerunWriter`` with the slab
+``--time`` s; a frame every ``--every`` s is recorded by ``warpgran.viz.rerun_writer.RerunWriter`` with the slab
 |z - z0| < ``--slice`` d (z0 the middle of the width), depth profiles from ``measure.SlabProfiler`` and, with
 ``--theta-r`` and ``--beta``, the Eq. (11) curve. Open it with ``rerun OUT.rrd``.
 """
@@ -21,14 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scene", type=Path, default=ROOT / "warpgran/scenes/paper3d_h24_w16.toml")
+    ap.add_argument("--scene", default="paper3d_h24_w16", help="scene TOML file or packaged scene name")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--h", type=float, help="layer thickness [d]")
     ap.add_argument("--length", type=float, help="flow length [d]")
@@ -46,7 +42,7 @@ def main(argv=None) -> int:
     import warp as wp
 
     wp.config.quiet = True
-    from viz.rerun_writer import RerunWriter
+    from warpgran.viz.rerun_writer import RerunWriter
     from warpgran import chute
     from warpgran import measure as ms
     from warpgran import scene as sc

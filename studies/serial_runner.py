@@ -2,11 +2,11 @@
 path (``chute.prepare`` -> ``chute.from_prepared`` -> samples of ``chute.mean_velocity`` and
 ``measure.SlabProfiler``), honouring the contract of ``warpgran.batch.run_batch`` (``studies/sweep.py``)::
 
-    run_batch_serial(cases, *, device, workdir, progress=None) -> list[dict]
+    run_batch_serial(cases, *, device, workdir, progress=None, solver_options=None) -> list[dict]
 
 Per case (keys in ``studies/sweep.py``), in its run_dir:
 
-1. ``prepared.npz``: the case's scene (:func:`studies.sweep.case_scene`) sedimented at rest
+1. ``prepared.npz``: the case's scene (:func:`warpgran.studies.sweep.case_scene`) sedimented at rest
    (``chute.prepare``; skipped when the file exists, written under another name and renamed when complete).
 2. The flow from rest on the constant slope for ``duration`` s: every ``every`` s (rounded to whole chunks of
    ``time.check_every`` steps, ``chute._steps``; sample 0 at t = 0) the depth-averaged velocity
@@ -24,7 +24,8 @@ steps (of the flow), wall_s [s] (prepare + flow, of this call), dt [s], h_base [
 level: mean top of the top glued layer), surface [m] (free-surface height of the last profile)}. A case that
 fails (a blow-up, an overlap beyond the safety limit, a preparation that does not come to rest) gets
 status "failed" with a message naming the run, and the next case runs. ``progress(done, total)``: simulated
-seconds of flow, summed over the batch's cases.
+seconds of flow, summed over the batch's cases. ``solver_options`` (a ``warpgran.solver.SolverOptions``, None: the
+solver's defaults): how every simulation of the case steps (preparation, flow, resume).
 """
 
 from __future__ import annotations
@@ -77,10 +78,10 @@ def _stored(case: dict, rd: Path):
 
 
 def run_case(case: dict, *, device: str = "cpu", progress=None, checkpoint_wall_s: float = 300.0,
-             keep_prepared: bool = False, deadline: float | None = None) -> dict:
+             keep_prepared: bool = False, deadline: float | None = None, solver_options=None) -> dict:
     """Run one case (module docstring) and return its result; raises on a failure (see run_batch_serial).
     ``deadline`` (a ``time.perf_counter()`` value): at the first sample after it, checkpoint and return
-    status "incomplete"."""
+    status "incomplete". ``solver_options``: a ``warpgran.solver.SolverOptions`` (None: the defaults)."""
     _init_warp()
     from warpgran import chute
     from warpgran import measure as ms
@@ -100,21 +101,21 @@ def run_case(case: dict, *, device: str = "cpu", progress=None, checkpoint_wall_
     prep = rd / "prepared.npz"
     if not prep.exists():
         tmp = rd / "prepared.tmp.npz"
-        chute.prepare(scene, device=device, path=tmp)
+        chute.prepare(scene, device=device, path=tmp, solver_options=solver_options)
         os.replace(tmp, prep)
     ckpt, part_p, part_v = rd / "flow.ckpt.h5", rd / "profiles.partial.h5", rd / "vbar.partial.npz"
     profiles, ts, vs = [], [], []
     n_bins = None
     if ckpt.exists() and part_p.exists() and part_v.exists():
         step = int(read_checkpoint(ckpt)["attrs"]["step"])
-        sim = resume(ckpt, device=device, scene=scene)
+        sim = resume(ckpt, device=device, scene=scene, solver_options=solver_options)
         with np.load(part_v) as z:
             keep = z["steps"] <= step
             ts, vs = list(z["times"][keep]), list(z["vbar"][keep])
         profiles = [p for p in ms.load_profiles(part_p) if p.step <= step]
         n_bins = len(profiles[0].depth) if profiles else None
     else:
-        sim = chute.from_prepared(prep, scene, device=device)
+        sim = chute.from_prepared(prep, scene, device=device, solver_options=solver_options)
     pr = ms.SlabProfiler(sim, dy=d, n_bins=n_bins)
     n = chute._steps(sim, float(case["every"]))
     total = int(np.ceil(round(float(case["duration"]) / sim.model.dt) / n)) * n
@@ -160,7 +161,7 @@ def run_case(case: dict, *, device: str = "cpu", progress=None, checkpoint_wall_
 
 
 def run_batch_serial(cases: list[dict], *, device: str, workdir, progress=None, checkpoint_wall_s: float = 300.0,
-                     keep_prepared: bool = False, wall_limit: float | None = None) -> list[dict]:
+                     keep_prepared: bool = False, wall_limit: float | None = None, solver_options=None) -> list[dict]:
     """Run each case alone, in order (module docstring); one result per case. ``wall_limit`` [s]: past it, the
     running case is checkpointed and it and those not started are returned "incomplete" (the first case of a
     call always starts: every call advances)."""
@@ -175,7 +176,7 @@ def run_batch_serial(cases: list[dict], *, device: str, workdir, progress=None, 
         cb = (lambda t, b=before: progress(b + t, total)) if progress is not None else None
         try:
             r = run_case(c, device=device, progress=cb, checkpoint_wall_s=checkpoint_wall_s,
-                         keep_prepared=keep_prepared, deadline=deadline)
+                         keep_prepared=keep_prepared, deadline=deadline, solver_options=solver_options)
         except (KeyboardInterrupt, SystemExit):
             raise
         except Exception as e:  # noqa: BLE001 - reported per case, the batch goes on

@@ -36,14 +36,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import warp as wp
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def dt_rows(device):
@@ -109,7 +107,7 @@ def skin_rows(device):
 
     rows = []
     for skin in (0.05, 0.1, 0.2, 0.4):
-        s = sc.load(ROOT / "warpgran" / "scenes" / "demo.toml").replace(neighbors={"skin": skin},
+        s = sc.load("demo").replace(neighbors={"skin": skin},
                                                                           time={"check_every": 1000})
         sim = Simulation(s, device=device, keep_last_good=False)
         sim.run(1000, output_every=1000)
@@ -134,7 +132,7 @@ def precision_rows(device):
         for v0 in (1.0, 9.0):
             gain, exact = verify.free_flight(prec, v0=v0, device=device)
             row[f"free_flight_error_at_{v0:g}_m_s"] = gain / exact - 1.0
-        s = sc.load(ROOT / "warpgran" / "scenes" / "demo.toml").replace(scene={"precision": prec},
+        s = sc.load("demo").replace(scene={"precision": prec},
                                                                           time={"check_every": 1000})
         sim = Simulation(s, device=device, keep_last_good=False)
         sim.run(1000, output_every=1000)
@@ -186,8 +184,7 @@ def knob_cases(scene_key: str, out: Path, *, seeds=(1, 2, 3), multiple: float = 
     96 d box), run for ``multiple`` T1 of Eq. 13 with the paper's rheology; run_dir OUT/SCENE/VARIANT/NAME."""
     from warpgran.batch import case_name
 
-    sys.path.insert(0, str(ROOT))
-    from studies.sweep import nominal_t1
+    from warpgran.studies.sweep import nominal_t1
 
     sc_ = SCENES[scene_key]
     T1 = nominal_t1(sc_["h"], 0.1, sc_["theta"])

@@ -5,6 +5,13 @@ Usage::
     warpgran study SPEC.toml [--device cpu|cuda:0] [--dask local|tcp://HOST:PORT] [--workers N] [--out DIR]
                              [--max-grains N] [--max-scenes N] [--runner auto|serial|batch] [--dry-run]
                              [--no-analysis | --analysis-only] [--quiet]
+                             [--scheme S] [--cell-list | --no-cell-list] [--no-graph]
+
+SPEC is a TOML file or the name of a packaged spec (``tiny_cpu``, ``paper_fig6``, ...: ``studies/specs/``, installed
+as ``warpgran/studies/specs/``). The solver's options (``--scheme``, ``--cell-list``, ``--no-graph``, and the
+environment variables of ``warpgran run``: ``warpgran.cli_common.solver_options``) are passed to every batch, as
+``solver_options=`` a ``warpgran.solver.SolverOptions``; they change how a step is computed, not the runs (a
+finished run is not run again under other options).
 
 Spec (TOML; examples in ``studies/specs/``; every key is checked, an unknown one is an error)::
 
@@ -23,7 +30,7 @@ Spec (TOML; examples in ``studies/specs/``; every key is checked, an unknown one
     max_grains = 1000000         # grains per batch (default 1e6 on CUDA, 5e4 on the CPU)
     max_scenes = 256             # scenes per batch
 
-    [analysis]                   # optional: options of studies.t1_analysis (its DEFAULTS)
+    [analysis]                   # optional: options of warpgran.studies.t1_analysis (its DEFAULTS)
 
     [[sets]]                     # one or more: each is the product h x d x theta x seeds
     group = "variable h"         # the legend entry of Fig. 6
@@ -47,19 +54,21 @@ time step dt = dt_factor d sqrt(rho/E) is one per batch), sorted by duration (lo
 holds runs of similar length) and packed first-fit into batches of at most ``max_grains`` grains (estimated:
 mobile grains of the packing plus the base) and ``max_scenes`` scenes. One batch is one call of the runner::
 
-    run_batch(cases, *, device, workdir, progress=None) -> list[dict]   # one result per case, same order
+    run_batch(cases, *, device, workdir, progress=None, solver_options=None) -> list[dict]   # per case, in order
 
 returning per case {status: "done" | "failed" | "incomplete" (a ``wall_limit`` [s] keyword, if the runner takes
 one, was reached: a rerun continues), message, times [s], vbar [m/s], n_grains, steps, wall_s [s],
 dt [s], h_base [m] (top of the glued base), surface [m]}, having written into the case's run_dir the
 profiles (``profiles.h5``, warpgran.measure layout), ``vbar.npz`` (times, vbar) and its checkpoints.
-``progress(done, total)`` (any unit, e.g. simulated seconds or steps) reports its advance. The runner is
+``progress(done, total)`` (any unit, e.g. simulated seconds or steps) reports its advance; ``solver_options``
+(a ``warpgran.solver.SolverOptions``, None: the solver's defaults) is given only when the sweep has some, to a
+runner that must take it (an error before anything runs otherwise). The runner is
 ``warpgran.batch.run_batch`` when that module exists (all scenes of a batch in one model), else
-:func:`studies.serial_runner.run_batch_serial` (each alone, the reference).
+:func:`warpgran.studies.serial_runner.run_batch_serial` (each alone, the reference).
 
 Results and resume. :func:`execute_batch` (wherever the batch runs) writes ``summary.json`` into each run_dir
-(the case, the runner's result without the arrays, the device, the batch, the Dask worker's address or None,
-the time); ``vbar.npz`` too when the runner did not; runs of the batch already done are not run again. A run
+(the case, the runner's result without the arrays, the device, the solver's options, the batch, the Dask worker's
+address or None, the time); ``vbar.npz`` too when the runner did not; runs of the batch already done are not run again. A run
 whose summary says "done" for the same case (same identity keys) is finished: a rerun of the sweep skips it,
 and an interrupted sweep continues with the others (the runner resumes an interrupted run from its own
 checkpoints). Failed runs are run again. ``OUT/sweep.json`` indexes the runs (rewritten after every batch).
@@ -68,7 +77,7 @@ Layout::
     OUT/spec.toml               the spec as given
     OUT/sweep.json              {name, spec, device, runs: [{run_id, status, message, run_dir, groups}]}
     OUT/runs/<run_id>/          summary.json, vbar.npz, profiles.h5 (+ the runner's checkpoints)
-    OUT/t1_study.json, .md, fig6.png    the analysis (studies.t1_analysis)
+    OUT/t1_study.json, .md, fig6.png    the analysis (warpgran.studies.t1_analysis)
 
 Executors. Local (default): batches one after another in this process, no server. Dask (``client=`` a
 ``distributed.Client``; the command's ``--dask local`` starts a ``LocalCluster`` of ``--workers`` workers,
@@ -109,11 +118,12 @@ import time
 import tomllib
 from pathlib import Path
 
-log = logging.getLogger("studies.sweep")
+log = logging.getLogger(__name__)  # warpgran.studies.sweep
 
 SUMMARY = "summary.json"
 SUMMARY_FORMAT = "warpgran-sweep-run/1"
 SCENES = Path(importlib.util.find_spec("warpgran").origin).parent / "scenes"  # the packaged scenes
+SPECS = Path(__file__).resolve().parent / "specs"  # the packaged specs (studies/specs, warpgran/studies/specs)
 
 # The paper's rheology for the nominal T1 (Parez et al. 2016): beta = 1.35 +- 0.08 (Fig. 3b), s = 0.80
 # (Fig. 2), theta_r = 14 deg (Sec. III; Eq. (13) does not depend on it).
@@ -236,9 +246,26 @@ def spec_from_dict(data: dict, *, base_dir: Path | None = None, path="<spec>", t
                 batch={k: batch.get(k, d) for k, (_, _, d) in BATCH_KEYS.items()}, analysis=analysis, text=text)
 
 
+def packaged_specs() -> list[str]:
+    """The names of the packaged specs (``SPECS``)."""
+    return sorted(p.stem for p in SPECS.glob("*.toml"))
+
+
+def resolve_spec(name) -> Path:
+    """A spec path: the file if it exists, else a packaged spec of that name (``tiny_cpu`` or ``tiny_cpu.toml`` ->
+    ``SPECS/tiny_cpu.toml``); SpecError naming the packaged ones if neither."""
+    p = Path(name)
+    if p.exists() or len(p.parts) != 1:
+        return p
+    cand = SPECS / (p.name if p.suffix == ".toml" else p.name + ".toml")
+    if cand.exists():
+        return cand
+    raise SpecError(f"{name}: no such spec file, nor a packaged spec (one of {', '.join(packaged_specs())})")
+
+
 def load_spec(path) -> Spec:
-    """Read and validate a spec TOML file (module docstring)."""
-    path = Path(path)
+    """Read and validate a spec TOML file, or a packaged spec by name (:func:`resolve_spec`; module docstring)."""
+    path = resolve_spec(path)
     try:
         text = path.read_text()
         data = tomllib.loads(text)
@@ -474,13 +501,14 @@ def _advance_of(progress):
 
 
 def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=None, batch: int = 0,
-                  wall_limit: float | None = None) -> list[dict]:
+                  wall_limit: float | None = None, solver_options=None) -> list[dict]:
     """Run one batch with ``runner`` (module docstring) in its own folder under ``workdir`` and write each run's
     summary.json (and vbar.npz when the runner did not); returns the summaries. A runner that raises marks every
     run of the batch failed. ``wall_limit`` [s] is passed on to a runner that takes it (it then returns
     "incomplete" runs, continued by a rerun). Runs already done (:func:`is_done`) are not run again: their
     summaries are returned as they are (a Dask task run a second time, e.g. because the worker that held its
-    result was lost, runs only what has not finished)."""
+    result was lost, runs only what has not finished). ``solver_options`` (a ``warpgran.solver.SolverOptions``):
+    passed on to the runner when given (it must take it: :func:`check_runner`)."""
     import numpy as np
 
     if _ASSIGNED_DEVICE is not None and str(device).startswith("cuda"):
@@ -496,6 +524,9 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
     wd = batch_workdir(workdir, cases)
     wd.mkdir(parents=True, exist_ok=True)
     kw = {"wall_limit": wall_limit} if wall_limit is not None and _accepts(runner, "wall_limit") else {}
+    if solver_options is not None:
+        check_runner(runner, solver_options)
+        kw["solver_options"] = solver_options
     t0 = time.perf_counter()
     try:
         results = runner(cases, device=device, workdir=wd, progress=_advance_of(progress), **kw)
@@ -519,7 +550,7 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
                 np.savez(fh, times=np.asarray(r["times"], float), vbar=np.asarray(r["vbar"], float))
         times = r.get("times")
         reserved = ("times", "vbar", "status", "message", "device", "run_id", "case", "format", "batch", "runner",
-                    "host", "worker", "finished", "t_end", "n_samples", "device_name")
+                    "host", "worker", "finished", "t_end", "n_samples", "device_name", "solver")
         extra = {k: v for k, v in r.items() if k not in reserved
                  and (v is None or isinstance(v, (str, int, float, bool)))}
         summary = dict(format=SUMMARY_FORMAT, run_id=c["run_id"], status=status, message=r.get("message", ""),
@@ -528,6 +559,7 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
                        **{**{k: None for k in ("n_grains", "steps", "wall_s", "dt", "h_base", "surface")}, **extra},
                        t_end=float(times[-1]) if times is not None and len(times) else None,
                        n_samples=len(times) if times is not None else 0, device=str(device), device_name=name,
+                       solver=None if solver_options is None else dataclasses.asdict(solver_options),
                        host=socket.gethostname(), worker=_worker_address(),
                        batch=dict(index=batch, size=len(cases), wall_s=wall, workdir=wd.name),
                        runner=f"{getattr(runner, '__module__', '?')}.{getattr(runner, '__name__', repr(runner))}",
@@ -539,7 +571,7 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
 
 
 def default_runner():
-    """``warpgran.batch.run_batch`` when it exists, else :func:`studies.serial_runner.run_batch_serial`."""
+    """``warpgran.batch.run_batch`` when it exists, else :func:`warpgran.studies.serial_runner.run_batch_serial`."""
     try:
         return importlib.import_module("warpgran.batch").run_batch
     except (ImportError, AttributeError):
@@ -548,8 +580,17 @@ def default_runner():
         return run_batch_serial
 
 
+def check_runner(runner, solver_options) -> None:
+    """ValueError (naming the runner) if ``solver_options`` are given to a runner that does not take them."""
+    if solver_options is not None and not _accepts(runner, "solver_options"):
+        name = f"{getattr(runner, '__module__', '?')}.{getattr(runner, '__name__', repr(runner))}"
+        raise ValueError(f"the batch runner {name} takes no solver_options (--scheme, --cell-list, --no-graph): "
+                         f"give it a solver_options keyword, or run without them")
+
+
 def run_sweep(spec: Spec, *, out, device: str = "cpu", runner=None, client=None, max_grains: int | None = None,
-              max_scenes: int | None = None, progress=None, wall_limit: float | None = None) -> dict:
+              max_scenes: int | None = None, progress=None, wall_limit: float | None = None,
+              solver_options=None) -> dict:
     """Run the spec's pending cases (module docstring) and return the index {name, device, runs: [...]}.
 
     runner: the batch runner (default :func:`default_runner`). client: a ``distributed.Client`` (one task per
@@ -557,7 +598,11 @@ def run_sweep(spec: Spec, *, out, device: str = "cpu", runner=None, client=None,
     executor starts no batch after it and gives a runner that takes ``wall_limit`` what is left of it (each Dask
     task gets all of it); runs left over are "incomplete" or "pending", continued by a rerun. ``progress(info)``
     gets dicts {event: "start" | "advance" | "end", batch, n_batches, run_ids, done, total} (advance: the
-    runner's progress(done, total); only from the local executor)."""
+    runner's progress(done, total); only from the local executor). ``solver_options``: a
+    ``warpgran.solver.SolverOptions`` for every batch (None: the solver's defaults; :func:`execute_batch`), carried
+    by each Dask task."""
+    runner = runner or default_runner()
+    check_runner(runner, solver_options)  # before anything is written
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if spec.text:
@@ -565,7 +610,6 @@ def run_sweep(spec: Spec, *, out, device: str = "cpu", runner=None, client=None,
 
         with atomic_file(out / "spec.toml") as fh:
             fh.write(spec.text.encode())
-    runner = runner or default_runner()
     cases = expand(spec, out)
     todo = [c for c in cases if not is_done(c)]
     kind = "cuda" if str(device).startswith("cuda") else "cpu"
@@ -602,7 +646,8 @@ def run_sweep(spec: Spec, *, out, device: str = "cpu", runner=None, client=None,
                 break
             note("start", k, b)
             cb = (lambda done, total, k=k, b=b: note("advance", k, b, done, total)) if progress else None
-            execute_batch(runner, b, device=device, workdir=workdir, progress=cb, batch=k, wall_limit=left)
+            execute_batch(runner, b, device=device, workdir=workdir, progress=cb, batch=k, wall_limit=left,
+                          solver_options=solver_options)
             note("end", k, b)
             write_index()
     else:
@@ -612,7 +657,7 @@ def run_sweep(spec: Spec, *, out, device: str = "cpu", runner=None, client=None,
         futs = {}
         for k, b in enumerate(batches):
             f = client.submit(execute_batch, runner, b, device=device, workdir=workdir, batch=k, resources=res,
-                              wall_limit=wall_limit,
+                              wall_limit=wall_limit, solver_options=solver_options,
                               pure=False, key=f"warpgran-batch-{k}-{os.getpid()}-{time.time_ns()}")
             futs[f] = k
             note("start", k, b)
@@ -701,9 +746,12 @@ class _Bars:
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from warpgran.cli_common import add_solver_arguments
+
     p = argparse.ArgumentParser(prog="warpgran study", description="Run a sweep of chute flows from a TOML spec "
                                 "(batched, resumable) and analyse it (T1 per run, Eq. (13), Fig. 6).")
-    p.add_argument("spec", help="sweep spec (TOML; studies/specs/*.toml)")
+    p.add_argument("spec", help="sweep spec: a TOML file, or a packaged spec name (" + ", ".join(packaged_specs())
+                   + ")")
     p.add_argument("--device", default="cpu", help="cpu or cuda:0 (cuda: one card per Dask worker)")
     p.add_argument("--dask", metavar="local|tcp://HOST:PORT", help="run batches on Dask: start a LocalCluster "
                    "or join a scheduler")
@@ -720,6 +768,7 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-analysis", action="store_true", help="run the sweep only")
     g.add_argument("--analysis-only", action="store_true", help="analyse the finished runs, run nothing")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_solver_arguments(p)  # --scheme, --cell-list / --no-cell-list, --no-graph: as warpgran run
     return p
 
 
@@ -733,7 +782,7 @@ def _runner(name: str):
     return default_runner()
 
 
-def _sweep(a, spec, out: Path, runner, err) -> int:
+def _sweep(a, spec, out: Path, runner, err, solver_options=None) -> int:
     """The sweep of ``warpgran study`` (under the study lock): 0 all done, 1 some failed, 3 some left, 130."""
     client = cluster = None
     t0 = time.perf_counter()
@@ -741,7 +790,8 @@ def _sweep(a, spec, out: Path, runner, err) -> int:
         if a.dask:
             client, cluster = start_dask(a.dask, device=a.device, workers=a.workers)
         index = run_sweep(spec, out=out, device=a.device, runner=runner, client=client, max_grains=a.max_grains,
-                          max_scenes=a.max_scenes, progress=_Bars(a.quiet), wall_limit=a.wall_limit)
+                          max_scenes=a.max_scenes, progress=_Bars(a.quiet), wall_limit=a.wall_limit,
+                          solver_options=solver_options)
     except KeyboardInterrupt:
         return err(f"interrupted; finished runs are kept in {out}: run the same command again to continue", 130)
     finally:
@@ -773,6 +823,12 @@ def main(argv=None) -> int:
         spec = load_spec(a.spec)
     except SpecError as e:
         return err(str(e))
+    from warpgran.cli_common import solver_options
+
+    try:
+        options = solver_options(a)  # the flags over WARPGRAN_SCHEME, WARPGRAN_CELL_LIST, WARPGRAN_GRAPH
+    except ValueError as e:
+        return err(str(e))
     if a.wall_limit is not None and not a.wall_limit > 0:
         return err(f"--wall-limit = {a.wall_limit}: a number of seconds > 0")
     for opt in ("max_grains", "max_scenes", "workers"):
@@ -796,6 +852,10 @@ def main(argv=None) -> int:
         runner = _runner(a.runner)
     except (ImportError, AttributeError):
         return err("--runner batch: warpgran.batch.run_batch is not available in this version")
+    try:
+        check_runner(runner, options)
+    except ValueError as e:
+        return err(str(e))
     cases = expand(spec, out)
     if a.dry_run:
         kind = "cuda" if a.device.startswith("cuda") else "cpu"
@@ -816,11 +876,12 @@ def main(argv=None) -> int:
         return 0
     handler = logging.StreamHandler(sys.stderr)  # this command's own messages only (not Dask's)
     handler.setFormatter(logging.Formatter("warpgran study: %(message)s"))
-    studies_log = logging.getLogger("studies")
+    studies_log = logging.getLogger("warpgran.studies")
     if not any(getattr(h, "_warpgran_study", False) for h in studies_log.handlers):
         handler._warpgran_study = True
         studies_log.addHandler(handler)
     studies_log.setLevel(logging.INFO)
+    studies_log.propagate = False  # not also as "warpgran: ..." (warpgran.workflow.configure_logging)
     rc = 0
     if not a.analysis_only:
         from warpgran.paths import LockedError, PathError, RunLock
@@ -840,7 +901,7 @@ def main(argv=None) -> int:
         except PathError as e:
             return err(str(e))
         try:
-            rc = _sweep(a, spec, out, runner, err)
+            rc = _sweep(a, spec, out, runner, err, solver_options=options)
         finally:
             lock.release()
         if rc == 130:

@@ -40,11 +40,9 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from warpgran.scene import SCENES_DIR  # noqa: E402 (no warp import)
 
-SCENE = ROOT / "warpgran" / "scenes" / "paper3d_h24_w16.toml"
+SCENE = SCENES_DIR / "paper3d_h24_w16.toml"
 # Guessed 3D rheology, only to size the runs: the linearised mu(I) of Jop, Forterre & Pouliquen (Nature 441, 727,
 # 2006; glass beads: (mu_2 - mu_s) / I_0 = (tan 32.76 - tan 20.9) / 0.279 = 0.93) and a dense-flow solid fraction
 GUESS = dict(beta=0.9, s=0.58)

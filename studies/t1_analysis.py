@@ -34,8 +34,8 @@ fitted runs, and the share within 15 % of Eq. 13); the power law T1 = C h^a d^b 
 the measured T1 of the fitted runs, h [m] the no-slip level (:func:`fit_power_law`: least squares in logs,
 ``ci`` confidence intervals from the covariance and Student's t; an exponent whose variable does not vary
 over the runs is not fitted). Outputs (:func:`write_results`): ``t1_study.json`` ({name, options, rows,
-collapse, power_law}; its rows are what ``viz.figures.fig6_t1(studies=[...])`` reads), ``t1_study.md``
-(:func:`markdown`, for docs/results/t1_study.md) and ``fig6.png`` (``viz.figures.fig6_t1``, with matplotlib).
+collapse, power_law}; its rows are what ``warpgran.viz.figures.fig6_t1(studies=[...])`` reads), ``t1_study.md``
+(:func:`markdown`, for docs/results/t1_study.md) and ``fig6.png`` (``warpgran.viz.figures.fig6_t1``, with matplotlib).
 """
 
 from __future__ import annotations
@@ -451,7 +451,7 @@ def write_results(study: dict, out, *, command: str | None = None, device: str |
             import matplotlib  # noqa: F401
         except ImportError:
             return paths
-        from viz import figures
+        from warpgran.viz import figures
 
         figures.fig6_t1(studies=[paths["json"]], out=str(out / "fig6.png"))
         paths["fig6"] = out / "fig6.png"

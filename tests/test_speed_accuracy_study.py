@@ -1,22 +1,16 @@
 """The flow-level trade study of studies/speed_accuracy.py (issue 16): its case lists, and its analysis (errors
 against the reference with the seed spread as noise floor, Pareto front, tables, figure) on synthetic rows."""
 
-import importlib.util
+import importlib
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("speed_accuracy", ROOT / "studies" / "speed_accuracy.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return importlib.import_module("warpgran.studies.speed_accuracy")
 
 
 def test_variants_cover_every_knob_value_of_the_issue_one_knob_at_a_time(study):

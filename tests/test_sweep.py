@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from studies import sweep
+from warpgran.studies import sweep
 from warpgran.theory import FlowParams, t1
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -223,6 +223,39 @@ def tiny_study(tmp_path_factory):
     return spec, out, rc
 
 
+def test_study_solver_flags_reach_the_runner_and_a_runner_without_them_is_refused(tmp_path, monkeypatch):
+    """``warpgran study --scheme fused --no-cell-list --no-graph``: the runner is called with those
+    ``solver_options`` (over the environment's, as ``warpgran run``) and the run's summary records them; a runner
+    that takes no ``solver_options`` is refused before anything is written."""
+    import dataclasses
+
+    from warpgran import cli
+    from warpgran.solver import SolverOptions
+
+    got = []
+
+    def recording_runner(cases, *, device, workdir, progress=None, solver_options=None):
+        got.append(solver_options)
+        return fake_runner(cases, device=device, workdir=workdir, progress=progress)
+
+    monkeypatch.setattr(sweep, "_runner", lambda name: recording_runner)
+    monkeypatch.setenv("WARPGRAN_CELL_LIST", "1")  # the flag wins over the environment
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    out = tmp_path / "study"
+    rc = cli.main(["study", str(spec), "--out", str(out), "--scheme", "fused", "--no-cell-list", "--no-graph",
+                   "--no-analysis", "--quiet"])
+    assert rc == 0
+    want = SolverOptions(scheme="fused", cell_list=False, use_graph=False)
+    assert got == [want]
+    (rd,) = sorted((out / "runs").iterdir())
+    assert json.loads((rd / "summary.json").read_text())["solver"] == dataclasses.asdict(want)
+    assert cli.main(["study", str(spec), "--scheme", "nope"]) == 2  # argparse's choices
+    with pytest.raises(ValueError, match="takes no solver_options"):
+        sweep.run_sweep(small_spec(), out=tmp_path / "refused", runner=fake_runner, solver_options=want)
+    assert not (tmp_path / "refused").exists()
+
+
 def test_study_command_end_to_end_with_the_serial_runner(tiny_study):
     from warpgran import measure as ms
 
@@ -230,7 +263,7 @@ def test_study_command_end_to_end_with_the_serial_runner(tiny_study):
     assert rc == 0
     (rd,) = sorted((out / "runs").iterdir())
     s = json.loads((rd / "summary.json").read_text())
-    assert s["status"] == "done" and s["runner"] == "studies.serial_runner.run_batch_serial"
+    assert s["status"] == "done" and s["runner"] == "warpgran.studies.serial_runner.run_batch_serial"
     assert s["n_grains"] > 200 and s["steps"] > 0 and 0 < s["h_base"] < s["surface"]
     T1n = s["case"]["t1_nominal"]
     assert s["t_end"] == pytest.approx(1.25 * T1n, abs=0.05 * T1n)
@@ -252,7 +285,7 @@ def test_study_command_end_to_end_with_the_serial_runner(tiny_study):
 
 
 def test_serial_runner_cut_by_its_wall_limit_resumes_bit_for_bit(tiny_study, tmp_path):
-    from studies.serial_runner import run_batch_serial
+    from warpgran.studies.serial_runner import run_batch_serial
 
     spec, out, _ = tiny_study
     (ref,) = sorted((out / "runs").iterdir())

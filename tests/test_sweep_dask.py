@@ -2,8 +2,11 @@
 processes of a ``distributed.LocalCluster``, batches of one run that each sleep a moment (a fake runner), one
 worker killed (SIGKILL, its nanny told not to restart it) while it runs its second batch. Every run ends done,
 no finished run is run again (the killed worker's finished batch included), and the killed worker's unfinished
-batch runs again, on the other worker. Skipped without dask.distributed (the ``dask`` / ``test`` extras)."""
+batch runs again, on the other worker; the sweep's solver options travel with every task to the runner. Skipped
+without dask.distributed (the ``dask`` / ``test`` extras)."""
 
+import dataclasses
+import json
 import os
 import signal
 import sys
@@ -17,18 +20,20 @@ import pytest
 distributed = pytest.importorskip("distributed")
 cloudpickle = pytest.importorskip("cloudpickle")
 
-from studies import sweep  # noqa: E402
+from warpgran.studies import sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SLEEP = 1.5  # [s] each batch's run time: long enough to kill a worker in the middle of one
 
 
-def sleeping_runner(cases, *, device, workdir, progress=None):
+def sleeping_runner(cases, *, device, workdir, progress=None, solver_options=None):
     """The runner contract (studies/sweep.py) with a batch that takes SLEEP s; per run it appends this worker
-    process's pid to run_dir/starts.txt when it starts and to run_dir/ends.txt when it finishes."""
+    process's pid to run_dir/starts.txt when it starts and to run_dir/ends.txt when it finishes, and writes the
+    solver options it was given to run_dir/solver.json."""
     for c in cases:
         with open(Path(c["run_dir"]) / "starts.txt", "a") as fh:
             fh.write(f"{os.getpid()}\n")
+        (Path(c["run_dir"]) / "solver.json").write_text(json.dumps(dataclasses.asdict(solver_options)))
     time.sleep(SLEEP)
     out = []
     for c in cases:
@@ -47,6 +52,9 @@ def pids(run_dir, name) -> list[int]:
 
 
 def test_a_worker_lost_mid_sweep_costs_only_its_unfinished_batch(tmp_path):
+    from warpgran.solver import SolverOptions
+
+    options = SolverOptions(scheme="fused", cell_list=False, use_graph=False)
     data = {"study": {"name": "lost_worker", "scene": "chute_small", "youngs_modulus": 1e7, "precision": "float64",
                       "duration": 2.0, "every": 0.1, "seeds": [1, 2]},
             "batch": {"max_scenes": 1},
@@ -82,7 +90,7 @@ def test_a_worker_lost_mid_sweep_costs_only_its_unfinished_batch(tmp_path):
             client.wait_for_workers(2, timeout=60)
             killer = threading.Thread(target=kill_a_busy_worker, args=(cluster,), daemon=True)
             killer.start()
-            index = sweep.run_sweep(spec, out=out, runner=sleeping_runner, client=client)
+            index = sweep.run_sweep(spec, out=out, runner=sleeping_runner, client=client, solver_options=options)
             killer.join(timeout=5)
     finally:
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
@@ -104,3 +112,7 @@ def test_a_worker_lost_mid_sweep_costs_only_its_unfinished_batch(tmp_path):
             assert pids(c["run_dir"], "starts.txt") == pids(c["run_dir"], "ends.txt"), c["run_id"]
     assert pid in {pids(by_id[r]["run_dir"], "ends.txt")[0] for r in killed["finished_before"]}
     assert sweep.read_summary(lost["run_dir"])["status"] == "done"
+    # the solver options of the sweep reached the runner in every task (the one run again included)
+    for c in cases:
+        assert json.loads((Path(c["run_dir"]) / "solver.json").read_text()) == dataclasses.asdict(options)
+        assert sweep.read_summary(c["run_dir"])["solver"] == dataclasses.asdict(options)

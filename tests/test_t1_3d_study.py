@@ -4,25 +4,20 @@ for one guessed T1 (a batch per width), stopped by the wall limit and resumed fr
 (finite s, h, v_inf, mu(I), T1 measured and by Eq. 13), then summarised (lateral-size spread); and the power-law
 fit of the exponents on synthetic data."""
 
-import importlib.util
+import importlib
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--group", "tiny", "--youngs-modulus", "3e6", "--box-length", "8", "--t1-multiple", "1", "--seeds", "1",
         "--mu-depths", "0.5,1.5", "--bin-height", "0.5"]  # half-d bins: 4 in the 4 d layer's bulk (Bagnold fit)
 
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("t1_3d", ROOT / "studies" / "t1_3d.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return importlib.import_module("warpgran.studies.t1_3d")
 
 
 def test_tiny_group_runs_resumes_analyses_and_summarises(study, tmp_path, capsys):

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from studies import t1_analysis as ta
+from warpgran.studies import t1_analysis as ta
 from warpgran.theory import FlowParams, fit_exponential_t1, fit_exponential_t1_free, solve, t1
 
 
@@ -184,7 +184,7 @@ def test_analyse_run_recovers_eq13_t1_beta_and_h_from_the_theorys_own_solution(t
     study = ta.analyse_study(tmp_path, options={"mu_smooth": 1, "noslip_top": 0.5, "noslip_bottom": 0.0})
     assert study["n_fitted"] == 1 and study["collapse"]["within"] == 1.0
     pytest.importorskip("matplotlib")
-    from viz import figures
+    from warpgran.viz import figures
 
     paths = ta.write_results(study, tmp_path, command="warpgran study x.toml")
     pts = figures.read_study(paths["json"])

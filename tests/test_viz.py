@@ -23,14 +23,13 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 rr = pytest.importorskip("rerun", reason="rerun-sdk not installed (pip install 'rerun-sdk>=0.41,<0.42')")
 pytest.importorskip("matplotlib", reason="matplotlib not installed")
 
-from viz import figures as F  # noqa: E402
-from viz import rerun_writer as RW  # noqa: E402
-from viz.figures import VizError  # noqa: E402
+from warpgran.viz import figures as F  # noqa: E402
+from warpgran.viz import rerun_writer as RW  # noqa: E402
+from warpgran.viz.figures import VizError  # noqa: E402
 
 THETA_R, BETA, S = 14.0, 1.35, 0.8
 
@@ -207,9 +206,9 @@ def test_readable_while_written_and_after_kill(tmp_path):
     out = tmp_path / "live.rrd"
     code = textwrap.dedent(f"""
         import sys, time
-        sys.path.insert(0, {str(ROOT / 'tests')!r}); sys.path.insert(0, {str(ROOT)!r})
+        sys.path.insert(0, {str(ROOT / 'tests')!r})
         from test_viz import FakeSim
-        from viz.rerun_writer import RerunWriter
+        from warpgran.viz.rerun_writer import RerunWriter
         sim = FakeSim()
         w = RerunWriter({str(out)!r}, sim)
         for i in range(1000):
@@ -334,11 +333,9 @@ def test_3d_run_recorded_as_a_slice_holds_the_slab_spheres_shaded_by_contact_str
 def test_rrd3d_records_a_tiny_sedimented_3d_flow_slice(tmp_path):
     """studies/rrd3d.py: sediment a tiny 3D layer (E = 3e6 Pa), flow it 0.3 s at 25 deg and record the slab
     |z - z0| < 1 d every 0.05 s with its depth profiles (N, tau series) and the Eq. (11) curve."""
-    import importlib.util
+    import importlib
 
-    spec = importlib.util.spec_from_file_location("rrd3d", ROOT / "studies" / "rrd3d.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = importlib.import_module("warpgran.studies.rrd3d")
     out = tmp_path / "flow3d.rrd"
     assert mod.main(["--youngs-modulus", "3e6", "--length", "8", "--width", "4", "--h", "5", "--theta", "25",
                      "--time", "0.3", "--every", "0.05", "--theta-r", "20", "--beta", "0.9", "--out", str(out)]) == 0
@@ -396,7 +393,7 @@ def test_rrd_from_run_with_profiles(demo, tmp_path, capsys):
     assert "/overlay/theory" in e
     with pytest.raises(VizError, match="no such run file"):
         RW.rrd_from_run(tmp_path / "missing.h5", tmp_path / "x.rrd")
-    from viz import cli
+    from warpgran.viz import cli
 
     assert cli.main(["rrd", str(h5), "--out", str(tmp_path / "c.rrd"), "--every", "4"]) == 0
     assert list(RW.read_rrd(tmp_path / "c.rrd")["entities"]["/grains/mobile"]["step"]) == [0, 1000, 2000]
@@ -594,7 +591,7 @@ def test_missing_profiles_errors_name_what_is_missing(demo, synth, tmp_path):
 
 # ------------------------------------------------------------------------------------ CLI
 def test_cli_plot_and_attach(synth, demo, tmp_path, capsys):
-    from viz import cli
+    from warpgran.viz import cli
 
     out = tmp_path / "c3.png"
     assert cli.main(["plot", "3", "--run", synth.a, "--out", str(out)]) == 0
@@ -618,14 +615,13 @@ def test_cli_plot_and_attach(synth, demo, tmp_path, capsys):
 def test_imports_are_lazy_and_missing_rerun_is_a_clear_error():
     code = textwrap.dedent(f"""
         import sys
-        sys.path.insert(0, {str(ROOT)!r})
-        import viz, viz.cli, viz.figures, viz.rerun_writer
+        import warpgran.viz, warpgran.viz.cli, warpgran.viz.figures, warpgran.viz.rerun_writer
         assert not any(m in sys.modules for m in ("rerun", "matplotlib", "warp")), "eager import"
         sys.modules["rerun"] = None  # as on a machine without rerun-sdk
         from argparse import Namespace
         try:
-            viz.cli.attach_rrd(object(), Namespace(rrd="x.rrd", rrd_every=1, rrd_theta_r=None, rrd_beta=None))
-        except viz.VizError as e:
+            warpgran.viz.cli.attach_rrd(object(), Namespace(rrd="x.rrd", rrd_every=1, rrd_theta_r=None, rrd_beta=None))
+        except warpgran.viz.VizError as e:
             print(e)
     """)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

@@ -1,16 +1,16 @@
 """Visualisation of warpgran runs: Rerun recordings and the paper's figures.
 
-* :mod:`viz.rerun_writer` - :class:`RerunWriter`, a Simulation writer that records the run to a
+* :mod:`warpgran.viz.rerun_writer` - :class:`RerunWriter`, a Simulation writer that records the run to a
   Rerun ``.rrd`` file while it goes (grains shaded by contact stress as in Fig. 1 of Parez et al.
   2016, velocity vectors, the Eq. (11) envelope, profiles and time series); :func:`rrd_from_run`
   (the same recording from an HDF5 run file, with its ``/profiles``); :func:`read_rrd` (read a
   recording back into numpy) and :func:`render_png` (a headless screenshot with the ``rerun``
   viewer binary).  Needs ``rerun-sdk`` (the ``viz`` extra), imported on first use only.
-* :mod:`viz.figures` - Figs. 2-6 of the paper as matplotlib figures (PNG, Agg backend) from run
+* :mod:`warpgran.viz.figures` - Figs. 2-6 of the paper as matplotlib figures (PNG, Agg backend) from run
   files holding ``/profiles`` (and study tables for Fig. 6).  Needs ``matplotlib``.
-* :mod:`viz.cli` - ``warpgran plot`` / ``warpgran rrd`` and the ``--rrd`` options of ``warpgran run``.
+* :mod:`warpgran.viz.cli` - ``warpgran plot`` / ``warpgran rrd`` and the ``--rrd`` options of ``warpgran run``.
 
-Importing :mod:`viz` imports neither rerun nor matplotlib (nor warp).
+Importing :mod:`warpgran.viz` imports neither rerun nor matplotlib (nor warp).
 """
 
 from __future__ import annotations

@@ -1,17 +1,15 @@
 """``warpgran plot`` and ``warpgran rrd`` subcommands, and the ``--rrd`` options of ``warpgran run``.
 
-Wiring (in warpgran/cli.py)::
+Wiring: the engine's command line (warpgran/cli.py) imports nothing of ``warpgran.viz``: it names the hooks of
+this module in ``warpgran.cli.EXTENSIONS`` and imports it only when they are used::
 
-    from viz import cli as viz_cli
-    viz_cli.register(sub)                 # adds "plot" and "rrd"
-    viz_cli.add_rrd_arguments(run_parser)  # adds --rrd PATH, --rrd-every K, --rrd-theta-r, --rrd-beta
-    ...
-    sim = Simulation(scene, device=args.device)
-    try:
-        rrd = viz_cli.attach_rrd(sim, args)   # None without --rrd; logs the initial frame
-    except viz_cli.VizError as e:
-        return _err(str(e))
-    ...                                    # then close it like the H5 writer: rrd.close(status)
+    add_plot_arguments(parser)      # "warpgran plot ...": its arguments and func (cmd_plot)
+    add_rrd_command_arguments(parser)  # "warpgran rrd ...": cmd_rrd
+    add_rrd_arguments(run_parser)   # "warpgran run ... --rrd PATH" (or run --help): --rrd, --rrd-every, ...
+
+and ``warpgran run`` then calls ``check_rrd_arguments(args)`` before writing anything and
+``attach_rrd(sim, args)`` (a ``RerunWriter`` appended to ``sim.writers``, closed with the run's status as the
+H5 writer). ``register(subparsers)`` adds both subcommands at once (``main``: ``python -m warpgran.viz.cli``).
 
 Exit status of the subcommands: 0 success, 2 invalid input (missing file, group or dataset,
 bad option), as warpgran's other commands.
@@ -24,7 +22,8 @@ import sys
 
 from .figures import VizError
 
-__all__ = ["register", "add_rrd_arguments", "attach_rrd", "cmd_plot", "cmd_rrd", "VizError", "main"]
+__all__ = ["register", "add_plot_arguments", "add_rrd_command_arguments", "add_rrd_arguments", "check_rrd_arguments",
+           "attach_rrd", "cmd_plot", "cmd_rrd", "VizError", "main"]
 
 
 def _err(msg: str, code: int = 2) -> int:
@@ -100,11 +99,17 @@ def cmd_rrd(args) -> int:
 def register(subparsers) -> None:
     """Add ``plot`` (Figs. 2-6) and ``rrd`` (run file -> Rerun recording) to argparse subparsers;
     ``args.func(args)`` runs them and returns the exit status."""
-    p = subparsers.add_parser(
-        "plot", help="figures 2-6 of Parez et al. (2016) from run files with /profiles",
-        description="Fig. 2: solid fraction profiles; 3: depth-averaged N, tau against t and mu(I); "
-                    "4: velocity profiles, DEM vs Eq. (11); 5: velocity at several depths against t; "
-                    "6: T1 measured vs Eq. (13). Several --run files are averaged (error bars: spread).")
+    from warpgran.cli import EXTENSIONS  # their one-line help (warpgran --help shows it without importing this)
+
+    add_plot_arguments(subparsers.add_parser("plot", help=EXTENSIONS["plot"].help))
+    add_rrd_command_arguments(subparsers.add_parser("rrd", help=EXTENSIONS["rrd"].help))
+
+
+def add_plot_arguments(p) -> None:
+    """The arguments of ``warpgran plot`` (Figs. 2-6 of the paper) on its parser ``p``; ``func``: cmd_plot."""
+    p.description = ("Fig. 2: solid fraction profiles; 3: depth-averaged N, tau against t and mu(I); "
+                     "4: velocity profiles, DEM vs Eq. (11); 5: velocity at several depths against t; "
+                     "6: T1 measured vs Eq. (13). Several --run files are averaged (error bars: spread).")
     p.add_argument("figure", choices=["2", "3", "4", "5", "6", "fig2", "fig3", "fig4", "fig5", "fig6"],
                    help="figure number")
     p.add_argument("--run", action="append", metavar="RUN.h5", help="run file with /profiles (repeatable)")
@@ -118,9 +123,11 @@ def register(subparsers) -> None:
     p.add_argument("--h", type=float, help="layer thickness for the theory [m] (default: /profiles attr h or the scene)")
     p.set_defaults(func=cmd_plot)
 
-    r = subparsers.add_parser("rrd", help="write a Rerun recording (.rrd) of a run file",
-                              description="Replay an HDF5 run file (frames, and /profiles if present) into "
-                                          "a Rerun recording with the layout of `warpgran run --rrd`.")
+
+def add_rrd_command_arguments(r) -> None:
+    """The arguments of ``warpgran rrd`` (run file -> Rerun recording) on its parser ``r``; ``func``: cmd_rrd."""
+    r.description = ("Replay an HDF5 run file (frames, and /profiles if present) into "
+                     "a Rerun recording with the layout of `warpgran run --rrd`.")
     r.add_argument("run", help="HDF5 run file")
     r.add_argument("--out", help="output .rrd (default: the run file's name with .rrd)")
     r.add_argument("--every", type=int, default=1, help="record every K-th frame (default 1)")
@@ -195,7 +202,7 @@ def check_rrd_arguments(args) -> None:
 
 
 def attach_rrd(sim, args, *, force: bool | None = None):
-    """If ``args.rrd``: create a :class:`viz.rerun_writer.RerunWriter`, append it to
+    """If ``args.rrd``: create a :class:`warpgran.viz.rerun_writer.RerunWriter`, append it to
     ``sim.writers``, log the initial frame and return it (close it with the run's status, as the
     H5 writer).  None without --rrd.  Raises :class:`VizError` (one line) on bad options, an
     existing file without --force, or a missing rerun-sdk."""
@@ -215,7 +222,7 @@ def attach_rrd(sim, args, *, force: bool | None = None):
 
 
 def main(argv=None) -> int:
-    """Stand-alone entry point: ``python -m viz.cli plot 3 --run run.h5``."""
+    """Stand-alone entry point: ``python -m warpgran.viz.cli plot 3 --run run.h5``."""
     p = argparse.ArgumentParser(prog="warpgran")
     sub = p.add_subparsers(dest="command", required=True)
     register(sub)

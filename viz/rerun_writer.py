@@ -60,7 +60,7 @@ Conventions
   else sqrt(g h).  Profile arrows and the Eq. (11) envelope: arrow_scale = 0.4 L / v_ref (v_ref
   spans 40 % of the box length L); per-grain arrows: grain_arrow_scale = 2 d / v_ref.
 * Theory (optional): ``theory=`` an object with ``velocity(depth, t)`` (e.g. a
-  :class:`viz.figures.PhasedTheory` or a :class:`warpgran.theory.Solution`, plus ``theory_t0``
+  :class:`warpgran.viz.figures.PhasedTheory` or a :class:`warpgran.theory.Solution`, plus ``theory_t0``
   [s] its t = 0), or ``theta_r`` [deg] and ``beta`` to build a PhasedTheory from the scene's
   slope schedule (from rest at t = 0; s = packing.fraction unless given, h as above).
 * Profiles (optional): ``profiles=`` a :class:`warpgran.measure.SlabProfiler` (its
@@ -77,7 +77,7 @@ a GPU it renders with Mesa's lavapipe Vulkan driver (Debian package ``mesa-vulka
 :func:`render_env` points ``VK_ICD_FILENAMES`` at it).  :func:`rrd_from_run` makes the same
 recording after the fact from an HDF5 run file (with its ``/profiles`` series).
 
-Overhead: ``python -m viz.rerun_writer bench [--scene S] [--steps N] [--every 10,50,500]
+Overhead: ``python -m warpgran.viz.rerun_writer bench [--scene S] [--steps N] [--every 10,50,500]
 [--device cpu]`` times a run with and without the writer (:func:`benchmark`).
 """
 
@@ -492,7 +492,7 @@ class RerunWriter(Writer):
     ``arrow_scale``, ``grain_arrow_scale`` [s]; ``max_arrows``; ``blueprint`` (replaces the default
     layout); ``slice_half_width`` w [m] and ``slice_z`` z0 [m] (3D: log only the slab |z - z0| < w, see
     the module doc); ``force`` (overwrite).  The writer does not log at
-    construction: call ``write(sim)`` for the initial frame (``viz.cli.attach_rrd`` does).
+    construction: call ``write(sim)`` for the initial frame (``warpgran.viz.cli.attach_rrd`` does).
     """
 
     def __init__(self, path, sim, *, every: int = 1, theory=None, theory_t0: float = 0.0, theta_r=None,
@@ -918,7 +918,7 @@ def benchmark(scene_path=None, *, steps: int = 2000, every=(10, 50, 250), device
     from warpgran import scene as sc
     from warpgran.simulation import Simulation
 
-    scene = sc.load(scene_path or Path(__file__).resolve().parents[1] / "warpgran/scenes/demo.toml")
+    scene = sc.load(scene_path or "demo")  # a path, or a packaged scene name
     out_dir = Path(out_dir or tempfile.mkdtemp(prefix="warpgran-rrd-bench-"))
     Simulation(scene, device=device).run(200, output_every=200)  # load kernels
 
@@ -956,7 +956,7 @@ def benchmark(scene_path=None, *, steps: int = 2000, every=(10, 50, 250), device
 def _main(argv=None) -> int:
     import argparse
 
-    p = argparse.ArgumentParser(prog="python -m viz.rerun_writer",
+    p = argparse.ArgumentParser(prog="python -m warpgran.viz.rerun_writer",
                                 description="bench: Rerun logging overhead against a run without writers")
     p.add_argument("command", choices=["bench"])
     p.add_argument("--scene", help="scene TOML (default: the demo scene)")

@@ -1,7 +1,7 @@
 """Estimators of the paper's rheology and flow numbers from depth profiles, and run summaries.
 
 Parez, Aharonov & Toussaint, PRE 93, 042902 (2016). numpy/scipy only (no Warp): used by
-:mod:`warpgran.chute`, :mod:`viz.figures` and the studies on the files of runs. SI units; slopes in degrees.
+:mod:`warpgran.chute`, :mod:`warpgran.viz.figures` and the studies on the files of runs. SI units; slopes in degrees.
 
 Each estimator is named for what it computes.
 
@@ -16,7 +16,7 @@ mu(I) (Eq. 4, mu = tan(theta_r) + beta I): :func:`fit_mu_of_I` with ``mode``
   ``covariance`` their covariance; ``fit_correlation`` the median of the per-line correlations from the
   residuals (-<I>/sqrt(<I^2>) for a line).
 * ``"depth_averaged"``: one line through (depth-averaged I(t), depth-averaged mu(t)), one point per
-  instant (what ``viz.figures`` used to call a "pooled core-depth fit": it is not pooled); errors from the
+  instant (what ``warpgran.viz.figures`` used to call a "pooled core-depth fit": it is not pooled); errors from the
   residuals of those points.
 * ``"pooled"``: one line through all (I, mu) points of all depths and instants; errors from the residuals
   (the points are correlated in depth and time: a lower bound).

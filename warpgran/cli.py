@@ -2,21 +2,30 @@
 
 Exit status (``EXIT_CODES``; also in ``warpgran --help`` and the README): every failure is one line on stderr
 starting with ``warpgran:``. New commands live in their own modules: ``prepare`` and ``run --from`` in
-warpgran/workflow.py, ``export`` in warpgran/export.py, ``plot``/``rrd`` in viz/cli.py, ``study`` in
-studies/sweep.py; every file they write is planned by warpgran/paths.py. What they share (the one-line error,
---set, the scene argument, the memory check, the solver's options from flags and the environment) is in
-warpgran/cli_common.py, which imports none of them.
+warpgran/workflow.py, ``export`` in warpgran/export.py, ``plot``/``rrd`` in warpgran.viz.cli (viz/cli.py), ``study``
+in warpgran.studies.sweep (studies/sweep.py); every file they write is planned by warpgran/paths.py. What they share
+(the one-line error, --set, the scene argument, the memory check, the solver's options from flags and the
+environment) is in warpgran/cli_common.py, which imports none of them.
+
+Layers: this module imports nothing of ``warpgran.viz`` or ``warpgran.studies`` up front. The commands and options
+that live there are named in ``EXTENSIONS`` (module, hook, one-line help) and imported only when used: ``warpgran
+plot`` and ``warpgran rrd`` load ``warpgran.viz.cli`` when they are the command; ``warpgran run`` loads its
+``--rrd`` options only when an argument names one of them (or asks for --help); ``warpgran study`` imports
+``warpgran.studies.sweep`` in its handler. A ``warpgran run`` without --rrd never imports ``warpgran.viz`` (nor
+rerun-sdk or matplotlib, which need not be installed).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import os
 import shutil
 import signal
 import sys
+from typing import NamedTuple
 
 # shared with workflow.py and export.py, which import them from cli_common (no cli <-> workflow/export cycle)
 from .cli_common import (SOLVER_ENVIRONMENT, _check_memory, _err, _load_scene,  # noqa: F401 (re-exported)
@@ -51,9 +60,73 @@ def _exit_epilog() -> str:
                                          for k, v in EXIT_CODES.items())
 
 
+class Extension(NamedTuple):
+    """A command, or options of an engine command, defined in a layer above the engine (``module``, imported only
+    when used): ``hook(parser)`` adds the arguments (and, for a command, ``func``) to the command's parser."""
+
+    module: str
+    hook: str
+    help: str | None = None  # a command's one-line help in ``warpgran --help`` (without importing ``module``)
+    options: tuple = ()  # options of an engine command: loaded when an argument names one (or asks for --help)
+
+
+EXTENSIONS = {
+    "plot": Extension("warpgran.viz.cli", "add_plot_arguments",
+                      help="figures 2-6 of Parez et al. (2016) from run files with /profiles"),
+    "rrd": Extension("warpgran.viz.cli", "add_rrd_command_arguments",
+                     help="write a Rerun recording (.rrd) of a run file"),
+    "run --rrd": Extension("warpgran.viz.cli", "add_rrd_arguments",
+                           options=("--rrd", "--rrd-every", "--rrd-theta-r", "--rrd-beta", "--rrd-slice",
+                                    "--rrd-slice-z")),
+}
+
+
+def _names_option(args, options) -> bool:
+    """True if a command's arguments ``args`` give one of ``options``, or an abbreviation argparse may take for
+    one (``--rrd-ev``), or ask for --help (``-h``, ``--he``)."""
+    for a in args:
+        if a == "--":
+            return False
+        opt = a.split("=", 1)[0]
+        if opt == "-h" or (len(opt) > 2 and opt.startswith("--") and any(o.startswith(opt) for o in
+                                                                          (*options, "--help"))):
+            return True
+    return False
+
+
 class _Parser(argparse.ArgumentParser):
+    """One-line errors (exit 2); ``extensions``: the ``Extension``s of this (sub)command, loaded on use."""
+
+    def __init__(self, *args, extensions=(), **kwargs):
+        super().__init__(*args, **kwargs)
+        self.extensions = list(extensions)
+
     def error(self, message):  # one line, exit 2
         self.exit(2, f"warpgran: {message}\n")
+
+    def load_extensions(self, args) -> None:
+        """Import the extensions that this command's arguments ``args`` use (a command's own: always) and let each
+        add its arguments; each is loaded once."""
+        for ext in list(self.extensions):
+            if ext.options and not _names_option(args, ext.options):
+                continue
+            self.extensions.remove(ext)
+            try:
+                hook = getattr(importlib.import_module(ext.module), ext.hook)
+            except (ImportError, AttributeError) as e:
+                self.error(f"{self.prog}: needs {ext.module}.{ext.hook}, which cannot be imported here ({e})")
+            hook(self)
+
+
+class _Subcommands(argparse._SubParsersAction):
+    """argparse's subcommands, which load the chosen command's extensions (``_Parser.load_extensions``) before
+    it parses its arguments."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        chosen = self._name_parser_map.get(values[0])
+        if isinstance(chosen, _Parser):
+            chosen.load_extensions(values[1:])
+        super().__call__(parser, namespace, values, option_string)
 
 
 def _estimate_output_bytes(scene, steps: int, n: int) -> int:
@@ -97,8 +170,8 @@ def cmd_run(args) -> int:
         plan = plan_run(scene=scene_path(args.scene), out=args.out, checkpoint=args.checkpoint,
                         rrd=getattr(args, "rrd", None), checkpoint_every=args.checkpoint_every, resume=args.resume,
                         force=args.force, inputs={"the prepared state (--from)": args.from_} if args.from_ else None)
-        if getattr(args, "rrd", None):
-            from viz import cli as viz_cli  # the Rerun writer needs the viz extra (rerun-sdk)
+        if getattr(args, "rrd", None):  # the --rrd options were loaded (EXTENSIONS["run --rrd"])
+            from .viz import cli as viz_cli  # the Rerun writer needs the viz extra (rerun-sdk)
 
             viz_cli.check_rrd_arguments(args)
     except (sc.SceneError, ValueError) as e:  # PathError and viz's VizError are ValueErrors
@@ -178,7 +251,7 @@ def _run(args, scene, plan, total: int, options) -> int:
     out, ckpt = plan.out, plan.checkpoint
     viz_errors: tuple = ()
     if getattr(args, "rrd", None):
-        from viz.figures import VizError
+        from .viz.figures import VizError
 
         viz_errors = (VizError,)
     caught: list[str] = []
@@ -222,7 +295,7 @@ def _run(args, scene, plan, total: int, options) -> int:
                 if writer.frames == 0:  # a new file (also one resumed into): it starts with the current state
                     sim.output()  # the first frame (and profile)
             if getattr(args, "rrd", None):
-                from viz import cli as viz_cli
+                from .viz import cli as viz_cli
 
                 viz_cli.attach_rrd(sim, args, force=args.force)
         except (RunFileError, *viz_errors) as e:
@@ -323,17 +396,24 @@ def cmd_scene_doc(args) -> int:
     return 0
 
 
+def _cmd_study(args) -> int:
+    """``warpgran study``: its own parser and command in warpgran.studies.sweep, imported here only."""
+    from .studies import sweep
+
+    return sweep.main(args.args)
+
+
 def make_parser() -> argparse.ArgumentParser:
     from . import __version__, export, workflow
 
     p = _Parser(prog="warpgran", description="Granular-flow DEM in NVIDIA Warp (Parez et al. 2016 chute flows)",
                 epilog=_exit_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"warpgran {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, action=_Subcommands)
     workflow.register(sub)
 
     r = sub.add_parser("run", help="run a scene", epilog=_exit_epilog(),
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       formatter_class=argparse.RawDescriptionHelpFormatter, extensions=[EXTENSIONS["run --rrd"]])
     r.add_argument("scene", help="scene TOML file or packaged scene name (e.g. paper_fig2)")
     r.add_argument("--device", default="cpu", help="cpu or cuda:0")
     r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
@@ -350,13 +430,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--dry-run", action="store_true",
                    help="validate the scene, the paths, the memory and (with --resume) the checkpoint; run nothing")
     workflow.add_run_arguments(r)
-    add_solver_arguments(r)
-    try:
-        from viz import cli as viz_cli  # light: imports neither rerun nor matplotlib
-
-        viz_cli.add_rrd_arguments(r)
-    except ImportError:
-        viz_cli = None
+    add_solver_arguments(r)  # and --rrd ... when used (EXTENSIONS)
     r.set_defaults(func=cmd_run)
 
     v = sub.add_parser("verify", help="run the verification cases against analytic results")
@@ -368,16 +442,16 @@ def make_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("scene-doc", help="print the scene reference (every key, default, unit, range)")
     d.set_defaults(func=cmd_scene_doc)
 
-    st = sub.add_parser("study", add_help=False, prefix_chars="+",  # its options: studies.sweep (imported on use)
+    st = sub.add_parser("study", add_help=False, prefix_chars="+",  # its options: warpgran.studies.sweep (on use)
                         help="run a sweep of chute flows from a TOML spec and analyse it (warpgran study --help)")
     st.add_argument("args", nargs="*")
-    st.set_defaults(func=lambda a: __import__("studies.sweep", fromlist=["main"]).main(a.args))
+    st.set_defaults(func=_cmd_study)
 
     from .theory import cli as theory_cli
 
     theory_cli.register(sub)
-    if viz_cli is not None:
-        viz_cli.register(sub)
+    for name in ("plot", "rrd"):  # warpgran.viz.cli, imported when the command is used (EXTENSIONS)
+        sub.add_parser(name, help=EXTENSIONS[name].help, extensions=[EXTENSIONS[name]])
     export.register(sub)
     return p
 

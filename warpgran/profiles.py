@@ -3,7 +3,7 @@ HDF5 reader/writer of the ``/profiles`` layout (numpy and h5py only: no Warp, so
 analysis read files without initialising a device).
 
 :mod:`warpgran.measure` computes profiles on the device and writes them with these functions;
-:mod:`viz.figures` and :mod:`warpgran.analysis` read them with :func:`read_profiles`.
+:mod:`warpgran.viz.figures` and :mod:`warpgran.analysis` read them with :func:`read_profiles`.
 
 HDF5 layout (group ``/profiles`` of its own file, or of an open ``h5py`` file/group; every dataset has
 a ``unit`` attribute)::

@@ -2,7 +2,7 @@
 run file's writer adds to the file (``io.H5Writer(extras=...)``). Imports nothing of warpgran.
 
 Writers: ``io.H5Writer`` (frames), ``measure.ProfileWriter`` and ``workflow.RunProfiles`` (depth profiles),
-``checkpoint.CheckpointWriter`` (restart files), ``viz.rerun_writer.RerunWriter`` (Rerun recordings).
+``checkpoint.CheckpointWriter`` (restart files), ``warpgran.viz.rerun_writer.RerunWriter`` (Rerun recordings).
 File extras: ``frame_data.ContactsOutput`` (/contacts), ``workflow.RunProfiles`` (/profiles).
 """
 

@@ -6,7 +6,7 @@ E = 1e8 Pa, 20 deg); the paper's h = 96 d scene on a GPU (``--scene paper_fig2 -
 ``--t-accel`` s (acceleration to the steady state), then 0 deg for ``--t-decel`` s (deceleration
 to a stop), profiles every ``--every`` s (snapshots, or with ``--sample-every K`` the mean of samples every K steps over
 each interval), written to one HDF5 file with a /profiles group
-(warpgran.profiles layout, scene JSON with the step schedule, so viz.figures sees two phases), and the
+(warpgran.profiles layout, scene JSON with the step schedule, so warpgran.viz.figures sees two phases), and the
 device's mean velocity at each profile to ``<h5>.json`` (``times``, ``mean_velocity``, for
 ``studies/paper_flow.py summarize``).
 
@@ -15,7 +15,7 @@ device's mean velocity at each profile to ``<h5>.json`` (``times``, ``mean_veloc
     python docs/figures/make_small_figures.py plot --run /tmp/wg_small.h5 --tag small
     python docs/figures/make_small_figures.py fig6 --run /tmp/wg_small.h5 --run /tmp/wg_medium.h5
 
-Figures go to docs/figures/fig<N>_<tag>.png (viz.figures.make_figure, as `warpgran plot`).
+Figures go to docs/figures/fig<N>_<tag>.png (warpgran.viz.figures.make_figure, as `warpgran plot`).
 """
 
 import argparse
@@ -87,7 +87,7 @@ def cmd_run(a):
 
 
 def _fig(name, runs, out, **kw):
-    from viz.figures import make_figure
+    from warpgran.viz.figures import make_figure
 
     t0 = time.perf_counter()
     try:
