@@ -23,8 +23,8 @@ part() {  # part NAME MAX_SECONDS command...
 }
 KEEP=${KEEP:-/tmp/wg}  # files that later calls on the same (warm) machine reuse: prepared layers, steady states
 mkdir -p "$KEEP"
-CT="python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out $KEEP/chute"
-CT9="python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e9 --out $KEEP/chute_e9"
+CT="python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e8 --out $KEEP/chute"
+CT9="python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e9 --out $KEEP/chute_e9"
 run_part() {
   case $1 in
     graph_try) part graph_try 60 python -c "

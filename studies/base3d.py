@@ -3,7 +3,7 @@ base settings, on the CPU with softened grains (a check of the base, not a measu
 
 Usage::
 
-    python studies/base3d.py [--device cpu] [--youngs-modulus 1e7] [--theta 25] [--h 8] [--time 3]
+    python -m warpgran.studies.base3d [--device cpu] [--youngs-modulus 1e7] [--theta 25] [--h 8] [--time 3]
 
 All variants are one batch (``warpgran.batch``: same grains, box and time step, different bases): sedimented
 together (``prepare_batch``), flowed together from rest at ``--theta`` deg for ``--time`` s, a depth profile

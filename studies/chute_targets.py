@@ -5,15 +5,15 @@ measured value, paper target, tolerance, pass); state passes between parts throu
 (``prepared_s<seed>.npz``, ``steady_s<seed>.npz``, ``accel_s<seed>.h5``), so that each part fits in
 one 10-minute GPU call::
 
-    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT prepare
-    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT rest
-    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT accel
-    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT decel
-    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT repose
-    python studies/chute_targets.py --device cuda:0 --youngs-modulus 1e8 --out OUT --seed 2 prepare  # and accel, seed 3
-    python studies/chute_targets.py --youngs-modulus 1e8 --out OUT --seeds 1,2,3 ensemble       # mean +/- sem
-    python studies/chute_targets.py --small all           # CPU smoke check (all but base), < 1 min
-    python studies/chute_targets.py --small base          # base roughness sweep (slip), ~40 s CPU
+    python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e8 --out OUT prepare
+    python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e8 --out OUT rest
+    python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e8 --out OUT accel
+    python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e8 --out OUT decel
+    python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e8 --out OUT repose
+    python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e8 --out OUT --seed 2 prepare  # and accel, seed 3
+    python -m warpgran.studies.chute_targets --youngs-modulus 1e8 --out OUT --seeds 1,2,3 ensemble       # mean +/- sem
+    python -m warpgran.studies.chute_targets --small all           # CPU smoke check (all but base), < 1 min
+    python -m warpgran.studies.chute_targets --small base          # base roughness sweep (slip), ~40 s CPU
 
 Parts: ``prepare`` (sediment, npz), ``rest`` (N vs lithostatic at rest, solid fraction),
 ``accel`` (from rest at theta until steady: steady I and mu, base slip, mu(I) fit of the transient

@@ -2,11 +2,11 @@
 the table of every paper number against the measured one (warpgran.analysis; CPU, seconds).
 
     # one run (profiles file of make_small_figures.py run / chute.record + its .json with v(t)):
-    python studies/paper_flow.py summarize RUN.h5 --out RUN.summary.json [--label seed1]
+    python -m warpgran.studies.paper_flow summarize RUN.h5 --out RUN.summary.json [--label seed1]
     # several seeds: mean +/- std over seeds
-    python studies/paper_flow.py combine S1.json S2.json S3.json S4.json --out combined.json
+    python -m warpgran.studies.paper_flow combine S1.json S2.json S3.json S4.json --out combined.json
     # the table (markdown), with the steady flows at several slopes and the tilt protocol if measured
-    python studies/paper_flow.py table combined.json [--steady ST17.json ST18.json ST19.json ST20.json]
+    python -m warpgran.studies.paper_flow table combined.json [--steady ST17.json ST18.json ST19.json ST20.json]
                                                       [--repose repose.json] --out table.md
 
 ``summarize`` reads the profiles with ``warpgran.profiles.load_profiles`` and, where ``RUN.json`` beside the

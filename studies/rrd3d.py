@@ -3,8 +3,8 @@ paper shows its 2D layer.
 
 Usage::
 
-    python studies/rrd3d.py --device cuda:0 --time 10 --out flow3d.rrd            # paper3d_h24_w16, quartz
-    python studies/rrd3d.py --youngs-modulus 3e6 --length 8 --width 4 --h 5 --time 0.5 --every 0.05 --out t.rrd
+    python -m warpgran.studies.rrd3d --device cuda:0 --time 10 --out flow3d.rrd            # paper3d_h24_w16, quartz
+    python -m warpgran.studies.rrd3d --youngs-modulus 3e6 --length 8 --width 4 --h 5 --time 0.5 --every 0.05 --out t.rrd
 
 The scene (``--scene``, default ``warpgran/scenes/paper3d_h24_w16.toml``; ``--h``, ``--length``, ``--width`` [d],
 ``--theta`` [deg], ``--youngs-modulus`` [Pa] override it) is sedimented (``chute.prepare``) and flowed from rest for

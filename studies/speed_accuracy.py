@@ -1,6 +1,6 @@
 """Speed against accuracy: what each knob costs and buys (a study, not a test).
 
-    python studies/speed_accuracy.py [--device cpu] [--json out.json]
+    python -m warpgran.studies.speed_accuracy [--device cpu] [--json out.json]
 
 Contact level (the default command). Knobs, each varied alone around the paper's defaults:
 * time.dt_factor (dt in units of d sqrt(rho/E)): error of a head-on Hertz impact (max overlap and contact
@@ -15,8 +15,8 @@ Contact level (the default command). Knobs, each varied alone around the paper's
 
 Flow level (issue 16, the trade study; runs on a GPU):
 
-    python studies/speed_accuracy.py --knobs h96_th17 --device cuda:0 --out results/sa [--wall 500] [--seeds 1,2,3]
-    python studies/speed_accuracy.py --analyze results/sa [--figure pareto.png] [--table table.md]
+    python -m warpgran.studies.speed_accuracy --knobs h96_th17 --device cuda:0 --out results/sa [--wall 500] [--seeds 1,2,3]
+    python -m warpgran.studies.speed_accuracy --analyze results/sa [--figure pareto.png] [--table table.md]
 
 ``knob_variants()`` lists the variants, each changing one knob (E with both damping rules together) from the
 reference: quartz E = 1.31e10 Pa, damping rule fixed, dt factor 0.1, float64, history friction, paper k_t,

@@ -2,10 +2,10 @@
 
 Usage::
 
-    python studies/t1_3d.py --group width --device cuda:0 --out results/t1_3d --wall 500
-    python studies/t1_3d.py --group h_series --width 16 --device cuda:0 --out results/t1_3d --wall 500
-    python studies/t1_3d.py --summary --out results/t1_3d             # tables and fits from the groups' rows.json
-    python studies/t1_3d.py --group tiny --device cpu --out /tmp/t1_3d  # CPU smoke run of the pipeline
+    python -m warpgran.studies.t1_3d --group width --device cuda:0 --out results/t1_3d --wall 500
+    python -m warpgran.studies.t1_3d --group h_series --width 16 --device cuda:0 --out results/t1_3d --wall 500
+    python -m warpgran.studies.t1_3d --summary --out results/t1_3d             # tables and fits from the groups' rows.json
+    python -m warpgran.studies.t1_3d --group tiny --device cpu --out /tmp/t1_3d  # CPU smoke run of the pipeline
 
 Every case is a 3D chute flow from rest (``warpgran.batch.case_scene`` with ``dim = 3`` on the rough base and
 box of ``warpgran/scenes/paper3d_h24_w16.toml``: quartz E = 1.31e10 Pa, the paper's grains, glued spheres, 48 d

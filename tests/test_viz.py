@@ -613,7 +613,7 @@ def test_cli_plot_and_attach(synth, demo, tmp_path, capsys):
 
 
 def test_imports_are_lazy_and_missing_rerun_is_a_clear_error():
-    code = textwrap.dedent(f"""
+    code = textwrap.dedent("""
         import sys
         import warpgran.viz, warpgran.viz.cli, warpgran.viz.figures, warpgran.viz.rerun_writer
         assert not any(m in sys.modules for m in ("rerun", "matplotlib", "warp")), "eager import"
