@@ -2,10 +2,10 @@
 
 Usage::
 
-    python studies/t1_3d.py --group width --device cuda:0 --out results/t1_3d --wall 500
-    python studies/t1_3d.py --group h_series --width 16 --device cuda:0 --out results/t1_3d --wall 500
-    python studies/t1_3d.py --summary --out results/t1_3d             # tables and fits from the groups' rows.json
-    python studies/t1_3d.py --group tiny --device cpu --out /tmp/t1_3d  # CPU smoke run of the pipeline
+    python -m warpgran.studies.t1_3d --group width --device cuda:0 --out results/t1_3d --wall 500
+    python -m warpgran.studies.t1_3d --group h_series --width 16 --device cuda:0 --out results/t1_3d --wall 500
+    python -m warpgran.studies.t1_3d --summary --out results/t1_3d             # tables and fits from the groups' rows.json
+    python -m warpgran.studies.t1_3d --group tiny --device cpu --out /tmp/t1_3d  # CPU smoke run of the pipeline
 
 Every case is a 3D chute flow from rest (``warpgran.batch.case_scene`` with ``dim = 3`` on the rough base and
 box of ``warpgran/scenes/paper3d_h24_w16.toml``: quartz E = 1.31e10 Pa, the paper's grains, glued spheres, 48 d
@@ -40,11 +40,9 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from warpgran.scene import SCENES_DIR  # noqa: E402 (no warp import)
 
-SCENE = ROOT / "warpgran" / "scenes" / "paper3d_h24_w16.toml"
+SCENE = SCENES_DIR / "paper3d_h24_w16.toml"
 # Guessed 3D rheology, only to size the runs: the linearised mu(I) of Jop, Forterre & Pouliquen (Nature 441, 727,
 # 2006; glass beads: (mu_2 - mu_s) / I_0 = (tan 32.76 - tan 20.9) / 0.279 = 0.93) and a dense-flow solid fraction
 GUESS = dict(beta=0.9, s=0.58)
