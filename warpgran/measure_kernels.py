@@ -12,6 +12,7 @@ from types import SimpleNamespace
 import warp as wp
 
 from .kernels import build_kernels, feature_module
+from .kernels.features import keyed_as_build
 
 
 @functools.lru_cache(maxsize=None)
@@ -19,17 +20,23 @@ def build(features) -> SimpleNamespace:
     """The measurement kernels of ``features`` (cached per feature set): ``grain_slabs``, ``contact_slabs``,
     ``top_of_grains``, ``fold_sample`` (``warpgran.measure.SlabProfiler``) and ``contact_stress``
     (``Simulation.contact_pressure``)."""
-    kernel, func = feature_module("warpgran.measure", features)
-    k = build_kernels(features)
-    F, vec, vel = k.F, k.vec, k.vel
-    ang, hist = k.ang, k.hist
-    DIM = features.dim
-    contact_on = k.contact_on
-    pair_scale = k.pair_scale
-    ang_zero = k.ang_zero
-    FIXED, ROTATION, COMP = k.FIXED, k.ROTATION, k.COMP
-    Grains, Lists, ContactParams = k.Grains, k.Lists, k.ContactParams
-    f64 = wp.float64
+    # the step's namespace (types, switches, funcs) with the decorators of this module of its own
+    ns = SimpleNamespace(**vars(build_kernels(features)))
+    ns.kernel, ns.func = (keyed_as_build(d) for d in feature_module("warpgran.measure", features))
+    ns.f64 = wp.float64
+    _grain_slabs(features, ns)
+    _contact_slabs(features, ns)
+    _contact_stress(features, ns)
+    return SimpleNamespace(grain_slabs=ns.grain_slabs, contact_slabs=ns.contact_slabs, top_of_grains=ns.top_of_grains,
+                           fold_sample=ns.fold_sample, contact_stress=ns.contact_stress)
+
+
+def _grain_slabs(features, ns) -> None:
+    """``below`` (the part of a grain below a plane) and ``grain_slabs``: a grain's volume, mass and momentum by
+    slab."""
+    vec, vel, f64 = ns.vec, ns.vel, ns.f64
+    DIM = ns.DIM
+    kernel, func = ns.kernel, ns.func
 
     @func
     def below(u: wp.float64, r: wp.float64):
@@ -86,6 +93,17 @@ def build(features) -> SimpleNamespace:
                 wp.atomic_add(acc, kk, 6, mw * vx * vy)
                 wp.atomic_add(acc, kk, 7, mw * vy * vy)
                 wp.atomic_add(acc, kk, 12, w)
+
+    vars(ns).update(below=below, grain_slabs=grain_slabs)
+
+
+def _contact_slabs(features, ns) -> None:
+    """``contact_slabs`` (the contact stress by slab), ``top_of_grains`` (the top of the measured grains) and
+    ``fold_sample`` (one sample added to the totals)."""
+    F, vec, f64 = ns.F, ns.vec, ns.f64
+    kernel = ns.kernel
+    contact_on, pair_scale = ns.contact_on, ns.pair_scale
+    Grains, Lists, ContactParams = ns.Grains, ns.Lists, ns.ContactParams
 
     @kernel
     def contact_slabs(grains: Grains, lists: Lists, box: vec, cp: ContactParams,
@@ -180,6 +198,17 @@ def build(features) -> SimpleNamespace:
                     val = val - sample[k, 3] * sample[k, 3] / M
             total[k, c] = total[k, c] + val
 
+    vars(ns).update(contact_slabs=contact_slabs, top_of_grains=top_of_grains, fold_sample=fold_sample)
+
+
+def _contact_stress(features, ns) -> None:
+    """``contact_stress``: the contact pressure and the coordination of each grain."""
+    F, vec = ns.F, ns.vec
+    DIM, FIXED, ROTATION, COMP = ns.DIM, ns.FIXED, ns.ROTATION, ns.COMP
+    kernel = ns.kernel
+    contact_on, pair_scale, ang_zero = ns.contact_on, ns.pair_scale, ns.ang_zero
+    Grains, Lists, ContactParams = ns.Grains, ns.Lists, ns.ContactParams
+
     @kernel
     def contact_stress(grains: Grains, volume: wp.array(dtype=F), lists: Lists, box: vec, cp: ContactParams,
                        pressure: wp.array(dtype=F), coordination: wp.array(dtype=wp.int32)):
@@ -235,5 +264,4 @@ def build(features) -> SimpleNamespace:
         pressure[i] = p / (F(float(DIM)) * volume[i])
         coordination[i] = nc
 
-    return SimpleNamespace(grain_slabs=grain_slabs, contact_slabs=contact_slabs, top_of_grains=top_of_grains,
-                           fold_sample=fold_sample, contact_stress=contact_stress)
+    vars(ns).update(contact_stress=contact_stress)

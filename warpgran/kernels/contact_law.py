@@ -8,13 +8,16 @@ from ..contact import RIGID_WALL_FACTOR  # E* and G* of a grain on a rigid wall 
 
 
 def build(features, ns) -> None:
-    """Add this part's funcs and kernels for ``features`` to ``ns`` (``warpgran.kernels.build_kernels``)."""
-    F, vec, vec3, vel, ang = ns.F, ns.vec, ns.vec3, ns.vel, ns.ang
-    hist, DIM, HERTZ, TANGENTIAL, ROTATION = ns.hist, ns.DIM, ns.HERTZ, ns.TANGENTIAL, ns.ROTATION
-    DAMPING, TDAMP, RIGID = ns.DAMPING, ns.TDAMP, ns.RIGID
+    """Add this part's funcs and kernels for ``features`` to ``ns`` (``warpgran.kernels.build_kernels``): the spring and
+    dashpot laws, then the pair force and the canonical-order contact that use them."""
+    _spring_laws(features, ns)
+    _pair_contact(features, ns)
+
+
+def _spring_laws(features, ns) -> None:
+    """``tangent_spring``, ``normal_dashpot``, ``damped_tangent_spring``: the laws of one feature set."""
+    F, vec, vec3, DIM, DAMPING = ns.F, ns.vec, ns.vec3, ns.DIM, ns.DAMPING
     func = ns.func
-    separation, w_cross_n, n_cross_f = ns.separation, ns.w_cross_n, ns.n_cross_f
-    hist_zero, ang_zero = ns.hist_zero, ns.ang_zero
 
     # ------------------------------------------------------- tangential force
 
@@ -51,7 +54,7 @@ def build(features, ns) -> None:
             return ft, s_new
 
 
-    # ------------------------------------------------------------- pair force
+    # --------------------------------------------------------- normal dashpot
 
     # the normal dashpot eta_n [N s/m] of F_n = F_ne + eta_n dxi/dt (contact.normal_dashpot; a = sqrt(R xi), or 1
     # for the linear law; cn as contact.normal_damping_coefficient)
@@ -105,6 +108,21 @@ def build(features, ns) -> None:
                 ft = ft * (fmax / fl)
                 s_new = (ft + eta * vt) * (F(-1.0) / kt)
             return ft, s_new
+
+    vars(ns).update(tangent_spring=tangent_spring, normal_dashpot=normal_dashpot,
+                    damped_tangent_spring=damped_tangent_spring)
+
+
+def _pair_contact(features, ns) -> None:
+    """``pair_force`` (a pair in (a, b) order), ``contact_on`` (a grain's contact, canonical order), ``pair_scale``."""
+    F, vec, vel, ang, hist = ns.F, ns.vec, ns.vel, ns.ang, ns.hist
+    HERTZ, TANGENTIAL, ROTATION = ns.HERTZ, ns.TANGENTIAL, ns.ROTATION
+    DAMPING, TDAMP, RIGID = ns.DAMPING, ns.TDAMP, ns.RIGID
+    func = ns.func
+    separation, w_cross_n, n_cross_f = ns.separation, ns.w_cross_n, ns.n_cross_f
+    hist_zero, ang_zero = ns.hist_zero, ns.ang_zero
+    tangent_spring, damped_tangent_spring = ns.tangent_spring, ns.damped_tangent_spring
+    normal_dashpot = ns.normal_dashpot
 
     @func
     def pair_force(
@@ -205,7 +223,4 @@ def build(features, ns) -> None:
                 return F(RIGID_WALL_FACTOR)
         return F(1.0)
 
-    vars(ns).update(
-        tangent_spring=tangent_spring, normal_dashpot=normal_dashpot, damped_tangent_spring=damped_tangent_spring,
-        pair_force=pair_force, contact_on=contact_on, pair_scale=pair_scale,
-    )
+    vars(ns).update(pair_force=pair_force, contact_on=contact_on, pair_scale=pair_scale)

@@ -73,9 +73,23 @@ def feature_module(prefix: str, features: Features):
     return functools.partial(wp.kernel, module=module), functools.partial(wp.func, module=module)
 
 
+def keyed_as_build(decorator):
+    """``decorator`` (a kernel or func decorator of ``feature_module``) registering each definition under the Warp
+    key it has when written directly in a part's ``build`` (``build__locals__<name>``), whichever of the part's
+    builders defines it. Warp keys a kernel or func by its ``__qualname__`` and names the generated code and hashes
+    the module by that key: the parts are split into builders by concern, and this keeps the generated code, the
+    module hashes and the cached binaries of one ``build`` per part. Names must be unique within a Warp module."""
+
+    def apply(f):
+        return decorator(f, name=f"build__locals__{f.__name__}")
+
+    return apply
+
+
 def base_namespace(features: Features) -> SimpleNamespace:
     """The namespace that ``build_kernels`` fills: the feature set's Warp types, its compile-time switches and the
-    (kernel, func) decorators of its Warp module (one module per feature set, shared by every part)."""
+    (kernel, func) decorators of its Warp module (one module per feature set, shared by every part; each
+    definition keyed as if written in its part's ``build``: ``keyed_as_build``)."""
     F, vec, vec3, ang, hist = types_for(features)
     DIM = features.dim
     # velocities (and their arrays) are float64 in "mixed" too: a float32 velocity of 9 m/s moves in steps of
@@ -84,7 +98,7 @@ def base_namespace(features: Features) -> SimpleNamespace:
     # tests/test_verification.py); forces stay float32
     V = wp.float64 if features.precision in ("float64", "mixed") else F
     vel = wp.types.vector(length=DIM, dtype=V)
-    kernel, func = feature_module("warpgran.kernels", features)
+    kernel, func = (keyed_as_build(d) for d in feature_module("warpgran.kernels", features))
     return SimpleNamespace(
         features=features, F=F, vec=vec, vel=vel, V=V, vec3=vec3, ang=ang, hist=hist, kernel=kernel, func=func,
         module=module_name("warpgran.kernels", features),

@@ -9,14 +9,20 @@ from .features import STATUS_NAN, STATUS_OVERLAP
 
 def build(features, ns) -> None:
     """Add this part's funcs and kernels for ``features`` to ``ns`` (``warpgran.kernels.build_kernels``)."""
+    _half_kicks(features, ns)
+    _drift(features, ns)
+    _force_gather(features, ns)
+    _split_scheme(features, ns)
+    _fused_scheme(features, ns)
+    _slot_scheme(features, ns)
+
+
+def _half_kicks(features, ns) -> None:
+    """``half_kick``, ``store_kick``, ``gravity_of``: the kicks of velocity Verlet and the gravity they add."""
     F, vec, vel, ang = ns.F, ns.vec, ns.vel, ns.ang
-    DIM, COMP, ROTATION, FIXED, BATCHED = ns.DIM, ns.COMP, ns.ROTATION, ns.FIXED, ns.BATCHED
-    TANGENTIAL = ns.TANGENTIAL
-    kernel, func = ns.kernel, ns.func
-    min_image, two_sum, wrap, ang_zero, hist_zero = ns.min_image, ns.two_sum, ns.wrap, ns.ang_zero, ns.hist_zero
-    contact_on, pair_scale = ns.contact_on, ns.pair_scale
-    Grains, Kicked, Lists, ContactParams, StepParams = ns.Grains, ns.Kicked, ns.Lists, ns.ContactParams, ns.StepParams
-    Reference, Flags = ns.Reference, ns.Flags
+    ROTATION, BATCHED = ns.ROTATION, ns.BATCHED
+    func = ns.func
+    Kicked = ns.Kicked
 
     @func
     def half_kick(fsum: vec, tsum: ang, vi: vel, wi: ang, im: F, ii: F, g: vec, dt: F):
@@ -43,6 +49,18 @@ def build(features, ns) -> None:
         if wp.static(BATCHED):
             return gravity[i]
         return gravity[0]
+
+    vars(ns).update(half_kick=half_kick, store_kick=store_kick, gravity_of=gravity_of)
+
+
+def _drift(features, ns) -> None:
+    """``allowance``, ``drift_inputs``, ``drift_apply``, ``drift_grain``: the drift of a grain and the rebuild
+    trigger of its displacement allowance."""
+    F, vec, vel, ang = ns.F, ns.vec, ns.vel, ns.ang
+    DIM, COMP, ROTATION = ns.DIM, ns.COMP, ns.ROTATION
+    func = ns.func
+    min_image, two_sum, wrap, half_kick, gravity_of = ns.min_image, ns.two_sum, ns.wrap, ns.half_kick, ns.gravity_of
+    Grains, StepParams, Reference, Flags = ns.Grains, ns.StepParams, ns.Reference, ns.Flags
 
     @func
     def allowance(tau_g: F, skin: F, reach: F):
@@ -113,6 +131,18 @@ def build(features, ns) -> None:
         """Half kick and drift of grain i (``out`` may be ``grains``): every load before the first store."""
         im, xo, lo, xb, ui, ii, g, gref = drift_inputs(i, grains, gravity, ref)
         drift_apply(i, vi, fi, wi, ti, im, xo, lo, xb, ui, ii, g, gref, sp, tau, out, flags)
+
+    vars(ns).update(allowance=allowance, drift_inputs=drift_inputs, drift_apply=drift_apply,
+                    drift_grain=drift_grain)
+
+
+def _force_gather(features, ns) -> None:
+    """``flag_overlap``, ``force_sum``: the contact forces of a grain's listed neighbours, summed in list order."""
+    F, vec, vel = ns.F, ns.vec, ns.vel
+    COMP, ROTATION, TANGENTIAL = ns.COMP, ns.ROTATION, ns.TANGENTIAL
+    func = ns.func
+    ang_zero, hist_zero, contact_on, pair_scale = ns.ang_zero, ns.hist_zero, ns.contact_on, ns.pair_scale
+    Grains, Lists, ContactParams, StepParams, Flags = ns.Grains, ns.Lists, ns.ContactParams, ns.StepParams, ns.Flags
 
     @func
     def flag_overlap(i: int, j: int, xi: F, ri: F, rj: F, max_overlap: F, status: wp.array(dtype=wp.int32)):
@@ -218,6 +248,19 @@ def build(features, ns) -> None:
             sj = sn
         return fsum, tsum, vi, wi
 
+    vars(ns).update(flag_overlap=flag_overlap, force_sum=force_sum)
+
+
+def _split_scheme(features, ns) -> None:
+    """The kernels of the default scheme: ``drift``, then ``force_kick``."""
+    F, vec = ns.F, ns.vec
+    ROTATION, FIXED = ns.ROTATION, ns.FIXED
+    kernel = ns.kernel
+    ang_zero, half_kick, store_kick, gravity_of = ns.ang_zero, ns.half_kick, ns.store_kick, ns.gravity_of
+    drift_grain, force_sum = ns.drift_grain, ns.force_sum
+    Grains, Kicked, Lists, ContactParams = ns.Grains, ns.Kicked, ns.Lists, ns.ContactParams
+    StepParams, Reference, Flags = ns.StepParams, ns.Reference, ns.Flags
+
     @kernel
     def drift(grains: Grains, kick: Kicked, gravity: wp.array(dtype=vec), sp: StepParams, ref: Reference, tau: F,
               flags: Flags):
@@ -252,6 +295,19 @@ def build(features, ns) -> None:
         vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, sp.dt)
         store_kick(i, fsum, tsum, vn, wn, kick)
 
+    vars(ns).update(drift=drift, force_kick=force_kick)
+
+
+def _fused_scheme(features, ns) -> None:
+    """The kernel of the fused scheme: ``step_fused`` (force_kick of step n and drift of step n + 1)."""
+    F, vec = ns.F, ns.vec
+    COMP, ROTATION, FIXED = ns.COMP, ns.ROTATION, ns.FIXED
+    kernel = ns.kernel
+    half_kick, store_kick, gravity_of, drift_grain = ns.half_kick, ns.store_kick, ns.gravity_of, ns.drift_grain
+    force_sum = ns.force_sum
+    Grains, Kicked, Lists, ContactParams = ns.Grains, ns.Kicked, ns.Lists, ns.ContactParams
+    StepParams, Reference, Flags = ns.StepParams, ns.Reference, ns.Flags
+
     @kernel
     def step_fused(grains: Grains, lists: Lists, gravity: wp.array(dtype=vec), sp: StepParams, cp: ContactParams,
                    kick: Kicked, ref: Reference, tau: F, out: Grains, flags: Flags):
@@ -279,6 +335,21 @@ def build(features, ns) -> None:
         vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, sp.dt)
         drift_grain(i, vn, fsum, wn, tsum, grains, gravity, sp, ref, tau, out, flags)
         store_kick(i, fsum, tsum, vn, wn, kick)
+
+    vars(ns).update(step_fused=step_fused)
+
+
+def _slot_scheme(features, ns) -> None:
+    """The kernels of the slot scheme: ``contact_forces`` (a thread per listed contact), ``add_slots``,
+    ``kick_drift``."""
+    F, vec, ang = ns.F, ns.vec, ns.ang
+    COMP, ROTATION, FIXED, TANGENTIAL = ns.COMP, ns.ROTATION, ns.FIXED, ns.TANGENTIAL
+    kernel, func = ns.kernel, ns.func
+    ang_zero, contact_on, pair_scale, half_kick = ns.ang_zero, ns.contact_on, ns.pair_scale, ns.half_kick
+    store_kick, drift_inputs, drift_apply = ns.store_kick, ns.drift_inputs, ns.drift_apply
+    flag_overlap = ns.flag_overlap
+    Grains, Kicked, Lists, ContactParams = ns.Grains, ns.Kicked, ns.Lists, ns.ContactParams
+    StepParams, Reference, Flags = ns.StepParams, ns.Reference, ns.Flags
 
     # Per contact (small systems, where a step is bound by memory latency): one thread per listed contact
     # evaluates it (one dependent load, not one per neighbour), then one thread per grain sums its slots in list
@@ -386,9 +457,4 @@ def build(features, ns) -> None:
             drift_apply(i, vn, fsum, wn, tsum, im, xo, lo, xb, ui, ii, g, gref, sp, tau, grains, flags)
         store_kick(i, fsum, tsum, vn, wn, kick)
 
-    vars(ns).update(
-        half_kick=half_kick, store_kick=store_kick, gravity_of=gravity_of, allowance=allowance,
-        drift_inputs=drift_inputs, drift_apply=drift_apply, drift_grain=drift_grain, flag_overlap=flag_overlap,
-        force_sum=force_sum, drift=drift, force_kick=force_kick, step_fused=step_fused, contact_forces=contact_forces,
-        add_slots=add_slots, kick_drift=kick_drift,
-    )
+    vars(ns).update(contact_forces=contact_forces, add_slots=add_slots, kick_drift=kick_drift)

@@ -9,13 +9,18 @@ from .features import STATUS_NEIGHBOR_OVERFLOW
 
 def build(features, ns) -> None:
     """Add this part's funcs and kernels for ``features`` to ``ns`` (``warpgran.kernels.build_kernels``)."""
-    F, vec, vec3, vel, hist = ns.F, ns.vec, ns.vec3, ns.vel, ns.hist
-    DIM, FIXED, BATCHED = ns.DIM, ns.FIXED, ns.BATCHED
-    kernel, func = ns.kernel, ns.func
-    min_image, to_grid_point, hist_zero = ns.min_image, ns.to_grid_point, ns.hist_zero
-    Grains, Lists, Cells = ns.Grains, ns.Lists, ns.Cells
+    _grid_and_reference(features, ns)
+    _hash_grid_lists(features, ns)
+    _cell_lists(features, ns)
 
-    # ------------------------------------------------------------ neighbours
+
+def _grid_and_reference(features, ns) -> None:
+    """``grid_points`` (the points of the search grid, lifted per scene in a batch) and the reference shear flow of
+    the rebuild test: ``ref_accumulate``, ``ref_finalize``, ``ref_assign``."""
+    F, vec, vec3, vel = ns.F, ns.vec, ns.vec3, ns.vel
+    BATCHED = ns.BATCHED
+    kernel = ns.kernel
+    to_grid_point = ns.to_grid_point
 
     @kernel
     def grid_points(x: wp.array(dtype=vec), z_scale: F, grid_offset: wp.array(dtype=F), points: wp.array(dtype=vec3),
@@ -89,6 +94,19 @@ def build(features, ns) -> None:
         a = t - F(b)
         u_ref[i] = (F(1.0) - a) * ref_v[k * nb + b] + a * ref_v[k * nb + b + 1]
 
+    vars(ns).update(grid_points=grid_points, ref_accumulate=ref_accumulate, ref_finalize=ref_finalize,
+                    ref_assign=ref_assign)
+
+
+def _hash_grid_lists(features, ns) -> None:
+    """``list_candidate``, ``finish_row`` (a row sorted by partner, its shear history carried) and
+    ``build_neighbors``: the Verlet lists from Warp's hash grid."""
+    F, vec, vec3 = ns.F, ns.vec, ns.vec3
+    FIXED = ns.FIXED
+    kernel, func = ns.kernel, ns.func
+    min_image, hist_zero = ns.min_image, ns.hist_zero
+    Grains, Lists = ns.Grains, ns.Lists
+
     @func
     def list_candidate(i: int, j: int, xi_: vec, ri: F, grains: Grains, skin: F, box: vec,
                        new_index: wp.array2d(dtype=wp.int32), n: int):
@@ -150,6 +168,18 @@ def build(features, ns) -> None:
             n, over = list_candidate(i, j, xi_, ri, grains, skin, box, new_lists.index, n)
             overflow = wp.max(overflow, over)
         finish_row(i, n, overflow, old_lists, new_lists, status)
+
+    vars(ns).update(list_candidate=list_candidate, finish_row=finish_row, build_neighbors=build_neighbors)
+
+
+def _cell_lists(features, ns) -> None:
+    """The Verlet lists from a counting-sort cell list: ``cell_of``, ``cell_bin``, ``cell_fill``,
+    ``build_neighbors_cells``; and ``copy_neighbors``, the copy of the new lists into the state."""
+    F, vec, vec3 = ns.F, ns.vec, ns.vec3
+    DIM, FIXED = ns.DIM, ns.FIXED
+    kernel, func = ns.kernel, ns.func
+    list_candidate, finish_row = ns.list_candidate, ns.finish_row
+    Grains, Lists, Cells = ns.Grains, ns.Lists, ns.Cells
 
     # Cell list by counting sort (``Solver.cell_list``): the same rows as the hash grid's (rows are sorted by j),
     # in a memset and three short launches instead of Warp's radix sort. Cells: nx x ny (x nz) of the grid's
@@ -238,9 +268,5 @@ def build(features, ns) -> None:
             dst.index[k, i] = src.index[k, i]
             dst.hist[k, i] = src.hist[k, i]
 
-    vars(ns).update(
-        grid_points=grid_points, ref_accumulate=ref_accumulate, ref_finalize=ref_finalize, ref_assign=ref_assign,
-        list_candidate=list_candidate, finish_row=finish_row, build_neighbors=build_neighbors, cell_of=cell_of,
-        cell_bin=cell_bin, cell_fill=cell_fill, build_neighbors_cells=build_neighbors_cells,
-        copy_neighbors=copy_neighbors,
-    )
+    vars(ns).update(cell_of=cell_of, cell_bin=cell_bin, cell_fill=cell_fill,
+                    build_neighbors_cells=build_neighbors_cells, copy_neighbors=copy_neighbors)
