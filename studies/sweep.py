@@ -94,10 +94,14 @@ done (``tests/test_sweep_dask.py`` kills a worker process). Progress: the local 
 advance (the command draws a bar per batch: tqdm when installed, else a line on stderr); the Dask one only the
 start and end of batches.
 
-Exit status of the command: 0 every run done, 1 some run failed (or the analysis found nothing to
-analyse), 2 invalid spec or arguments, 3 runs left incomplete or pending by ``--wall-limit`` (run the same
-command again to continue), 4 another warpgran study writes the same OUT (its pid is named; the lock file is
-``OUT/study.lock``), 130 interrupted (finished runs are kept; run it again to continue). The JSON files are
+Exit status of the command (``STUDY_EXIT_CODES``, in ``warpgran study --help`` and the README table): 0 every
+run done, 1 some run failed (or the analysis found nothing to analyse), 2 invalid spec or arguments, or a batch
+checkpoint or prepared state that cannot be used (``warpgran.checkpoint.CheckpointError``: corrupt, truncated,
+another batch's, an older format; the message names the file), 3 runs left incomplete or pending by
+``--wall-limit`` (run the same command again to continue; also when nothing is finished to analyse yet), 4
+another warpgran study writes the same OUT (its pid is named; the lock file is ``OUT/study.lock``), 130
+interrupted (finished runs are kept; run it again to continue). Every message is one line on stderr starting
+with ``warpgran: study:``. The JSON files are
 written atomically (a fresh temporary file renamed over them: :func:`warpgran.paths.atomic_file`).
 """
 
@@ -535,6 +539,8 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
     except (KeyboardInterrupt, SystemExit):
         raise
     except Exception as e:  # noqa: BLE001 - reported per run
+        if _unusable_file(e):  # a corrupt/foreign batch checkpoint or prepared state: the command's exit 2
+            raise
         log.exception("batch %d failed", batch)
         results = [dict(status="failed", message=f"batch failed: {type(e).__name__}: {e}") for _ in cases]
     wall = time.perf_counter() - t0
@@ -568,6 +574,14 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
         out.append(summary)
     mine = {s["run_id"]: s for s in out}
     return [finished.get(c["run_id"]) or mine[c["run_id"]] for c in whole]
+
+
+def _unusable_file(e: BaseException) -> bool:
+    """``e`` is a ``warpgran.checkpoint.CheckpointError``: a checkpoint or prepared state that cannot be used (corrupt,
+    truncated, another batch's, an older format); it names the file and ends the study with exit status 2, not as
+    failed runs (a rerun would meet the same file). Only a module that was imported can have raised one."""
+    mod = sys.modules.get("warpgran.checkpoint")
+    return mod is not None and isinstance(e, mod.CheckpointError)
 
 
 def default_runner():
@@ -739,17 +753,47 @@ class _Bars:
             if now - self.last < 2.0:
                 return
             frac = (info["done"] or 0.0) / (info["total"] or 1.0)
-            print(f"warpgran study: {label}: {100 * frac:5.1f} %", file=sys.stderr, flush=True)
+            print(f"warpgran: study: {label}: {100 * frac:5.1f} %", file=sys.stderr, flush=True)
         else:
-            print(f"warpgran study: {label}: {'started' if ev == 'start' else 'finished'}", file=sys.stderr, flush=True)
+            print(f"warpgran: study: {label}: {'started' if ev == 'start' else 'finished'}", file=sys.stderr, flush=True)
         self.last = now
+
+
+# the command's exit statuses: the study's meaning of each of warpgran's (``warpgran.cli.EXIT_CODES``, README table)
+STUDY_EXIT_CODES = {
+    0: "every run done (and the analysis written)",
+    1: "a run failed (its summary.json says why; a rerun runs it again), or the analysis found nothing to analyse",
+    2: "invalid spec, arguments or --out; a batch checkpoint or prepared state that cannot be used (corrupt, "
+       "truncated, another batch's, an older format without a digest: the message names the file; delete it to "
+       "restart that batch)",
+    3: "runs left incomplete or pending by --wall-limit: finished runs are kept; run the same command again to "
+       "continue",
+    4: "another warpgran study writes the same --out (its pid is named; the lock file is OUT/study.lock)",
+    70: "internal error (a bug: please report it; WARPGRAN_TRACEBACK=1 shows the traceback)",
+    130: "interrupted (SIGINT): finished runs are kept; run the same command again to continue",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """``warpgran study``'s parser: an argument error is one line ``warpgran: study: ...`` (exit 2)."""
+
+    def error(self, message):
+        self.exit(2, f"warpgran: study: {message}\n")
+
+
+def _exit_epilog() -> str:
+    import textwrap
+
+    return "exit status:\n" + "\n".join(textwrap.fill(v, 100, initial_indent=f"  {k:>3}  ", subsequent_indent=" " * 7)
+                                         for k, v in STUDY_EXIT_CODES.items())
 
 
 def make_parser() -> argparse.ArgumentParser:
     from warpgran.cli_common import add_solver_arguments
 
-    p = argparse.ArgumentParser(prog="warpgran study", description="Run a sweep of chute flows from a TOML spec "
-                                "(batched, resumable) and analyse it (T1 per run, Eq. (13), Fig. 6).")
+    p = _Parser(prog="warpgran study", description="Run a sweep of chute flows from a TOML spec (batched, "
+                "resumable) and analyse it (T1 per run, Eq. (13), Fig. 6).", epilog=_exit_epilog(),
+                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", help="sweep spec: a TOML file, or a packaged spec name (" + ", ".join(packaged_specs())
                    + ")")
     p.add_argument("--device", default="cpu", help="cpu or cuda:0 (cuda: one card per Dask worker)")
@@ -783,7 +827,8 @@ def _runner(name: str):
 
 
 def _sweep(a, spec, out: Path, runner, err, solver_options=None) -> int:
-    """The sweep of ``warpgran study`` (under the study lock): 0 all done, 1 some failed, 3 some left, 130."""
+    """The sweep of ``warpgran study`` (under the study lock): 0 all done, 1 some failed, 2 a batch checkpoint or
+    prepared state that cannot be used (``CheckpointError``), 3 some left, 130 interrupted."""
     client = cluster = None
     t0 = time.perf_counter()
     try:
@@ -794,16 +839,20 @@ def _sweep(a, spec, out: Path, runner, err, solver_options=None) -> int:
                           solver_options=solver_options)
     except KeyboardInterrupt:
         return err(f"interrupted; finished runs are kept in {out}: run the same command again to continue", 130)
+    except ValueError as e:
+        if not _unusable_file(e):
+            raise
+        return err(str(e), 2)
     finally:
         if client is not None:
             client.close()
         if cluster is not None:
             cluster.close()
     bad = [r for r in index["runs"] if r["status"] != "done"]
-    print(f"warpgran study: {len(index['runs']) - len(bad)}/{len(index['runs'])} runs done in {out} "
+    print(f"warpgran: study: {len(index['runs']) - len(bad)}/{len(index['runs'])} runs done in {out} "
           f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     for r in bad:
-        print(f"warpgran study: {r['run_id']}: {r['status']}: {r['message']}", file=sys.stderr)
+        print(f"warpgran: study: {r['run_id']}: {r['status']}: {r['message']}", file=sys.stderr)
     rc = 1 if any(r["status"] == "failed" for r in bad) else (3 if bad else 0)
     return rc
 
@@ -816,7 +865,7 @@ def main(argv=None) -> int:
         return int(e.code or 0)
 
     def err(msg, code=2):
-        print(f"warpgran study: {msg}", file=sys.stderr)
+        print(f"warpgran: study: {msg}", file=sys.stderr)
         return code
 
     try:
@@ -874,10 +923,13 @@ def main(argv=None) -> int:
                   + ", ".join(c["run_id"] for c in b[:3]) + (" ..." if len(b) > 3 else ""))
         print(f"  total ~{total:.3g} grain-steps")
         return 0
-    handler = logging.StreamHandler(sys.stderr)  # this command's own messages only (not Dask's)
-    handler.setFormatter(logging.Formatter("warpgran study: %(message)s"))
-    studies_log = logging.getLogger("warpgran.studies")
-    if not any(getattr(h, "_warpgran_study", False) for h in studies_log.handlers):
+    studies_log = logging.getLogger("warpgran.studies")  # this command's own messages only (not Dask's)
+    mine = [h for h in studies_log.handlers if getattr(h, "_warpgran_study", False)]
+    if mine:  # an earlier call in this process (tests, notebooks): today's stderr, not that call's
+        mine[0].stream = sys.stderr  # (not setStream: it flushes the old stream, which may be closed)
+    else:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("warpgran: study: %(message)s"))
         handler._warpgran_study = True
         studies_log.addHandler(handler)
     studies_log.setLevel(logging.INFO)
@@ -904,7 +956,7 @@ def main(argv=None) -> int:
             rc = _sweep(a, spec, out, runner, err, solver_options=options)
         finally:
             lock.release()
-        if rc == 130:
+        if rc in (2, 130):  # an unusable batch checkpoint or prepared state, or Ctrl-C: no analysis
             return rc
     if not a.no_analysis:
         from . import t1_analysis
@@ -912,11 +964,11 @@ def main(argv=None) -> int:
         command = "warpgran study " + " ".join(sys.argv[2:] if argv is None else argv)
         try:
             study = t1_analysis.analyse_study(out, options=spec.analysis)
-        except ValueError as e:
-            return err(f"analysis: {e}", 1)
+        except ValueError as e:  # nothing to analyse: 1, or 3 where runs are left for a rerun (--wall-limit)
+            return err(f"analysis: {e}", 3 if rc == 3 else 1)
         t1_analysis.write_results(study, out, command=command, device=a.device)
         print(t1_analysis.summary_text(study))
-        print(f"warpgran study: wrote {out / 't1_study.json'}, {out / 't1_study.md'}"
+        print(f"warpgran: study: wrote {out / 't1_study.json'}, {out / 't1_study.md'}"
               + (f", {out / 'fig6.png'}" if (out / "fig6.png").exists() else ""), file=sys.stderr)
     return rc
 

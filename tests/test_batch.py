@@ -145,6 +145,82 @@ def test_run_batch_prepares_runs_and_resumes_study_cases(tmp_path):
     assert rows[0]["vbar"][-1] > rows[1]["vbar"][-1]  # steeper is faster
 
 
+def _refused(batch, path, needle: str) -> str:
+    """The one-line CheckpointError of ``batch.restore(path)``: it names the file and says ``needle``."""
+    from warpgran.checkpoint import CheckpointError
+
+    with pytest.raises(CheckpointError) as e:
+        batch.restore(path)
+    msg = str(e.value)
+    assert str(path) in msg and "\n" not in msg and needle in msg, msg
+    return msg
+
+
+def test_a_batch_checkpoint_changed_truncated_old_or_of_another_batch_is_refused_in_one_line_naming_it(tmp_path):
+    import json
+
+    a, b = _scene(scene={"seed": 5}), _scene(scene={"seed": 6}, gravity={"theta": 20.0})
+    kw = dict(device="cpu", durations=[400 * a.dt] * 2, every=[100 * a.dt] * 2, profile_every=1)
+    part = Batch.from_scenes([a, b], **kw)
+    part.run(max_steps=200)
+    ck = part.write_checkpoint(tmp_path / "b.ckpt.npz")
+    with np.load(ck) as z:
+        members = {k: z[k] for k in z.files}
+
+    def variant(name, drop=(), **change):  # a well-formed npz (valid zip CRCs) with some members changed
+        p = tmp_path / name
+        np.savez(p, **{k: v for k, v in {**members, **change}.items() if k not in drop})
+        return p
+
+    fresh = Batch.from_scenes([a, b], **kw)
+    x = members["state_position"].copy()
+    x.view(np.uint8).reshape(-1)[11] ^= 0x01  # one bit of one position
+    _refused(fresh, variant("bit.npz", state_position=x), "corrupt: the sha256 digest")
+    meta = json.loads(str(members["meta"]))
+    _refused(fresh, variant("step.npz", meta=json.dumps({**meta, "step": meta["step"] + 100})), "corrupt")
+    raw = bytearray(ck.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF  # a changed byte in the file itself: zip's CRC or the digest
+    (tmp_path / "raw.npz").write_bytes(bytes(raw))
+    _refused(fresh, tmp_path / "raw.npz", "delete it to restart that batch")
+    (tmp_path / "cut.npz").write_bytes(ck.read_bytes()[: len(raw) // 2])
+    _refused(fresh, tmp_path / "cut.npz", "unreadable")
+    old = variant("old.npz", drop=("sha256",), meta=json.dumps({**meta, "format": "warpgran-batch-checkpoint/1"}))
+    msg = _refused(fresh, old, "without an integrity digest")
+    assert "delete it to restart that batch" in msg
+    _refused(Batch.from_scenes([a, _scene(scene={"seed": 7})], **kw), ck, "another batch")  # another seed
+    _refused(Batch.from_scenes([a, b], names=["x", "y"], **kw), ck, "another batch")  # other names
+    _refused(Batch.from_scenes([b, a], **kw), ck, "another batch")  # another order
+    fresh.restore(ck)  # after every refusal, the intact file continues the batch
+    np.testing.assert_array_equal(fresh.state.numpy()["position"], part.last_good.numpy()["position"])
+    assert fresh.step_count == part.step_count
+
+
+def test_run_batch_refuses_a_damaged_batch_checkpoint_or_prepared_file_naming_it(tmp_path):
+    from warpgran.batch import run_batch
+    from warpgran.checkpoint import CheckpointError
+
+    cases = [dict(h=4, d=0.1, theta=22, seed=1, youngs_modulus=2.0e7, precision="mixed", duration=0.3, every=0.05,
+                  box_length=12, run_dir=tmp_path / "r")]
+    rows = run_batch(cases, device="cpu", workdir=tmp_path / "w", wall_limit=0.0)
+    assert rows[0]["status"] == "incomplete"
+    ck, prep = tmp_path / "w" / "batch.ckpt.npz", tmp_path / "r" / "prepared.npz"
+    good_ck, good_prep = ck.read_bytes(), prep.read_bytes()
+    with np.load(prep) as z:  # the prepared file of a study carries its digest too
+        assert "sha256" in z.files
+    ck.write_bytes(good_ck[:-100])
+    with pytest.raises(CheckpointError, match=f"batch checkpoint {ck} is unreadable.*delete it"):
+        run_batch(cases, device="cpu", workdir=tmp_path / "w")
+    ck.write_bytes(good_ck)
+    with np.load(prep) as z:
+        m = {k: z[k] for k in z.files}
+    m["radius"] = m["radius"] * (1 + 1e-12)
+    np.savez_compressed(prep, **m)
+    with pytest.raises(CheckpointError, match=f"{prep} is corrupt.*delete it: a rerun prepares that batch again"):
+        run_batch(cases, device="cpu", workdir=tmp_path / "w")
+    prep.write_bytes(good_prep)
+    assert run_batch(cases, device="cpu", workdir=tmp_path / "w")[0]["status"] == "done"
+
+
 def test_time_averaged_batch_profiles_average_the_chunks_of_each_interval():
     a = _scene(gravity={"theta": 25.0})
     kw = dict(device="cpu", durations=[800 * a.dt], every=[400 * a.dt], profile_every=1)

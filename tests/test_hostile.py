@@ -612,6 +612,43 @@ def test_run_from_an_intact_prepared_state_runs(wd, bed):
     assert code == 0 and _status(wd / "run.h5") == "complete", err
 
 
+def test_a_prepared_state_from_before_the_digest_is_accepted_with_a_warning_naming_it(wd, bed, caplog):
+    """HDF5 (``warpgran prepare``) and npz (a study's prepared.npz) files written before the sha256 digest load as
+    they are, with a logging warning naming the file (the library prints nothing); the command shows it as a
+    ``warpgran:`` line and runs."""
+    import logging
+
+    from warpgran.chute import load_prepared
+
+    (wd / "bed.h5").write_bytes(bed)
+    with h5py.File(wd / "bed.h5", "r") as f:
+        members = {k: f.attrs[k] for k in ("format", "scene", "meta")}
+        members.update({k: f[k][()] for k in f})
+    with h5py.File(wd / "old.h5", "w") as f:  # as written before the digest: no sha256 attribute
+        f.attrs.update({k: members[k] for k in ("format", "scene", "meta")})
+        for k, v in members.items():
+            if k not in ("format", "scene", "meta"):
+                f.create_dataset(k, data=v)
+    np.savez_compressed(wd / "old.npz", **{k: (v.decode() if isinstance(v, bytes) else v) for k, v in members.items()})
+    for path in (wd / "bed.h5",):
+        with caplog.at_level(logging.WARNING, logger="warpgran"):
+            caplog.clear()
+            load_prepared(path)
+        assert not caplog.records  # a file with its digest: no warning
+    for path in (wd / "old.h5", wd / "old.npz"):
+        with caplog.at_level(logging.WARNING, logger="warpgran"):
+            caplog.clear()
+            z = load_prepared(path)
+        np.testing.assert_array_equal(z["position"], members["position"])
+        (rec,) = caplog.records
+        assert rec.levelno == logging.WARNING and rec.name == "warpgran.chute"
+        assert str(path) in rec.getMessage() and "without a sha256 digest" in rec.getMessage()
+    r = subprocess.run([sys.executable, "-m", "warpgran.cli", "run", str(wd / "tiny.toml"), "--from", str(wd / "old.h5"),
+                        "--out", str(wd / "run.h5"), "--quiet"], capture_output=True, text=True, timeout=CASE_TIMEOUT_S)
+    assert r.returncode == 0, r.stderr
+    assert f"warpgran: {wd / 'old.h5'}: a prepared file without a sha256 digest" in r.stderr, r.stderr
+
+
 def test_export_of_a_damaged_run_file_is_exit_2_and_a_full_disk_exit_5_leaving_no_file(wd, assets):
     own = assets["own"]
     (wd / "cut.h5").write_bytes(own[: len(own) // 2])
@@ -666,6 +703,27 @@ def test_every_exit_status_is_documented_in_help_and_readme():
     assert table == set(cli.EXIT_CODES)
     for k in cli.EXIT_CODES:
         assert re.search(rf"^\s+{k}\s+\S", out, flags=re.M), k
+
+
+def test_study_exit_statuses_are_warpgrans_and_documented_in_its_help_and_the_readme():
+    """``warpgran study --help`` lists its statuses (``STUDY_EXIT_CODES``); each is one of warpgran's, and where the
+    study gives it its own meaning (1 a run failed or nothing to analyse, 2 an unusable batch checkpoint, 3 runs
+    left by --wall-limit, 4 another study writes OUT, 130) the README row and ``warpgran --help`` say so."""
+    from warpgran.studies import sweep
+
+    code, out, _ = _call("study", "--help")
+    assert code == 0 and "exit status:" in out
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    rows = {int(m.group(1)): m.group(0) for m in re.finditer(r"^\| (\d+) \|.*$", readme, flags=re.M)}
+    assert set(sweep.STUDY_EXIT_CODES) <= set(cli.EXIT_CODES)
+    for k in sweep.STUDY_EXIT_CODES:
+        assert re.search(rf"^\s+{k}\s+\S", out, flags=re.M), k
+    for k in (1, 2, 3, 4, 130):
+        assert "study" in cli.EXIT_CODES[k] and "`study`" in rows[k], k
+    assert "wall-limit" in sweep.STUDY_EXIT_CODES[3] and "wall-limit" in rows[3] and "wall-limit" in cli.EXIT_CODES[3]
+    assert "nothing to analyse" in sweep.STUDY_EXIT_CODES[1] and "nothing to analyse" in rows[1]
+    code, _, err = _call("study", "--bogus-flag")
+    assert code == 2 and err.startswith("warpgran: study: ") and err.count("\n") == 1, err
 
 
 # ------------------------------------------------------------------------------------------------ the fuzz

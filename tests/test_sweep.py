@@ -300,3 +300,60 @@ def test_serial_runner_cut_by_its_wall_limit_resumes_bit_for_bit(tiny_study, tmp
     third = run_batch_serial([case], device="cpu", workdir=tmp_path)  # finished: the stored result
     assert third[0]["wall_s"] == 0.0 and np.array_equal(third[0]["vbar"], second[0]["vbar"])
     shutil.rmtree(case["run_dir"])
+
+
+def _stderr_lines(capsys) -> list[str]:
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines and all(ln.startswith("warpgran: ") for ln in lines), lines  # as every other command's
+    assert "Traceback" not in "\n".join(lines)
+    return lines
+
+
+def test_an_unusable_batch_checkpoint_ends_the_study_with_exit_2_and_its_one_line_message(tmp_path, monkeypatch,
+                                                                                        capsys):
+    """A runner that meets a checkpoint or prepared state that cannot be used (CheckpointError) ends the study:
+    exit 2 with that message (``warpgran: study: ...``), not failed runs nor a traceback."""
+    from warpgran import cli
+    from warpgran.checkpoint import CheckpointError
+
+    def meets_a_corrupt_checkpoint(cases, *, device, workdir, progress=None, solver_options=None):
+        raise CheckpointError(f"batch checkpoint {workdir}/batch.ckpt.npz is corrupt: (test)")
+
+    monkeypatch.setattr(sweep, "_runner", lambda name: meets_a_corrupt_checkpoint)
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    rc = cli.main(["study", str(spec), "--out", str(tmp_path / "study"), "--quiet"])
+    assert rc == 2
+    last = _stderr_lines(capsys)[-1]
+    assert last.startswith("warpgran: study: batch checkpoint ") and "batch.ckpt.npz is corrupt" in last
+    assert not list((tmp_path / "study" / "runs").glob("*/summary.json"))  # no run marked failed for it
+
+
+BATCH_TINY = TINY.replace('youngs_modulus = 1.0e7', 'youngs_modulus = 2.0e7\nbox_length = 12').replace(
+    "h = [8]", "h = [4]").replace("duration = 1.25", "duration = 0.5")
+
+
+def test_study_with_the_batch_runner_exit_3_when_cut_2_for_a_damaged_batch_checkpoint_then_0(tmp_path, capsys):
+    """``warpgran study --runner batch``: cut by --wall-limit its runs are incomplete (exit 3); a truncated or changed ``batch.ckpt.npz`` is refused (exit 2, one line naming the file
+    and saying to delete it); deleted, the batch restarts from its prepared state and finishes (exit 0)."""
+    from warpgran import cli
+
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(BATCH_TINY)
+    out = tmp_path / "study"
+    argv = ["study", str(spec), "--out", str(out), "--runner", "batch", "--quiet"]
+    assert cli.main([*argv, "--wall-limit", "0.001"]) == 3
+    assert any(": incomplete" in ln for ln in _stderr_lines(capsys))
+    (ck,) = out.glob("work/batch-*/batch.ckpt.npz")
+    good = ck.read_bytes()
+    mid = len(good) // 2
+    for bad, needle in ((good[:mid], "is unreadable"), (good[:mid] + bytes([good[mid] ^ 1]) + good[mid + 1:], "")):
+        ck.write_bytes(bad)
+        assert cli.main([*argv, "--no-analysis"]) == 2
+        last = _stderr_lines(capsys)[-1]
+        assert last.startswith(f"warpgran: study: batch checkpoint {ck} ") and needle in last, last
+        assert "delete it to restart that batch" in last
+    ck.unlink()
+    assert cli.main([*argv, "--no-analysis"]) == 0
+    (rd,) = sorted((out / "runs").iterdir())
+    assert json.loads((rd / "summary.json").read_text())["status"] == "done"

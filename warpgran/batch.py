@@ -44,7 +44,9 @@ from .kernels import STATUS_OK, Features, feature_module
 from .model import Control, State, make_control, make_model, make_state
 from .solver import SimulationError, Solver, SolverOptions
 
-BATCH_FORMAT = "warpgran-batch-checkpoint/1"
+BATCH_FORMAT = "warpgran-batch-checkpoint/2"  # /2: a sha256 digest and the batch's identity (Batch.identity)
+PROFILE_FIELDS = ("velocity", "solid_fraction", "normal_stress", "shear_stress", "inertial_number", "friction", "mass",
+                  "normal_stress_kinetic", "shear_stress_kinetic", "shear_rate")  # per-bin arrays of a measure.Profile
 
 
 def batch_key(scene) -> tuple:
@@ -251,12 +253,17 @@ class Batch:
 
     @classmethod
     def from_prepared(cls, paths, scenes, *, device: str = "cpu", **kw) -> "Batch":
-        """A batch starting at rest from prepared files (``chute.prepare``/``save_prepared``), one per scene."""
+        """A batch starting at rest from prepared files (``chute.prepare``/``save_prepared``), one per scene; a
+        file that cannot be used (``chute.load_prepared``'s ValueError) raises CheckpointError (one line)."""
+        from .checkpoint import CheckpointError
         from .chute import load_prepared
 
         grains = []
         for p in paths:
-            z = load_prepared(p)
+            try:
+                z = load_prepared(p)
+            except ValueError as e:
+                raise CheckpointError(str(e)) from None
             grains.append({k: z[k] for k in ("position", "radius", "fixed", "velocity", "angular_velocity",
                                               "nbr_count", "nbr_index", "nbr_hist")})
         return cls(scenes, grains, device=device, **kw)
@@ -434,8 +441,21 @@ class Batch:
                     m.profiles.append(pr.profile(self.state, time=self.time, step=self._step, slope=m.slope))
 
     # -------------------------------------------------------------- checkpoints
+    def identity(self) -> str:
+        """sha256 of what makes this batch: its members' names, grain counts and scenes (seeds included), in
+        order; a checkpoint holds it (``batch_sha256``) and :meth:`restore` refuses one of another batch."""
+        import hashlib
+
+        ids = [[m.name, m.n, s.to_json()] for m, s in zip(self.members, self.scenes)]
+        return hashlib.sha256(json.dumps(ids).encode()).hexdigest()
+
     def write_checkpoint(self, path) -> Path:
-        """Everything a bit-identical continuation needs (state, segment length, members' records), atomically."""
+        """Everything a bit-identical continuation needs (state, segment length, members' records), atomically,
+        with the batch's identity (:meth:`identity`) and a sha256 digest of the metadata and every array
+        (``warpgran.checkpoint.digest``; format warpgran-batch-checkpoint/2), checked by :meth:`restore`."""
+        from .checkpoint import digest
+        from .paths import atomic_file
+
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         st = self.last_good
@@ -450,50 +470,90 @@ class Batch:
             members.append(dict(name=m.name, status=m.status, message=m.message, slope=m.slope,
                                 times=m.times, vbar=m.vbar))
             if m.profiles:
-                for f in ("velocity", "solid_fraction", "normal_stress", "shear_stress", "inertial_number",
-                          "friction", "mass", "normal_stress_kinetic", "shear_stress_kinetic", "shear_rate"):
+                for f in PROFILE_FIELDS:
                     arrays[f"p{k}_{f}"] = np.stack([getattr(p, f) for p in m.profiles])
                 for f in ("time", "step", "slope", "surface"):
                     arrays[f"p{k}_{f}"] = np.array([getattr(p, f) for p in m.profiles])
-        meta = dict(format=BATCH_FORMAT, step=int(self._step), segment=self.solver.segment_state(),
-                    members=members, scenes=[s.to_json() for s in self.scenes], wall_s=self.wall_s)
-        from .paths import atomic_file
-
+        meta = json.dumps(dict(format=BATCH_FORMAT, step=int(self._step), segment=self.solver.segment_state(),
+                               members=members, scenes=[s.to_json() for s in self.scenes], wall_s=self.wall_s,
+                               batch_sha256=self.identity()))
+        sha = digest({"meta": meta}, arrays)
         with atomic_file(path) as fh:  # a fresh temporary file renamed over path: a kill leaves the previous one
-            np.savez(fh, meta=json.dumps(meta), **arrays)
+            np.savez(fh, meta=meta, sha256=sha, **arrays)
         return path
 
+    def read_checkpoint(self, path) -> tuple[dict, dict]:
+        """(meta, arrays) of a checkpoint of this batch, its integrity and identity checked; CheckpointError
+        (one line naming the file) for a file that is missing, truncated, damaged, changed (its digest), of an
+        older format (no digest) or of another batch."""
+        from .checkpoint import CheckpointError, digest
+
+        path = Path(path)
+        fix = "delete it to restart that batch from its prepared state"
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}  # every member read: zip's CRC32 and a truncation show here
+            text = str(data.pop("meta"))
+            meta = json.loads(text)
+            fmt = meta.get("format")
+        except Exception as e:  # noqa: BLE001 - zip's and json's errors (BadZipFile, zlib.error, EOFError, KeyError...)
+            first = (str(e).splitlines() or [type(e).__name__])[0][:200]
+            raise CheckpointError(f"batch checkpoint {path} is unreadable ({type(e).__name__}: {first}): it is "
+                                  f"truncated, damaged or not a batch checkpoint; {fix}") from None
+        if fmt != BATCH_FORMAT:
+            old = isinstance(fmt, str) and fmt.startswith("warpgran-batch-checkpoint/")
+            raise CheckpointError(f"batch checkpoint {path} is not a {BATCH_FORMAT} file"
+                                  + (f" (it is {fmt}, written by an older warpgran without an integrity digest)"
+                                     if old else f" (format {fmt!r})") + f": {fix}")
+        sha = str(data.pop("sha256", ""))
+        if sha != digest({"meta": text}, data):
+            raise CheckpointError(f"batch checkpoint {path} is corrupt: the sha256 digest of its arrays and "
+                                  f"metadata does not match (a changed byte); {fix}")
+        if meta.get("batch_sha256") != self.identity():
+            raise CheckpointError(f"batch checkpoint {path} belongs to another batch (other scenes, names or seeds); "
+                                  f"{fix}")
+        return meta, data
+
     def restore(self, path) -> None:
-        """Continue from a checkpoint of this same batch (same scenes and grains)."""
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            if meta.get("format") != BATCH_FORMAT:
-                raise ValueError(f"{path}: not a {BATCH_FORMAT} file")
-            if meta["scenes"] != [s.to_json() for s in self.scenes]:
-                raise ValueError(f"{path}: a checkpoint of other scenes")
-            for k, v in self.state.__dict__.items():
-                v.assign(z[f"state_{k}"])
-            self.model.inv_mass.assign(z["inv_mass"])
-            self.model.inv_inertia.assign(z["inv_inertia"])
-            if "sort_order" in z.files:
+        """Continue from a checkpoint of this same batch (same scenes and grains): :meth:`read_checkpoint`,
+        then every array put back; CheckpointError (one line) for a checkpoint that cannot be used."""
+        from .checkpoint import CheckpointError
+
+        meta, z = self.read_checkpoint(path)
+        fix = "delete it to restart that batch from its prepared state"
+        need = [f"state_{k}" for k in self.state.__dict__] + ["inv_mass", "inv_inertia"]
+        for name in need:
+            arr = getattr(self.state, name[6:], None) if name.startswith("state_") else getattr(self.model, name)
+            if name not in z or tuple(z[name].shape[:len(arr.shape)]) != tuple(arr.shape):
+                raise CheckpointError(f"batch checkpoint {path}: array {name} is "
+                                      + (f"of shape {z[name].shape}, the batch's of {tuple(arr.shape)}"
+                                         if name in z else "missing") + f"; {fix}")
+        if len(meta.get("members", [])) != len(self.members):
+            raise CheckpointError(f"batch checkpoint {path}: {len(meta.get('members', []))} members, the batch has "
+                                  f"{len(self.members)}; {fix}")
+        for k, v in self.state.__dict__.items():
+            v.assign(z[f"state_{k}"])
+        self.model.inv_mass.assign(z["inv_mass"])
+        self.model.inv_inertia.assign(z["inv_inertia"])
+        if "sort_order" in z:
+            try:
                 self.solver.set_sort_order(z["sort_order"])
-            for k, (m, d) in enumerate(zip(self.members, meta["members"])):
-                m.status, m.message, m.times, m.vbar = d["status"], d["message"], list(d["times"]), list(d["vbar"])
-                if d["slope"] == d["slope"]:
-                    self.control.set_scene_gravity(k, m.scene.gravity.g, d["slope"], self.model.dim)
-                    m.slope = float(d["slope"])
-                m.profiles = []
-                if f"p{k}_time" in z.files:
-                    pr = self.profiler(k)
-                    for i in range(len(z[f"p{k}_time"])):
-                        f = {f: z[f"p{k}_{f}"][i] for f in ("velocity", "solid_fraction", "normal_stress",
-                                                             "shear_stress", "inertial_number", "friction", "mass",
-                                                             "normal_stress_kinetic", "shear_stress_kinetic",
-                                                             "shear_rate")}
-                        m.profiles.append(ms.Profile(time=float(z[f"p{k}_time"][i]), step=int(z[f"p{k}_step"][i]),
-                                                     slope=float(z[f"p{k}_slope"][i]),
-                                                     surface=float(z[f"p{k}_surface"][i]), base_level=pr.base_level,
-                                                     depth=pr.depth.copy(), d=pr.d, rho=pr.rho, **f))
+            except ValueError as e:
+                raise CheckpointError(f"batch checkpoint {path}: {e}; {fix}") from None
+        for k, (m, d) in enumerate(zip(self.members, meta["members"])):
+            m.status, m.message, m.times, m.vbar = d["status"], d["message"], list(d["times"]), list(d["vbar"])
+            if d["slope"] == d["slope"]:
+                self.control.set_scene_gravity(k, m.scene.gravity.g, d["slope"], self.model.dim)
+                m.slope = float(d["slope"])
+            m.profiles = []
+            if f"p{k}_time" in z:
+                pr = self.profiler(k)
+                for i in range(len(z[f"p{k}_time"])):
+                    f = {f: z[f"p{k}_{f}"][i] for f in PROFILE_FIELDS}
+                    m.profiles.append(ms.Profile(time=float(z[f"p{k}_time"][i]), step=int(z[f"p{k}_step"][i]),
+                                                 slope=float(z[f"p{k}_slope"][i]),
+                                                 surface=float(z[f"p{k}_surface"][i]), base_level=pr.base_level,
+                                                 depth=pr.depth.copy(), d=pr.d, rho=pr.rho, **f))
         self._step = int(meta["step"])
         self.wall_s = float(meta.get("wall_s", 0.0))
         self.solver.set_segment_state(meta["segment"])
@@ -641,7 +701,8 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     dict per case: status ("done" | "failed" | "incomplete": ``wall_limit`` [s] reached; rerun to continue from
     ``workdir/batch.ckpt.npz``), message, times, vbar, n_grains, steps, wall_s, dt, h_base [m] (top of the glued
     base), surface [m] (last profile). ``solver_options``: how the solver steps (``warpgran.solver.SolverOptions``)."""
-    from .chute import save_prepared  # noqa: F401  (format shared with chute.prepare's files)
+    from .checkpoint import CheckpointError
+    from .chute import write_prepared  # the format of chute.prepare's files, with their digest
     from .paths import atomic_file
 
     workdir = Path(workdir)
@@ -655,17 +716,17 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     prep_paths = [p / "prepared.npz" for p in dirs]
     if not all(p.exists() for p in prep_paths):
         prepared = prepare_batch(scenes, device=device, progress=say, solver_options=solver_options)
-        for p, s, g in zip(prep_paths, scenes, prepared):
-            with atomic_file(p) as fh:  # all or nothing: a half-written file would count as prepared on a rerun
-                np.savez_compressed(fh, format="warpgran-prepared/1", scene=s.to_json(),
-                                    meta=json.dumps(dict(ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"])),
-                                    **{k: g[k] for k in ("position", "velocity", "angular_velocity", "radius",
-                                                         "fixed", "nbr_count", "nbr_index", "nbr_hist")})
+        for p, s, g in zip(prep_paths, scenes, prepared):  # atomic: a half-written file would count as prepared
+            write_prepared(p, scene=s, arrays=g, meta=dict(ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"]),
+                           device=device)
     prep_wall = _time.perf_counter() - t0
-    b = Batch.from_prepared(prep_paths, scenes, device=device, names=[case_name(c) for c in cases],
-                            durations=[float(c["duration"]) for c in cases], every=[float(c["every"]) for c in cases],
-                            profile_every=profile_every, dy=dy, average_profiles=average_profiles,
-                            solver_options=solver_options)
+    try:
+        b = Batch.from_prepared(prep_paths, scenes, device=device, names=[case_name(c) for c in cases],
+                                durations=[float(c["duration"]) for c in cases],
+                                every=[float(c["every"]) for c in cases], profile_every=profile_every, dy=dy,
+                                average_profiles=average_profiles, solver_options=solver_options)
+    except CheckpointError as e:  # a prepared file that cannot be used: say how to start over
+        raise CheckpointError(f"{e} (delete it: a rerun prepares that batch again)") from None
     ck = workdir / "batch.ckpt.npz"
     if ck.exists():
         b.restore(ck)

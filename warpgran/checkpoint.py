@@ -54,8 +54,9 @@ STATE_FIELDS = ("position", "position_lo", "velocity", "angular_velocity", "forc
                 "angular_velocity_half", "x_build", "nbr_count", "nbr_index", "nbr_hist", "step")
 
 
-def _digest(attrs: dict, arrays: dict) -> str:
-    """sha256 of the attributes (but 'sha256') and the arrays, in a canonical order."""
+def digest(attrs: dict, arrays: dict) -> str:
+    """sha256 (hex) of the attributes (but 'sha256') and the arrays (name, dtype, shape, bytes), in a canonical
+    order: the one integrity digest of warpgran's files (checkpoints, prepared states, batch checkpoints)."""
     h = hashlib.sha256()
     for k in sorted(attrs):
         if k != "sha256":
@@ -86,7 +87,7 @@ def write_checkpoint(path: str | Path, sim) -> Path:
     order = sim.solver.sort_order()
     if order is not None:  # the spatial sorter's order (warpgran.sorter; the state itself is in grain order)
         arrays["solver/sort_order"] = order
-    attrs["sha256"] = fixed_strings({"s": _digest(attrs, arrays)})["s"]
+    attrs["sha256"] = fixed_strings({"s": digest(attrs, arrays)})["s"]
     with atomic_file(path) as fh, h5py.File(fh, "w", libver="latest") as f:
         f.attrs.update(attrs)
         for name, a in arrays.items():
@@ -144,7 +145,7 @@ def read_checkpoint(path: str | Path) -> dict:
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as e:
         first = (str(e).splitlines() or [type(e).__name__])[0][:200]
         raise CheckpointError(f"checkpoint {path} is unreadable ({first}): it is damaged or not a checkpoint") from None
-    if text(attrs.get("sha256")) != _digest(attrs, arrays):
+    if text(attrs.get("sha256")) != digest(attrs, arrays):
         raise CheckpointError(f"checkpoint {path} is corrupt: the sha256 digest of its arrays and attributes "
                               f"does not match (a changed byte); it cannot be resumed from")
     attrs = {k: text(v) if isinstance(v, (bytes, np.bytes_)) else v for k, v in attrs.items()}

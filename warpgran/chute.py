@@ -290,37 +290,52 @@ def prepare(scene, *, device: str = "cpu", path=None, ke_tol: float = 1e-6, drag
 
 def save_prepared(sim, path, **meta) -> Path:
     """Save the grains and neighbour lists of ``sim`` (format warpgran-prepared/1): positions, velocities,
-    spins, radii, glued flags, neighbour lists with shear history, the scene (JSON) and ``meta``. A path
-    ending in ``.h5``/``.hdf5`` gets an HDF5 file (root attributes format, scene, meta, code_version, device and
-    ``sha256``, a digest of the other attributes and the arrays, checked by :func:`load_prepared`; one dataset
-    per array, with a ``unit`` attribute), any other an npz file (at exactly ``path``; zip's CRC32 checks its
-    members). Written atomically (a fresh temporary file renamed over ``path``: :func:`warpgran.paths.atomic_file`).
-    Positions are hi + lo in float64 with "mixed" precision (``State.numpy``)."""
+    spins, radii, glued flags, neighbour lists with shear history, the scene (JSON) and ``meta``
+    (:func:`write_prepared`). Positions are hi + lo in float64 with "mixed" precision (``State.numpy``)."""
+    s, md = sim.state, sim.model
+    arrays = dict(position=s.numpy()["position"], velocity=s.velocity.numpy(),
+                  angular_velocity=s.angular_velocity.numpy(), radius=md.radius_np, fixed=md.fixed_np,
+                  nbr_count=s.nbr_count.numpy(), nbr_index=s.nbr_index.numpy(), nbr_hist=s.nbr_hist.numpy())
+    return write_prepared(path, scene=sim.scene, arrays=arrays, meta=meta, device=str(md.device))
+
+
+def write_prepared(path, *, scene, arrays: dict, meta: dict, device: str = "cpu") -> Path:
+    """Write a prepared file (format warpgran-prepared/1) of ``scene`` with the arrays ``PREPARED_ARRAYS`` and
+    ``meta`` (a JSON-able dict). A path ending in ``.h5``/``.hdf5`` gets an HDF5 file (root attributes format,
+    scene, meta, code_version, device and ``sha256``; one dataset per array, with a ``unit`` attribute), any
+    other an npz file (at exactly ``path``; the same entries as members). ``sha256`` is a digest of every other
+    attribute/member and the arrays (:func:`warpgran.checkpoint.digest`), checked by :func:`load_prepared`.
+    Written atomically (a fresh temporary file renamed over ``path``: :func:`warpgran.paths.atomic_file`)."""
     from . import __version__
-    from .checkpoint import _digest
+    from .checkpoint import digest
     from .io import fixed_strings
     from .paths import atomic_file
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    s, md = sim.state, sim.model
-    arrays = dict(position=s.numpy()["position"], velocity=s.velocity.numpy(),
-                  angular_velocity=s.angular_velocity.numpy(), radius=md.radius_np, fixed=md.fixed_np,
-                  nbr_count=s.nbr_count.numpy(), nbr_index=s.nbr_index.numpy(), nbr_hist=s.nbr_hist.numpy())
+    missing = [k for k in PREPARED_ARRAYS if k not in arrays]
+    if missing:
+        raise ValueError(f"write_prepared: arrays {missing} missing (a prepared file holds {list(PREPARED_ARRAYS)})")
+    arrays = {k: np.asarray(arrays[k]) for k in PREPARED_ARRAYS}
     if path.suffix.lower() in (".h5", ".hdf5"):
         import h5py
 
         units = dict(position="m", velocity="m/s", angular_velocity="rad/s", radius="m", nbr_hist="m")
-        attrs = fixed_strings(dict(format=PREPARED_FORMAT, scene=sim.scene.to_json(), meta=json.dumps(meta),
-                                   code_version=__version__, device=str(md.device)))
-        attrs["sha256"] = fixed_strings({"s": _digest(attrs, arrays)})["s"]
+        attrs = fixed_strings(dict(format=PREPARED_FORMAT, scene=scene.to_json(), meta=json.dumps(meta),
+                                   code_version=__version__, device=str(device)))
+        attrs["sha256"] = fixed_strings({"s": digest(attrs, arrays)})["s"]
         with atomic_file(path) as fh, h5py.File(fh, "w") as f:
             f.attrs.update(attrs)
             for k, v in arrays.items():
                 f.create_dataset(k, data=v).attrs["unit"] = units.get(k, "1")
         return path
+    members = {k: np.asarray(v) for k, v in dict(format=PREPARED_FORMAT, scene=scene.to_json(),
+                                                  meta=json.dumps(meta), code_version=__version__,
+                                                  device=str(device)).items()}
+    members.update(arrays)
+    members["sha256"] = np.asarray(digest({}, members))  # npz: every member is an "array" of the digest
     with atomic_file(path) as fh:
-        np.savez_compressed(fh, format=PREPARED_FORMAT, scene=sim.scene.to_json(), meta=json.dumps(meta), **arrays)
+        np.savez_compressed(fh, **members)
     return path
 
 
@@ -329,7 +344,7 @@ def load_prepared(path) -> dict:
     ValueError (one line) if it is not one, or is truncated, damaged or changed (its digest)."""
     import h5py
 
-    from .checkpoint import _digest
+    from .checkpoint import digest
     from .io import hdf5_truncation, text
 
     path = Path(path)
@@ -349,7 +364,9 @@ def load_prepared(path) -> dict:
         except (OSError, KeyError, TypeError, RuntimeError) as e:
             first = (str(e).splitlines() or [type(e).__name__])[0][:200]
             raise ValueError(f"{path}: unreadable ({first}): it is damaged or not a {PREPARED_FORMAT} file") from None
-        if "sha256" in attrs and text(attrs["sha256"]) != _digest(attrs, out):  # files before the digest: none
+        if "sha256" not in attrs:
+            _no_digest(path)
+        elif text(attrs["sha256"]) != digest(attrs, out):
             raise ValueError(f"{path} is corrupt: the sha256 digest of its arrays and attributes does not match "
                              f"(a changed byte); prepare it again")
         out.update(format=PREPARED_FORMAT, scene=text(attrs.get("scene")), meta=text(attrs.get("meta")))
@@ -360,6 +377,12 @@ def load_prepared(path) -> dict:
         except Exception as e:  # noqa: BLE001 - zip's errors (BadZipFile, zlib.error, EOFError...): not a prepared file
             first = (str(e).splitlines() or [type(e).__name__])[0][:200]
             raise ValueError(f"{path}: not a {PREPARED_FORMAT} file ({first})") from None
+        if "sha256" not in out:
+            if str(out.get("format")) == PREPARED_FORMAT:
+                _no_digest(path)
+        elif str(out.pop("sha256")) != digest({}, out):
+            raise ValueError(f"{path} is corrupt: the sha256 digest of its members does not match (a changed "
+                             f"byte); prepare it again")
     if str(out.get("format")) != PREPARED_FORMAT or any(k not in out for k in PREPARED_ARRAYS):
         raise ValueError(f"{path}: not a {PREPARED_FORMAT} file")
     try:
@@ -369,6 +392,12 @@ def load_prepared(path) -> dict:
     except (KeyError, TypeError, ValueError) as e:
         raise ValueError(f"{path}: its scene or meta attribute is damaged ({str(e)[:200]})") from None
     return out
+
+
+def _no_digest(path) -> None:
+    """A prepared file written before the digest: accepted, with a warning (logging; the CLI shows it)."""
+    log.warning("%s: a prepared file without a sha256 digest (written by an older warpgran): its integrity cannot "
+                "be checked; prepare it again to add one", path)
 
 
 def from_prepared(path, scene, device: str = "cpu", *, velocity: np.ndarray | None = None,
@@ -730,8 +759,8 @@ def t1_estimate(scene, theta: float, *, theta_r: float = 14.0, beta: float = 1.3
     return t1(p)
 
 
-__all__ = ["prepare", "Prepared", "save_prepared", "load_prepared", "from_prepared", "rest_scene", "ke_ratio",
-           "mean_velocity", "apply_drag", "float32_ke_floor", "record", "is_steady", "steady_time", "run_until_steady",
-           "run_until_stopped", "stop_times", "FlowRun", "base_slip", "bagnold_profile", "bagnold_fit", "MuIFit",
+__all__ = ["prepare", "Prepared", "save_prepared", "write_prepared", "load_prepared", "from_prepared", "rest_scene",
+           "ke_ratio", "mean_velocity", "apply_drag", "float32_ke_floor", "record", "is_steady", "steady_time",
+           "run_until_steady", "run_until_stopped", "stop_times", "FlowRun", "base_slip", "bagnold_profile", "bagnold_fit", "MuIFit",
            "fit_mu_of_I", "fit_mu_of_I_profiles", "fit_mu_of_I_steady", "smooth_profiles", "angle_of_repose",
            "Repose", "t1_estimate"]

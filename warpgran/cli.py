@@ -36,7 +36,8 @@ EXIT_CODES = {
     1: "verify: a case missed its tolerance; rrd --screenshot: no renderer; study: a run failed, or the analysis "
        "found nothing to analyse",
     2: "invalid input, nothing written: scene, flags, paths (collisions, links, existing files without --force), "
-       "unreadable/corrupt/foreign checkpoint, run file or prepared state (--resume, --from, export, plot, rrd)",
+       "unreadable/corrupt/foreign checkpoint, run file or prepared state (--resume, --from, export, plot, rrd; "
+       "study: a batch checkpoint or prepared state, named: delete it to restart that batch)",
     3: "the simulation failed (blow-up, neighbour overflow, also at step 0): the run file is marked failed, "
        "its last good state is in OUT.lastgood.h5; prepare: not at rest in --max-time; study: runs left "
        "incomplete by --wall-limit (run it again to continue)",
