@@ -112,7 +112,7 @@ def test_every_shipped_scene_is_inside_the_numeric_range():
     from pathlib import Path
 
     for p in sorted((Path(sc.__file__).parent / "scenes").rglob("*.toml")):
-        assert ct.numeric_range_problem(sc.load(p)) is None, p
+        assert sc.numeric_range_problem(sc.load(p)) is None, p
 
 
 def test_a_grain_flung_above_the_box_stops_the_run_naming_it():

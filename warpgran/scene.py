@@ -325,6 +325,75 @@ def from_dict(data: dict) -> Scene:
     return scene
 
 
+# float ranges the checks keep clear of: (smallest, largest) magnitude, position resolution (relative)
+_RANGE = {"float32": (1e-30, 1e30), "mixed": (1e-30, 1e30), "float64": (1e-290, 1e290)}
+_POSITION_EPS = {"float32": 2.0**-24, "mixed": 2.0**-48, "float64": 2.0**-53}
+
+
+def _culprit_of_small_dt(scene) -> tuple[str, float]:
+    """The key that makes dt = dt_factor d sqrt(rho/E) small, measured against the defaults (the paper's grains)."""
+    if scene.time.dt is not None:
+        return "time.dt", scene.time.dt
+    g, m, t = scene.grains, scene.material, scene.time
+    cands = {"material.youngs_modulus": (m.youngs_modulus, math.log(m.youngs_modulus / SCHEMA["material"]["youngs_modulus"].default)),
+             "grains.density": (g.density, -math.log(g.density / SCHEMA["grains"]["density"].default)),
+             "time.dt_factor": (t.dt_factor, -math.log(t.dt_factor / SCHEMA["time"]["dt_factor"].default)),
+             "grains.diameter": (g.diameter, -math.log(g.diameter / SCHEMA["grains"]["diameter"].default))}
+    key = max(cands, key=lambda k: cands[k][1])
+    return key, cands[key][0]
+
+
+def numeric_range_problem(scene) -> tuple[str, float, str] | None:
+    """(key, value, what is wrong) when the scene's numbers leave what its precision can carry, else None.
+
+    * masses of the grains and the normal force at the overlap cap (``safety.max_overlap``) must lie within
+      1e-30..1e30 for float32 forces (precision float32, mixed), 1e-290..1e290 for float64;
+    * under gravity, a step must move a grain at sqrt(g d) by more than the resolution of positions (relative
+      2^-24 float32, 2^-48 mixed, 2^-53 float64) at the scene's largest coordinate: below it nothing moves (e.g.
+      youngs_modulus = 1e300 gives dt = 5e-151 s). Scenes without gravity are not checked for this."""
+    import numpy as np
+
+    from .contact import contact_coefficients, grain_mass
+
+    prec = scene.scene.precision
+    lo, hi = _RANGE[prec]
+    g = scene.grains
+    d = g.diameter
+    r_min, r_max = 0.5 * g.size_min * d, 0.5 * g.size_max * d
+    masses = [float(x) for x in grain_mass(np.array([r_min, r_max]), g.density, dim=scene.dim, inertia=g.inertia,
+                                           thickness=d)[0]]
+    for mass in masses:
+        if not lo <= mass <= hi:
+            # the culprit: the key farther from the paper's grains (m ~ rho d^3)
+            far_rho = abs(math.log(g.density / SCHEMA["grains"]["density"].default))
+            far_d = 3.0 * abs(math.log(d / SCHEMA["grains"]["diameter"].default))
+            key, val = ("grains.density", g.density) if far_rho >= far_d else ("grains.diameter", d)
+            return key, val, (f"grain masses {masses[0]:.3g}..{masses[1]:.3g} kg leave the {lo:g}..{hi:g} range of "
+                              f"precision '{prec}' (change grains.density or grains.diameter"
+                              + (", or use scene.precision = 'float64')" if prec != "float64" else ")"))
+    if scene.gravity.g > 0.0:
+        v = math.sqrt(scene.gravity.g * d)
+        extent = max(scene.box.length, scene.packing.height + 2.0, scene.box.width if scene.dim == 3 else 0.0) * d
+        res = _POSITION_EPS[prec] * extent
+        if v * scene.dt <= res:
+            key, val = _culprit_of_small_dt(scene)
+            return key, val, (f"the time step {scene.dt:.3g} s moves a grain at sqrt(g d) = {v:.3g} m/s by "
+                              f"{v * scene.dt:.3g} m a step, below the {res:.3g} m resolution of '{prec}' positions "
+                              f"{extent:.3g} m from the origin: the motion of a step is lost to rounding (soften the grains, or raise the "
+                              "time step" + (", or use scene.precision = 'mixed' or 'float64')" if prec == "float32" else ")"))
+    kn, _, _, _ = contact_coefficients(scene)
+    xi = scene.safety.max_overlap * r_min
+    f_cap = kn * math.sqrt(r_min * xi) * xi if scene.contact.law == "hertz_mindlin" else kn * xi
+    if not f_cap <= hi:
+        key = "material.youngs_modulus" if scene.contact.law == "hertz_mindlin" else "contact.linear_stiffness"
+        val = scene.material.youngs_modulus if scene.contact.law == "hertz_mindlin" else scene.contact.linear_stiffness
+        return key, val, (f"the contact force at the overlap cap, {f_cap:.3g} N, overflows precision '{prec}' "
+                          f"(largest {hi:g})" + (": use scene.precision = 'float64' or a softer contact"
+                                                 if prec != "float64" else ": use a softer contact"))
+    return None
+
+
+
 def _check_consistency(scene: Scene) -> None:
     """Cross-key rules, and the time step against the contact's stability bound."""
     g = scene.grains
@@ -352,7 +421,7 @@ def _check_consistency(scene: Scene) -> None:
                                      f"neighbour (or its own image), and the nearest-image contact sees only one")
     import numpy as np
 
-    from .contact import numeric_range_problem, stable_dt  # local import: scene must not need warp
+    from .contact import stable_dt  # local import: scene must not need warp
 
     with np.errstate(all="ignore"):  # numpy's overflow warnings: the refusals below say it in one line
         try:
