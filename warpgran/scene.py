@@ -334,13 +334,8 @@ def _culprit_of_small_dt(scene) -> tuple[str, float]:
     """The key that makes dt = dt_factor d sqrt(rho/E) small, measured against the defaults (the paper's grains)."""
     if scene.time.dt is not None:
         return "time.dt", scene.time.dt
-    g, m, t = scene.grains, scene.material, scene.time
-    cands = {"material.youngs_modulus": (m.youngs_modulus, math.log(m.youngs_modulus / SCHEMA["material"]["youngs_modulus"].default)),
-             "grains.density": (g.density, -math.log(g.density / SCHEMA["grains"]["density"].default)),
-             "time.dt_factor": (t.dt_factor, -math.log(t.dt_factor / SCHEMA["time"]["dt_factor"].default)),
-             "grains.diameter": (g.diameter, -math.log(g.diameter / SCHEMA["grains"]["diameter"].default))}
-    key = max(cands, key=lambda k: cands[k][1])
-    return key, cands[key][0]
+    return _most_extreme(scene, {"material.youngs_modulus": -1.0, "grains.density": 1.0, "time.dt_factor": 1.0,
+                                 "grains.diameter": 1.0}, signed=True)
 
 
 def numeric_range_problem(scene) -> tuple[str, float, str] | None:
@@ -364,10 +359,7 @@ def numeric_range_problem(scene) -> tuple[str, float, str] | None:
                                            thickness=d)[0]]
     for mass in masses:
         if not lo <= mass <= hi:
-            # the culprit: the key farther from the paper's grains (m ~ rho d^3)
-            far_rho = abs(math.log(g.density / SCHEMA["grains"]["density"].default))
-            far_d = 3.0 * abs(math.log(d / SCHEMA["grains"]["diameter"].default))
-            key, val = ("grains.density", g.density) if far_rho >= far_d else ("grains.diameter", d)
+            key, val = _most_extreme(scene, {"grains.density": 1.0, "grains.diameter": 3.0})  # m ~ rho d^3
             return key, val, (f"grain masses {masses[0]:.3g}..{masses[1]:.3g} kg leave the {lo:g}..{hi:g} range of "
                               f"precision '{prec}' (change grains.density or grains.diameter"
                               + (", or use scene.precision = 'float64')" if prec != "float64" else ")"))
@@ -447,21 +439,30 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError(key, val, f"time step {scene.dt:.3g} s exceeds the stability bound {dt_max:.3g} s of the contact stiffness (contact.stable_dt: time.dt_factor <= {dt_max / (scene.dt / scene.time.dt_factor) if scene.time.dt is None else dt_max / (g.diameter * math.sqrt(g.density / m.youngs_modulus)):.4g})")
 
 
-def _most_extreme(scene: Scene, keys=None) -> tuple[str, Any]:
-    """The key (and value) among ``keys`` (default: the mass and stiffness keys) furthest, in decades, from the
-    paper's value: the one to name when their combination leaves the range of floating-point numbers."""
-    ref = {"grains.diameter": 0.1, "grains.density": 2500.0, "material.youngs_modulus": 1.31e10,
-           "material.damping": 0.8, "contact.linear_stiffness": 1e6, "contact.linear_damping": 1.0}
+def _most_extreme(scene: Scene, weights: dict | None = None, *, signed: bool = False) -> tuple[str, Any]:
+    """The key (and value) furthest, in decades, from the paper's value (the schema's default; 1 N s/m for
+    ``contact.linear_damping``, whose default is 0): the one to name when a combination of keys leaves a range.
+    ``weights`` {key: w}: the candidates, each key's decades times w (default: the mass and stiffness keys, w = 1);
+    ``signed``: only the direction that makes the quantity at fault small counts, w > 0 for a key whose growth
+    raises it (e.g. the time step), so a key on the other side of its reference scores below zero."""
+    weights = weights or dict.fromkeys(("grains.diameter", "grains.density", "material.youngs_modulus",
+                                        "material.damping", "contact.linear_stiffness", "contact.linear_damping"),
+                                       1.0)
 
     def value(key):
         sec, name = key.split(".")
         return getattr(getattr(scene, sec), name)
 
-    def decades(key):
+    def score(key):
+        sec, name = key.split(".")
+        ref = 1.0 if key == "contact.linear_damping" else SCHEMA[sec][name].default
         v = abs(value(key))
-        return abs(math.log10(v / ref[key])) if 0 < v < math.inf else 0.0
+        if not 0 < v < math.inf:
+            return 0.0
+        x = weights[key] * math.log10(v / ref)
+        return -x if signed else abs(x)
 
-    key = max(keys or ref, key=decades)
+    key = max(weights, key=score)
     return key, value(key)
 
 

@@ -35,6 +35,7 @@ No ``from __future__ import annotations`` here: Warp reads the kernels' annotati
 import functools
 import math
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import warp as wp
@@ -147,36 +148,14 @@ def sorter_kernels(features: Features) -> SimpleNamespace:
                 if v >= 0 and v < n:
                     status[q] = inv[v]
 
-    # one gather per element type
     @kernel
-    def gather_vec(src: wp.array(dtype=vec), perm: wp.array(dtype=wp.int32), dst: wp.array(dtype=vec)):
-        s = wp.tid()
-        dst[s] = src[perm[s]]
-
-    @kernel
-    def gather_vel(src: wp.array(dtype=vel), perm: wp.array(dtype=wp.int32), dst: wp.array(dtype=vel)):
-        s = wp.tid()
-        dst[s] = src[perm[s]]
-
-    @kernel
-    def gather_ang(src: wp.array(dtype=ang), perm: wp.array(dtype=wp.int32), dst: wp.array(dtype=ang)):
-        s = wp.tid()
-        dst[s] = src[perm[s]]
-
-    @kernel
-    def gather_f(src: wp.array(dtype=F), perm: wp.array(dtype=wp.int32), dst: wp.array(dtype=F)):
-        s = wp.tid()
-        dst[s] = src[perm[s]]
-
-    @kernel
-    def gather_i32(src: wp.array(dtype=wp.int32), perm: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32)):
+    def gather(src: wp.array(dtype=Any), perm: wp.array(dtype=wp.int32), dst: wp.array(dtype=Any)):
+        """dst[s] = src[perm[s]] (generic: one overload per element type, made at its first launch)."""
         s = wp.tid()
         dst[s] = src[perm[s]]
 
     return SimpleNamespace(sort_keys=sort_keys, invert=invert, compose=compose, permute_lists=permute_lists,
-                           remap_status=remap_status, vec=vec, vel=vel, ang=ang, F=F,
-                           gather={"vec": gather_vec, "vel": gather_vel, "ang": gather_ang, "F": gather_f,
-                                   "i32": gather_i32})
+                           remap_status=remap_status, vec=vec, vel=vel, ang=ang, F=F, gather=gather)
 
 
 class Sorter:
@@ -318,7 +297,7 @@ class Sorter:
             if arr.shape[0] != n:
                 raise ValueError(f"Sorter: a per-grain array of shape {arr.shape} for {n} grains")
             tmp = self._scratch[kind]
-            wp.launch(k.gather[kind], n, inputs=[arr, perm, tmp], device=dev)
+            wp.launch(k.gather, n, inputs=[arr, perm, tmp], device=dev)
             wp.copy(arr, tmp)
         wp.launch(k.remap_status, 1, inputs=[self.status, inv, n], device=dev)
         self.permutations += 1
