@@ -3,6 +3,7 @@
 #     bash benchmarks/gpu_suite.sh BUDGET_SECONDS [PART ...]      (no PART: all, in the order below)
 #     bash benchmarks/gpu_suite.sh 1000 targets                    (every GPU target of issue 5, then their table)
 #     bash benchmarks/gpu_suite.sh 560 batch_bench study             (issue 13: batching targets, then the quartz study)
+#     STUDY_SPEC=studies/specs/quartz_lease.toml bash benchmarks/gpu_suite.sh 240 study batch_bench   (a short lease)
 #     BEFORE=.gpu/before bash benchmarks/gpu_suite.sh 560 before_after   (issue 15: the tree before the split, same card)
 #     bash benchmarks/gpu_suite.sh 560 bench_sort                    (issue 19: spatial sorting at 1M grains, before/after)
 # Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last, ending
