@@ -5,6 +5,7 @@
 #     bash benchmarks/gpu_suite.sh 560 batch_bench study             (issue 13: batching targets, then the quartz study)
 #     STUDY_SPEC=studies/specs/quartz_lease.toml bash benchmarks/gpu_suite.sh 240 study batch_bench   (a short lease)
 #     BEFORE=.gpu/before bash benchmarks/gpu_suite.sh 560 before_after   (issue 15: the tree before the split, same card)
+#     bash benchmarks/gpu_suite.sh 560 paper_flow                    (issue 14: 4 seeds + steady slopes; a rerun continues)
 #     bash benchmarks/gpu_suite.sh 560 bench_sort                    (issue 19: spatial sorting at 1M grains, before/after)
 # Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last, ending
 # with issue 5's targets against what was measured (benchmarks/targets.py).
@@ -87,8 +88,21 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
     study)  # a study spec (default: the quartz set that one lease affords) within what is left; a rerun continues
       local l; l=$(( $(left) - 30 )); (( l > ${STUDY_S:-540} )) && l=${STUDY_S:-540}
       part study $(( l + 20 )) python -m warpgran.cli study ${STUDY_SPEC:-studies/specs/quartz_gpu.toml} --device cuda:0 \
-        --out "$KEEP/study" --wall-limit "$l" --quiet
+        --out "$KEEP/study" --wall-limit "$l" --quiet ${STUDY_FLAGS:-}
       (cd "$KEEP/study" && tar czf "$OUT/study.tgz" --exclude='*.ckpt*' --exclude='*.lock' .) ;;
+    paper_flow)  # issue 14: the paper's flow at quartz stiffness, 4 seeds (17 -> 0 deg) + steady 18-20 deg, one batch
+      local l; l=$(( $(left) - 60 )); (( l > ${PF_S:-540} )) && l=${PF_S:-540}
+      part paper_flow $(( l + 30 )) python -m warpgran.studies.paper_flow batch --device cuda:0 --out "$KEEP/paper" \
+        --seeds ${PF_SEEDS:-1,2,3,4} --steady ${PF_STEADY:-18,19,20} --precision ${PF_PRECISION:-mixed} \
+        --scheme ${PF_SCHEME:-fused} --wall-limit "$l" ${PF_ARGS:-}
+      local r; for r in "$KEEP"/paper/*/profiles.h5; do
+        python -m warpgran.studies.paper_flow summarize "$r" --out "${r%/profiles.h5}.summary.json" \
+          --label "$(basename "${r%/profiles.h5}")" >> "$OUT/paper_flow.txt" 2>&1; done
+      (cd "$KEEP/paper" && python -m warpgran.studies.paper_flow combine flow_*.summary.json --out combined.json \
+        && python -m warpgran.studies.paper_flow table combined.json --steady steady_*.summary.json flow_*_s1_*.summary.json \
+        --out table.md; cat table.md; tar czf "$OUT/paper.tgz" --exclude='*.ckpt*' --exclude='prepared.npz' \
+        --exclude='*.lock' .) >> "$OUT/paper_flow.txt" 2>&1
+      tail -22 "$OUT/paper_flow.txt" >> "$OUT/summary.txt" ;;
     before_after)  # the same probes from an older tree (BEFORE, e.g. git archive cc06303 unpacked under .gpu/before)
       local tree=${BEFORE:-.gpu/before} k
       [ -d "$tree/warpgran" ] || { echo "== before_after: no tree at $tree" | tee -a "$OUT/summary.txt"; return; }

@@ -1,6 +1,9 @@
 """The paper's flow (Parez et al. 2016, h = 96 d, 17 deg) in numbers: summaries of run files, seed averages and
 the table of every paper number against the measured one (warpgran.analysis; CPU, seconds).
 
+    # the runs, batched on one device (4 seeds of the paper's 17 -> 0 deg flow, steady flows at 18-20 deg):
+    python -m warpgran.studies.paper_flow batch --device cuda:0 --out DIR [--seeds 1,2,3,4] [--steady 18,19,20]
+                                                [--precision mixed] [--wall-limit S] [--scheme fused]
     # one run (profiles file of make_small_figures.py run / chute.record + its .json with v(t)):
     python -m warpgran.studies.paper_flow summarize RUN.h5 --out RUN.summary.json [--label seed1]
     # several seeds: mean +/- std over seeds
@@ -8,6 +11,14 @@ the table of every paper number against the measured one (warpgran.analysis; CPU
     # the table (markdown), with the steady flows at several slopes and the tilt protocol if measured
     python -m warpgran.studies.paper_flow table combined.json [--steady ST17.json ST18.json ST19.json ST20.json]
                                                       [--repose repose.json] --out table.md
+
+``batch`` runs the paper's scene (``scenes/paper_fig2.toml``: h = 96 d, d = 0.1 m, E = 1.31e10 Pa, 17 deg for
+``--t-accel`` s then 0 deg for ``--t-decel`` s) for each seed, and one run from rest at each ``--steady`` slope
+(seed 1, constant slope, ``--t-accel`` s), all in one ``warpgran.batch`` (one launch per step for every scene),
+profiles every ``--every`` s in bins of ``--dy`` d, each the time average of the samples taken every chunk of
+the interval (not a snapshot). It writes ``DIR/<name>/profiles.h5``, ``DIR/<name>/profiles.json`` (times,
+mean_velocity: the device's sum(m v_x)/sum(m) every ``--every`` s; the run's status, steps, wall time) and
+``DIR/batch.json``; a rerun continues from ``DIR/work/batch.ckpt.npz`` (``--wall-limit``).
 
 ``summarize`` reads the profiles with ``warpgran.profiles.load_profiles`` and, where ``RUN.json`` beside the
 file holds ``times`` and ``mean_velocity`` (written by ``docs/figures/make_small_figures.py run``), uses that
@@ -20,6 +31,70 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+
+def batch_cases(*, seeds, steady, out, h: float = 96.0, t_accel: float = 160.0, t_decel: float = 15.0,
+                every: float = 1.0, precision: str = "mixed", youngs_modulus: float | None = None) -> list[dict]:
+    """The cases of ``batch`` (``warpgran.batch.run_batch``): the paper's flow per seed (theta 17 deg for
+    ``t_accel`` [s], then 0 deg for ``t_decel`` [s]) and a constant-slope run per ``steady`` slope [deg]."""
+    out = Path(out)
+    base = dict(h=float(h), d=0.1, youngs_modulus=youngs_modulus, precision=precision, every=float(every))
+    cases = []
+    for sd in seeds:
+        c = dict(base, theta=17.0, seed=int(sd), duration=float(t_accel + t_decel),
+                 overrides={"gravity": {"schedule": "step", "theta_end": 0.0, "t_switch": float(t_accel)}})
+        cases.append(c)
+    for th in steady:
+        cases.append(dict(base, theta=float(th), seed=int(seeds[0]) if seeds else 1, duration=float(t_accel)))
+    from warpgran.batch import case_name
+
+    for c in cases:
+        kind = "flow" if "overrides" in c else "steady"
+        c["name"] = f"{kind}_{case_name(c)}_{precision}"
+        c["run_dir"] = str(out / c["name"])
+    return cases
+
+
+def cmd_batch(a) -> int:
+    import time
+
+    from warpgran import cli_common
+    from warpgran.batch import run_batch
+    from warpgran.paths import atomic_file
+
+    seeds = [int(x) for x in a.seeds.split(",") if x]
+    steady = [float(x) for x in a.steady.split(",") if x]
+    cases = batch_cases(seeds=seeds, steady=steady, out=a.out, h=a.h, t_accel=a.t_accel, t_decel=a.t_decel,
+                        every=a.every, precision=a.precision, youngs_modulus=a.youngs_modulus)
+    t0, last = time.perf_counter(), [0.0]
+
+    def progress(b):
+        if isinstance(b, str):
+            print(f"paper_flow: {b}", file=sys.stderr)
+            return
+        now = time.perf_counter()
+        if now - last[0] > 30.0:
+            last[0] = now
+            print(f"paper_flow: t = {b.time:.2f} s, {len(b.running)} running, {now - t0:.0f} s", file=sys.stderr)
+
+    rows = run_batch(cases, device=a.device, workdir=Path(a.out) / "work", progress=progress,
+                     wall_limit=a.wall_limit, profile_every=1, dy=a.dy * 0.1,
+                     solver_options=cli_common.solver_options(a))
+    for c, r in zip(cases, rows):
+        meta = {"times": r["times"], "mean_velocity": r["vbar"], "mean_velocity_estimator":
+                "sum(m v_x)/sum(m) over the scene's mobile grains, on the device, every sample",
+                **{k: r[k] for k in ("status", "message", "n_grains", "n_mobile", "steps", "wall_s", "dt", "h_base",
+                                     "device", "batch_size", "batch_grains")},
+                "case": {k: v for k, v in c.items() if k != "run_dir"}}
+        with atomic_file(Path(c["run_dir"]) / "profiles.json") as fh:
+            fh.write(json.dumps(meta, indent=1).encode())
+    table = [dict(name=c["name"], status=r["status"], message=r["message"], steps=r["steps"], wall_s=r["wall_s"])
+             for c, r in zip(cases, rows)]
+    with atomic_file(Path(a.out) / "batch.json") as fh:
+        fh.write(json.dumps(table, indent=1).encode())
+    for t in table:
+        print(f"{t['name']:48s} {t['status']:10s} {t['steps']:>10d} steps {t['wall_s']:8.1f} s {t['message'] or ''}")
+    return 0 if all(t["status"] == "done" for t in table) else 3
 
 
 def cmd_summarize(a) -> int:
@@ -69,6 +144,23 @@ def cmd_table(a) -> int:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
+    b = sub.add_parser("batch", help="the paper's flow per seed and steady flows, batched on one device")
+    b.add_argument("--out", required=True, type=Path)
+    b.add_argument("--device", default="cpu")
+    b.add_argument("--seeds", default="1,2,3,4")
+    b.add_argument("--steady", default="18,19,20", help="slopes [deg] of the steady runs ('' for none)")
+    b.add_argument("--h", type=float, default=96.0, help="layer thickness [d] (the paper: 96)")
+    b.add_argument("--t-accel", type=float, default=160.0, help="[s] at 17 deg (the steady runs: their length)")
+    b.add_argument("--t-decel", type=float, default=15.0, help="[s] at 0 deg after t-accel")
+    b.add_argument("--every", type=float, default=1.0, help="profile and v(t) interval [s]")
+    b.add_argument("--dy", type=float, default=2.0, help="profile bin height [d]")
+    b.add_argument("--precision", choices=("float32", "mixed", "float64"), default="mixed")
+    b.add_argument("--youngs-modulus", type=float, default=None, help="[Pa] (default: the scene's, quartz)")
+    b.add_argument("--wall-limit", type=float, default=None, help="[s]; a rerun continues")
+    from warpgran import cli_common
+
+    cli_common.add_solver_arguments(b)
+    b.set_defaults(fn=cmd_batch)
     s = sub.add_parser("summarize", help="one run's profiles -> summary JSON")
     s.add_argument("run")
     s.add_argument("--out", required=True)
