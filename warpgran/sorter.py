@@ -50,6 +50,7 @@ def sorter_kernels(features: Features) -> SimpleNamespace:
     """The sorter's kernels for ``features`` (a Warp module of their own: compiled only when sorting is on)."""
     ns = build_kernels(features)  # the step's types (velocities are float64 in "mixed")
     F, vec, vec3, vel, ang, hist = ns.F, ns.vec, ns.vec3, ns.vel, ns.ang, ns.hist
+    hist_zero = ns.hist_zero  # kernels/geometry.py
     DIM = features.dim
     kernel, func = feature_module("warpgran.sorter", features)
     i64 = wp.int64
@@ -61,13 +62,6 @@ def sorter_kernels(features: Features) -> SimpleNamespace:
         for b in range(bits):
             out = out | (i64((v >> b) & 1) << i64(stride * b))
         return out
-
-    @func
-    def hist_zero():
-        if wp.static(DIM == 2):
-            return F(0.0)
-        else:
-            return vec3(F(0.0), F(0.0), F(0.0))
 
     @kernel
     def sort_keys(x: wp.array(dtype=vec), scene: wp.array(dtype=wp.int32), batched: int, z_scale: F, inv_cell: F,
