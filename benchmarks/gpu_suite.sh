@@ -6,6 +6,8 @@
 #     STUDY_SPEC=studies/specs/quartz_lease.toml bash benchmarks/gpu_suite.sh 240 study batch_bench   (a short lease)
 #     BEFORE=.gpu/before bash benchmarks/gpu_suite.sh 560 before_after   (issue 15: the tree before the split, same card)
 #     bash benchmarks/gpu_suite.sh 560 paper_flow                    (issue 14: 4 seeds + steady slopes; a rerun continues)
+#     STUDY_SPEC=studies/specs/variants_gpu.toml STUDY_FLAGS="--scheme fused" bash benchmarks/gpu_suite.sh 300 study
+#                                                                    (issue 14 item 5: the model variants at 24 d)
 #     bash benchmarks/gpu_suite.sh 560 bench_sort                    (issue 19: spatial sorting at 1M grains, before/after)
 # Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last, ending
 # with issue 5's targets against what was measured (benchmarks/targets.py).
