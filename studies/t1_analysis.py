@@ -392,16 +392,17 @@ def markdown(study: dict, *, command: str | None = None, device: str | None = No
     elif pw:
         L += ["## Power law", "", pw.get("message", ""), ""]
     L += ["## Runs", "",
-          "| h/d | d [m] | θ [°] | seed | N | steady at [s] | fit window [s] | T1 meas. [s] | v∞ [m/s] | "
+          "| set | h/d | d [m] | θ [°] | seed | N | steady at [s] | fit window [s] | T1 meas. [s] | v∞ [m/s] | "
           "T1 core [s] | T1 Eq. 13 [s] | meas./Eq. 13 | β | tan θr | s | h/d no-slip | h/d glued | steps | wall [s] |",
-          "|" + "---|" * 19]
+          "|" + "---|" * 20]
     for r in rows:
         if r.get("status") != "done":
             continue
         win = (f"{r['fit_t_min_s']:.3g}–{r['fit_t_max_s']:.3g}" if r.get("fit_t_min_s") is not None else "—")
         st = _g(r.get("t_steady"), ".3g") if r.get("steady") else "not steady"
         d = r["d"]
-        L.append(f"| {r['h_d']:g} | {d:g} | {r['theta']:g} | {r['seed']} | {r.get('n_grains') or '—'} | {st} | {win} | "
+        grp = ", ".join(r.get("groups") or ([r["group"]] if r.get("group") else [])) or "—"
+        L.append(f"| {grp} | {r['h_d']:g} | {d:g} | {r['theta']:g} | {r['seed']} | {r.get('n_grains') or '—'} | {st} | {win} | "
                  f"{_pm(r.get('t1_measured'), r.get('t1_measured_err'))} | {_g(r.get('v_inf'))} | "
                  f"{_pm(r.get('t1_core'), r.get('t1_core_err'))} | "
                  f"{_pm(r.get('t1_predicted'), r.get('t1_predicted_err'))} | {_g(r.get('ratio'), '.3f')} | "
