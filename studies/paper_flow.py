@@ -78,7 +78,7 @@ def cmd_batch(a) -> int:
             print(f"paper_flow: t = {b.time:.2f} s, {len(b.running)} running, {now - t0:.0f} s", file=sys.stderr)
 
     rows = run_batch(cases, device=a.device, workdir=Path(a.out) / "work", progress=progress,
-                     wall_limit=a.wall_limit, profile_every=1, dy=a.dy * 0.1,
+                     wall_limit=a.wall_limit, profile_every=1, dy=a.dy * cases[0]["d"],
                      solver_options=cli_common.solver_options(a))
     for c, r in zip(cases, rows):
         meta = {"times": r["times"], "mean_velocity": r["vbar"], "mean_velocity_estimator":
