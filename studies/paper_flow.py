@@ -18,7 +18,9 @@ the table of every paper number against the measured one (warpgran.analysis; CPU
 profiles every ``--every`` s in bins of ``--dy`` d, each the time average of the samples taken every chunk of
 the interval (not a snapshot). It writes ``DIR/<name>/profiles.h5``, ``DIR/<name>/profiles.json`` (times,
 mean_velocity: the device's sum(m v_x)/sum(m) every ``--every`` s; the run's status, steps, wall time) and
-``DIR/batch.json``; a rerun continues from ``DIR/work/batch.ckpt.npz`` (``--wall-limit``).
+``DIR/batch.json``; a rerun continues from ``DIR/work/batch.ckpt.npz`` (``--wall-limit``). Exit status: 0 every
+run done, 3 some failed or left incomplete, 2 a batch checkpoint or prepared state that cannot be used (named),
+4 another ``batch`` writes DIR (``DIR/paper_flow.lock`` names it).
 
 ``summarize`` reads the profiles with ``warpgran.profiles.load_profiles`` and, where ``RUN.json`` beside the
 file holds ``times`` and ``mean_velocity`` (written by ``docs/figures/make_small_figures.py run``), uses that
@@ -77,9 +79,25 @@ def cmd_batch(a) -> int:
             last[0] = now
             print(f"paper_flow: t = {b.time:.2f} s, {len(b.running)} running, {now - t0:.0f} s", file=sys.stderr)
 
-    rows = run_batch(cases, device=a.device, workdir=Path(a.out) / "work", progress=progress,
-                     wall_limit=a.wall_limit, profile_every=1, dy=a.dy * cases[0]["d"],
-                     solver_options=cli_common.solver_options(a))
+    from warpgran.checkpoint import CheckpointError
+    from warpgran.paths import LockedError, RunLock
+
+    Path(a.out).mkdir(parents=True, exist_ok=True)
+    lock = RunLock([Path(a.out) / "paper_flow.lock"])  # one writer of DIR at a time
+    try:
+        lock.acquire()
+    except LockedError as e:
+        print(f"paper_flow: {e}", file=sys.stderr)
+        return 4
+    try:
+        rows = run_batch(cases, device=a.device, workdir=Path(a.out) / "work", progress=progress,
+                         wall_limit=a.wall_limit, profile_every=1, dy=a.dy * cases[0]["d"],
+                         solver_options=cli_common.solver_options(a))
+    except CheckpointError as e:  # a corrupt or foreign batch checkpoint or prepared state: named, nothing run
+        print(f"paper_flow: {e}", file=sys.stderr)
+        return 2
+    finally:
+        lock.release()
     for c, r in zip(cases, rows):
         meta = {"times": r["times"], "mean_velocity": r["vbar"], "mean_velocity_estimator":
                 "sum(m v_x)/sum(m) over the scene's mobile grains, on the device, every sample",

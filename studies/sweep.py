@@ -258,12 +258,11 @@ def packaged_specs() -> list[str]:
 def resolve_spec(name) -> Path:
     """A spec path: the file if it exists, else a packaged spec of that name (``tiny_cpu`` or ``tiny_cpu.toml`` ->
     ``SPECS/tiny_cpu.toml``); SpecError naming the packaged ones if neither."""
-    p = Path(name)
-    if p.exists() or len(p.parts) != 1:
+    from warpgran.paths import packaged_file
+
+    p = packaged_file(name, SPECS)
+    if p is not None:
         return p
-    cand = SPECS / (p.name if p.suffix == ".toml" else p.name + ".toml")
-    if cand.exists():
-        return cand
     raise SpecError(f"{name}: no such spec file, nor a packaged spec (one of {', '.join(packaged_specs())})")
 
 
@@ -782,10 +781,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _exit_epilog() -> str:
-    import textwrap
+    from warpgran.cli_common import exit_epilog
 
-    return "exit status:\n" + "\n".join(textwrap.fill(v, 100, initial_indent=f"  {k:>3}  ", subsequent_indent=" " * 7)
-                                         for k, v in STUDY_EXIT_CODES.items())
+    return exit_epilog(STUDY_EXIT_CODES)
 
 
 def make_parser() -> argparse.ArgumentParser:

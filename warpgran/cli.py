@@ -28,7 +28,7 @@ import sys
 from typing import NamedTuple
 
 # shared with workflow.py and export.py, which import them from cli_common (no cli <-> workflow/export cycle)
-from .cli_common import (SOLVER_ENVIRONMENT, _check_memory, _err, _load_scene,  # noqa: F401 (re-exported)
+from .cli_common import (SOLVER_ENVIRONMENT, _check_memory, _err, _load_scene, exit_epilog,  # noqa: F401 (re-exported)
                          add_solver_arguments, parse_overrides, scene_path, solver_options)
 
 EXIT_CODES = {
@@ -55,10 +55,7 @@ MAX_STEPS = 2**62  # the device step counter is an int64
 
 
 def _exit_epilog() -> str:
-    import textwrap
-
-    return "exit status:\n" + "\n".join(textwrap.fill(v, 100, initial_indent=f"  {k:>3}  ", subsequent_indent=" " * 7)
-                                         for k, v in EXIT_CODES.items())
+    return exit_epilog(EXIT_CODES)
 
 
 class Extension(NamedTuple):

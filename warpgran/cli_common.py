@@ -23,6 +23,14 @@ def _err(msg: str, code: int = 2) -> int:
 SOLVER_ENVIRONMENT = ("WARPGRAN_SCHEME", "WARPGRAN_CELL_LIST", "WARPGRAN_GRAPH", "WARPGRAN_FUSED")
 
 
+def exit_epilog(codes: dict) -> str:
+    """The "exit status:" block of a command's --help from its {status: meaning} table."""
+    import textwrap
+
+    return "exit status:\n" + "\n".join(textwrap.fill(v, 100, initial_indent=f"  {k:>3}  ", subsequent_indent=" " * 7)
+                                         for k, v in codes.items())
+
+
 def add_solver_arguments(parser) -> None:
     """The solver's options (``warpgran.solver.SolverOptions``) as flags of a subcommand."""
     from .solver import SCHEMES

@@ -200,6 +200,17 @@ def _check_writable_target(role: str, p: Path) -> None:
 # --------------------------------------------------------------------------------------------------------------
 # temporary files
 # --------------------------------------------------------------------------------------------------------------
+def packaged_file(name: str | Path, folder: Path, suffix: str = ".toml") -> Path | None:
+    """An input given by path or by the name of a packaged file: ``name`` itself if it exists or has a directory
+    part, else ``folder/name`` (``suffix`` added when missing) if that exists, else None (the caller's error
+    names what is packaged)."""
+    p = Path(name)
+    if p.exists() or len(p.parts) != 1:
+        return p
+    cand = folder / (p.name if p.suffix == suffix else p.name + suffix)
+    return cand if cand.exists() else None
+
+
 @contextlib.contextmanager
 def atomic_file(path: str | Path):
     """Write ``path`` atomically: yields a binary file object on a fresh temporary file in the same directory

@@ -237,8 +237,9 @@ def append(g, p: Profile) -> None:
 
 
 def write_profiles(path, profiles, *, attrs: dict, group: str = "profiles", force: bool = False) -> Path:
-    """Write a list of profiles (one run, one set of depth bins) to a new HDF5 file; ``attrs`` are the group
-    attributes of the layout (dy, n_above, d, rho, dim, thickness_2d, base_level, scene)."""
+    """Write a list of profiles (one run, one set of depth bins) to a new HDF5 file, atomically
+    (:func:`warpgran.paths.atomic_file`); ``attrs`` are the group attributes of the layout (dy, n_above, d, rho,
+    dim, thickness_2d, base_level, scene)."""
     import h5py
 
     path = Path(path)
@@ -247,8 +248,10 @@ def write_profiles(path, profiles, *, attrs: dict, group: str = "profiles", forc
     profiles = list(profiles)
     if not profiles:
         raise ProfilesError(f"{path}: no profiles to write")
+    from .paths import atomic_file
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    with h5py.File(path, "w") as f:
+    with atomic_file(path) as fh, h5py.File(fh, "w") as f:  # a kill leaves no half-written file at path
         g = create_group(f, group, depth=profiles[0].depth, attrs=attrs)
         for p in profiles:
             append(g, p)

@@ -385,7 +385,6 @@ def numeric_range_problem(scene) -> tuple[str, float, str] | None:
     return None
 
 
-
 def _check_consistency(scene: Scene) -> None:
     """Cross-key rules, and the time step against the contact's stability bound."""
     g = scene.grains
@@ -477,12 +476,11 @@ def packaged_scenes() -> list[str]:
 def resolve(path: str | Path) -> Path:
     """A scene path: the file if it exists, else a packaged scene of that name (``paper_fig2`` or
     ``paper_fig2.toml`` -> ``warpgran/scenes/paper_fig2.toml``); SceneError naming the packaged ones if neither."""
-    p = Path(path)
-    if p.exists() or len(p.parts) != 1:
+    from .paths import packaged_file
+
+    p = packaged_file(path, SCENES_DIR)
+    if p is not None:
         return p
-    cand = SCENES_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
-    if cand.exists():
-        return cand
     raise SceneError("<file>", str(path), "a readable scene file or a packaged scene name (one of "
                      + ", ".join(packaged_scenes()) + ")")
 
