@@ -16,15 +16,16 @@ the table of every paper number against the measured one (warpgran.analysis; CPU
 ``--t-accel`` s then 0 deg for ``--t-decel`` s) for each seed, and one run from rest at each ``--steady`` slope
 (seed 1, constant slope, ``--t-accel`` s), all in one ``warpgran.batch`` (one launch per step for every scene),
 profiles every ``--every`` s in bins of ``--dy`` d, each the time average of the samples taken every chunk of
-the interval (not a snapshot). It writes ``DIR/<name>/profiles.h5``, ``DIR/<name>/profiles.json`` (times,
-mean_velocity: the device's sum(m v_x)/sum(m) every ``--every`` s; the run's status, steps, wall time) and
+the interval (not a snapshot). It writes ``DIR/<name>/profiles.h5``, ``DIR/<name>/vbar.npz`` (times,
+vbar: the device's sum(m v_x)/sum(m) every ``--every`` s), ``DIR/<name>/profiles.json`` (the run's status, steps,
+wall time) and
 ``DIR/batch.json``; a rerun continues from ``DIR/work/batch.ckpt.npz`` (``--wall-limit``). Exit status: 0 every
 run done, 3 some failed or left incomplete, 2 a batch checkpoint or prepared state that cannot be used (named),
 4 another ``batch`` writes DIR (``DIR/paper_flow.lock`` names it).
 
 ``summarize`` reads the profiles with ``warpgran.profiles.load_profiles`` and, where ``RUN.json`` beside the
-file holds ``times`` and ``mean_velocity`` (written by ``docs/figures/make_small_figures.py run``), uses that
-v(t) for T1; else the mass-weighted mean of the profiles. ``--steady`` summaries are of runs from rest at one
+file holds ``times`` and ``mean_velocity`` (written by ``docs/figures/make_small_figures.py run``), or else
+``vbar.npz`` beside it (the batch route), uses that v(t) for T1; else the mass-weighted mean of the profiles. ``--steady`` summaries are of runs from rest at one
 slope each (their steady I_inf, the "steady" mu(I) estimator); ``--repose`` a JSON with theta_static and
 theta_dynamic [deg] (``chute.angle_of_repose``).
 """
@@ -99,7 +100,7 @@ def cmd_batch(a) -> int:
     finally:
         lock.release()
     for c, r in zip(cases, rows):
-        meta = {"times": r["times"], "mean_velocity": r["vbar"], "mean_velocity_estimator":
+        meta = {"mean_velocity_file": "vbar.npz", "mean_velocity_estimator":
                 "sum(m v_x)/sum(m) over the scene's mobile grains, on the device, every sample",
                 **{k: r[k] for k in ("status", "message", "n_grains", "n_mobile", "steps", "wall_s", "dt", "h_base",
                                      "device", "batch_size", "batch_grains")},
@@ -121,12 +122,19 @@ def cmd_summarize(a) -> int:
 
     r = pf.read_profiles(a.run)
     profiles = pf.profiles_from_arrays(r)
+    import numpy as np
+
     info = Path(a.run).with_suffix(".json")
+    vbar = Path(a.run).parent / "vbar.npz"  # written by warpgran.batch.run_batch (the batch route)
     kw = {}
     if info.exists():
         meta = json.loads(info.read_text())
         if "times" in meta and "mean_velocity" in meta:
             kw = dict(times=meta["times"], mean_velocity_series=meta["mean_velocity"])
+    if not kw and vbar.exists():
+        with np.load(vbar) as z:
+            kw = dict(times=z["times"].tolist(), mean_velocity_series=z["vbar"].tolist())
+        info = vbar
     g = float(r["scene"].get("gravity", {}).get("g", 9.81))
     sm = an.summarize_run(profiles, g=g, label=a.label or Path(a.run).stem, **kw)
     sm["source"] = {"profiles": str(a.run), "mean_velocity": str(info) if kw else "profiles (mass-weighted)"}

@@ -33,9 +33,11 @@ def test_batch_runs_the_schedule_and_writes_what_summarize_reads(tmp_path):
     assert np.all(slope[t < 0.4 - 1e-9] == 17.0) and np.all(slope[t > 0.4 + 1e-3] == 0.0) and t[-1] >= 0.5 - 1e-9
     assert np.all(np.asarray(r["n_samples"])[1:] >= 1)  # time averages of the interval's chunk samples
     meta = json.loads((flow / "profiles.json").read_text())
-    assert len(meta["times"]) == len(meta["mean_velocity"]) > 5 and meta["status"] == "done"
+    assert meta["status"] == "done" and meta["mean_velocity_file"] == "vbar.npz" and "times" not in meta  # v(t) once
+    with np.load(flow / "vbar.npz") as z:
+        assert len(z["times"]) == len(z["vbar"]) > 5
     st = pf.read_profiles(out / table[1]["name"] / "profiles.h5")
     assert np.all(np.asarray(st["slope"]) == 18.0)
     assert paper_flow.main(["summarize", str(flow / "profiles.h5"), "--out", str(tmp_path / "s.json")]) == 0
     s = json.loads((tmp_path / "s.json").read_text())
-    assert s["theta"] == 17.0 and s["source"]["mean_velocity"].endswith("profiles.json")
+    assert s["theta"] == 17.0 and s["source"]["mean_velocity"].endswith("vbar.npz")

@@ -14,6 +14,7 @@ Sorts fall on fixed steps (every sort_every from the first), so sorted runs are 
 however they are split (chunks, launches, segments, a checkpoint and resume).
 """
 
+import argparse
 import re
 import shutil
 from pathlib import Path
@@ -292,6 +293,13 @@ def test_sorting_is_off_by_default_and_its_options_are_checked():
     assert sim.solver.options.sort_every == 50 and sim.solver.options.sort_key == "morton"
     sim.solver.sort_every = 0
     assert sim.solver.sorter is None
+    # one check for every entry point, each error naming its own key
+    from warpgran.cli_common import solver_options
+    from warpgran.sorter import Sorter
+    with pytest.raises(ValueError, match="--sort-every"):
+        solver_options(argparse.Namespace(sort_every=-3), environ={})
+    with pytest.raises(ValueError, match=r"Sorter\(every=\) = 0"):
+        Sorter(sim.model, sim.solver.neighbors, sim.solver.status, every=0)
 
 
 def test_cell_and_morton_keys_order_the_grains_by_cell():

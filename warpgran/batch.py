@@ -568,7 +568,10 @@ __all__ = ["Batch", "Member", "batch_key"]
 def _ke_per_scene(batch: "Batch") -> np.ndarray:
     """K = KE / (M g d) per scene (translational + rotational, mobile grains; ``contact.kinetic_energy`` with the
     masses and inertias of the kernels, 1 / inv_mass and 1 / inv_inertia, as ``chute.ke_ratio``), from one host
-    copy."""
+    copy. Kept on the host on purpose: the sum decides when preparation stops, and a device reduction by atomics
+    sums in a different order each run on a GPU, so a K near ``ke_tol`` could stop one run a check earlier than
+    another; the copy (~24 MB at 10^6 grains, once per 0.5 sqrt(d/g), ~10^4 steps) costs well under 1 % of the
+    steps between checks."""
     from .contact import kinetic_energy
 
     md, st = batch.model, batch.state

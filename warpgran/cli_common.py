@@ -64,6 +64,7 @@ def solver_options(args=None, environ=None):
     scheme fused), WARPGRAN_CELL_LIST=1|0, WARPGRAN_GRAPH=1|0. They are read here only: the library takes
     options, not the environment. ValueError naming the variable on a bad value."""
     from .solver import SCHEMES, SolverOptions
+    from .sorter import check_sort_every
 
     env = os.environ if environ is None else environ
     scheme = env.get("WARPGRAN_SCHEME") or None
@@ -80,8 +81,8 @@ def solver_options(args=None, environ=None):
         if getattr(args, "no_graph", False):
             use_graph = False
     sort_every = getattr(args, "sort_every", None) if args is not None else None
-    if sort_every is not None and sort_every < 0:
-        raise ValueError(f"--sort-every {sort_every}: a whole number of steps >= 1 between sorts, or 0 (off)")
+    if sort_every is not None:
+        check_sort_every(sort_every, name="--sort-every")
     return SolverOptions(scheme=scheme, cell_list=cell_list, use_graph=use_graph, sort_every=sort_every or 0)
 
 

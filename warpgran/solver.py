@@ -27,7 +27,7 @@ import warp as wp
 from .kernels import STATUS_NAN, STATUS_NEIGHBOR_OVERFLOW, STATUS_OK, STATUS_OVERLAP
 from .model import Control, Model, State
 from .neighbors import NeighborList
-from .sorter import SORT_KEYS, Sorter
+from .sorter import SORT_KEYS, Sorter, check_sort_every
 
 wp.set_module_options({"enable_backward": False})  # nothing here is differentiated: no adjoint code
 
@@ -85,10 +85,7 @@ class SolverOptions:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"SolverOptions.{name} = {v!r}: a whole number of steps >= 1")
-        v = self.sort_every
-        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-            raise ValueError(f"SolverOptions.sort_every = {v!r}: a whole number of steps >= 1 between spatial "
-                             f"sorts, or 0 (off)")
+        check_sort_every(self.sort_every, name="SolverOptions.sort_every")
         if self.sort_key not in SORT_KEYS:
             raise ValueError(f"SolverOptions.sort_key = {self.sort_key!r}: expected one of {', '.join(SORT_KEYS)}")
 
@@ -194,9 +191,7 @@ class Solver:
 
     @sort_every.setter
     def sort_every(self, steps: int) -> None:
-        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
-            raise ValueError(f"sort_every = {steps!r} (Solver.sort_every, SolverOptions.sort_every, --sort-every): "
-                             "a whole number of steps >= 1 between sorts, or 0 (off)")
+        check_sort_every(steps, name="Solver.sort_every")
         if steps == 0:
             self.sorter = None
         elif self.sorter is not None:

@@ -45,6 +45,17 @@ from .kernels import STATUS_OK, Features, build_kernels, feature_module
 SORT_KEYS = ("morton", "cell")
 
 
+def check_sort_every(value, *, name: str = "sort_every", off_allowed: bool = True) -> int:
+    """``value`` as the steps between sorts, or a ValueError naming ``name`` (the one check of
+    ``SolverOptions.sort_every``, ``Solver.sort_every``, ``Sorter(every=)`` and ``--sort-every``): a whole number
+    >= 1, or 0 (off) where ``off_allowed``."""
+    lo = 0 if off_allowed else 1
+    if not isinstance(value, int) or isinstance(value, bool) or value < lo:
+        raise ValueError(f"{name} = {value!r}: a whole number of steps >= 1 between spatial sorts"
+                         + (", or 0 (off)" if off_allowed else ""))
+    return value
+
+
 @functools.lru_cache(maxsize=None)
 def sorter_kernels(features: Features) -> SimpleNamespace:
     """The sorter's kernels for ``features`` (a Warp module of their own: compiled only when sorting is on)."""
@@ -161,8 +172,7 @@ class Sorter:
     ``sorts``: sorts done; ``permutations``: array permutations done (sorts, enters and leaves)."""
 
     def __init__(self, model, neighbors, status: wp.array, *, every: int, key: str = "morton"):
-        if not isinstance(every, int) or isinstance(every, bool) or every < 1:
-            raise ValueError(f"Sorter every = {every!r}: a whole number of steps >= 1")
+        check_sort_every(every, name="Sorter(every=)", off_allowed=False)
         if key not in SORT_KEYS:
             raise ValueError(f"Sorter key = {key!r}: expected one of {', '.join(SORT_KEYS)}")
         self.model, self.neighbors, self.status = model, neighbors, status
