@@ -1,6 +1,9 @@
-"""The chute protocols and profiles in 3D (warpgran.chute, warpgran.measure), on a tiny CPU layer: 8 d x 4 d
-periodic, h = 4 d, E = 2e7 Pa (chute_small's grains; a base lattice 1.1 d apart); and a 3D restart from a checkpoint, bit-identical
-to the uninterrupted run."""
+"""The chute protocols and profiles in 3D (warpgran.chute, warpgran.measure), on tiny CPU layers: 8 d x 4 d
+periodic, h = 4 d, E = 2e7 Pa (chute_small's grains; a base lattice 1.1 d apart); a 3D restart from a checkpoint,
+bit-identical to the uninterrupted run; and the tilt protocol (``chute.angle_of_repose``) and the deceleration on
+the flat (``chute.run_until_stopped``, ``chute.stop_times``) on the 3D study's scene at tiny size (the rough base of
+``paper3d_h24_w16``, h = 6 d, 8 d x 4 d, E = 1e7 Pa: softer grains overlap the small glued base grains by more
+than the 0.25 r safety cap, at rest under 6 d at E = 3e6 Pa)."""
 
 import math
 from pathlib import Path
@@ -95,3 +98,71 @@ def test_3d_restart_from_a_checkpoint_is_bit_identical(prepared3d, scene3d, tmp_
     for p in touching:
         assert np.array_equal(hist[0][p], hist[1][p]), p
     assert math.isfinite(chute.mean_velocity(back)) and chute.mean_velocity(back) > 0
+
+
+# ----------------------------------------------------------------------------- tilt protocol and deceleration
+
+
+@pytest.fixture(scope="module")
+def study3d(tmp_path_factory):
+    """The 3D study's scene (``batch.case_scene`` with dim = 3: paper3d_h24_w16's two glued layers 1.3 d apart)
+    at tiny size: h = 6 d, 8 d along and 4 d across the flow, E = 1e7 Pa (dt = 1.6e-4 s), 248 grains, at rest."""
+    from warpgran.batch import case_scene
+
+    scene = case_scene(dict(h=6, d=0.1, theta=0.0, seed=1, dim=3, width=4.0, box_length=8.0, youngs_modulus=1e7))
+    prep = chute.prepare(scene, path=tmp_path_factory.mktemp("study3d") / "rest.npz")
+    assert prep.sim.model.dim == 3 and prep.ke_ratio < prep.ke_tol
+    return scene, prep
+
+
+def test_3d_layer_tilted_up_flows_at_a_static_angle_and_stops_lower_on_the_way_down(study3d):
+    """Tilt protocol in 3D (raise 2 deg/s from 15 deg, hold 1 s at theta_sr + 0.5 deg, lower 2 deg/s): the layer
+    holds until theta_sr, flows above it, and stops on the way down at theta_r below theta_sr (hysteresis). A thin
+    layer of frictional spheres (mu = 0.5, h = 6 d) holds steeper than a thick one (glass beads: tan 20.9 deg):
+    measured theta_sr 26.55, 25.70, 25.05 deg and theta_r 16.85, 17.60, 17.70 deg for seeds 1-3 (2026-12-19)."""
+    scene, prep = study3d
+    sim = chute.from_prepared(prep.path, scene)
+    r = chute.angle_of_repose(sim, theta_start=15.0, rate=2.0, hold_time=1.0, overshoot=0.5, theta_max=40.0)
+    assert r.theta_static is not None and r.theta_dynamic is not None
+    assert 20.0 < r.theta_static < 32.0
+    assert 12.0 < r.theta_dynamic < r.theta_static - 2.0
+    vg = math.sqrt(scene.gravity.g * scene.diameter)
+    up = np.arange(len(r.slopes)) < int(np.argmax(r.slopes))
+    # at rest (below v_flow = 0.1 sqrt(g d)) everywhere below theta_sr - 1 deg on the way up (no avalanche here)
+    assert not r.avalanches
+    assert np.all(r.mean_velocity[up & (r.slopes < r.theta_static - 1.0)] < 0.1 * vg)
+    assert r.mean_velocity.max() > 5 * 0.1 * vg  # it flowed (~0.8 m/s)
+    # and it is at rest again at the end (below v_stop = 0.01 sqrt(g d) from theta_r down)
+    assert abs(r.mean_velocity[-1]) < 0.01 * vg and r.slopes[-1] <= r.theta_dynamic
+    assert chute.ke_ratio(sim) < 1e-3
+
+
+def test_3d_flow_decelerating_on_a_flat_stops_from_the_bottom_up_and_comes_to_rest(study3d):
+    """A 3D flow (2 s at 28 deg from rest) put on a flat base: every depth bin (half a diameter high) comes to rest
+    (|v| below v_stop, 5% of the initial surface velocity), deeper bins first (Sec. IV.C of the paper, in 3D): the
+    stop time falls with depth. Measured for seeds 1-3 (2026-12-19): surface 1.69, 1.74, 1.99 m/s, all at rest
+    0.60, 0.56, 0.56 s later, rank correlation of stop time with depth -0.97, -0.94, -0.99 (11-12 bins)."""
+    scene, prep = study3d
+    d = scene.diameter
+    sim = chute.from_prepared(prep.path, scene.replace(gravity={"theta": 28.0}))
+    pr = ms.SlabProfiler(sim, dy=0.5 * d)
+    chute.record(sim, 2.0, 0.5, profiler=pr)
+    assert chute.mean_velocity(sim) > 0.5
+    sim.set_slope(0.0)
+    t0 = sim.time
+    run = chute.run_until_stopped(sim, every=0.02, max_time=3.0, profiler=pr)
+    assert run.t_event is not None and run.t_event - t0 < 1.0
+    p0, last = run.profiles[0], run.profiles[-1]
+    v_stop = chute.default_v_stop(p0, sim)
+    assert chute.surface_velocity(p0) > 1.0 and v_stop == pytest.approx(0.05 * chute.surface_velocity(p0))
+    inside = (last.depth > 0) & np.isfinite(last.velocity)
+    assert inside.sum() >= 10 and np.all(np.abs(last.velocity[inside]) < v_stop)
+    assert abs(chute.mean_velocity(sim)) < v_stop
+    ts = chute.stop_times(run.profiles) - t0
+    keep = (p0.depth > 0) & (p0.depth < p0.thickness - 0.5 * d) & np.isfinite(ts)
+    depth, ts = p0.depth[keep], ts[keep]
+    assert len(depth) >= 10
+    rank = np.corrcoef(np.argsort(np.argsort(depth)), np.argsort(np.argsort(ts)))[0, 1]
+    assert rank < -0.8, (depth, ts)
+    third = len(depth) // 3
+    assert np.median(ts[-third:]) < np.median(ts[:third])
