@@ -2,7 +2,9 @@
 couple of hundred softened spheres (E = 3e6 Pa, h = 4 d, 8 d long, 4 and 5 d wide, 25 deg) sedimented and flowed
 for one guessed T1 (a batch per width), stopped by the wall limit and resumed from the checkpoint, analysed
 (finite s, h, v_inf, mu(I), T1 measured and by Eq. 13), then summarised (lateral-size spread); and the power-law
-fit of the exponents on synthetic data."""
+fit of the exponents on synthetic data; and the protocol groups at tiny size (repose_tiny, decel_tiny: h = 6 d,
+8 d x 4 d, E = 1e7 Pa, one seed): sedimented once for both, the tilt protocol and the deceleration on the flat run
+stage by stage across calls (wall limit, a failed stage kept failed until its file is deleted), and summarised."""
 
 import importlib
 import json
@@ -59,3 +61,63 @@ def test_power_law_fit_recovers_an_exponent_within_its_interval(study):
     assert fit["prefactor"] == pytest.approx(0.7, rel=0.1) and fit["n"] == 15
     with pytest.raises(ValueError, match="need >= 3"):
         study.fit_power_law([1.0, 1.0, 1.0], [1.0, 2.0, 3.0])
+
+
+PROTO = ["--youngs-modulus", "1e7", "--box-length", "8", "--seeds", "1"]
+DECEL = ["--group", "decel_tiny", "--t1-multiple", "3", "--bin-height", "0.5"] + PROTO
+
+
+def test_protocol_groups_tilt_and_decelerate_stage_by_stage_and_summarise(study, tmp_path, capsys, monkeypatch):
+    from warpgran.solver import SimulationError
+
+    out = tmp_path / "t1_3d"
+    arg = ["--out", str(out)]
+    # call 1 sediments the layer (the first stage of a call always runs) and stops at the wall limit
+    assert study.main(["--group", "repose_tiny"] + PROTO + arg + ["--wall", "0"]) == 0
+    (row,) = json.loads((out / "repose_tiny" / "rows.json").read_text())
+    assert row["status"] == "incomplete" and "stage repose" in row["message"]
+    rest = sorted((out / "rest").glob("*.npz"))
+    assert len(rest) == 1 and row["rest"] == str(rest[0])
+    assert study.main(["--group", "repose_tiny"] + PROTO + arg) == 0  # the tilt protocol
+    (row,) = json.loads((out / "repose_tiny" / "rows.json").read_text())
+    repose = row
+    assert row["status"] == "done" and row["protocol"] == "repose" and row["at_rest_end"]
+    assert 20.0 < row["theta_static"] < 32.0 and 12.0 < row["theta_dynamic"] < row["theta_static"] - 2.0
+    assert row["hysteresis"] == pytest.approx(row["theta_static"] - row["theta_dynamic"])
+    assert "slopes" not in row and len(json.loads((out / "repose_tiny" / row["name"] / "repose.json").read_text())[
+        "slopes"]) > 100  # the trace stays in the stage's file
+    capsys.readouterr()
+    assert study.main(["--group", "repose_tiny", "--repose-rate", "1"] + PROTO + arg) == 2  # not mixed with 2 deg/s
+    assert "repose.json was written with" in capsys.readouterr().err
+
+    # decel_tiny reuses the sedimented layer; a stage that fails stays failed (not redone) until its file is deleted
+    def boom(*a, **k):
+        raise SimulationError("overlap above 0.25 of the radius (test)")
+
+    monkeypatch.setitem(study.STAGES, "accel", boom)
+    assert study.main(DECEL + arg) == 1
+    monkeypatch.undo()
+    assert study.main(DECEL + arg) == 1
+    (row,) = json.loads((out / "decel_tiny" / "rows.json").read_text())
+    assert row["status"] == "failed" and "accel: overlap above" in row["message"]
+    (out / "decel_tiny" / row["name"] / "accel.failed.json").unlink()
+    assert study.main(DECEL + arg + ["--wall", "0"]) == 0  # the acceleration only: the wall is spent after it
+    (row,) = json.loads((out / "decel_tiny" / "rows.json").read_text())
+    assert row["status"] == "incomplete" and (out / "decel_tiny" / row["name"] / "flowing.npz").exists()
+    assert study.main(DECEL + arg) == 0  # the deceleration, from the saved flowing state
+    (row,) = json.loads((out / "decel_tiny" / "rows.json").read_text())
+    assert sorted((out / "rest").glob("*.npz")) == rest
+    assert row["status"] == "done" and row["stopped"] and row["all_at_rest"] and 0 < row["t_stop"] < 1.0
+    assert row["v_surface_start"] > 1.0 and row["v_stop"] == pytest.approx(0.05 * row["v_surface_start"])
+    assert len(row["stop_depth"]) >= 10 and row["rank_depth_stop"] < -0.8  # deeper bins stop first
+    capsys.readouterr()
+    assert study.main(["--summary"] + arg) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["table"] == [] and len(s["repose"]) == 1 and len(s["decel"]) == 1
+    (rep,), (dec,) = s["repose"], s["decel"]
+    assert rep["theta_sr"] == dict(n=1, mean=repose["theta_static"], std=None)
+    assert rep["theta_r"]["mean"] == repose["theta_dynamic"] and rep["at_rest_end"] == 1
+    assert dec["bottom_up"] and dec["stopped"] == 1 and dec["t_stop"]["mean"] == row["t_stop"]
+    assert [f["mean"] for f in dec["stop_front"]] == row["stop_time"]
+    text = capsys.readouterr().out
+    assert f"theta_sr = {repose['theta_static']:.2f}" in text and "deeper bins stop first" in text
