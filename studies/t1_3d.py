@@ -531,14 +531,13 @@ def stage_decel(c: dict, *, device: str, bin_height: float) -> dict:
     ms.save_profiles(Path(c["run_dir"]) / "decel_profiles.h5", run.profiles, profiler=pr, sim=sim)
     p0, last = run.profiles[0], run.profiles[-1]
     v_stop = chute.default_v_stop(p0, sim)
-    ts = chute.stop_times(run.profiles, v_stop)
-    keep = (p0.depth > 0) & (p0.depth < p0.thickness - 0.5 * d) & np.isfinite(ts)
+    depth, ts = chute.stop_front(run.profiles, d=d, v_stop=v_stop)
     inside = (last.depth > 0) & np.isfinite(last.velocity)
     return dict(t_stop=_f(run.t_event), stopped=run.t_event is not None, v_stop=_f(v_stop), vbar_start=_f(
         run.mean_velocity[0]), v_surface_start=_f(chute.surface_velocity(p0)), thickness=_f(p0.thickness),
                 all_at_rest=bool(np.all(np.abs(last.velocity[inside]) < v_stop)),
-                stop_depth=(p0.depth[keep] / d).tolist(), stop_time=ts[keep].tolist(),
-                rank_depth_stop=rank_correlation(p0.depth[keep], ts[keep]), steps=sim.step_count, sim_time=sim.time,
+                stop_depth=(depth / d).tolist(), stop_time=ts.tolist(),
+                rank_depth_stop=rank_correlation(depth, ts), steps=sim.step_count, sim_time=sim.time,
                 times=run.times.tolist(), vbar=run.mean_velocity.tolist())
 
 

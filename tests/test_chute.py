@@ -75,11 +75,8 @@ def test_layer_below_repose_angle_stops_from_the_bottom_up(steady, small_scene):
     t0 = sim.time
     run = chute.run_until_stopped(sim, every=0.02, max_time=5.0)
     assert run.t_event is not None
-    ts = chute.stop_times(run.profiles) - t0  # threshold: 5% of the initial surface velocity
-    p0 = run.profiles[0]
-    d = small_scene.diameter
-    inside = (p0.depth > 0) & (p0.depth < p0.thickness - 0.5 * d) & np.isfinite(ts)
-    depth, ts = p0.depth[inside], ts[inside]
+    # threshold: 5% of the initial surface velocity; interior bins only
+    depth, ts = chute.stop_front(run.profiles, d=small_scene.diameter, t0=t0)
     assert len(depth) >= 8
     # deeper layers stop first: stop time decreases with depth
     rank = np.corrcoef(np.argsort(np.argsort(depth)), np.argsort(np.argsort(ts)))[0, 1]

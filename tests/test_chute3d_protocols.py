@@ -158,9 +158,7 @@ def test_3d_flow_decelerating_on_a_flat_stops_from_the_bottom_up_and_comes_to_re
     inside = (last.depth > 0) & np.isfinite(last.velocity)
     assert inside.sum() >= 10 and np.all(np.abs(last.velocity[inside]) < v_stop)
     assert abs(chute.mean_velocity(sim)) < v_stop
-    ts = chute.stop_times(run.profiles) - t0
-    keep = (p0.depth > 0) & (p0.depth < p0.thickness - 0.5 * d) & np.isfinite(ts)
-    depth, ts = p0.depth[keep], ts[keep]
+    depth, ts = chute.stop_front(run.profiles, d=d, t0=t0)
     assert len(depth) >= 10
     rank = np.corrcoef(np.argsort(np.argsort(depth)), np.argsort(np.argsort(ts)))[0, 1]
     assert rank < -0.8, (depth, ts)

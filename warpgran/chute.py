@@ -590,6 +590,15 @@ def stop_times(profiles, v_stop: float | None = None) -> np.ndarray:
     return out
 
 
+def stop_front(profiles, *, d: float, v_stop: float | None = None, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The stop front of a decelerating flow: the depths [m] of the interior bins of the first profile (below the
+    free surface, at least d/2 above the base, with a stop time) and their :func:`stop_times` [s] minus ``t0``."""
+    p0 = profiles[0]
+    ts = stop_times(profiles, v_stop) - t0
+    keep = (p0.depth > 0) & (p0.depth < p0.thickness - 0.5 * d) & np.isfinite(ts)
+    return p0.depth[keep], ts[keep]
+
+
 # ----------------------------------------------------------------------------- base slip, Bagnold
 
 
@@ -761,6 +770,6 @@ def t1_estimate(scene, theta: float, *, theta_r: float = 14.0, beta: float = 1.3
 
 __all__ = ["prepare", "Prepared", "save_prepared", "write_prepared", "load_prepared", "from_prepared", "rest_scene",
            "ke_ratio", "mean_velocity", "apply_drag", "float32_ke_floor", "record", "is_steady", "steady_time",
-           "run_until_steady", "run_until_stopped", "stop_times", "FlowRun", "base_slip", "bagnold_profile", "bagnold_fit", "MuIFit",
+           "run_until_steady", "run_until_stopped", "stop_times", "stop_front", "FlowRun", "base_slip", "bagnold_profile", "bagnold_fit", "MuIFit",
            "fit_mu_of_I", "fit_mu_of_I_profiles", "fit_mu_of_I_steady", "smooth_profiles", "angle_of_repose",
            "Repose", "t1_estimate"]
