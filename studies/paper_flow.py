@@ -63,7 +63,7 @@ def cmd_batch(a) -> int:
 
     from warpgran import cli_common
     from warpgran.batch import run_batch
-    from warpgran.paths import atomic_file
+    from warpgran.paths import write_json
 
     seeds = [int(x) for x in a.seeds.split(",") if x]
     steady = [float(x) for x in a.steady.split(",") if x]
@@ -105,12 +105,10 @@ def cmd_batch(a) -> int:
                 **{k: r[k] for k in ("status", "message", "n_grains", "n_mobile", "steps", "wall_s", "dt", "h_base",
                                      "device", "batch_size", "batch_grains")},
                 "case": {k: v for k, v in c.items() if k != "run_dir"}}
-        with atomic_file(Path(c["run_dir"]) / "profiles.json") as fh:
-            fh.write(json.dumps(meta, indent=1).encode())
+        write_json(Path(c["run_dir"]) / "profiles.json", meta)
     table = [dict(name=c["name"], status=r["status"], message=r["message"], steps=r["steps"], wall_s=r["wall_s"])
              for c, r in zip(cases, rows)]
-    with atomic_file(Path(a.out) / "batch.json") as fh:
-        fh.write(json.dumps(table, indent=1).encode())
+    write_json(Path(a.out) / "batch.json", table)
     for t in table:
         print(f"{t['name']:48s} {t['status']:10s} {t['steps']:>10d} steps {t['wall_s']:8.1f} s {t['message'] or ''}")
     return 0 if all(t["status"] == "done" for t in table) else 3

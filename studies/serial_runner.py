@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from warpgran.paths import jsonable, write_json
+
 RESULT = "result.json"
 
 
@@ -60,13 +62,13 @@ def _replace_npz(path: Path, **arrays) -> None:
 
 def _stored(case: dict, rd: Path):
     """The stored result of a finished case (same identity), with its arrays, or None."""
-    from .sweep import _jsonable, identity
+    from .sweep import identity
 
     try:
         r = json.loads((rd / RESULT).read_text())
     except (OSError, ValueError):
         return None
-    if r.get("identity") != _jsonable(identity(case)) or not (rd / "profiles.h5").exists():
+    if r.get("identity") != jsonable(identity(case)) or not (rd / "profiles.h5").exists():
         return None
     try:
         with np.load(rd / "vbar.npz") as z:
@@ -87,7 +89,7 @@ def run_case(case: dict, *, device: str = "cpu", progress=None, checkpoint_wall_
     from warpgran import measure as ms
     from warpgran.checkpoint import read_checkpoint, resume, write_checkpoint
 
-    from .sweep import _jsonable, case_scene, identity
+    from .sweep import case_scene, identity
 
     rd = Path(case["run_dir"])
     rd.mkdir(parents=True, exist_ok=True)
@@ -152,9 +154,8 @@ def run_case(case: dict, *, device: str = "cpu", progress=None, checkpoint_wall_
     result = dict(status="done", message="", n_grains=int(sim.model.n), steps=int(sim.step_count),
                   wall_s=time.perf_counter() - t_start, dt=float(sim.model.dt), h_base=float(pr.base_level),
                   surface=float(profiles[-1].surface))
-    from .sweep import _write_json
 
-    _write_json(rd / RESULT, {**result, "identity": identity(case)})
+    write_json(rd / RESULT, {**result, "identity": identity(case)})
     for p in (part_p, part_v, ckpt) + (() if keep_prepared else (prep,)):
         p.unlink(missing_ok=True)
     return {**result, "times": times, "vbar": vbar}

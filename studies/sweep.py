@@ -122,6 +122,8 @@ import time
 import tomllib
 from pathlib import Path
 
+from warpgran.paths import jsonable, write_json
+
 log = logging.getLogger(__name__)  # warpgran.studies.sweep
 
 SUMMARY = "summary.json"
@@ -412,30 +414,7 @@ def read_summary(run_dir) -> dict | None:
 def is_done(case: dict) -> bool:
     """True if the case's run_dir holds a finished run of the same case."""
     s = read_summary(case["run_dir"])
-    return bool(s and s.get("status") == "done" and s.get("case", {}).get("identity") == _jsonable(identity(case)))
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, Path):
-        return str(x)
-    if hasattr(x, "tolist"):
-        return x.tolist()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
-def _write_json(path: Path, data) -> None:
-    """Atomically: a fresh temporary file (random name, O_EXCL: no planted link is followed) renamed over path."""
-    from warpgran.paths import atomic_file
-
-    text = json.dumps(_jsonable(data), indent=1)
-    with atomic_file(path) as fh:
-        fh.write(text.encode())
+    return bool(s and s.get("status") == "done" and s.get("case", {}).get("identity") == jsonable(identity(case)))
 
 
 _ASSIGNED_DEVICE: str | None = None  # set on a Dask worker by start_dask (worker k of a local cluster: cuda:k)
@@ -569,7 +548,7 @@ def execute_batch(runner, cases: list[dict], *, device: str, workdir, progress=N
                        batch=dict(index=batch, size=len(cases), wall_s=wall, workdir=wd.name),
                        runner=f"{getattr(runner, '__module__', '?')}.{getattr(runner, '__name__', repr(runner))}",
                        finished=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
-        _write_json(rd / SUMMARY, summary)
+        write_json(rd / SUMMARY, summary)
         out.append(summary)
     mine = {s["run_id"]: s for s in out}
     return [finished.get(c["run_id"]) or mine[c["run_id"]] for c in whole]
@@ -640,7 +619,7 @@ def run_sweep(spec: Spec, *, out, device: str = "cpu", runner=None, client=None,
             runs.append(dict(run_id=c["run_id"], status=s.get("status", "pending"), message=s.get("message", ""),
                              run_dir=str(Path(c["run_dir"]).relative_to(out)), groups=c["groups"]))
         index = dict(name=spec.name, spec=str(spec.path) if spec.path else None, device=str(device), runs=runs)
-        _write_json(index_path, index)
+        write_json(index_path, index)
         return index
 
     def note(event, k, batch, done=None, total=None):

@@ -70,6 +70,7 @@ import sys
 import time
 from pathlib import Path
 
+from warpgran.paths import write_json
 from warpgran.scene import SCENES_DIR  # noqa: E402 (no warp import)
 
 SCENE = SCENES_DIR / "paper3d_h24_w16.toml"
@@ -459,13 +460,6 @@ def protocol_cases(group: str, out: Path, *, seeds, width: float = WIDTH, youngs
     return cases
 
 
-def _json_write(path: Path, obj) -> None:
-    from warpgran.paths import atomic_file
-
-    with atomic_file(path) as fh:
-        fh.write(json.dumps(obj, indent=1).encode())
-
-
 def rank_correlation(x, y):
     """Spearman rank correlation of x and y (ties averaged); None with fewer than 3 points."""
     import numpy as np
@@ -626,13 +620,13 @@ def run_protocol_group(cases, *, device: str, progress=None, wall: float | None 
                 try:
                     res = STAGES[st](c, device=device, bin_height=bin_height)
                 except SimulationError as e:
-                    _json_write(failed, dict(message=f"{st}: {e}"))
+                    write_json(failed, dict(message=f"{st}: {e}"))
                     row.update(status="failed", message=f"{st}: {e}")
                     ran[0] = True
                     break
                 res["wall_s"] = time.perf_counter() - ts
                 res["params"] = stage_params(c, st, bin_height)
-                _json_write(done, res)
+                write_json(done, res)
                 took[st] = max(took.get(st, 0.0), res["wall_s"])
                 ran[0] = True
             res = json.loads(done.read_text())
@@ -790,7 +784,7 @@ def _main_protocol(a, seeds) -> int:
         r.update({k: (str(v) if isinstance(v, Path) else v) for k, v in c.items()})
         r["group"] = a.group
     (a.out / a.group).mkdir(parents=True, exist_ok=True)
-    _json_write(a.out / a.group / "rows.json", rows)
+    write_json(a.out / a.group / "rows.json", rows)
 
     def v(x, fmt):
         return format(x, fmt) if x is not None else "-"

@@ -47,6 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
+from warpgran.paths import write_json
+
 DEFAULTS = dict(
     steady_window=1.0,  # [T1_nom] window of the steady-state test
     steady_tol=0.03,  # relative difference of the two window means
@@ -441,11 +443,10 @@ def write_results(study: dict, out, *, command: str | None = None, device: str |
                   figure: bool = True) -> dict:
     """Write ``t1_study.json``, ``t1_study.md`` and (with matplotlib, and fitted runs) ``fig6.png`` into ``out``;
     returns {name: path}."""
-    from .sweep import _write_json
 
     out = Path(out)
     paths = {"json": out / "t1_study.json", "md": out / "t1_study.md"}
-    _write_json(paths["json"], study)
+    write_json(paths["json"], study)
     paths["md"].write_text(markdown(study, command=command, device=device))
     if figure and study["n_fitted"]:
         try:

@@ -22,6 +22,8 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import json
+import math
 import os
 import socket
 import stat
@@ -239,6 +241,28 @@ def _umask() -> int:
     os.umask(mask)
     return mask
 
+
+def jsonable(x):
+    """``x`` with what JSON cannot hold made plain: paths as strings, numpy values as lists or numbers, tuples as
+    lists, and non-finite floats as None (JSON has no NaN or infinity)."""
+    if isinstance(x, dict):
+        return {k: jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, Path):
+        return str(x)
+    if hasattr(x, "tolist"):
+        return x.tolist()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def write_json(path: str | Path, data) -> None:
+    """Write ``data`` (made plain by ``jsonable``) as indented JSON to ``path``, atomically (``atomic_file``)."""
+    text = json.dumps(jsonable(data), indent=1)
+    with atomic_file(path) as fh:
+        fh.write(text.encode())
 
 # --------------------------------------------------------------------------------------------------------------
 # the writer lock

@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Repacks the Warp bundle of ../shared/gpu/make-bundle.sh (.gpu/a + .gpu/b, 80 MB: two calls back to back on the
+# GPU machine) into one file that fits one call's 64 MiB carry: xz with the x86 branch filter and a 256 MiB
+# dictionary shrinks warp.so's machine code (62 MB; ~5 min on 2 cores). Then a single call stages and runs:
+#     run(carry=[".gpu/one"], command="mkdir -p /tmp/site && xz -d < .gpu/one/warp.tar.xz | tar x -C /tmp/site \
+#         && export PYTHONPATH=/tmp/site:$PWD && bash benchmarks/gpu_suite.sh 540 study")
+# Usage, from the project root:  bash benchmarks/gpu_bundle.sh
+set -euo pipefail
+cd "$(git rev-parse --show-toplevel)"
+[[ -f .gpu/one/warp.tar.xz ]] && { echo ".gpu/one/warp.tar.xz already there"; exit 0; }
+[[ -f .gpu/a/part_aa && -f .gpu/b/part_ab ]] || ../shared/gpu/make-bundle.sh
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+cat .gpu/a/part_* .gpu/b/part_* | xz -d | tar x -C "$tmp"
+mkdir -p .gpu/one
+tar cf - -C "$tmp" . | xz -T2 --x86 --lzma2=preset=9e,dict=256MiB > .gpu/one/warp.tar.xz.part
+mv .gpu/one/warp.tar.xz.part .gpu/one/warp.tar.xz
+ls -la .gpu/one/warp.tar.xz
