@@ -21,11 +21,12 @@ plug each other's holes.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
 from pathlib import Path
+
+from warpgran.paths import write_json
 
 BASES = ((1.0, 0.3, 1), (1.1, 0.3, 1), (1.3, 0.3, 2), (1.5, 0.3, 2))  # spacing [d], jitter [d], layers
 
@@ -75,7 +76,7 @@ def main(argv=None) -> int:
     print(f"prepare {t_prep:.1f} s, flow {b.wall_s:.1f} s wall, {b.model.n} grains, dt {b.model.dt:.3g} s, "
           f"E {a.youngs_modulus:g} Pa, {a.theta:g} deg, h {a.h:g} d, box {a.length:g} x {a.width:g} d, {a.device}")
     if a.out:
-        a.out.write_text(json.dumps(rows, indent=1))
+        write_json(a.out, rows)
     return 0 if all(math.isfinite(r["slip"]) for r in rows) else 1
 
 

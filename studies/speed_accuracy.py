@@ -42,6 +42,8 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
+from warpgran.paths import write_json
+
 
 
 def dt_rows(device):
@@ -230,7 +232,7 @@ def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progr
         got = run_batch(group, device=device, workdir=workdir, progress=progress, wall_limit=left)
         for c, r in zip(group, got):
             r.update({k: (str(v) if isinstance(v, Path) else v) for k, v in c.items()})
-        done.write_text(json.dumps(got, indent=1))
+        write_json(done, got)
         rows += got
     return rows
 
@@ -447,7 +449,7 @@ def main(argv=None):
         for r in rows:
             print(" | ".join(f"{r[k]:.3g}" if isinstance(r[k], float) else str(r[k]) for k in keys))
     if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=1))
+        write_json(a.json, out)
 
 
 if __name__ == "__main__":

@@ -705,7 +705,7 @@ def main(argv=None) -> int:
             print(f"t1_3d: no {a.out}/*/rows.json: run a group first", file=sys.stderr)
             return 2
         s = summary(rows)
-        (a.out / "summary.json").write_text(json.dumps(s, indent=1))
+        write_json(a.out / "summary.json", s)
         print(format_summary(s))
         return 0
     if a.group is None:
@@ -738,7 +738,7 @@ def main(argv=None) -> int:
         r["group"] = a.group
         if r["status"] == "done":
             r.update(analyse(c, r, mu_depths=mu_depths))
-    (a.out / a.group / "rows.json").write_text(json.dumps(rows, indent=1))
+    write_json(a.out / a.group / "rows.json", rows)
     print(f"{'run':<26} {'status':<10} {'grains':>7} {'t_end':>7} {'v_inf':>7} {'s':>6} {'beta':>6} "
           f"{'T1_meas':>8} {'T1_eq13':>8}")
 

@@ -443,7 +443,6 @@ def write_results(study: dict, out, *, command: str | None = None, device: str |
                   figure: bool = True) -> dict:
     """Write ``t1_study.json``, ``t1_study.md`` and (with matplotlib, and fitted runs) ``fig6.png`` into ``out``;
     returns {name: path}."""
-
     out = Path(out)
     paths = {"json": out / "t1_study.json", "md": out / "t1_study.md"}
     write_json(paths["json"], study)

@@ -251,8 +251,8 @@ def jsonable(x):
         return [jsonable(v) for v in x]
     if isinstance(x, Path):
         return str(x)
-    if hasattr(x, "tolist"):
-        return x.tolist()
+    if hasattr(x, "tolist"):  # numpy arrays and scalars, made plain in turn (a numpy NaN too)
+        return jsonable(x.tolist())
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
@@ -263,6 +263,7 @@ def write_json(path: str | Path, data) -> None:
     text = json.dumps(jsonable(data), indent=1)
     with atomic_file(path) as fh:
         fh.write(text.encode())
+
 
 # --------------------------------------------------------------------------------------------------------------
 # the writer lock
