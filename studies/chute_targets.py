@@ -104,8 +104,13 @@ def load_results(p) -> dict:
 
 
 def save_results(p, res) -> None:
-    p["results"].write_text(json.dumps(res, indent=1, default=float))
-    p["md"].write_text(markdown(res))
+    """The table as JSON (atomically; a NaN is written as null, which ``row`` and ``_fmt`` read as "no value")
+    and as markdown."""
+    from warpgran.paths import atomic_file, write_json
+
+    write_json(p["results"], res)
+    with atomic_file(p["md"]) as fh:
+        fh.write(markdown(res).encode())
 
 
 def row(res, key, *, measured, paper, tol=None, unit="", err=None, passed=None, note="", small=False):
