@@ -13,8 +13,14 @@
 #     mkdir -p /tmp/site && xz -d < .gpu/one/warp.tar.xz | tar x -C /tmp/site && export PYTHONPATH=/tmp/site:$PWD && ...
 # Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last, ending
 # with issue 5's targets against what was measured (benchmarks/targets.py).
+# Warp's CUDA binaries compiled here without a GPU (`python benchmarks/kernel_cache.py --out .gpu/one/kcache.tar.xz`,
+# ~30 s, 87 kB; for the study's feature set) load from the kernel cache on the card instead of compiling there; a
+# module changed since is compiled as usual. Not yet tried on a card.
 set -uo pipefail
 export PYTHONUNBUFFERED=1
+if [ -f .gpu/one/kcache.tar.xz ] && [ -z "${WARP_CACHE_PATH:-}" ]; then
+  mkdir -p /tmp/wgk && xz -d < .gpu/one/kcache.tar.xz | tar x -C /tmp/wgk && export WARP_CACHE_PATH=/tmp/wgk
+fi
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 budget=${1:-540}; shift || true
 t0=$(date +%s)
