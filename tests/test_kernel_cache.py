@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from studies.sweep import expand, load_spec
+from warpgran.studies.sweep import expand, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -34,7 +34,7 @@ def test_chute_target_table_with_a_missing_value_survives_a_save_and_reload(tmp_
     (null), the row's pass/fail stays undecided, and the markdown table shows it as "-"."""
     import argparse
 
-    from studies import chute_targets as ct
+    from warpgran.studies import chute_targets as ct
 
     p = ct.paths(argparse.Namespace(out=tmp_path, seed=1))
     res = ct.load_results(p)
