@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from warpgran.scene import SCENES_DIR as SCENES  # noqa: E402 (the packaged scenes; no warp import)
+from warpgran.paths import atomic_file, write_json  # noqa: E402 (no warp import)
 
 
 # ----------------------------------------------------------------------------- setup
@@ -106,8 +107,6 @@ def load_results(p) -> dict:
 def save_results(p, res) -> None:
     """The table as JSON (atomically; a NaN is written as null, which ``row`` and ``_fmt`` read as "no value")
     and as markdown."""
-    from warpgran.paths import atomic_file, write_json
-
     write_json(p["results"], res)
     with atomic_file(p["md"]) as fh:
         fh.write(markdown(res).encode())
