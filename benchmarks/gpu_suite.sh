@@ -36,6 +36,13 @@ part() {  # part NAME MAX_SECONDS command...
 }
 KEEP=${KEEP:-/tmp/wg}  # files that later calls on the same (warm) machine reuse: prepared layers, steady states
 mkdir -p "$KEEP"
+keep_tar() {  # keep_tar NAME DIR: DIR's results into $OUT as NAME_key.tgz (JSON, Markdown, figures: small, always
+  # back) and NAME.tgz (all but checkpoints, prepared states and batch work folders: HDF5 profiles, in pieces below)
+  local name=$1 dir=$2
+  (cd "$dir" && find . -type f \( -name '*.json' -o -name '*.md' -o -name '*.png' -o -name '*.txt' \) \
+     ! -path './work/*' | tar czf "$OUT/${name}_key.tgz" -T - \
+   && tar czf "$OUT/$name.tgz" --exclude='*.ckpt*' --exclude='prepared.npz' --exclude='*.lock' --exclude='./work' .)
+}
 CT="python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e8 --out $KEEP/chute"
 CT9="python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e9 --out $KEEP/chute_e9"
 run_part() {
@@ -99,7 +106,7 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       local l; l=$(( $(left) - 30 )); (( l > ${STUDY_S:-540} )) && l=${STUDY_S:-540}
       part study $(( l + 20 )) python -m warpgran.cli study ${STUDY_SPEC:-studies/specs/quartz_gpu.toml} --device cuda:0 \
         --out "$KEEP/study" --wall-limit "$l" --quiet ${STUDY_FLAGS:-}
-      (cd "$KEEP/study" && tar czf "$OUT/study.tgz" --exclude='*.ckpt*' --exclude='*.lock' .) ;;
+      keep_tar study "$KEEP/study" ;;
     paper_flow)  # issue 14: the paper's flow at quartz stiffness, 4 seeds (17 -> 0 deg) + steady 18-20 deg, one batch
       local l; l=$(( $(left) - 60 )); (( l > ${PF_S:-540} )) && l=${PF_S:-540}
       part paper_flow $(( l + 30 )) python -m warpgran.studies.paper_flow batch --device cuda:0 --out "$KEEP/paper" \
@@ -110,8 +117,7 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
           --label "$(basename "${r%/profiles.h5}")" >> "$OUT/paper_flow.txt" 2>&1; done
       (cd "$KEEP/paper" && python -m warpgran.studies.paper_flow combine flow_*.summary.json --out combined.json \
         && python -m warpgran.studies.paper_flow table combined.json --steady steady_*.summary.json flow_*_s1_*.summary.json \
-        --out table.md; cat table.md; tar czf "$OUT/paper.tgz" --exclude='*.ckpt*' --exclude='prepared.npz' \
-        --exclude='*.lock' .) >> "$OUT/paper_flow.txt" 2>&1
+        --out table.md; cat table.md) >> "$OUT/paper_flow.txt" 2>&1; keep_tar paper "$KEEP/paper"
       tail -22 "$OUT/paper_flow.txt" >> "$OUT/summary.txt" ;;
     before_after)  # the same probes from an older tree (BEFORE, e.g. git archive cc06303 unpacked under .gpu/before)
       local tree=${BEFORE:-.gpu/before} k
@@ -136,7 +142,18 @@ for p in "$@"; do run_part "$p"; done
 python benchmarks/targets.py "$OUT" > "$OUT/targets.txt" 2>&1 && cat "$OUT/targets.txt" >> "$OUT/summary.txt"
 for d in chute chute_e9; do [ -d "$KEEP/$d" ] && cp -r "$KEEP/$d" "$OUT/"; done
 [ -f "$KEEP/flow_latency_paper.json" ] && cp "$KEEP/flow_latency_paper.json" "$OUT/"
-# at most 8 files come back from the GPU machine: everything but the summary goes into one archive
-(cd "$OUT" && find . -type f ! -name summary.txt ! -name results.tgz > /tmp/wg_list && tar czf results.tgz -T /tmp/wg_list \
-   && xargs rm -f < /tmp/wg_list)
+# What comes back from the GPU machine: at most 8 files of at most 16 MiB, 64 MiB together (device README). So:
+# summary.txt; key.tgz (every JSON, Markdown, text and figure file, the *_key.tgz of the parts included: small);
+# results.tgz (everything), cut into 15 MiB pieces results.tgz.part_aa, _ab, ... when larger (rejoin with
+# `cat results.tgz.part_* > results.tgz`), at most 4 pieces; a larger archive stays on the machine as
+# $KEEP/results.tgz for a follow-up call on the warm machine, and the summary says so.
+(cd "$OUT" && find . -type f ! -name summary.txt > /tmp/wg_list \
+   && grep -E '\.(json|md|txt|png|xml)$|_key\.tgz$' /tmp/wg_list | tar czf /tmp/wg_key.tgz -T - \
+   && tar czf "$KEEP/results.tgz" -T /tmp/wg_list && xargs rm -f < /tmp/wg_list \
+   && find . -mindepth 1 -type d -empty -delete && mv /tmp/wg_key.tgz key.tgz)
+size=$(stat -c %s "$KEEP/results.tgz")
+if (( size <= 15 * 1048576 )); then cp "$KEEP/results.tgz" "$OUT/results.tgz"
+elif (( size <= 60 * 1048576 )); then split -b 15m "$KEEP/results.tgz" "$OUT/results.tgz.part_"
+else echo "results.tgz: $(( size / 1048576 )) MiB, too large to come back: left at $KEEP/results.tgz" >> "$OUT/summary.txt"
+fi
 echo; cat "$OUT/summary.txt"

@@ -314,6 +314,18 @@ def analyse_study(out, *, options: dict | None = None) -> dict:
         except (OSError, KeyError, ValueError) as e:
             rows.append(dict(run_id=rd.name, status="unreadable", message=f"{type(e).__name__}: {e}", fitted=False,
                              steady=False, t1_measured=None, t1_predicted=None, groups=[], group="runs"))
+    name = None
+    try:
+        name = json.loads((out / "sweep.json").read_text()).get("name")
+    except (OSError, ValueError):
+        pass
+    return summarise(rows, options=o, name=name or out.name)
+
+
+def summarise(rows: list[dict], *, options: dict, name: str) -> dict:
+    """The study of these rows (:func:`analyse_run`'s): the collapse on Eq. (13) and the power law over the
+    fitted ones, with the counts."""
+    o = check_options(options)
     fit = [r for r in rows if r.get("fitted")]
     collapse = None
     if fit:
@@ -328,12 +340,7 @@ def analyse_study(out, *, options: dict | None = None) -> dict:
                                   [math.cos(math.radians(r["theta"])) for r in fit], level=o["ci"])
         except ValueError as e:
             power = dict(message=str(e))
-    name = None
-    try:
-        name = json.loads((out / "sweep.json").read_text()).get("name")
-    except (OSError, ValueError):
-        pass
-    return dict(format="warpgran-t1-study/1", name=name or out.name, options=o, rows=rows, collapse=collapse,
+    return dict(format="warpgran-t1-study/1", name=name, options=o, rows=rows, collapse=collapse,
                 power_law=power, n_runs=len(rows), n_done=sum(r["status"] == "done" for r in rows),
                 n_steady=sum(bool(r.get("steady")) for r in rows), n_fitted=len(fit))
 
@@ -457,3 +464,59 @@ def write_results(study: dict, out, *, command: str | None = None, device: str |
         figures.fig6_t1(studies=[paths["json"]], out=str(out / "fig6.png"))
         paths["fig6"] = out / "fig6.png"
     return paths
+
+
+def merge_studies(paths, *, name: str) -> dict:
+    """One study from the rows of several ``t1_study.json`` files (e.g. the parts of one spec run in different
+    sessions): the collapse and the power law refitted over all of their fitted runs. The files must share their
+    analysis options (else the rows were measured differently: ValueError naming the file); a run present in
+    more than one file is an error too."""
+    rows, options, seen = [], None, {}
+    for p in paths:
+        st = json.loads(Path(p).read_text())
+        if st.get("format") != "warpgran-t1-study/1":
+            raise ValueError(f"{p}: not a t1_study.json (format {st.get('format')!r})")
+        o = check_options(st.get("options") or {})
+        if options is None:
+            options = o
+        elif o != options:
+            diff = sorted(k for k in o if o[k] != options.get(k))
+            raise ValueError(f"{p}: analysis options differ from {paths[0]} ({', '.join(diff)}): "
+                             "reanalyse with the same [analysis] table before merging")
+        for r in st["rows"]:
+            if r["run_id"] in seen:
+                raise ValueError(f"{p}: run {r['run_id']} is also in {seen[r['run_id']]}")
+            seen[r["run_id"]] = p
+            rows.append(r)
+    if options is None:
+        raise ValueError("merge_studies: no file given")
+    return summarise(rows, options=options, name=name)
+
+
+def main(argv=None) -> int:
+    """``python -m warpgran.studies.t1_analysis merge A/t1_study.json B/t1_study.json --out DIR --name NAME``:
+    the merged study's t1_study.json, t1_study.md and fig6.png in DIR."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m warpgran.studies.t1_analysis", description=main.__doc__)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    m = sub.add_parser("merge", help="one study from several t1_study.json files")
+    m.add_argument("studies", nargs="+", help="t1_study.json files")
+    m.add_argument("--out", required=True, help="output directory")
+    m.add_argument("--name", required=True, help="the merged study's name")
+    m.add_argument("--command", help="the command(s) that produced the parts, for the Markdown")
+    m.add_argument("--device", help="the card(s), for the Markdown")
+    a = p.parse_args(argv)
+    try:
+        study = merge_studies(a.studies, name=a.name)
+    except (OSError, ValueError) as e:
+        p.exit(2, f"t1_analysis merge: {e}\n")
+    Path(a.out).mkdir(parents=True, exist_ok=True)
+    cmd = a.command or "python -m warpgran.studies.t1_analysis merge " + " ".join(a.studies)
+    for path in write_results(study, a.out, command=cmd, device=a.device).values():
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -6,6 +6,7 @@ measured T1, beta and h must come back as Eq. (13) and the inputs say."""
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -201,3 +202,45 @@ def test_a_run_that_is_not_steady_is_reported_and_not_fitted(tmp_path):
     assert study["n_fitted"] == 0 and study["power_law"] is None
     md = ta.markdown(study, command="warpgran study x.toml", device="cpu", date="2026-12-18")
     assert "not steady" in md and "warpgran study x.toml" in md
+
+
+QUARTZ = Path(__file__).resolve().parents[1] / "docs/results/t1_study_quartz_h100_2026-12-22/t1_study.json"
+
+
+def test_a_study_split_in_two_parts_merges_back_to_the_same_fits(tmp_path):
+    """The quartz study of 2026-12-22 (H100), its rows split into two files as two sessions would write them:
+    the merge refits the collapse and the power law over both and finds what the whole study found."""
+    whole = json.loads(QUARTZ.read_text())
+    parts = []
+    for k, rows in enumerate((whole["rows"][::2], whole["rows"][1::2])):
+        p = tmp_path / f"part{k}.json"
+        p.write_text(json.dumps(dict(whole, rows=rows)))
+        parts.append(p)
+    merged = ta.merge_studies(parts, name="quartz_gpu")
+    assert merged["n_runs"] == whole["n_runs"] and merged["n_fitted"] == whole["n_fitted"] == 12
+    assert merged["collapse"]["mean"] == pytest.approx(whole["collapse"]["mean"], rel=1e-12)
+    for k in ("a", "b", "c"):
+        assert merged["power_law"]["exponents"][k] == pytest.approx(whole["power_law"]["exponents"][k], rel=1e-9)
+    # one part alone fits fewer runs, so its exponents differ: the merge did use both
+    half = ta.merge_studies(parts[:1], name="half")
+    assert half["n_fitted"] < 12
+
+
+def test_merging_studies_analysed_differently_or_twice_fails_naming_the_file(tmp_path):
+    whole = json.loads(QUARTZ.read_text())
+    a, b, c = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "c.json"
+    a.write_text(json.dumps(dict(whole, rows=whole["rows"][:3])))
+    b.write_text(json.dumps(dict(whole, rows=whole["rows"][3:], options=dict(whole["options"], steady_tol=0.05))))
+    c.write_text(json.dumps(dict(whole, rows=whole["rows"][2:4])))
+    with pytest.raises(ValueError, match=r"b\.json: analysis options differ .*steady_tol"):
+        ta.merge_studies([a, b], name="x")
+    with pytest.raises(ValueError, match=r"c\.json: run .*_s3 is also in .*a\.json"):
+        ta.merge_studies([a, c], name="x")
+
+
+def test_the_merge_command_writes_the_merged_study(tmp_path):
+    out = tmp_path / "merged"
+    assert ta.main(["merge", str(QUARTZ), "--out", str(out), "--name", "quartz_all", "--device", "H100"]) == 0
+    st = json.loads((out / "t1_study.json").read_text())
+    assert st["name"] == "quartz_all" and st["n_fitted"] == 12
+    assert "Collapse on Eq. (13)" in (out / "t1_study.md").read_text()
