@@ -15,9 +15,15 @@ rheology, which sized the run):
    it: h_glued, free surface minus the top of the glued grains (mean over the profiles).
 3. s: the mean solid fraction at depths ``core`` (fractions of h) over the profiles of the flow (t > 0).
 4. beta, tan(theta_r) from the transient: ``chute.fit_mu_of_I_profiles`` of the profiles with
-   0 < t <= t_steady (the whole record if not steady), ``mu_smooth`` consecutive profiles averaged,
-   I > ``mu_I_min``, its default depths (2 d below the surface to 3 d above the base); uncertainty the
-   standard deviation over depths.
+   ``mu_t_min`` T1_nom <= t <= t_steady (the whole record if not steady), ``mu_smooth`` consecutive profiles
+   averaged, I > ``mu_I_min``, its default depths (2 d below the surface to 3 d above the base), by two
+   estimators: ``per_depth`` (the paper's Fig. 3b: one line per depth bin; uncertainty the standard deviation over
+   depths) gives ``beta``, ``tan_theta_r``; ``depth_averaged`` (depth-averaged mu(t) against depth-averaged I(t))
+   gives ``beta_depth_averaged``. Why both, and why the first instants are left out: on the paper's scene at quartz
+   stiffness (h = 96 d, 4 seeds, H100, 2026-12-22; docs/results/t1_study.md) the profiles of t < 0.05 T1 raise
+   either beta by 15-20 %, and noise in I lowers the per-depth slope (regression dilution: 1.18 unsmoothed,
+   1.29 with 5 profiles averaged), while the depth-averaged beta (1.34) is the one whose Eq. 13 reproduces the
+   measured T1.
 5. T1 measured: ``warpgran.theory.fit_exponential_t1_free`` of vbar(t) = v_inf - A exp(-t/T1), v_inf free,
    over the window t_min <= t <= t_end with t_min = ``fit_t_min`` T1 (the faster modes n > 1 have decayed:
    Table I, T2 = T1/6.6): a first fit from t_min = fit_t_min T1_nom, then again from fit_t_min times the
@@ -55,6 +61,7 @@ DEFAULTS = dict(
     fit_t_min=0.25,  # [T1] start of the T1 fit window
     core=[0.1, 0.9],  # [h] depths of the per-depth fits and of s
     mu_smooth=5,  # profiles averaged per mu(I) point
+    mu_t_min=0.1,  # [T1_nom] start of the mu(I) window: the first instants after release are left out
     mu_I_min=1e-4,  # smallest I in the mu(I) fit
     noslip_top=2.0,  # [d] excluded below the free surface in the no-slip fit
     noslip_bottom=1.0,  # [d] excluded above the top of the glued grains in the no-slip fit
@@ -232,7 +239,7 @@ def analyse_run(run_dir, *, options: dict | None = None) -> dict:
     row["s"] = _f(s_meas)
     # mu(I) over the transient
     t_tr = t_st if t_st is not None else t_end
-    trans = [p for p in flow if p.time <= t_tr + 1e-12]
+    trans = [p for p in flow if o["mu_t_min"] * T1n - 1e-12 <= p.time <= t_tr + 1e-12]
     beta = beta_err = tan_r = tan_r_err = None
     try:
         # per_depth: the paper's Fig. 3b estimator (warpgran.analysis), one line per depth over the transient
@@ -241,6 +248,14 @@ def analyse_run(run_dir, *, options: dict | None = None) -> dict:
         row.update(mu_n_depths=mf.n_depths, mu_t_range=[float(trans[0].time), float(trans[-1].time)])
     except (ValueError, IndexError) as e:
         row["mu_message"] = f"mu(I) fit: {e}"
+    beta_da = None
+    try:
+        mfa = chute.fit_mu_of_I_profiles(trans, mode="depth_averaged", smooth=o["mu_smooth"], I_min=o["mu_I_min"])
+        beta_da = mfa.beta
+        row.update(beta_depth_averaged=_f(mfa.beta), beta_depth_averaged_err=_f(mfa.beta_err),
+                   tan_theta_r_depth_averaged=_f(mfa.tan_theta_r))
+    except (ValueError, IndexError) as e:
+        row["mu_message_depth_averaged"] = f"mu(I) fit (depth_averaged): {e}"
     row.update(beta=_f(beta), beta_err=_f(beta_err), tan_theta_r=_f(tan_r), tan_theta_r_err=_f(tan_r_err),
                theta_r=_f(math.degrees(math.atan(tan_r))) if tan_r is not None else None)
     # predicted T1 (Eq. 13) with the run's beta, s, h
@@ -254,6 +269,8 @@ def analyse_run(run_dir, *, options: dict | None = None) -> dict:
         p1 = pred(h)
         row.update(t1_predicted=p1, t1_predicted_glued=pred(h_base),
                    t1_predicted_err=_f(p1 * beta_err / beta) if beta_err is not None else None)
+        if beta_da is not None and beta_da > 0:  # Eq. 13 is proportional to 1 / beta
+            row["t1_predicted_depth_averaged"] = p1 * beta / beta_da
     if not steady:
         row["message"] = (f"not steady by t = {t_end:.4g} s (vbar means over the last two windows of "
                           f"{W:.3g} s differ by more than {100 * o['steady_tol']:g} %): T1 not fitted")
@@ -270,6 +287,8 @@ def analyse_run(run_dir, *, options: dict | None = None) -> dict:
                fitted=row["t1_predicted"] is not None)
     if row["t1_predicted"] is not None:
         row["ratio"] = f2.t1 / row["t1_predicted"]
+    if row.get("t1_predicted_depth_averaged"):
+        row["ratio_depth_averaged"] = f2.t1 / row["t1_predicted_depth_averaged"]
     # per depth (core depths), and one T1 shared by them
     tp = np.array([p.time for p in profiles])
     V = np.stack([p.velocity for p in profiles])[:, core]
@@ -322,17 +341,22 @@ def analyse_study(out, *, options: dict | None = None) -> dict:
     return summarise(rows, options=o, name=name or out.name)
 
 
+def _collapse(ratio) -> dict | None:
+    """Statistics of measured / predicted T1, and the share within ``WITHIN`` of 1."""
+    if not ratio:
+        return None
+    r = np.asarray(ratio, float)
+    return dict(n=len(r), mean=float(r.mean()), std=float(r.std(ddof=1)) if len(r) > 1 else None,
+                min=float(r.min()), max=float(r.max()), within=float(np.mean(np.abs(r - 1) <= WITHIN)), target=WITHIN)
+
+
 def summarise(rows: list[dict], *, options: dict, name: str) -> dict:
     """The study of these rows (:func:`analyse_run`'s): the collapse on Eq. (13) and the power law over the
     fitted ones, with the counts."""
     o = check_options(options)
     fit = [r for r in rows if r.get("fitted")]
-    collapse = None
-    if fit:
-        ratio = np.array([r["ratio"] for r in fit])
-        collapse = dict(n=len(fit), mean=float(ratio.mean()), std=float(ratio.std(ddof=1)) if len(fit) > 1 else None,
-                        min=float(ratio.min()), max=float(ratio.max()),
-                        within=float(np.mean(np.abs(ratio - 1) <= WITHIN)), target=WITHIN)
+    collapse = _collapse([r["ratio"] for r in fit])
+    collapse_da = _collapse([r["ratio_depth_averaged"] for r in fit if r.get("ratio_depth_averaged") is not None])
     power = None
     if fit:
         try:
@@ -341,6 +365,7 @@ def summarise(rows: list[dict], *, options: dict, name: str) -> dict:
         except ValueError as e:
             power = dict(message=str(e))
     return dict(format="warpgran-t1-study/1", name=name, options=o, rows=rows, collapse=collapse,
+                collapse_depth_averaged=collapse_da,
                 power_law=power, n_runs=len(rows), n_done=sum(r["status"] == "done" for r in rows),
                 n_steady=sum(bool(r.get("steady")) for r in rows), n_fitted=len(fit))
 
@@ -373,7 +398,7 @@ def markdown(study: dict, *, command: str | None = None, device: str | None = No
           f"depth-averaged velocity with v_inf free, over t ≥ {o['fit_t_min']:g} T1 to the end of the run "
           "(the window per run in the table); h is the no-slip level of a Bagnold fit to the steady profile "
           f"(depths {o['noslip_top']:g} d below the surface to {o['noslip_bottom']:g} d above the glued grains); "
-          "β and tan θr from μ(I) over the transient; s the mean solid fraction at depths "
+          f"β and tan θr from μ(I) over the transient from t = {o['mu_t_min']:g} T1_nom; s the mean solid fraction at depths "
           f"{o['core'][0]:g}–{o['core'][1]:g} h; T1 predicted by Eq. (13) with each run's h, s, β. Steady: "
           f"the means of vbar over the last two windows of {o['steady_window']:g} T1_nom (Eq. 13, paper β) "
           f"differ by < {100 * o['steady_tol']:g} %; runs not steady by their end are not fitted.", ""]
@@ -382,7 +407,14 @@ def markdown(study: dict, *, command: str | None = None, device: str | None = No
         L += ["## Collapse on Eq. (13)", "",
               f"T1 measured / predicted over {c['n']} fitted runs: mean {c['mean']:.3f}"
               + (f", std {c['std']:.3f}" if c.get("std") is not None else "")
-              + f", range {c['min']:.3f}–{c['max']:.3f}; within ±{100 * c['target']:g} %: {100 * c['within']:.0f} %.", ""]
+              + f", range {c['min']:.3f}–{c['max']:.3f}; within ±{100 * c['target']:g} %: {100 * c['within']:.0f} % "
+              "(β per depth, the paper's Fig. 3b estimator).", ""]
+        ca = study.get("collapse_depth_averaged")
+        if ca:
+            L += [f"With β of the depth-averaged μ(I) instead ({ca['n']} runs): mean {ca['mean']:.3f}"
+                  + (f", std {ca['std']:.3f}" if ca.get("std") is not None else "")
+                  + f", range {ca['min']:.3f}–{ca['max']:.3f}; within ±{100 * ca['target']:g} %: "
+                  f"{100 * ca['within']:.0f} %.", ""]
     pw = study.get("power_law")
     if pw and "exponents" in pw:
         lvl = f"{100 * pw['level']:g} %"
@@ -433,7 +465,11 @@ def summary_text(study: dict) -> str:
     c = study.get("collapse")
     if c:
         L.append(f"T1 measured / Eq. (13): mean {c['mean']:.3f}, range {c['min']:.3f}-{c['max']:.3f}, "
-                 f"{100 * c['within']:.0f} % within {100 * c['target']:g} %")
+                 f"{100 * c['within']:.0f} % within {100 * c['target']:g} % (beta per depth)")
+    ca = study.get("collapse_depth_averaged")
+    if ca:
+        L.append(f"  with the depth-averaged beta: mean {ca['mean']:.3f}, range {ca['min']:.3f}-{ca['max']:.3f}, "
+                 f"{100 * ca['within']:.0f} % within {100 * ca['target']:g} %")
     pw = study.get("power_law")
     if pw and "exponents" in pw:
         parts = []
@@ -476,7 +512,8 @@ def merge_studies(paths, *, name: str) -> dict:
         st = json.loads(Path(p).read_text())
         if st.get("format") != "warpgran-t1-study/1":
             raise ValueError(f"{p}: not a t1_study.json (format {st.get('format')!r})")
-        o = check_options(st.get("options") or {})
+        # files written before mu_t_min existed fitted mu(I) from t = 0
+        o = check_options({"mu_t_min": 0.0, **(st.get("options") or {})})
         if options is None:
             options = o
         elif o != options:

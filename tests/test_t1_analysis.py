@@ -114,10 +114,12 @@ def test_analysis_options_reject_an_unknown_key():
 
 
 def _theory_run(tmp_path, *, H=4.8, d=0.1, theta=22.0, theta_r=15.0, beta=0.8, s=0.8, every_t1=0.02,
-                duration_t1=6.0, t1_nominal=None):
+                duration_t1=6.0, t1_nominal=None, startup_mu=None):
     """A run directory (summary.json, vbar.npz, profiles.h5 in warpgran.measure's layout) holding the
     series solution of Eqs. (9)-(14): v(y, t) from rest, N = s rho g cos(theta) y, tau from Eq. (5) with the
-    discrete shear rate of the profiles, so that mu = tan(theta_r) + beta I holds at every bin."""
+    discrete shear rate of the profiles, so that mu = tan(theta_r) + beta I holds at every bin. With
+    ``startup_mu``, the profiles of t < 0.1 T1 carry tau = startup_mu N instead (a layer just released, whose
+    stresses have not yet relaxed to the rheology)."""
     import h5py
 
     from warpgran import measure as ms
@@ -148,6 +150,8 @@ def _theory_run(tmp_path, *, H=4.8, d=0.1, theta=22.0, theta_r=15.0, beta=0.8, s
             gd = np.full(depth.size, np.nan)
             gd[inside] = -np.gradient(v[inside], depth[inside])
             tau = math.tan(p.theta_r) * N + rho * beta * d * np.sqrt(np.clip(N, 0, None) / rho) * gd
+            if startup_mu is not None and 0 < tt < 0.1 * T1:
+                tau = startup_mu * N
             der = ms.derived_fields(depth, v, N, tau, d=d, rho=rho)
             prof = ms.Profile(time=float(tt), step=k, slope=theta, surface=base_level + H, base_level=base_level,
                               depth=depth, velocity=v, solid_fraction=np.where(inside, s, 0.0), normal_stress=N,
@@ -173,11 +177,14 @@ def test_analyse_run_recovers_eq13_t1_beta_and_h_from_the_theorys_own_solution(t
     assert row["steady"] and row["fitted"]
     assert row["beta"] == pytest.approx(0.8, rel=0.02)
     assert row["tan_theta_r"] == pytest.approx(math.tan(math.radians(15.0)), rel=0.02)
+    assert row["beta_depth_averaged"] == pytest.approx(0.8, rel=0.02)
+    assert row["mu_t_range"][0] >= 0.1 * T1 - 1e-9  # the mu(I) window starts at mu_t_min T1_nom
     assert row["s"] == pytest.approx(0.8)
     assert row["h_noslip"] == pytest.approx(4.8, abs=0.02)
     assert row["t1_predicted"] == pytest.approx(T1, rel=0.03)
     assert row["t1_measured"] == pytest.approx(T1, rel=0.03)  # the n > 1 modes have decayed after 0.25 T1
     assert row["ratio"] == pytest.approx(1.0, abs=0.04)
+    assert row["ratio_depth_averaged"] == pytest.approx(1.0, abs=0.04)
     assert row["fit_t_min_s"] == pytest.approx(0.25 * row["t1_measured"], abs=0.02 * T1)
     assert row["t1_core"] == pytest.approx(T1, rel=0.05)
     assert len(row["t1_depth"]) > 30
@@ -236,6 +243,11 @@ def test_merging_studies_analysed_differently_or_twice_fails_naming_the_file(tmp
         ta.merge_studies([a, b], name="x")
     with pytest.raises(ValueError, match=r"c\.json: run .*_s3 is also in .*a\.json"):
         ta.merge_studies([a, c], name="x")
+    # the quartz file predates mu_t_min (its mu(I) window began at t = 0): rows of today's default differ
+    new = tmp_path / "new.json"
+    new.write_text(json.dumps(dict(whole, rows=whole["rows"][3:], options=ta.check_options({}))))
+    with pytest.raises(ValueError, match=r"new\.json: analysis options differ .*mu_t_min"):
+        ta.merge_studies([a, new], name="x")
 
 
 def test_the_merge_command_writes_the_merged_study(tmp_path):
@@ -244,3 +256,16 @@ def test_the_merge_command_writes_the_merged_study(tmp_path):
     st = json.loads((out / "t1_study.json").read_text())
     assert st["name"] == "quartz_all" and st["n_fitted"] == 12
     assert "Collapse on Eq. (13)" in (out / "t1_study.md").read_text()
+
+
+def test_the_first_instants_after_release_do_not_bias_beta(tmp_path):
+    """A layer just released carries stresses that have not relaxed to mu(I) (here mu = tan(theta) = 0.40 at
+    every depth for t < 0.1 T1, while I is already growing): left in the fit, those instants bias beta; the
+    window from mu_t_min = 0.1 T1_nom leaves them out and recovers the rheology."""
+    run, T1 = _theory_run(tmp_path, startup_mu=math.tan(math.radians(22.0)))
+    kept = ta.analyse_run(run, options={"mu_smooth": 1, "noslip_top": 0.5, "noslip_bottom": 0.0})
+    assert kept["beta"] == pytest.approx(0.8, rel=0.02)
+    assert kept["beta_depth_averaged"] == pytest.approx(0.8, rel=0.02)
+    biased = ta.analyse_run(run, options={"mu_smooth": 1, "noslip_top": 0.5, "noslip_bottom": 0.0,
+                                          "mu_t_min": 0.0})
+    assert abs(biased["beta_depth_averaged"] / 0.8 - 1) > 0.05
