@@ -7,7 +7,9 @@ rheology, which sized the run):
 1. Steady state: ``chute.is_steady`` of the depth-averaged velocity vbar(t) over the whole record: the means
    over the last two windows of W = ``steady_window`` T1_nom differ by less than ``steady_tol`` (relative) and
    exceed 0.05 sqrt(g d); ``t_steady`` the first time that holds (``chute.steady_time``). A run that is not
-   steady at its end is reported as such (``steady`` false, ``fitted`` false) and its T1 is not fitted.
+   steady at its end is reported as such (``steady`` false, ``fitted`` false) and its T1 is not fitted; one
+   whose |vbar| averages below 0.05 sqrt(g d) over the last window came to rest (``arrested``: a layer thinner
+   than h_stop(theta) stops, which the local mu(I) of Eq. 13 does not describe) and is reported so.
 2. h: the no-slip level of the steady profile (:func:`no_slip_level`): the time average of the profiles of
    the last window W fitted with v(y) = A (H^1.5 - y^1.5) (the Bagnold profile, Eq. 11a's first term), A and
    H free, over depths ``noslip_top`` d below the free surface to ``noslip_bottom`` d above the top of the
@@ -215,7 +217,11 @@ def analyse_run(run_dir, *, options: dict | None = None) -> dict:
     steady = bool(chute.is_steady(t, v, W, o["steady_tol"], v_min))
     t_st = chute.steady_time(t, v, W, o["steady_tol"], v_min) if steady else None
     t_end = float(t[-1])
-    row.update(steady=steady, t_steady=_f(t_st), t_end=t_end, steady_window_s=W, v_end=float(v[-1]))
+    # at rest: vbar over the last window below v_min (a layer thinner than h_stop at this slope stops)
+    last_w = t >= t_end - W - 1e-12
+    arrested = bool(np.mean(np.abs(v[last_w])) < v_min) if last_w.any() else False
+    row.update(steady=steady, t_steady=_f(t_st), t_end=t_end, steady_window_s=W, v_end=float(v[-1]),
+               arrested=arrested)
     # thickness: no-slip level of the steady (last-window) profile
     h_base = float(np.mean([p.thickness for p in profiles[1:]])) if len(profiles) > 1 else profiles[0].thickness
     row["h_glued"] = h_base
@@ -271,6 +277,11 @@ def analyse_run(run_dir, *, options: dict | None = None) -> dict:
                    t1_predicted_err=_f(p1 * beta_err / beta) if beta_err is not None else None)
         if beta_da is not None and beta_da > 0:  # Eq. 13 is proportional to 1 / beta
             row["t1_predicted_depth_averaged"] = p1 * beta / beta_da
+    if arrested:
+        row["message"] = (f"at rest by t = {t_end:.4g} s (|vbar| over the last window of {W:.3g} s below "
+                          f"0.05 sqrt(g d) = {v_min:.3g} m/s: thinner than h_stop at {theta:g} deg?): "
+                          "T1 not fitted")
+        return row
     if not steady:
         row["message"] = (f"not steady by t = {t_end:.4g} s (vbar means over the last two windows of "
                           f"{W:.3g} s differ by more than {100 * o['steady_tol']:g} %): T1 not fitted")
@@ -367,7 +378,8 @@ def summarise(rows: list[dict], *, options: dict, name: str) -> dict:
     return dict(format="warpgran-t1-study/1", name=name, options=o, rows=rows, collapse=collapse,
                 collapse_depth_averaged=collapse_da,
                 power_law=power, n_runs=len(rows), n_done=sum(r["status"] == "done" for r in rows),
-                n_steady=sum(bool(r.get("steady")) for r in rows), n_fitted=len(fit))
+                n_steady=sum(bool(r.get("steady")) for r in rows),
+                n_arrested=sum(bool(r.get("arrested")) for r in rows), n_fitted=len(fit))
 
 
 def _g(x, fmt=".3g"):
@@ -391,7 +403,7 @@ def markdown(study: dict, *, command: str | None = None, device: str | None = No
     if command:
         L += [f"Command: `{command}`" + (f" (device `{device}`)" if device else "") + f", {date}.", ""]
     L += [f"Card(s): {', '.join(names) or '—'}. Runs: {study['n_runs']}, done {study['n_done']}, steady "
-          f"{study['n_steady']}, fitted {study['n_fitted']}. "
+          f"{study['n_steady']}, at rest {study.get('n_arrested', 0)}, fitted {study['n_fitted']}. "
           f"Grain-steps: {sum((r.get('n_grains') or 0) * (r.get('steps') or 0) for r in rows):.3g}; "
           f"wall time of the runs: {sum(r.get('wall_s') or 0 for r in rows):.4g} s.", "",
           "Method (`studies/t1_analysis.py`): T1 measured by fitting vbar(t) = v_inf − A exp(−t/T1) to the "
@@ -440,7 +452,8 @@ def markdown(study: dict, *, command: str | None = None, device: str | None = No
         if r.get("status") != "done":
             continue
         win = (f"{r['fit_t_min_s']:.3g}–{r['fit_t_max_s']:.3g}" if r.get("fit_t_min_s") is not None else "—")
-        st = _g(r.get("t_steady"), ".3g") if r.get("steady") else "not steady"
+        st = (_g(r.get("t_steady"), ".3g") if r.get("steady")
+              else "at rest" if r.get("arrested") else "not steady")
         d = r["d"]
         grp = ", ".join(r.get("groups") or ([r["group"]] if r.get("group") else [])) or "—"
         L.append(f"| {grp} | {r['h_d']:g} | {d:g} | {r['theta']:g} | {r['seed']} | {r.get('n_grains') or '—'} | {st} | {win} | "
@@ -461,6 +474,7 @@ def markdown(study: dict, *, command: str | None = None, device: str | None = No
 def summary_text(study: dict) -> str:
     """A few lines for the terminal."""
     L = [f"{study['name']}: {study['n_runs']} runs, {study['n_done']} done, {study['n_steady']} steady, "
+         f"{study.get('n_arrested', 0)} at rest, "
          f"{study['n_fitted']} fitted"]
     c = study.get("collapse")
     if c:

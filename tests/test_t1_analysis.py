@@ -269,3 +269,18 @@ def test_the_first_instants_after_release_do_not_bias_beta(tmp_path):
     biased = ta.analyse_run(run, options={"mu_smooth": 1, "noslip_top": 0.5, "noslip_bottom": 0.0,
                                           "mu_t_min": 0.0})
     assert abs(biased["beta_depth_averaged"] / 0.8 - 1) > 0.05
+
+
+def test_a_layer_that_comes_to_rest_is_reported_at_rest_not_merely_unsteady(tmp_path):
+    """Thin layers at 17 deg stop (h below h_stop: 6 of the quartz study's runs at h = 12-16 d): the row says
+    so, and such a run is not fitted."""
+    run, T1 = _theory_run(tmp_path)
+    with np.load(run / "vbar.npz") as z:
+        t, v = z["times"], z["vbar"]
+    np.savez(run / "vbar.npz", times=t, vbar=np.where(t < 2 * T1, v, 0.0))  # stopped after 2 T1
+    row = ta.analyse_run(run, options={"mu_smooth": 1, "noslip_top": 0.5, "noslip_bottom": 0.0})
+    assert row["arrested"] and not row["steady"] and not row["fitted"]
+    assert row["message"].startswith("at rest by t =")
+    study = ta.analyse_study(tmp_path)
+    assert study["n_arrested"] == 1
+    assert "| at rest |" in ta.markdown(study, command="x", device="cpu", date="2026-12-22")
