@@ -519,6 +519,31 @@ def test_fig3_stress_and_mu_of_i(synth, tmp_path):
     assert fig.fit.beta == pytest.approx(BETA, rel=0.05)
 
 
+def test_fit_of_eq4_leaves_out_the_start_up_instants(tmp_path):
+    """Time-averaged device profiles start with the layer at rest (tau ~ 0 at the switch: mu ~ 0 at I ~ 0)
+    and a first interval that averages the switch-on transient: the fit of Eq. (4) (Fig. 3b, the theory of
+    Figs. 4 and 5) starts at 0.1 T1, as warpgran.analysis.summarize_run's, and recovers theta_r and beta."""
+    path = synthetic_run(tmp_path / "startup.h5", noise=0.005, seed=3)
+    with h5py.File(path, "r+") as f:
+        g = f["profiles"]
+        mu, I = g["friction"][()], g["inertial_number"][()]
+        mu[0], I[0] = 1e-4, 1e-7      # at rest before the tilt: tau ~ 0
+        mu[1] *= 0.6                  # the switch-on interval
+        g["friction"][...], g["inertial_number"][...] = mu, I
+    run = F.load_run(path)
+    ph = F.phases(run.scene, run.t_end)[0]
+    t_min, t_max = F.mu_t_range(run, ph)
+    assert run.time[1] < t_min < run.time[4] and t_max == ph.t1
+    whole = F.fit_mu_of_i(run, t_range=(ph.t0, ph.t1))  # what the figures fitted before: pulled off
+    assert abs(whole.beta - BETA) > 0.1 * BETA
+    fig = F.fig3_stress(path, out=tmp_path / "f3.png")
+    assert fig.fit.t_min == pytest.approx(t_min)
+    assert fig.fit.tan_theta_r == pytest.approx(math.tan(math.radians(THETA_R)), rel=0.02)
+    assert fig.fit.beta == pytest.approx(BETA, rel=0.05)
+    th, fit, thr = F._run_theory(run)
+    assert th.params[0].beta == pytest.approx(BETA, rel=0.05) and thr == pytest.approx(THETA_R, abs=0.3)
+
+
 def test_fig4_profiles_dem_vs_theory(synth, tmp_path):
     fig = F.fig4_velocity_profiles([synth.a, synth.b], out=tmp_path / "f4.png")
     _png_ok(tmp_path / "f4.png")

@@ -33,7 +33,9 @@ Conventions
   theta > theta_r.
 * theta_r and beta: given, or fitted to Eq. (4), mu = tan(theta_r) + beta I, by
   :func:`warpgran.analysis.fit_mu_of_I` with the estimator "depth_averaged": one point per instant of
-  the first phase, mu and I averaged over the core of the layer (what Fig. 3b draws); the fit
+  the first phase from 0.1 T1 on (:func:`mu_t_range`: the start-up instants, at rest or not yet in the
+  liquid regime, left out as in :func:`warpgran.analysis.summarize_run`), mu and I averaged over the
+  core of the layer (what Fig. 3b draws); the fit
   uncertainty is the standard error from the residuals of those points.  The paper's numbers
   (0.26 +/- 0.01, 1.35 +/- 0.08, with a spread "among values for different y") are those of the
   "per_depth" estimator (see :mod:`warpgran.analysis`), which ``fit_mu_of_i(..., mode=...)`` also gives.
@@ -78,6 +80,7 @@ __all__ = [
     "combine",
     "phases",
     "fit_mu_of_i",
+    "mu_t_range",
     "flow_params",
     "PhasedTheory",
     "measured_t1",
@@ -330,6 +333,37 @@ def fit_mu_of_i(run, *, t_range=None, depth_range=CORE, mode: str = "depth_avera
         raise VizError(f"{run.path}: fit of Eq. (4): {e}; give theta_r and beta (--theta-r, --beta)") from None
 
 
+MU_T_MIN_FRACTION = 0.1  # the fit of Eq. (4) starts at 0.1 T1, as warpgran.analysis.summarize_run's
+
+
+def mu_t_range(run, ph: Phase) -> tuple:
+    """(t_min, t_max) [s] of the instants of phase ``ph`` that the fit of Eq. (4) uses: from
+    ph.t0 + 0.1 T1, T1 of the depth-averaged v(t) of the phase (:func:`warpgran.analysis.fit_t1_two_pass`),
+    to the phase end; the whole phase where no T1 can be fitted or fewer than 3 instants would be left.
+    The first instants (the layer at rest at the switch, the switch-on transient) are not in the liquid
+    regime and would pull the line (the same rule as :func:`warpgran.analysis.summarize_run`)."""
+    from warpgran.analysis import fit_t1_two_pass
+
+    run = combine(run)
+    whole = (ph.t0, ph.t1)
+    sel = (run.time >= ph.t0) & (run.time <= ph.t1)
+    if not run.has("velocity") or sel.sum() < 5:
+        return whole
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        v, _ = run.depth_average("velocity")
+        t = run.time[sel] - ph.t0
+        ok = np.isfinite(v[sel])
+        try:
+            t1 = float(fit_t1_two_pass(t[ok], v[sel][ok], t_end=float(t[ok][-1]))["t1"])
+        except (ValueError, RuntimeError, FloatingPointError, IndexError, np.linalg.LinAlgError):
+            return whole
+    t_min = ph.t0 + MU_T_MIN_FRACTION * t1
+    if not (math.isfinite(t1) and t1 > 0) or np.sum(sel & (run.time >= t_min)) < 3:
+        return whole
+    return (t_min, ph.t1)
+
+
 def _solid_fraction(run: RunProfiles) -> float:
     if run.has("solid_fraction"):
         with warnings.catch_warnings():
@@ -352,7 +386,7 @@ def flow_params(run, theta_deg: float, *, theta_r=None, beta=None, s=None, h=Non
     if theta_r is None or beta is None:
         if mu_fit is None:
             ph = phases(run.scene, run.t_end)[0]
-            mu_fit = fit_mu_of_i(run, t_range=(ph.t0, ph.t1))
+            mu_fit = fit_mu_of_i(run, t_range=mu_t_range(run, ph))
         if theta_r is None:
             if not mu_fit.tan_theta_r > 0:
                 raise VizError(f"{run.path}: the fit of Eq. (4) gives tan(theta_r) = "
@@ -462,7 +496,7 @@ def _run_theory(run: RunProfiles, *, theta_r=None, beta=None, s=None, h=None):
     ph = phases(run.scene, run.t_end)
     fit = None
     if theta_r is None or beta is None:
-        fit = fit_mu_of_i(run, t_range=(ph[0].t0, ph[0].t1))
+        fit = fit_mu_of_i(run, t_range=mu_t_range(run, ph[0]))
     p = flow_params(run, ph[0].theta, theta_r=theta_r, beta=beta, s=s, h=h, mu_fit=fit)
     thr = math.degrees(p.theta_r)
     v0s = {i: _dem_v0(run, q.t0, p.h) for i, q in enumerate(ph)}
@@ -608,12 +642,12 @@ def fig3_stress(runs, *, out=None):
     a.set_title("(a) depth-averaged stresses")
     a.legend(fontsize="small")
 
-    fit = fit_mu_of_i(run, t_range=(ph[0].t0, ph[0].t1))
+    fit = fit_mu_of_i(run, t_range=mu_t_range(run, ph[0]))
     sc = b.scatter(fit.inertial_number, fit.friction, c=fit.t, cmap="viridis", s=14, label="DEM")
     fig.colorbar(sc, ax=b, label="t [s]")
     xs = np.linspace(0.0, float(np.max(fit.inertial_number)) * 1.05, 50)
     b.plot(xs, fit.tan_theta_r + fit.beta * xs, "k-",
-           label=(f"Eq. (4), depth-averaged fit: tan theta_r = {fit.tan_theta_r:.3g} +/- "
+           label=(f"Eq. (4), depth-averaged fit, t >= {fit.t_min:.3g} s:\ntan theta_r = {fit.tan_theta_r:.3g} +/- "
                   f"{fit.tan_theta_r_err:.2g}, beta = {fit.beta:.3g} +/- {fit.beta_err:.2g}"))
     if fit.t.size >= 2:
         i0, i1 = int(np.argmin(fit.t)), int(np.argmax(fit.t))
@@ -731,7 +765,7 @@ def measured_t1(run, *, theta_r=None, beta=None, s=None, h=None) -> dict:
     ph = phases(run.scene, run.t_end)[0]
     fit = None
     if theta_r is None or beta is None:
-        fit = fit_mu_of_i(run, t_range=(ph.t0, ph.t1))
+        fit = fit_mu_of_i(run, t_range=mu_t_range(run, ph))
     p = flow_params(run, ph.theta, theta_r=theta_r, beta=beta, s=s, h=h, mu_fit=fit)
     if not p.accelerating:
         raise VizError(f"{run.path}: the first phase (theta = {ph.theta:g} deg) does not accelerate "
