@@ -187,7 +187,29 @@ def test_summary_of_a_synthetic_paper_run_recovers_its_rheology_T1_and_steady_st
     bag = sm["bagnold"]
     assert bag["alpha"] == pytest.approx(1.5, abs=0.05) and bag["H"] == pytest.approx(9.6, abs=0.2)
     assert bag["rms_dev"] < 0.01 and st["v_surface"] == pytest.approx(bag["v_surface"])
+    assert st["reached"] and abs(st["v_rise"]) < 0.02  # 4.8 T1: the last quarter is steady
     assert sm["notes"] == []
+
+
+def test_a_record_that_ends_before_the_steady_state_says_so(synthetic):
+    """The card's run of 2026-12-22 stopped at t = 99 s = 3.1 T1: over its last quarter the theory's mean
+    velocity still rises by ~6 %; the summary and the paper table must say the window is not steady (I_inf is
+    then a lower bound), not report it as the steady I_inf."""
+    profiles, p, _ = synthetic
+    sm = an.summarize_run([q for q in profiles if q.time <= 99.0], label="cut")
+    st = sm["steady"]
+    assert not st["reached"] and 0.03 < st["v_rise"] < 0.12
+    assert any("not steady" in n for n in sm["notes"])
+    I_inf = (math.tan(math.radians(17.0)) - TAN_R) / BETA
+    assert st["I_inf"] < 0.97 * I_inf  # below the steady value
+    row = next(r for r in an.paper_table(sm).splitlines() if r.startswith("| I_inf"))
+    assert "NOT STEADY" in row and "lower bound" in row
+    # the four-slope estimator built from such windows says so too
+    other = dict(sm, theta=18.0)
+    est = an.steady_estimator([sm, other])
+    assert est["not_steady"] == [17.0, 18.0]
+    beta_row = next(r for r in an.paper_table(sm, steady=est).splitlines() if "steady (2 slopes)" in r)
+    assert "NOT STEADY at 17, 18 deg" in beta_row
 
 
 def test_seed_combination_and_the_paper_table(synthetic, tmp_path):

@@ -441,6 +441,9 @@ def _safe(fn, *a, **k):
         return None, str(e)
 
 
+STEADY_RISE = 0.02  # a steady window: the mean velocity changes by less than 2 % over it
+
+
 def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float = 9.81, label: str = "",
                   steady_fraction: float = 0.25, t1_start_fraction: float = 0.25, mu_t_min_fraction: float = 0.1,
                   mu_t_max_t1: float = 4.0, exclude_top: float | None = None) -> dict:
@@ -455,7 +458,10 @@ def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float =
     * ``steady``: the time average over the last ``steady_fraction`` of the phase, trimmed to whole breathing
       periods of the depth-averaged N when the profile sampling resolves them (:func:`breathing_period`; else
       the whole window, each profile then being its own time average): I_inf and s (bulk means, +/- std over
-      depth), v_surface, N / weight above (bulk N over rho g cos(theta) int s dy'), mu_inf = sum tau / sum N.
+      depth), v_surface, N / weight above (bulk N over rho g cos(theta) int s dy'), mu_inf = sum tau / sum N;
+      ``v_rise``, the relative change of the mean velocity over the window (straight-line fit), and
+      ``reached``, |v_rise| < :data:`STEADY_RISE`: a window that is not steady is said so in ``notes`` and in
+      :func:`paper_table`, where its I_inf is a lower bound of the steady one.
     * ``bagnold``: :func:`bagnold_fit` of that steady profile (alpha, H, rms_dev, I(depth)).
     """
     profiles = list(profiles)
@@ -506,6 +512,15 @@ def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float =
               "N_over_weight": float(np.nanmean(st.normal_stress[bulk]) / np.nanmean(wa[bulk])),
               "mu_inf": float(np.nansum(st.shear_stress[bulk]) / np.nansum(st.normal_stress[bulk])),
               "N_std_over_mean": float(np.nanstd(Nt, ddof=1) / np.nanmean(Nt)) if len(Nt) > 1 else float("nan")}
+    # is the window steady? the rise of the mean velocity over it, from a straight-line fit of v(t)
+    inw = (ts >= w0 - 1e-9 * max(1.0, abs(w0))) & (ts <= w1 + 1e-9 * max(1.0, abs(w1))) & np.isfinite(vs)
+    if inw.sum() >= 3 and w1 > w0:
+        slope = np.polyfit(ts[inw], vs[inw], 1)[0]
+        steady["v_rise"] = float(slope * (w1 - w0) / np.mean(vs[inw]))
+        steady["reached"] = bool(abs(steady["v_rise"]) < STEADY_RISE)
+        if not steady["reached"]:
+            notes.append(f"steady window {w0:.4g}-{w1:.4g} s not steady: the mean velocity changes by "
+                         f"{100 * steady['v_rise']:+.1f} % over it (|rise| >= {100 * STEADY_RISE:g} %)")
     if period is None:
         steady["breathing_note"] = ("breathing not resolved by the profile sampling: the whole window is used; "
                                     f"each profile averages {out['sampling']['n_samples']} samples")
@@ -556,6 +571,7 @@ def steady_estimator(summaries) -> dict | None:
     out = f.as_dict()
     out["slopes"] = [p[0] for p in pts]
     out["I_inf"] = [p[1] for p in pts]
+    out["not_steady"] = [s["theta"] for s in summaries if s.get("steady") and s["steady"].get("reached") is False]
     return out
 
 
@@ -671,20 +687,30 @@ def paper_table(summary: dict, *, steady: dict | None = None, repose: dict | Non
         how_self = "std over depths" if mode == "per_depth" else "standard error from the residuals"
         v, e, how = _value(summary, ("mu_of_I", mode, "tan_theta_r"), "tan_theta_r_err", how_self)
         add("tan theta_r", "tan_theta_r", v, e, how, f"mu(I) fit, {mode}{paper_est.get(mode, '')}")
+    steady_note = ""
+    if steady is not None and steady.get("not_steady"):
+        steady_note = ("; NOT STEADY at " + ", ".join(f"{t:g}" for t in steady["not_steady"])
+                       + " deg: those I_inf are lower bounds")
     if steady is not None:
         add("tan theta_r", "tan_theta_r", steady.get("tan_theta_r"), steady.get("tan_theta_r_err"),
-            "standard error from the residuals", f"mu(I) fit, steady ({len(steady.get('slopes', []))} slopes)")
+            "standard error from the residuals",
+            f"mu(I) fit, steady ({len(steady.get('slopes', []))} slopes){steady_note}")
     for mode in ("per_depth", "depth_averaged", "pooled"):
         how_self = "std over depths" if mode == "per_depth" else "standard error from the residuals"
         v, e, how = _value(summary, ("mu_of_I", mode, "beta"), "beta_err", how_self)
         add("beta", "beta", v, e, how, f"mu(I) fit, {mode}{paper_est.get(mode, '')}")
     if steady is not None:
         add("beta", "beta", steady.get("beta"), steady.get("beta_err"), "standard error from the residuals",
-            f"mu(I) fit, steady ({len(steady.get('slopes', []))} slopes)")
+            f"mu(I) fit, steady ({len(steady.get('slopes', []))} slopes){steady_note}")
     v, e, how = _value(summary, ("mu_of_I", "beta_from_t1", "beta"), "beta_err", "from the errors of T1 and H")
     add("beta", "beta", v, e, how, "Eq. 13 inverted: measured T1, fitted no-slip depth H")
+    rise = _get(summary, "steady", "v_rise")
+    rise = rise.get("mean") if isinstance(rise, dict) else rise
+    unsteady = ("" if rise is None or abs(rise) < STEADY_RISE else
+                f"; NOT STEADY: the mean velocity changes by {100 * rise:+.1f} % over the window, so I_inf is "
+                "a lower bound")
     v, e, how = _value(summary, ("steady", "I_inf"), "I_inf_spread", "std over depth")
-    add("I_inf", "I_inf", v, e, how, "steady bulk mean of I (2 d below the surface to 2 d above the base)")
+    add("I_inf", "I_inf", v, e, how, "steady bulk mean of I (2 d below the surface to 2 d above the base)" + unsteady)
     v, e, how = _value(summary, ("steady", "s"), "s_spread", "std over depth")
     add("s", "s", v, e, how, "steady bulk mean solid fraction")
     v, e, how = _value(summary, ("t1", "t1"), "t1_err", "fit standard error")
