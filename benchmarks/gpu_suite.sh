@@ -9,6 +9,7 @@
 #     STUDY_SPEC=studies/specs/variants_gpu.toml STUDY_FLAGS="--scheme fused" bash benchmarks/gpu_suite.sh 300 study
 #                                                                    (issue 14 item 5: the model variants at 24 d)
 #     bash benchmarks/gpu_suite.sh 560 bench_sort                    (issue 19: spatial sorting at 1M grains, before/after)
+#     bash benchmarks/gpu_suite.sh 560 trade                         (issue 16: the trade study, 24 d at 20 deg; a rerun continues)
 # Warp in one call: `bash benchmarks/gpu_bundle.sh` here packs it into .gpu/one (62 MB), then carry [".gpu/one"] with
 #     mkdir -p /tmp/site && xz -d < .gpu/one/warp.tar.xz | tar x -C /tmp/site && export PYTHONPATH=/tmp/site:$PWD && ...
 # Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last, ending
@@ -107,6 +108,13 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       part study $(( l + 20 )) python -m warpgran.cli study ${STUDY_SPEC:-studies/specs/quartz_gpu.toml} --device cuda:0 \
         --out "$KEEP/study" --wall-limit "$l" --quiet ${STUDY_FLAGS:-}
       keep_tar study "$KEEP/study" ;;
+    trade)  # issue 16: the flow-level trade study (one knob at a time against quartz float64), 24 d at 20 deg
+      local l; l=$(( $(left) - 60 )); (( l > ${TRADE_S:-540} )) && l=${TRADE_S:-540}
+      part trade $(( l + 30 )) python -m warpgran.studies.speed_accuracy --knobs ${TRADE_SCENE:-h24_th20} \
+        --device cuda:0 --out "$KEEP/trade" --wall "$l" --seeds ${TRADE_SEEDS:-1,2,3}
+      part trade_analysis 120 python -m warpgran.studies.speed_accuracy --analyze "$KEEP/trade" \
+        --figure "$KEEP/trade/pareto.png" --table "$KEEP/trade/table.md"
+      keep_tar trade "$KEEP/trade" ;;
     paper_flow)  # issue 14: the paper's flow at quartz stiffness, 4 seeds (17 -> 0 deg) + steady 18-20 deg, one batch
       local l; l=$(( $(left) - 60 )); (( l > ${PF_S:-540} )) && l=${PF_S:-540}
       part paper_flow $(( l + 30 )) python -m warpgran.studies.paper_flow batch --device cuda:0 --out "$KEEP/paper" \

@@ -25,7 +25,8 @@ rotation on, sphere inertia. E in {1e7, 1e8, 1e9, 1.31e10} Pa x {fixed, restitut
 rotation on / off; 2D inertia sphere / disk. ``knob_cases`` makes the runs of one scene (``SCENES``: h = 96 d at
 17 deg, h = 24 d at 20 deg; the paper's 96 d box) for each variant and seed; ``run_knobs`` runs them in batches
 (``warpgran.batch.run_batch``: one batch per batch key, i.e. the seeds of a variant together), resumable.
-``measure_run`` turns a run into T1 (exponential fit of v(t)), I_inf and v_surface (profiles of the last fifth);
+``measure_run`` turns a run into T1 (v_inf free, from 0.25 T1), beta and tan(theta_r) (depth-averaged mu(I) from
+0.1 T1), I_inf, v_surface and s (profiles of the last fifth), and whether it was steady there;
 ``errors_against_reference`` gives each variant's relative error against the reference's seed mean, with the
 reference's seed-to-seed spread as noise floor; ``pareto_front``, ``pareto_figure``, ``markdown_table`` and
 ``cheapest_within`` present them.
@@ -154,7 +155,7 @@ KNOB_KEYS = {"youngs_modulus": ("material", "youngs_modulus"), "damping_rule": (
              "tangential": ("contact", "tangential"), "tangential_stiffness": ("contact", "tangential_stiffness"),
              "rotation": ("contact", "rotation"), "inertia": ("grains", "inertia")}
 SCENES = {"h96_th17": dict(h=96.0, theta=17.0), "h24_th20": dict(h=24.0, theta=20.0)}
-METRICS = ("T1", "I_inf", "v_surface")
+METRICS = ("T1", "beta", "tan_theta_r", "I_inf", "v_surface", "s")
 
 
 def knob_variants() -> list[dict]:
@@ -237,38 +238,63 @@ def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progr
     return rows
 
 
-def measure_run(row: dict, *, tail: float = 0.2) -> dict:
-    """T1 [s] (``theory.fit.fit_exponential_t1`` of v(t) against its mean over the last ``tail`` of the run),
-    I_inf (depth-averaged inertial number) and v_surface [m/s] (surface bin velocity) averaged over the profiles of
-    the last ``tail``; the cost: steps and wall seconds per simulated second."""
-    from warpgran.theory.fit import fit_exponential_t1
+def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_min: float = 0.1) -> dict:
+    """The science outputs of one run, by the estimators of the T1 study and of the paper-flow summary:
+
+    * ``T1`` [s]: ``warpgran.analysis.fit_t1_two_pass`` of the depth-averaged v(t), v_inf free, over
+      [``t1_start`` T1, end] (the faster modes have decayed; fixing v_inf at a late mean biases T1);
+    * ``beta``, ``tan_theta_r``: the depth-averaged mu(I) fit (``chute.fit_mu_of_I_profiles``, mode
+      "depth_averaged") over t >= ``mu_t_min`` T1: on the paper's scene at quartz stiffness this is the estimator
+      whose Eq. 13 reproduces the measured T1 (docs/results/t1_study.md), the first instants after release and
+      the per-depth fit's noise in I biasing beta otherwise;
+    * over the profiles of the last ``tail`` of the run: ``I_inf`` (depth-averaged inertial number),
+      ``v_surface`` [m/s] (surface bin), ``s`` (mean solid fraction 2 d below the surface to 2 d above the base),
+      and ``v_rise``, the relative change of v over that window (straight-line fit): a run whose |v_rise| is
+      2 % or more has not reached its steady state, and its I_inf, v_surface are lower bounds;
+    * the cost: steps and wall seconds per simulated second.
+    Missing inputs (no profiles file, too few points) give NaN."""
+    from warpgran import analysis as an
 
     t, v = np.asarray(row["times"], float), np.asarray(row["vbar"], float)
-    out = {"T1": float("nan"), "I_inf": float("nan"), "v_surface": float("nan")}
+    nan = float("nan")
+    out = {"T1": nan, "beta": nan, "tan_theta_r": nan, "I_inf": nan, "v_surface": nan, "s": nan, "v_rise": nan}
     if t.size >= 5:
-        t_end = t[-1]
-        last = t >= (1.0 - tail) * t_end
-        v_inf = float(np.mean(v[last]))
+        t_end = float(t[-1])
         try:
-            for _ in range(8):  # v_inf from the tail, corrected by the fitted approach still left there
-                fit = fit_exponential_t1(t, v, v_inf, t_min=0.0)
-                v_inf = float(np.mean(v[last] - float(np.ravel(fit.amplitude)[0]) * np.exp(-t[last] / fit.t1)))
-            out["T1"] = float(fit.t1)
-        except (RuntimeError, ValueError):
+            out["T1"] = float(an.fit_t1_two_pass(t, v, t_end=t_end, start_fraction=t1_start)["t1"])
+        except (RuntimeError, ValueError, np.linalg.LinAlgError):
             pass
+        last = t >= (1.0 - tail) * t_end
+        if last.sum() >= 3 and np.mean(v[last]) != 0:
+            slope = np.polyfit(t[last], v[last], 1)[0]
+            out["v_rise"] = float(slope * tail * t_end / np.mean(v[last]))
         prof = Path(row.get("run_dir", "")) / "profiles.h5"
         if prof.exists():
             from warpgran import chute
             from warpgran import measure as ms
 
-            profiles = [p for p in ms.load_profiles(prof) if p.time >= (1.0 - tail) * t_end]
+            allp = ms.load_profiles(prof)
+            profiles = [p for p in allp if p.time >= (1.0 - tail) * t_end]
             if profiles:
-                out["I_inf"] = ms.depth_average(ms.average(profiles), "inertial_number")
+                avg = ms.average(profiles)
+                out["I_inf"] = ms.depth_average(avg, "inertial_number")
                 out["v_surface"] = float(np.mean([chute.surface_velocity(p) for p in profiles]))
-    sim_t = float(row.get("duration") or (t[-1] if t.size else float("nan")))
-    dt = float(row.get("dt", float("nan")))
-    out["steps_per_sim_s"] = 1.0 / dt if dt > 0 else float("nan")
-    out["wall_per_sim_s"] = float(row.get("wall_s", float("nan"))) / sim_t if sim_t > 0 else float("nan")
+                d = profiles[0].d
+                bulk = (avg.depth > 2 * d) & (avg.depth < avg.thickness - 2 * d)
+                if bulk.any():
+                    out["s"] = float(np.nanmean(avg.solid_fraction[bulk]))
+            T1 = out["T1"] if math.isfinite(out["T1"]) else float(row.get("t1_paper") or nan)
+            if math.isfinite(T1):
+                try:
+                    fit = chute.fit_mu_of_I_profiles([p for p in allp if p.time > 0], mode="depth_averaged",
+                                                     t_range=(mu_t_min * T1, t_end), I_min=1e-4)
+                    out["beta"], out["tan_theta_r"] = float(fit.beta), float(fit.tan_theta_r)
+                except (ValueError, IndexError):
+                    pass
+    sim_t = float(row.get("duration") or (t[-1] if t.size else nan))
+    dt = float(row.get("dt", nan))
+    out["steps_per_sim_s"] = 1.0 / dt if dt > 0 else nan
+    out["wall_per_sim_s"] = float(row.get("wall_s", nan)) / sim_t if sim_t > 0 else nan
     return out
 
 

@@ -106,6 +106,30 @@ def test_measure_run_recovers_t1_of_an_exponential_approach(study):
     t = np.linspace(0.0, 50.0, 126)
     v = 9.0 * (1.0 - np.exp(-t / 10.0))
     m = study.measure_run({"times": t.tolist(), "vbar": v.tolist(), "duration": 50.0, "dt": 1e-5, "wall_s": 100.0})
-    assert m["T1"] == pytest.approx(10.0, rel=1e-3)  # the tail mean of v alone is 1.4 % short of v_inf: corrected
+    assert m["T1"] == pytest.approx(10.0, rel=1e-3)  # v_inf free: the tail mean of v alone is 1.4 % short of it
     assert m["steps_per_sim_s"] == pytest.approx(1e5) and m["wall_per_sim_s"] == pytest.approx(2.0)
     assert math.isnan(m["I_inf"])  # no profiles file
+
+
+def test_measure_run_gives_the_rheology_and_steady_state_of_the_theorys_own_flow(study, tmp_path):
+    """On the series solution of Eqs. (9)-(14) written as a run (the T1 study's synthetic run: mu = tan(theta_r)
+    + beta I exactly, beta = 0.8, theta_r = 15 deg, s = 0.8, 6 T1 long), the trade study's measures are the
+    theory's: T1 of Eq. 13, beta, tan(theta_r), s, and a steady last fifth; cut at 2 T1 it is not steady."""
+    from test_t1_analysis import _theory_run
+
+    run, T1 = _theory_run(tmp_path)
+    with np.load(run / "vbar.npz") as z:
+        t, v = z["times"], z["vbar"]
+    row = {"times": t.tolist(), "vbar": v.tolist(), "duration": float(t[-1]), "dt": 1e-4, "wall_s": 1.0,
+           "run_dir": str(run), "t1_paper": T1}
+    m = study.measure_run(row)
+    assert m["T1"] == pytest.approx(T1, rel=0.03)
+    assert m["beta"] == pytest.approx(0.8, rel=0.02)
+    assert m["tan_theta_r"] == pytest.approx(math.tan(math.radians(15.0)), rel=0.02)
+    assert m["s"] == pytest.approx(0.8)
+    I_inf = (math.tan(math.radians(22.0)) - math.tan(math.radians(15.0))) / 0.8
+    assert m["I_inf"] == pytest.approx(I_inf, rel=0.1)  # depth average of the discrete profile
+    assert abs(m["v_rise"]) < 0.02
+    short = t <= 2.0 * T1
+    cut = study.measure_run(dict(row, times=t[short].tolist(), vbar=v[short].tolist(), duration=2.0 * T1))
+    assert cut["v_rise"] > 0.02  # still accelerating over its last fifth
