@@ -238,7 +238,7 @@ def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progr
     return rows
 
 
-def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_min: float = 0.1) -> dict:
+def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_min: float | None = None) -> dict:
     """The science outputs of one run, by the estimators of the T1 study and of the paper-flow summary:
 
     * ``T1`` [s]: ``warpgran.analysis.fit_t1_two_pass`` of the depth-averaged v(t), v_inf free, over
@@ -255,6 +255,7 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
     Missing inputs (no profiles file, too few points) give NaN."""
     from warpgran import analysis as an
 
+    mu_t_min = an.MU_T_MIN if mu_t_min is None else mu_t_min
     t, v = np.asarray(row["times"], float), np.asarray(row["vbar"], float)
     nan = float("nan")
     out = {"T1": nan, "beta": nan, "tan_theta_r": nan, "I_inf": nan, "v_surface": nan, "s": nan, "v_rise": nan}

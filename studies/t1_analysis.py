@@ -55,6 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
+from warpgran.analysis import MU_T_MIN
 from warpgran.paths import write_json
 
 DEFAULTS = dict(
@@ -63,7 +64,7 @@ DEFAULTS = dict(
     fit_t_min=0.25,  # [T1] start of the T1 fit window
     core=[0.1, 0.9],  # [h] depths of the per-depth fits and of s
     mu_smooth=5,  # profiles averaged per mu(I) point
-    mu_t_min=0.1,  # [T1_nom] start of the mu(I) window: the first instants after release are left out
+    mu_t_min=MU_T_MIN,  # [T1_nom] start of the mu(I) window: the first instants after release are left out
     mu_I_min=1e-4,  # smallest I in the mu(I) fit
     noslip_top=2.0,  # [d] excluded below the free surface in the no-slip fit
     noslip_bottom=1.0,  # [d] excluded above the top of the glued grains in the no-slip fit

@@ -333,7 +333,6 @@ def fit_mu_of_i(run, *, t_range=None, depth_range=CORE, mode: str = "depth_avera
         raise VizError(f"{run.path}: fit of Eq. (4): {e}; give theta_r and beta (--theta-r, --beta)") from None
 
 
-MU_T_MIN_FRACTION = 0.1  # the fit of Eq. (4) starts at 0.1 T1, as warpgran.analysis.summarize_run's
 
 
 def mu_t_range(run, ph: Phase) -> tuple:
@@ -342,7 +341,7 @@ def mu_t_range(run, ph: Phase) -> tuple:
     to the phase end; the whole phase where no T1 can be fitted or fewer than 3 instants would be left.
     The first instants (the layer at rest at the switch, the switch-on transient) are not in the liquid
     regime and would pull the line (the same rule as :func:`warpgran.analysis.summarize_run`)."""
-    from warpgran.analysis import fit_t1_two_pass
+    from warpgran.analysis import MU_T_MIN, fit_t1_two_pass
 
     run = combine(run)
     whole = (ph.t0, ph.t1)
@@ -358,7 +357,7 @@ def mu_t_range(run, ph: Phase) -> tuple:
             t1 = float(fit_t1_two_pass(t[ok], v[sel][ok], t_end=float(t[ok][-1]))["t1"])
         except (ValueError, RuntimeError, FloatingPointError, IndexError, np.linalg.LinAlgError):
             return whole
-    t_min = ph.t0 + MU_T_MIN_FRACTION * t1
+    t_min = ph.t0 + MU_T_MIN * t1
     if not (math.isfinite(t1) and t1 > 0) or np.sum(sel & (run.time >= t_min)) < 3:
         return whole
     return (t_min, ph.t1)

@@ -442,10 +442,14 @@ def _safe(fn, *a, **k):
 
 
 STEADY_RISE = 0.02  # a steady window: the mean velocity changes by less than 2 % over it
+# The mu(I) fits of a transient start at MU_T_MIN T1: the first instants after release (the layer at rest at the
+# switch, stresses not yet relaxed to the rheology) bias beta by 15-20 % on the paper's scene at quartz stiffness
+# (docs/results/t1_study.md). Used here, by warpgran.viz.figures and by the studies (t1_analysis, speed_accuracy).
+MU_T_MIN = 0.1
 
 
 def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float = 9.81, label: str = "",
-                  steady_fraction: float = 0.25, t1_start_fraction: float = 0.25, mu_t_min_fraction: float = 0.1,
+                  steady_fraction: float = 0.25, t1_start_fraction: float = 0.25, mu_t_min_fraction: float = MU_T_MIN,
                   mu_t_max_t1: float = 4.0, exclude_top: float | None = None) -> dict:
     """JSON-able summary of one run accelerating from rest at the slope of its first profile (the first
     constant-slope phase of the record is used; a later phase, e.g. the deceleration of paper_fig2, is ignored).
@@ -738,4 +742,4 @@ def paper_table(summary: dict, *, steady: dict | None = None, repose: dict | Non
 __all__ = ["PAPER", "MODES", "MuIFit", "line_fit", "fit_mu_of_I", "fit_mu_of_I_steady", "fit_mu_of_I_profiles",
            "stack", "beta_from_t1", "bagnold_shape", "bagnold_fit", "surface_velocity", "fit_t1", "fit_t1_two_pass",
            "breathing_period", "whole_periods_window", "mean_velocity", "summarize_run", "steady_estimator",
-           "combine_seeds", "write_summary", "paper_table", "SUMMARY_FORMAT"]
+           "combine_seeds", "write_summary", "paper_table", "SUMMARY_FORMAT", "MU_T_MIN", "STEADY_RISE"]
