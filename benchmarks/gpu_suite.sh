@@ -10,6 +10,7 @@
 #                                                                    (issue 14 item 5: the model variants at 24 d)
 #     bash benchmarks/gpu_suite.sh 560 bench_sort                    (issue 19: spatial sorting at 1M grains, before/after)
 #     bash benchmarks/gpu_suite.sh 560 trade                         (issue 16: the trade study, 24 d at 20 deg; a rerun continues)
+#     STUDY_SPEC=studies/specs/hstop_gpu.toml bash benchmarks/gpu_suite.sh 300 study   (h_stop(theta), 60 thin runs, ~4 min)
 # Warp in one call: `bash benchmarks/gpu_bundle.sh` here packs it into .gpu/one (62 MB), then carry [".gpu/one"] with
 #     mkdir -p /tmp/site && xz -d < .gpu/one/warp.tar.xz | tar x -C /tmp/site && export PYTHONPATH=/tmp/site:$PWD && ...
 # Each part runs under `timeout` within the budget; logs and JSON go to $OUT; a summary is printed last, ending

@@ -362,6 +362,44 @@ def _collapse(ratio) -> dict | None:
                 min=float(r.min()), max=float(r.max()), within=float(np.mean(np.abs(r - 1) <= WITHIN)), target=WITHIN)
 
 
+def h_stop_brackets(rows: list[dict]) -> list[dict]:
+    """Per grain size and slope with at least one layer at rest: the runs at rest of each thickness, and the
+    bracket of h_stop(theta) [d] they give: above the thickest h whose every run came to rest, at or below the
+    thinnest h (thicker than that) with no run at rest (None when not measured)."""
+    groups: dict = {}
+    for r in rows:
+        if r.get("status") == "done" and "arrested" in r:
+            groups.setdefault((r["d"], r["theta"]), {}).setdefault(r["h_d"], []).append(bool(r["arrested"]))
+    out = []
+    for (d, theta), by_h in sorted(groups.items()):
+        if not any(any(v) for v in by_h.values()):
+            continue
+        hs = sorted(by_h)
+        all_rest = [h for h in hs if all(by_h[h])]
+        lower = max(all_rest) if all_rest else None
+        upper = next((h for h in hs if (lower is None or h > lower) and not any(by_h[h])), None)
+        out.append(dict(d=d, theta=theta, at_rest={f"{h:g}": [sum(by_h[h]), len(by_h[h])] for h in hs},
+                        h_stop_above=lower, h_stop_at_most=upper))
+    return out
+
+
+def h_stop_markdown(brackets: list[dict]) -> list[str]:
+    """Lines of the "Layers at rest" section of :func:`markdown` (none without a layer at rest)."""
+    if not brackets:
+        return []
+    L = ["", "## Layers at rest: h_stop", "",
+         "Runs whose layer came to rest (|vbar| over the last window below 0.05 √(g d)), per thickness "
+         "(at rest / runs), and the bracket of h_stop they give: the local μ(I) of Eq. 13 has no such "
+         "thickness, so the theory applies above it only.", "",
+         "| d [m] | θ [°] | at rest / runs, by h/d | h_stop/d |", "|---|---|---|---|"]
+    for b in brackets:
+        cnt = ", ".join(f"{h}: {k}/{n}" for h, (k, n) in b["at_rest"].items())
+        lo, hi = b["h_stop_above"], b["h_stop_at_most"]
+        br = ("> " + format(lo, "g") if lo is not None else "—") + (", ≤ " + format(hi, "g") if hi is not None else "")
+        L.append(f"| {b['d']:g} | {b['theta']:g} | {cnt} | {br} |")
+    return L
+
+
 def summarise(rows: list[dict], *, options: dict, name: str) -> dict:
     """The study of these rows (:func:`analyse_run`'s): the collapse on Eq. (13) and the power law over the
     fitted ones, with the counts."""
@@ -380,7 +418,8 @@ def summarise(rows: list[dict], *, options: dict, name: str) -> dict:
                 collapse_depth_averaged=collapse_da,
                 power_law=power, n_runs=len(rows), n_done=sum(r["status"] == "done" for r in rows),
                 n_steady=sum(bool(r.get("steady")) for r in rows),
-                n_arrested=sum(bool(r.get("arrested")) for r in rows), n_fitted=len(fit))
+                n_arrested=sum(bool(r.get("arrested")) for r in rows), n_fitted=len(fit),
+                h_stop=h_stop_brackets(rows))
 
 
 def _g(x, fmt=".3g"):
@@ -464,6 +503,7 @@ def markdown(study: dict, *, command: str | None = None, device: str | None = No
                  f"{_pm(r.get('beta'), r.get('beta_err'))} | {_g(r.get('tan_theta_r'))} | {_g(r.get('s'))} | "
                  f"{_g(r['h'] / d if r.get('h_noslip') is not None else None, '.2f')} | {_g(r['h_glued'] / d, '.2f')} | "
                  f"{r.get('steps') or '—'} | {_g(r.get('wall_s'), '.4g')} |")
+    L += h_stop_markdown(study.get("h_stop") or [])
     other = [r for r in rows if not r.get("fitted")]
     if other:
         L += ["", "## Not fitted", ""]

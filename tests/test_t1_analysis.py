@@ -284,3 +284,20 @@ def test_a_layer_that_comes_to_rest_is_reported_at_rest_not_merely_unsteady(tmp_
     study = ta.analyse_study(tmp_path)
     assert study["n_arrested"] == 1
     assert "| at rest |" in ta.markdown(study, command="x", device="cpu", date="2026-12-22")
+
+
+def test_h_stop_is_bracketed_by_the_layers_that_came_to_rest():
+    """The quartz study's pattern at 17 deg (12 and 16 d all at rest, 24 d one run of three, 32 d none): h_stop
+    lies above 16 d and at most at 32 d; a slope where nothing stopped is not listed."""
+    def r(h, theta, seed, rest):
+        return dict(status="done", d=0.1, theta=theta, h_d=h, seed=seed, arrested=rest)
+    rows = [r(12, 17, k, True) for k in range(3)] + [r(16, 17, k, True) for k in range(3)]
+    rows += [r(24, 17, 0, True), r(24, 17, 1, False), r(24, 17, 2, False)] + [r(32, 17, k, False) for k in range(3)]
+    rows += [r(48, 18, k, False) for k in range(3)] + [dict(status="incomplete", d=0.1, theta=17, h_d=8)]
+    (b,) = ta.h_stop_brackets(rows)
+    assert (b["d"], b["theta"]) == (0.1, 17)
+    assert b["at_rest"] == {"12": [3, 3], "16": [3, 3], "24": [1, 3], "32": [0, 3]}
+    assert b["h_stop_above"] == 16 and b["h_stop_at_most"] == 32
+    md = "\n".join(ta.h_stop_markdown(ta.h_stop_brackets(rows)))
+    assert "## Layers at rest: h_stop" in md and "| 0.1 | 17 | 12: 3/3, 16: 3/3, 24: 1/3, 32: 0/3 | > 16, ≤ 32 |" in md
+    assert ta.h_stop_markdown([]) == []
