@@ -535,14 +535,16 @@ def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float =
         notes.append(f"Bagnold fit failed: {err}")
     out["bagnold"] = bag
     # T1 per depth
-    if t1 is not None:
+    if t1 is not None:  # (no per-depth fit converging, e.g. a record too short: the median is NaN, no warning)
         cols = (p0.depth > 2 * d) & (p0.depth < p0.thickness - 2 * d)
         V = stack(acc, "velocity")[:, cols]
         from .theory import fit_exponential_t1_per_depth
 
         per = fit_exponential_t1_per_depth(tp, V, None, t_min=t1["t_min"], t_max=t_end)
         out["t1_per_depth"] = {"depth": p0.depth[cols].tolist(), "t1": per["t1"].tolist(),
-                               "t1_err": per["t1_err"].tolist(), "median": float(np.nanmedian(per["t1"])),
+                               "t1_err": per["t1_err"].tolist(),
+                               "median": float(np.nanmedian(per["t1"])) if np.isfinite(per["t1"]).any()
+                               else float("nan"),
                                "spread": float(np.nanstd(per["t1"], ddof=1)) if np.isfinite(per["t1"]).sum() > 1
                                else float("nan"), "t_min": t1["t_min"], "t_max": float(t_end)}
     # mu(I) estimators
