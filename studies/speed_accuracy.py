@@ -250,7 +250,7 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
     * over the profiles of the last ``tail`` of the run: ``I_inf`` (depth-averaged inertial number),
       ``v_surface`` [m/s] (surface bin), ``s`` (mean solid fraction 2 d below the surface to 2 d above the base),
       and ``v_rise``, the relative change of v over that window (straight-line fit): a run whose |v_rise| is
-      2 % or more has not reached its steady state, and its I_inf, v_surface are lower bounds;
+      ``warpgran.analysis.STEADY_RISE`` (2 %) or more has not reached its steady state, and its I_inf, v_surface are lower bounds;
     * the cost: steps and wall seconds per simulated second.
     Missing inputs (no profiles file, too few points) give NaN."""
     from warpgran import analysis as an
@@ -265,10 +265,8 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
             out["T1"] = float(an.fit_t1_two_pass(t, v, t_end=t_end, start_fraction=t1_start)["t1"])
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
             pass
-        last = t >= (1.0 - tail) * t_end
-        if last.sum() >= 3 and np.mean(v[last]) != 0:
-            slope = np.polyfit(t[last], v[last], 1)[0]
-            out["v_rise"] = float(slope * tail * t_end / np.mean(v[last]))
+        rise = an.velocity_rise(t, v, (1.0 - tail) * t_end, t_end)
+        out["v_rise"] = nan if rise is None else rise
         prof = Path(row.get("run_dir", "")) / "profiles.h5"
         if prof.exists():
             from warpgran import chute
@@ -287,8 +285,8 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
             T1 = out["T1"] if math.isfinite(out["T1"]) else float(row.get("t1_paper") or nan)
             if math.isfinite(T1):
                 try:
-                    fit = chute.fit_mu_of_I_profiles([p for p in allp if p.time > 0], mode="depth_averaged",
-                                                     t_range=(mu_t_min * T1, t_end), I_min=1e-4)
+                    fit = chute.fit_mu_of_I_profiles(allp, mode="depth_averaged", t_range=(mu_t_min * T1, t_end),
+                                                     I_min=1e-4)
                     out["beta"], out["tan_theta_r"] = float(fit.beta), float(fit.tan_theta_r)
                 except (ValueError, IndexError):
                     pass

@@ -269,15 +269,15 @@ def analyse_run(run_dir, *, options: dict | None = None) -> dict:
     if beta is not None and beta > 0 and row["s"] is not None and 0 < s_meas < 1:
         thr = row["theta_r"] if row["theta_r"] is not None and 0 < row["theta_r"] < 90 else 14.0
 
-        def pred(hh):
-            return t1_eq13(FlowParams.from_degrees(h=hh, d=d, theta=theta, theta_r=thr, beta=beta, s=s_meas,
+        def pred(hh, b=beta):
+            return t1_eq13(FlowParams.from_degrees(h=hh, d=d, theta=theta, theta_r=thr, beta=b, s=s_meas,
                                                    rho=rho, g=g))
 
         p1 = pred(h)
         row.update(t1_predicted=p1, t1_predicted_glued=pred(h_base),
                    t1_predicted_err=_f(p1 * beta_err / beta) if beta_err is not None else None)
-        if beta_da is not None and beta_da > 0:  # Eq. 13 is proportional to 1 / beta
-            row["t1_predicted_depth_averaged"] = p1 * beta / beta_da
+        if beta_da is not None and beta_da > 0:
+            row["t1_predicted_depth_averaged"] = pred(h, beta_da)
     if arrested:
         row["message"] = (f"at rest by t = {t_end:.4g} s (|vbar| over the last window of {W:.3g} s below "
                           f"0.05 sqrt(g d) = {v_min:.3g} m/s: thinner than h_stop at {theta:g} deg?): "

@@ -333,8 +333,6 @@ def fit_mu_of_i(run, *, t_range=None, depth_range=CORE, mode: str = "depth_avera
         raise VizError(f"{run.path}: fit of Eq. (4): {e}; give theta_r and beta (--theta-r, --beta)") from None
 
 
-
-
 def mu_t_range(run, ph: Phase) -> tuple:
     """(t_min, t_max) [s] of the instants of phase ``ph`` that the fit of Eq. (4) uses: from
     ph.t0 + 0.1 T1, T1 of the depth-averaged v(t) of the phase (:func:`warpgran.analysis.fit_t1_two_pass`),

@@ -448,6 +448,17 @@ STEADY_RISE = 0.02  # a steady window: the mean velocity changes by less than 2 
 MU_T_MIN = 0.1
 
 
+def velocity_rise(t, v, t0: float, t1: float) -> float | None:
+    """Relative change of v over t0 <= t <= t1, from a straight-line fit: slope (t1 - t0) / mean(v) (None with
+    fewer than 3 finite points or a zero mean). A steady window has |rise| < :data:`STEADY_RISE`."""
+    t, v = np.asarray(t, float), np.asarray(v, float)
+    tol = 1e-9 * max(1.0, abs(t0), abs(t1))
+    sel = (t >= t0 - tol) & (t <= t1 + tol) & np.isfinite(v)
+    if sel.sum() < 3 or not t1 > t0 or np.mean(v[sel]) == 0:
+        return None
+    return float(np.polyfit(t[sel], v[sel], 1)[0] * (t1 - t0) / np.mean(v[sel]))
+
+
 def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float = 9.81, label: str = "",
                   steady_fraction: float = 0.25, t1_start_fraction: float = 0.25, mu_t_min_fraction: float = MU_T_MIN,
                   mu_t_max_t1: float = 4.0, exclude_top: float | None = None) -> dict:
@@ -516,12 +527,11 @@ def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float =
               "N_over_weight": float(np.nanmean(st.normal_stress[bulk]) / np.nanmean(wa[bulk])),
               "mu_inf": float(np.nansum(st.shear_stress[bulk]) / np.nansum(st.normal_stress[bulk])),
               "N_std_over_mean": float(np.nanstd(Nt, ddof=1) / np.nanmean(Nt)) if len(Nt) > 1 else float("nan")}
-    # is the window steady? the rise of the mean velocity over it, from a straight-line fit of v(t)
-    inw = (ts >= w0 - 1e-9 * max(1.0, abs(w0))) & (ts <= w1 + 1e-9 * max(1.0, abs(w1))) & np.isfinite(vs)
-    if inw.sum() >= 3 and w1 > w0:
-        slope = np.polyfit(ts[inw], vs[inw], 1)[0]
-        steady["v_rise"] = float(slope * (w1 - w0) / np.mean(vs[inw]))
-        steady["reached"] = bool(abs(steady["v_rise"]) < STEADY_RISE)
+    # is the window steady? the rise of the mean velocity over it
+    rise = velocity_rise(ts, vs, w0, w1)
+    if rise is not None:
+        steady["v_rise"] = rise
+        steady["reached"] = bool(abs(rise) < STEADY_RISE)
         if not steady["reached"]:
             notes.append(f"steady window {w0:.4g}-{w1:.4g} s not steady: the mean velocity changes by "
                          f"{100 * steady['v_rise']:+.1f} % over it (|rise| >= {100 * STEADY_RISE:g} %)")
@@ -744,4 +754,5 @@ def paper_table(summary: dict, *, steady: dict | None = None, repose: dict | Non
 __all__ = ["PAPER", "MODES", "MuIFit", "line_fit", "fit_mu_of_I", "fit_mu_of_I_steady", "fit_mu_of_I_profiles",
            "stack", "beta_from_t1", "bagnold_shape", "bagnold_fit", "surface_velocity", "fit_t1", "fit_t1_two_pass",
            "breathing_period", "whole_periods_window", "mean_velocity", "summarize_run", "steady_estimator",
-           "combine_seeds", "write_summary", "paper_table", "SUMMARY_FORMAT", "MU_T_MIN", "STEADY_RISE"]
+           "combine_seeds", "write_summary", "paper_table", "SUMMARY_FORMAT", "MU_T_MIN", "STEADY_RISE",
+           "velocity_rise"]
