@@ -170,7 +170,17 @@ def knob_variants() -> list[dict]:
     changes += [(f"precision_{p}", {"precision": p}) for p in ("float32", "mixed")]
     changes += [("tangential_viscous", {"tangential": "viscous"}), ("kt_mindlin", {"tangential_stiffness": "mindlin"}),
                 ("rotation_off", {"rotation": False}), ("inertia_disk", {"inertia": "disk"})]
-    return [{"variant": name, "changed": kv, "knobs": {**REFERENCE, **kv}} for name, kv in changes]
+    out = [{"variant": name, "changed": kv, "knobs": {**REFERENCE, **kv}} for name, kv in changes]
+    for v in out:  # precision is a knob of the flow: its layers are prepared as the reference's (PREPARE_AS_REFERENCE)
+        if set(v["changed"]) <= PREPARE_AS_REFERENCE and v["changed"]:
+            v["prepare_knobs"] = dict(REFERENCE)
+    return out
+
+
+# Knobs whose variants start from layers prepared with the reference's knobs: a float32 layer at quartz stiffness
+# does not settle below K = KE/(M g d) = 1e-6 (its rounding floor; docs/benchmarks.md), so preparing it in its own
+# precision measures the preparation, not the flow (prepare_batch fails after its max_time).
+PREPARE_AS_REFERENCE = {"precision"}
 
 
 def overrides_of(knobs: dict) -> dict:
@@ -197,6 +207,9 @@ def knob_cases(scene_key: str, out: Path, *, seeds=(1, 2, 3), multiple: float = 
             c = dict(h=sc_["h"], d=0.1, theta=sc_["theta"], seed=int(seed), duration=multiple * T1,
                      every=min(1.0, T1 / 25.0), t1_paper=T1, precision=v["knobs"]["precision"],
                      overrides=overrides_of(v["knobs"]), variant=v["variant"], changed=v["changed"], scene_key=scene_key)
+            if "prepare_knobs" in v:
+                c["prepare_overrides"] = overrides_of(v["prepare_knobs"])
+                c["prepare_precision"] = v["prepare_knobs"]["precision"]
             c["run_dir"] = Path(out) / scene_key / v["variant"] / case_name(c)
             cases.append(c)
     return cases
@@ -230,12 +243,38 @@ def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progr
         left = None if wall is None else wall - (time.perf_counter() - t0)
         if left is not None and left <= 0:
             break
-        got = run_batch(group, device=device, workdir=workdir, progress=progress, wall_limit=left)
+        workdir.mkdir(parents=True, exist_ok=True)
+        try:
+            if "prepare_overrides" in group[0]:
+                prepare_as(group, device=device, progress=progress)
+            got = run_batch(group, device=device, workdir=workdir, progress=progress, wall_limit=left)
+        except RuntimeError as e:  # the variant cannot prepare or start (prepare_batch): a result, recorded
+            msg = (str(e).splitlines() or [type(e).__name__])[0][:300]
+            got = [dict(status="failed", message=msg, times=[], vbar=[], wall_s=float("nan")) for _ in group]
         for c, r in zip(group, got):
             r.update({k: (str(v) if isinstance(v, Path) else v) for k, v in c.items()})
         write_json(done, got)
         rows += got
     return rows
+
+
+def prepare_as(group, *, device: str, progress=None) -> None:
+    """Write each case's ``run_dir/prepared.npz`` from layers sedimented with the case's ``prepare_overrides`` and
+    ``prepare_precision`` (the reference's knobs) instead of its own, unless all exist; ``run_batch`` then starts
+    the flows from them."""
+    from warpgran.batch import case_scene, prepare_batch
+    from warpgran.chute import write_prepared
+
+    paths = [Path(c["run_dir"]) / "prepared.npz" for c in group]
+    if all(p.exists() for p in paths):
+        return
+    scenes = [case_scene({**c, "overrides": c["prepare_overrides"], "precision": c["prepare_precision"]})
+              for c in group]
+    prepared = prepare_batch(scenes, device=device, progress=progress)
+    for p, s, g in zip(paths, scenes, prepared):
+        p.parent.mkdir(parents=True, exist_ok=True)
+        write_prepared(p, scene=s, arrays=g, device=device,
+                       meta=dict(ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"], prepared_as="reference"))
 
 
 def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_min: float | None = None) -> dict:
@@ -427,16 +466,36 @@ def within_table(errors: list[dict], *, metric: str = "T1", tolerances=(0.01, 0.
     return "\n".join(lines) + "\n"
 
 
+def failed_table(rows) -> str:
+    """Markdown: the variants whose runs failed (the engine's stop: overlap, blow-up, a layer that cannot settle),
+    per scene and variant the seeds that failed and the first message; empty when none failed."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r.get("scene_key", "?"), r.get("variant", "?")), []).append(r)
+    if not groups:
+        return ""
+    lines = ["Variants that failed (the engine stopped them; no science outputs):", "",
+             "| scene | variant | changed | seeds failed | first message |", "|---|---|---|---|---|"]
+    for (scene, variant), rs in sorted(groups.items()):
+        changed = ", ".join(f"{k}={v}" for k, v in (rs[0].get("changed") or {}).items())
+        seeds = ",".join(str(r.get("seed", "?")) for r in rs)
+        msg = str(rs[0].get("message", "")).replace("|", "/")
+        lines.append(f"| {scene} | {variant} | {changed} | {seeds} | {msg} |")
+    return "\n".join(lines) + "\n"
+
+
 def analyze(out: Path, *, figure=None, table=None) -> list[dict]:
     """Read every OUT/*/*/rows.json, measure the runs, and write the error table / Pareto figure."""
-    rows = []
+    rows, failed = [], []
     for f in sorted(Path(out).glob("*/*/rows.json")):
         for r in json.loads(f.read_text()):
             if r.get("status") == "done":
                 rows.append({**r, **measure_run(r)})
+            elif r.get("status") == "failed":
+                failed.append(r)
     errors = errors_against_reference(summarize(rows))
     if table:
-        Path(table).write_text(markdown_table(errors) + "\n" + within_table(errors))
+        Path(table).write_text(markdown_table(errors) + "\n" + within_table(errors) + "\n" + failed_table(failed))
     if figure:
         pareto_figure(errors, figure)
     return errors

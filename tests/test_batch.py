@@ -127,6 +127,30 @@ def test_a_batch_resumed_from_its_checkpoint_is_bit_identical(tmp_path):
         assert len(m1.profiles) == len(m2.profiles) == m1.end_step // m1.every + 1
 
 
+def test_a_batch_resumed_after_its_layer_dilated_keeps_the_bins_of_its_first_profiles(tmp_path):
+    """The paper's 175 s flow stopped on a card with "all input arrays must have the same shape" at its first
+    checkpoint after a resume: the continuation's profiler took its bins from the dilated layer it was restored
+    to (more bins than the profiles recorded from the layer at rest)."""
+    a = _scene(scene={"seed": 5})
+    kw = dict(device="cpu", durations=[500 * a.dt], every=[100 * a.dt], profile_every=1)
+    part = Batch.from_scenes([a], **kw)
+    part.run(max_steps=250)
+    bins = part.profiler(0).n_bins
+    pos = part.last_good.position.numpy()
+    pos[~part.model.fixed_np, 1] += 4.0 * a.diameter  # the layer 4 d higher than at rest: dilated
+    part.last_good.position.assign(pos)
+    ck = part.write_checkpoint(tmp_path / "b.ckpt.npz")
+    fresh = Batch.from_scenes([a], **kw)
+    assert fresh.profiler(0).n_bins == bins  # built from the layer at rest: the check below is not vacuous
+    again = Batch.from_scenes([a], **kw)
+    again.restore(ck)
+    assert again.profiler(0).n_bins == bins
+    again.run()
+    again.write_checkpoint(tmp_path / "c.ckpt.npz")  # stacks the first part's profiles with the continuation's
+    depth = {p.depth.shape for p in again.members[0].profiles}
+    assert depth == {(bins,)}
+
+
 def test_run_batch_prepares_runs_and_resumes_study_cases(tmp_path):
     from warpgran.batch import run_batch
 
@@ -234,3 +258,14 @@ def test_time_averaged_batch_profiles_average_the_chunks_of_each_interval():
     assert pa[1].n_samples == 2 and pa[2].n_samples == 2  # two chunks of 200 steps per 400-step interval
     # the averaged mass profile lies between those of the two sampled instants (bins fixed over an interval)
     assert np.nansum(pa[2].mass) == pytest.approx(np.nansum(ps[2].mass), rel=0.05)
+
+
+def test_prepare_batch_that_runs_out_of_time_says_which_phase_failed_and_the_fix():
+    """Its message once printed K = [0. 0. 0.] > 1e-06: the drag had converged, the relaxation after it had not."""
+    from warpgran.batch import prepare_batch
+
+    a = _scene(scene={"seed": 7})
+    with pytest.raises(RuntimeError) as e:
+        prepare_batch([a], device="cpu", max_time=20 * a.dt)
+    msg = str(e.value)
+    assert "with the drag on" in msg and "raise max_time" in msg and "\n" not in msg, msg

@@ -133,3 +133,50 @@ def test_measure_run_gives_the_rheology_and_steady_state_of_the_theorys_own_flow
     short = t <= 2.0 * T1
     cut = study.measure_run(dict(row, times=t[short].tolist(), vbar=v[short].tolist(), duration=2.0 * T1))
     assert cut["v_rise"] > 0.02  # still accelerating over its last fifth
+
+
+def test_a_variant_that_cannot_prepare_is_a_failed_row_named_in_the_table_and_the_study_goes_on(study, tmp_path,
+                                                                                                 monkeypatch):
+    """On an H100 (2026-12-22) the float32 variant's layers did not settle (prepare_batch's RuntimeError) and the
+    whole trade study stopped with it; now the variant's rows say failed, with the engine's message."""
+    import json
+
+    import warpgran.batch as wb
+
+    pick = [v for v in study.knob_variants() if v["variant"] in ("reference", "E1e7_fixed", "precision_float32")]
+    cases = study.knob_cases("h24_th20", tmp_path, seeds=(1, 2), variants=pick)
+    prepared_as = []
+
+    def fake_run_batch(group, **kw):
+        if group[0]["variant"] == "E1e7_fixed":
+            raise RuntimeError("prepare_batch: not at rest after 29.1 s: the drag brings K to ...")
+        return [dict(status="done", message="", times=[0.0], vbar=[0.0], wall_s=1.0) for _ in group]
+
+    monkeypatch.setattr(wb, "run_batch", fake_run_batch)
+    monkeypatch.setattr(study, "prepare_as", lambda group, **kw: prepared_as.append(group[0]["variant"]))
+    rows = study.run_knobs(cases, device="cpu", out=tmp_path)
+    status = {(r["variant"], r["seed"]): r["status"] for r in rows}
+    assert status == {("reference", 1): "done", ("reference", 2): "done", ("E1e7_fixed", 1): "failed",
+                      ("E1e7_fixed", 2): "failed", ("precision_float32", 1): "done", ("precision_float32", 2): "done"}
+    assert prepared_as == ["precision_float32"]  # only precision variants start from the reference's layers
+    saved = json.loads((tmp_path / "h24_th20" / "E1e7_fixed" / "rows.json").read_text())
+    assert all(r["status"] == "failed" and "not at rest" in r["message"] for r in saved)
+    table = study.failed_table([r for r in rows if r["status"] == "failed"])
+    assert "E1e7_fixed" in table and "1,2" in table and "not at rest" in table and "reference" not in table
+    assert study.failed_table([]) == ""
+
+
+def test_a_precision_variant_starts_from_layers_prepared_in_the_reference_precision(study, tmp_path):
+    from warpgran.batch import run_batch
+    from warpgran.chute import load_prepared
+
+    cases = [dict(h=4, d=0.1, theta=22, seed=s, youngs_modulus=2.0e7, precision="float32", duration=0.1,
+                  every=0.05, box_length=12, run_dir=tmp_path / f"r{s}", prepare_overrides={},
+                  prepare_precision="float64") for s in (1, 2)]
+    study.prepare_as(cases, device="cpu")
+    for c in cases:
+        z = load_prepared(c["run_dir"] / "prepared.npz")
+        assert z["scene"]["scene"]["precision"] == "float64" and z["meta"]["prepared_as"] == "reference"
+        assert z["meta"]["ke_ratio"] < 1e-6
+    rows = run_batch(cases, device="cpu", workdir=tmp_path / "w")  # finds them: no preparation of its own
+    assert [r["status"] for r in rows] == ["done", "done"] and rows[0]["vbar"][-1] > 0.0

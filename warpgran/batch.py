@@ -417,12 +417,15 @@ class Batch:
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(s[:, 1] > 0, s[:, 0] / s[:, 1], np.nan)
 
-    def profiler(self, k: int):
+    def profiler(self, k: int, *, n_bins: int | None = None):
+        """Member ``k``'s SlabProfiler, made on first use; its bins reach from y = 0 to above the surface of the
+        state it is made from, so :meth:`restore` passes the bin count of the checkpoint's profiles (``n_bins``):
+        a layer that dilated while flowing would otherwise give the continuation more bins than the first part."""
         m = self.members[k]
         if m.profiler is None:
             mask = np.zeros(self.model.n, bool)
             mask[m.start:m.stop] = True
-            m.profiler = ms.SlabProfiler(_MemberView(self, m), dy=self._dy, grains=mask)
+            m.profiler = ms.SlabProfiler(_MemberView(self, m), dy=self._dy, grains=mask, n_bins=n_bins)
         return m.profiler
 
     def _sample(self) -> None:
@@ -547,7 +550,7 @@ class Batch:
                 m.slope = float(d["slope"])
             m.profiles = []
             if f"p{k}_time" in z:
-                pr = self.profiler(k)
+                pr = self.profiler(k, n_bins=z[f"p{k}_{PROFILE_FIELDS[0]}"].shape[1])
                 for i in range(len(z[f"p{k}_time"])):
                     f = {f: z[f"p{k}_{f}"][i] for f in PROFILE_FIELDS}
                     m.profiles.append(ms.Profile(time=float(z[f"p{k}_time"][i]), step=int(z[f"p{k}_step"][i]),
@@ -629,15 +632,20 @@ def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rat
                 progress(f"prepare: t = {b.time:.3f} s, max K = {K.max():.3e} (drag on)")
             if np.all(K < ke_tol):
                 break
-        if b.time >= max_time:
-            raise RuntimeError(f"prepare_batch: not at rest after {b.time:.3g} s (K = {np.array2string(K, precision=2)}"
-                               f" > {ke_tol:g})")
+        if not np.all(K < ke_tol):
+            raise RuntimeError(f"prepare_batch: not at rest after {b.time:.3g} s with the drag on (K = "
+                               f"{np.array2string(K, precision=2)} > {ke_tol:g}); raise max_time")
         b.run(max_steps=max(1, int(round(relax_time / dt))))
-        K = _ke_per_scene(b)
+        K_drag, K = K, _ke_per_scene(b)
         if progress:
             progress(f"prepare: t = {b.time:.3f} s, max K = {K.max():.3e} (drag off)")
         if np.all(K < ke_tol):
             break
+        if b.time >= max_time:
+            raise RuntimeError(f"prepare_batch: not at rest after {b.time:.3g} s: the drag brings K to "
+                               f"{np.array2string(K_drag, precision=2)}, but {relax_time:.3g} s without it K is "
+                               f"{np.array2string(K, precision=2)} > {ke_tol:g} (a layer that cannot settle, e.g. "
+                               f"the rounding floor of float32 at this stiffness: use 'mixed' or 'float64')")
     if any(m.status == "failed" for m in b.members):
         bad = [m.message for m in b.members if m.status == "failed"]
         raise RuntimeError("prepare_batch: " + "; ".join(bad))
@@ -701,7 +709,8 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     interval's chunks with ``average_profiles``), run_dir, and optionally scene, dim, width, box_length
     (``case_scene``). Writes
     per case ``run_dir/prepared.npz``, ``vbar.npz`` (times [s], vbar [m/s]), ``profiles.h5`` and returns one
-    dict per case: status ("done" | "failed" | "incomplete": ``wall_limit`` [s] reached; rerun to continue from
+    dict per case: status ("done" | "failed" | "incomplete": ``wall_limit`` [s] of the whole call, preparation and
+    restore included, reached; rerun to continue from
     ``workdir/batch.ckpt.npz``), message, times, vbar, n_grains, steps, wall_s, dt, h_base [m] (top of the glued
     base), surface [m] (last profile). ``solver_options``: how the solver steps (``warpgran.solver.SolverOptions``)."""
     from .checkpoint import CheckpointError
@@ -739,6 +748,8 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
         if progress is not None:
             progress(batch)
 
+    if wall_limit is not None:  # the limit is of this call: preparation, compilation and restore count
+        wall_limit = max(0.0, wall_limit - (_time.perf_counter() - t0))
     b.run(progress=report, checkpoint=ck, wall_limit=wall_limit)
     rows = []
     for c, m, p in zip(cases, b.members, dirs):
