@@ -158,6 +158,18 @@ SCENES = {"h96_th17": dict(h=96.0, theta=17.0), "h24_th20": dict(h=24.0, theta=2
 METRICS = ("T1", "beta", "tan_theta_r", "I_inf", "v_surface", "s")
 
 
+PRESETS = ("fast", "balanced")  # scene.preset (warpgran/scenes/presets/): several knobs at once; "paper" is REFERENCE
+
+
+def preset_knobs(name: str) -> dict:
+    """The knobs a scene preset sets ({knob: value}, ``KNOB_KEYS`` names), from warpgran/scenes/presets/NAME.toml."""
+    from warpgran import scene as sc
+
+    keys = sc.preset(name)
+    by_key = {v: k for k, v in KNOB_KEYS.items()}
+    return {by_key[(sec, key)]: value for sec, kv in keys.items() for key, value in kv.items()}
+
+
 def knob_variants() -> list[dict]:
     """The variants of the trade study: {"variant": name, "changed": {knob: value}, "knobs": all knobs}."""
     changes = [("reference", {})]
@@ -170,6 +182,7 @@ def knob_variants() -> list[dict]:
     changes += [(f"precision_{p}", {"precision": p}) for p in ("float32", "mixed")]
     changes += [("tangential_viscous", {"tangential": "viscous"}), ("kt_mindlin", {"tangential_stiffness": "mindlin"}),
                 ("rotation_off", {"rotation": False}), ("inertia_disk", {"inertia": "disk"})]
+    changes[1:1] = [(f"preset_{name}", preset_knobs(name)) for name in PRESETS]  # measured first: their headers
     out = [{"variant": name, "changed": kv, "knobs": {**REFERENCE, **kv}} for name, kv in changes]
     for v in out:  # precision is a knob of the flow: its layers are prepared as the reference's (PREPARE_AS_REFERENCE)
         if set(v["changed"]) <= PREPARE_AS_REFERENCE and v["changed"]:

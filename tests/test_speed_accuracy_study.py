@@ -23,7 +23,13 @@ def test_variants_cover_every_knob_value_of_the_issue_one_knob_at_a_time(study):
             seen.setdefault(k, set()).add(val)
         changed = {k for k in v["knobs"] if v["knobs"][k] != study.REFERENCE[k]}
         assert changed <= set(v["changed"]) and (changed or v["variant"] == "reference")
-        # one knob at a time, except E with its damping rule
+        # one knob at a time, except E with its damping rule, and the scene presets (several knobs, as shipped)
+        if v["variant"].startswith("preset_"):
+            from warpgran import scene as sc
+
+            keys = sc.preset(v["variant"][len("preset_"):])
+            assert {v["knobs"][k] for k in changed} <= {x for kv in keys.values() for x in kv.values()} and changed
+            continue
         assert len(changed) <= 1 or changed == {"youngs_modulus", "damping_rule"}
     assert seen["youngs_modulus"] == {1e7, 1e8, 1e9, 1.31e10}
     assert seen["dt_factor"] == {0.05, 0.1, 0.2, 0.3}
