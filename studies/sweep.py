@@ -371,8 +371,12 @@ def estimate_grains(case: dict) -> int:
 
 
 def batch_key(case: dict) -> tuple:
-    """What the scenes of one batch share: base scene, d, Young's modulus, precision (one dt per batch)."""
-    return (case["scene"], case["d"], case.get("youngs_modulus"), case["precision"])
+    """What the scenes of one batch must share: the engine's ``warpgran.batch.batch_key`` of the case's scene (one
+    time step, one set of kernels and contact coefficients, one box), so that cases from different scene files
+    that differ only per scene (base, packing, seed, slope) share a batch."""
+    from warpgran.batch import batch_key as engine_key
+
+    return engine_key(case_scene(case))
 
 
 def pack(cases: list[dict], *, max_grains: int, max_scenes: int = 256, grains=None) -> list[list[dict]]:

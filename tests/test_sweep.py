@@ -114,18 +114,22 @@ def test_paper_spec_expands_to_the_papers_set_once_each_in_units_of_eq13(tmp_pat
 
 
 def test_pack_keeps_d_youngs_modulus_and_precision_apart_and_fills_to_max_grains():
+    base, dense = (str(ROOT / "studies" / "specs" / "variants" / f"{v}.toml") for v in ("baseline", "dense_base"))
     cases = []
-    for i, (d, E, prec) in enumerate([(0.1, 1e7, "mixed")] * 5 + [(0.3, 1e7, "mixed")] * 2 + [(0.1, 2e7, "mixed")]
-                                     + [(0.1, 1e7, "float64")]):
-        cases.append(dict(run_id=f"r{i}", scene="s", d=d, youngs_modulus=E, precision=prec, duration=float(10 - i),
-                          n=400 if i != 2 else 2000))
+    for i, (scene, d, E, prec) in enumerate([(base, 0.1, 1e7, "mixed")] * 4 + [(dense, 0.1, 1e7, "mixed")]
+                                            + [(base, 0.3, 1e7, "mixed")] * 2 + [(base, 0.1, 2e7, "mixed")]
+                                            + [(base, 0.1, 1e7, "float64")]):
+        cases.append(dict(run_id=f"r{i}", scene=scene, h=12, d=d, theta=20, seed=1 + i, youngs_modulus=E,
+                          precision=prec, duration=float(10 - i), n=400 if i != 2 else 2000))
     batches = sweep.pack(cases, max_grains=1000, max_scenes=2, grains=lambda c: c["n"])
     for b in batches:
         assert len({sweep.batch_key(c) for c in b}) == 1
         assert len(b) <= 2 and (sum(c["n"] for c in b) <= 1000 or len(b) == 1)
     assert sorted(c["run_id"] for b in batches for c in b) == sorted(c["run_id"] for c in cases)
-    first = [b for b in batches if sweep.batch_key(b[0]) == ("s", 0.1, 1e7, "mixed")]
+    # another base (a per-scene difference) shares the batch; another d, E or precision does not
+    first = [b for b in batches if sweep.batch_key(b[0]) == sweep.batch_key(cases[0])]
     assert [[c["run_id"] for c in b] for b in first] == [["r0", "r1"], ["r2"], ["r3", "r4"]]  # longest first
+    assert len(batches) == 3 + 1 + 1 + 1
 
 
 def test_local_and_dask_executors_give_the_same_results(tmp_path):
