@@ -330,8 +330,7 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
                 avg = ms.average(profiles)
                 out["I_inf"] = ms.depth_average(avg, "inertial_number")
                 out["v_surface"] = float(np.mean([chute.surface_velocity(p) for p in profiles]))
-                d = profiles[0].d
-                bulk = (avg.depth > 2 * d) & (avg.depth < avg.thickness - 2 * d)
+                bulk = an.bulk_mask(avg.depth, avg.thickness, profiles[0].d)
                 if bulk.any():
                     out["s"] = float(np.nanmean(avg.solid_fraction[bulk]))
             T1 = out["T1"] if math.isfinite(out["T1"]) else float(row.get("t1_paper") or nan)

@@ -79,6 +79,17 @@ PAPER = {
 
 MODES = ("per_depth", "depth_averaged", "pooled", "steady")
 
+#: The bulk of a flowing layer: depths more than BULK_MARGIN grain diameters below the free surface and above the
+#: base (the surface's dilute bins and the base's layering excluded); where s, I_inf and N are averaged.
+BULK_MARGIN = 2.0
+
+
+def bulk_mask(depth, thickness: float, d: float, *, margin: float = BULK_MARGIN) -> np.ndarray:
+    """The bins of ``depth`` [m] (below the surface) in the bulk of a layer ``thickness`` [m] thick of grains of
+    diameter ``d`` [m]: margin d < depth < thickness - margin d."""
+    depth = np.asarray(depth, float)
+    return (depth > margin * d) & (depth < thickness - margin * d)
+
 
 # ----------------------------------------------------------------------------- mu(I)
 
@@ -508,14 +519,13 @@ def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float =
     # steady window, breathing periods
     t_st0 = t_end - steady_fraction * (t_end - tp[0])
     win = [p for p in acc if p.time >= t_st0]
-    core = lambda p: (p.depth > 2 * d) & (p.depth < p.thickness - 2 * d)  # noqa: E731
-    Nt = np.array([np.nanmean(p.normal_stress[core(p)]) for p in win])
+    Nt = np.array([np.nanmean(p.normal_stress[bulk_mask(p.depth, p.thickness, d)]) for p in win])
     period = breathing_period([p.time for p in win], Nt)
     w0, w1, n_per = whole_periods_window(win[0].time, win[-1].time, period)
     win = [p for p in win if p.time >= w0 - 1e-9 * max(1.0, abs(w0))]
     st = pf.average(win)
     h = st.thickness
-    bulk = (st.depth > 2 * d) & (st.depth < h - 2 * d)
+    bulk = bulk_mask(st.depth, h, d)
     wa = pf.weight_above(st.depth, st.solid_fraction, rho=rho, g=g, theta_deg=theta)
     steady = {"window": [float(w0), float(w1)], "n_profiles": len(win), "breathing_period": period,
               "n_periods": n_per, "breathing_resolved": period is not None,
@@ -546,7 +556,7 @@ def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float =
     out["bagnold"] = bag
     # T1 per depth
     if t1 is not None:  # (no per-depth fit converging, e.g. a record too short: the median is NaN, no warning)
-        cols = (p0.depth > 2 * d) & (p0.depth < p0.thickness - 2 * d)
+        cols = bulk_mask(p0.depth, p0.thickness, d)
         V = stack(acc, "velocity")[:, cols]
         from .theory import fit_exponential_t1_per_depth
 

@@ -277,7 +277,7 @@ def prepare(scene, *, device: str = "cpu", path=None, ke_tol: float = 1e-6, drag
             break
     pr = ms.SlabProfiler(sim)
     p = pr.profile()
-    bulk = (p.depth > 2 * d) & (p.depth < p.thickness - 2 * d)
+    bulk = an.bulk_mask(p.depth, p.thickness, d)
     out = Prepared(sim=sim, path=Path(path) if path is not None else None, time=sim.time, steps=sim.step_count,
                    ke_ratio=K, ke_tol=ke_tol, thickness=p.thickness,
                    solid_fraction=float(np.mean(p.solid_fraction[bulk])) if bulk.any() else float("nan"))
