@@ -399,9 +399,11 @@ def pareto_front(points) -> list[int]:
     return sorted(keep, key=lambda i: pts[i][0])
 
 
-def pareto_figure(errors: list[dict], path, *, metrics=("T1", "I_inf"), scene: str | None = None) -> Path:
-    """Cost (wall seconds per simulated second) against |relative error| of each metric, one panel per metric, the
-    Pareto front joined and the reference's noise floor dashed."""
+def pareto_figure(errors: list[dict], path, *, metrics=("T1", "I_inf"), scene: str | None = None,
+                  reference: str = "reference") -> Path:
+    """Cost (wall seconds per simulated second) against |relative error| of each metric, one panel per metric, with
+    the error's uncertainty from both seed spreads, the Pareto front of the variants joined, the reference's cost
+    dotted and its noise floor (seed-to-seed spread) dashed; errors below 1e-3 are drawn at 1e-3."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -412,13 +414,20 @@ def pareto_figure(errors: list[dict], path, *, metrics=("T1", "I_inf"), scene: s
     for ax, m in zip(axes[0], metrics):
         pts = [(r["wall_per_sim_s"], r[m]["error"]) for r in rows]
         ok = [i for i, (c, e) in enumerate(pts) if np.isfinite(c) and np.isfinite(e) and c > 0]
+        ref = [i for i in ok if rows[i]["variant"] == reference]
+        ok = [i for i in ok if i not in ref]  # the reference's error is 0 by definition: a line at its cost
+        floor = 1e-3
         for i in ok:
             c, e = pts[i]
-            ax.scatter(c, max(abs(e), 1e-4), s=18)
-            ax.annotate(rows[i]["variant"], (c, max(abs(e), 1e-4)), fontsize=6, xytext=(3, 2),
-                        textcoords="offset points")
+            u = rows[i][m]["uncertainty"]
+            y = max(abs(e), floor)
+            ax.errorbar(c, y, yerr=[[min(u, y - 0.5 * floor)], [u]] if np.isfinite(u) else None, fmt="o", ms=4,
+                        capsize=2, lw=0.8)
+            ax.annotate(rows[i]["variant"], (c, y), fontsize=6, xytext=(3, 2), textcoords="offset points")
+        for i in ref:
+            ax.axvline(pts[i][0], ls=":", color="k", lw=0.8, label=f"{reference} (cost)")
         front = [ok[i] for i in pareto_front([pts[i] for i in ok])]
-        ax.plot([pts[i][0] for i in front], [max(abs(pts[i][1]), 1e-4) for i in front], "k-", lw=0.8,
+        ax.plot([pts[i][0] for i in front], [max(abs(pts[i][1]), floor) for i in front], "k-", lw=0.8,
                 label="Pareto front")
         floors = [r[m]["noise_floor"] for r in rows if np.isfinite(r[m]["noise_floor"])]
         if floors:
