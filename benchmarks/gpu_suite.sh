@@ -114,7 +114,7 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       part trade $(( l + 30 )) python -m warpgran.studies.speed_accuracy --knobs ${TRADE_SCENE:-h24_th20} \
         --device cuda:0 --out "$KEEP/trade" --wall "$l" --seeds ${TRADE_SEEDS:-1,2,3}
       part trade_analysis 120 python -m warpgran.studies.speed_accuracy --analyze "$KEEP/trade" \
-        --figure "$KEEP/trade/pareto.png" --table "$KEEP/trade/table.md"
+        --figure "$KEEP/trade/pareto.png" --table "$KEEP/trade/table.md" --runs "$KEEP/trade/runs.json"
       keep_tar trade "$KEEP/trade" ;;
     paper_flow)  # issue 14: the paper's flow at quartz stiffness, 4 seeds (17 -> 0 deg) + steady 18-20 deg, one batch
       # the batch's wall limit counts its whole call; 60 s for writing the profiles, 30 s for the summaries below

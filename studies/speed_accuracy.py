@@ -16,7 +16,7 @@ Contact level (the default command). Knobs, each varied alone around the paper's
 Flow level (issue 16, the trade study; runs on a GPU):
 
     python -m warpgran.studies.speed_accuracy --knobs h96_th17 --device cuda:0 --out results/sa [--wall 500] [--seeds 1,2,3]
-    python -m warpgran.studies.speed_accuracy --analyze results/sa [--figure pareto.png] [--table table.md]
+    python -m warpgran.studies.speed_accuracy --analyze results/sa [--figure pareto.png] [--table table.md] [--runs runs.json]
 
 ``knob_variants()`` lists the variants, each changing one knob (E with both damping rules together) from the
 reference: quartz E = 1.31e10 Pa, damping rule fixed, dt factor 0.1, float64, history friction, paper k_t,
@@ -505,8 +505,14 @@ def failed_table(rows) -> str:
     return "\n".join(lines) + "\n"
 
 
-def analyze(out: Path, *, figure=None, table=None) -> list[dict]:
-    """Read every OUT/*/*/rows.json, measure the runs, and write the error table / Pareto figure."""
+MEASURED = (*METRICS, "v_rise", "steps_per_sim_s", "wall_per_sim_s")  # what measure_run gives
+RUN_KEYS = ("scene_key", "variant", "seed", "status", "message", "n_grains", "steps", "wall_s", "dt", "device",
+            "batch_size")
+
+
+def analyze(out: Path, *, figure=None, table=None, runs=None) -> list[dict]:
+    """Read every OUT/*/*/rows.json, measure the runs, and write the error table / Pareto figure; ``runs``: a JSON
+    file of every run's measured outputs (``measure_run``) and identity (``RUN_KEYS``), failed runs included."""
     rows, failed = [], []
     for f in sorted(Path(out).glob("*/*/rows.json")):
         for r in json.loads(f.read_text()):
@@ -519,6 +525,10 @@ def analyze(out: Path, *, figure=None, table=None) -> list[dict]:
         Path(table).write_text(markdown_table(errors) + "\n" + within_table(errors) + "\n" + failed_table(failed))
     if figure:
         pareto_figure(errors, figure)
+    if runs:
+        keep = [{**{k: r.get(k) for k in RUN_KEYS}, **{m: r[m] for m in MEASURED if m in r}}
+                for r in rows + failed]
+        write_json(runs, {"runs": keep, "errors": errors})
     return errors
 
 
@@ -533,6 +543,7 @@ def main(argv=None):
     p.add_argument("--analyze", type=Path, help="measure and tabulate the runs under this directory")
     p.add_argument("--figure")
     p.add_argument("--table")
+    p.add_argument("--runs", help="with --analyze: a JSON file of every run's measured outputs")
     a = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     if a.knobs:
@@ -542,7 +553,7 @@ def main(argv=None):
                                                  for k in ("done", "incomplete", "failed")))
         return
     if a.analyze:
-        errors = analyze(a.analyze, figure=a.figure, table=a.table)
+        errors = analyze(a.analyze, figure=a.figure, table=a.table, runs=a.runs)
         print(markdown_table(errors))
         return
     out = {"dt_factor": dt_rows(a.device), "youngs_modulus": stiffness_rows(a.device), "skin": skin_rows(a.device),
