@@ -466,16 +466,24 @@ def markdown_table(errors: list[dict], *, metrics=METRICS) -> str:
     return "\n".join(lines) + "\n"
 
 
-def cheapest_within(errors: list[dict], metric: str, tolerance: float, *, scene: str) -> dict | None:
-    """The cheapest variant of ``scene`` whose |relative error of metric| <= tolerance (None if none)."""
-    ok = [r for r in errors if r["scene"] == scene and np.isfinite(r[metric]["error"])
-          and abs(r[metric]["error"]) <= tolerance]
+def cheapest_within(errors: list[dict], metric: str, tolerance: float, *, scene: str,
+                    reference: str = "reference") -> dict | None:
+    """The cheapest variant of ``scene`` whose relative error of ``metric`` is within ``tolerance`` at one standard
+    error: |error| + uncertainty <= tolerance (a mean inside the band is not enough when the seeds cannot tell); the
+    reference qualifies by definition. None if none does."""
+    def within(r):
+        e = r[metric]
+        return r["variant"] == reference or (np.isfinite(e["error"]) and np.isfinite(e["uncertainty"])
+                                             and abs(e["error"]) + e["uncertainty"] <= tolerance)
+
+    ok = [r for r in errors if r["scene"] == scene and within(r)]
     return min(ok, key=lambda r: r["wall_per_sim_s"]) if ok else None
 
 
 def within_table(errors: list[dict], *, metric: str = "T1", tolerances=(0.01, 0.02, 0.05, 0.1)) -> str:
-    """Markdown: "for METRIC within X %, use at least ..." per scene."""
-    lines = [f"| scene | {metric} within | cheapest variant | changed | wall s / sim s |", "|---|---|---|---|---|"]
+    """Markdown: "for METRIC within X % (at one standard error, ``cheapest_within``), use at least ..." per scene."""
+    lines = [f"| scene | {metric} within (error + 1 s.e.) | cheapest variant | changed | wall s / sim s |",
+             "|---|---|---|---|---|"]
     for scene in sorted({r["scene"] for r in errors}):
         for tol in tolerances:
             r = cheapest_within(errors, metric, tol, scene=scene)

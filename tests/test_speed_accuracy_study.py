@@ -97,6 +97,10 @@ def test_tables_name_the_cheapest_variant_within_each_tolerance(study):
     assert study.cheapest_within(errors, "T1", 0.05, scene="h96_th17")["variant"] == "same"
     assert study.cheapest_within(errors, "T1", 0.15, scene="h96_th17")["variant"] == "soft"
     assert study.cheapest_within(errors, "T1", 0.001, scene="h96_th17")["variant"] == "reference"
+    # a mean inside the band is not enough: 'soft' (+10 % +- 1.6 %) is not within 11 % at one standard error
+    soft = next(r for r in errors if r["variant"] == "soft")["T1"]
+    assert abs(soft["error"]) < 0.11 < abs(soft["error"]) + soft["uncertainty"]
+    assert study.cheapest_within(errors, "T1", 0.11, scene="h96_th17")["variant"] == "same"
     within = study.within_table(errors, tolerances=(0.05, 0.15))
     assert "| h96_th17 | 5 % | same |" in within and "| h96_th17 | 15 % | soft |" in within
 
