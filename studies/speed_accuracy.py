@@ -513,6 +513,7 @@ def failed_table(rows) -> str:
     return "\n".join(lines) + "\n"
 
 
+WITHIN_METRICS = ("T1", "beta", "I_inf", "v_surface")  # the "cheapest within X %" tables of analyze
 MEASURED = (*METRICS, "v_rise", "steps_per_sim_s", "wall_per_sim_s")  # what measure_run gives
 RUN_KEYS = ("scene_key", "variant", "seed", "status", "message", "n_grains", "steps", "wall_s", "dt", "device",
             "batch_size")
@@ -530,7 +531,8 @@ def analyze(out: Path, *, figure=None, table=None, runs=None) -> list[dict]:
                 failed.append(r)
     errors = errors_against_reference(summarize(rows))
     if table:
-        Path(table).write_text(markdown_table(errors) + "\n" + within_table(errors) + "\n" + failed_table(failed))
+        within = "\n".join(within_table(errors, metric=m) for m in WITHIN_METRICS)
+        Path(table).write_text(markdown_table(errors) + "\n" + within + "\n" + failed_table(failed))
     if figure:
         pareto_figure(errors, figure)
     if runs:
