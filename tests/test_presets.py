@@ -30,7 +30,7 @@ def test_scene_keys_win_over_the_preset_and_replace_applies_one():
     s = sc.from_dict({"scene": {"preset": "fast"}, "time": {"dt_factor": 0.05}})
     assert s.time.dt_factor == 0.05 and s.material.youngs_modulus == 1e8
     p = sc.default().replace(scene={"preset": "balanced"})
-    assert p.material.youngs_modulus == 1e9 and p.material.damping_rule == "restitution"
+    assert p.material.youngs_modulus == 1.31e10 and p.material.damping_rule == "fixed" and p.time.dt_factor == 0.3
     q = sc.default().replace(scene={"preset": "fast", "precision": "float64"})
     assert q.scene.precision == "float64" and q.time.dt_factor == 0.2
     # a scene read back from its own dict (checkpoints, batch) keeps its values

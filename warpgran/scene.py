@@ -535,7 +535,8 @@ NOTES = [
     "",
     "**Presets.** `scene.preset = \"paper\" | \"balanced\" | \"fast\"` sets youngs_modulus, damping_rule, "
     "dt_factor and precision from `warpgran/scenes/presets/NAME.toml` (keys in the scene win); each file's header "
-    "states its cost and its measured error (not yet measured: the trade study of issue 16 fills it in).",
+    "states its cost and its measured error (from the trade study, `docs/results/speed_accuracy.md`: so far its "
+    "parts alone, the presets as a whole are variants `preset_fast` and `preset_balanced` still to run).",
     "",
     "**Refused before a run.** A time step above `contact.stable_dt` (the message gives the largest "
     "`time.dt_factor`); numbers the precision cannot carry: grain masses or the contact force at the overlap cap "
