@@ -229,12 +229,14 @@ def knob_cases(scene_key: str, out: Path, *, seeds=(1, 2, 3), multiple: float = 
 
 
 def batch_groups(cases) -> list[list[dict]]:
-    """Cases grouped by ``warpgran.batch.batch_key`` of their scenes (what one batch must share)."""
+    """Cases grouped by variant and ``warpgran.batch.batch_key`` of their scenes (what one batch must share): the
+    seeds of a variant together, variants apart even where the engine could batch them (per-scene material), so
+    that each variant's cost is that of its own batch."""
     from warpgran.batch import batch_key, case_scene
 
     groups: dict = {}
     for c in cases:
-        groups.setdefault(batch_key(case_scene(c)), []).append(c)
+        groups.setdefault((c["variant"], batch_key(case_scene(c))), []).append(c)
     return list(groups.values())
 
 
@@ -250,7 +252,8 @@ def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progr
         done = workdir / "rows.json"
         if done.exists():
             got = json.loads(done.read_text())
-            if all(r["status"] != "incomplete" for r in got):
+            same = sorted(str(r.get("run_dir")) for r in got) == sorted(str(c["run_dir"]) for c in group)
+            if same and all(r["status"] != "incomplete" for r in got):
                 rows += got
                 continue
         left = None if wall is None else wall - (time.perf_counter() - t0)

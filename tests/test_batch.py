@@ -73,6 +73,52 @@ def test_3d_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit():
                 np.testing.assert_array_equal(x[key][m.start:m.stop], ref[key], err_msg=f"scene {k} {key}")
 
 
+@pytest.mark.parametrize("sort", [0, 64], ids=["unsorted", "sorted"])
+def test_scenes_of_other_friction_damping_stiffness_and_inertia_share_a_batch_each_bit_for_bit_alone(sort):
+    """Per-scene material (Features.scene_material): each scene's contact coefficients through its grains' scene
+    index, carried through the spatial sorter's permutations; each scene's own grain masses and inertia."""
+    from warpgran import measure as ms
+    from warpgran.batch import batch_key
+    from warpgran.solver import SolverOptions
+
+    a = _scene(scene={"seed": 3}, gravity={"theta": 25.0})
+    b = _scene(scene={"seed": 4}, material={"friction": 0.3, "damping": 0.4}, grains={"inertia": "disk"},
+               contact={"tangential_stiffness": "mindlin"}, packing={"height": 6.0}, gravity={"theta": 22.0})
+    c = _scene(scene={"seed": 5}, material={"friction": 0.8})
+    assert batch_key(a) == batch_key(b) == batch_key(c)
+    steps = 1600
+    opts = SolverOptions(sort_every=sort)
+    # still running at the comparison (a finished scene is frozen: its grains' inverse masses are zeroed)
+    batch = Batch.from_scenes([a, b, c], device="cpu", durations=[2 * steps * a.dt] * 3, every=[100 * a.dt] * 3,
+                              solver_options=opts)
+    assert batch.model.features.scene_material
+    batch.run(max_steps=steps)
+    assert batch.step_count == steps
+    x = batch.state.numpy()
+    for k, s in enumerate((a, b, c)):
+        sim = Simulation(s, device="cpu", solver_options=opts)
+        sim.run(steps, output_every=steps)
+        ref = sim.numpy()
+        assert not sim.model.features.scene_material
+        m = batch.members[k]
+        for key in ("position", "velocity", "angular_velocity"):
+            np.testing.assert_array_equal(x[key][m.start:m.stop], ref[key], err_msg=f"scene {k} {key}")
+        # the contact stress of the measurement kernels reads each scene's coefficients too
+        alone = ms.SlabProfiler(sim).profile()
+        inside = batch.profiler(k).profile(batch.state, time=batch.time, step=batch.step_count, slope=m.slope)
+        assert np.nanmax(alone.shear_stress) > 0.0
+        for f in ("normal_stress", "shear_stress", "solid_fraction"):
+            np.testing.assert_allclose(getattr(inside, f), getattr(alone, f), rtol=1e-12, atol=1e-12, err_msg=f)
+    va, vc = batch.members[0].vbar[-1], batch.members[2].vbar[-1]
+    assert va > 0.0 and vc != va  # the scenes flow, each by its own friction
+
+
+def test_a_batch_of_one_material_compiles_no_per_scene_lookup():
+    a, b = _scene(scene={"seed": 3}), _scene(scene={"seed": 4}, gravity={"theta": 18.0})
+    batch = Batch.from_scenes([a, b], device="cpu", durations=[10 * a.dt] * 2, every=[5 * a.dt] * 2)
+    assert not batch.model.features.scene_material and batch.model.scene_coefficients is None
+
+
 @pytest.mark.parametrize("cell_list", [True, False], ids=["cell_list", "hash_grid"])
 def test_two_scenes_of_different_size_and_slope_never_interact(cell_list):
     # the same seed: the two scenes' grains start at the same places, overlapping in space

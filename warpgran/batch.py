@@ -12,8 +12,12 @@ K such scenes in one model cost little more per step than one. ``Batch`` concate
 * the reference flow of the rebuild test has its own bins per scene.
 
 Scenes in one batch share what one time step and one set of compiled kernels fix: dimension, precision,
-contact law and coefficients (material), grain sizes, time step, box (periodic lengths), neighbour settings
-(``batch_key``). They differ in packing height, base (seed), seed, slope and schedule, duration and sampling.
+contact law and tangential model, grain diameter, time step, box (periodic lengths), neighbour settings
+(``batch_key``). They differ in packing height, base (seed), seed, slope and schedule, duration and sampling,
+and in material: each scene's grains take its density and inertia rule, and where the scenes' contact
+coefficients (k_n, k_t, c_n, mu, c_t: friction, damping, tangential stiffness) differ, the kernels are compiled
+with ``Features.scene_material`` and read each grain's coefficients through its scene index (one more load per
+grain per step; a batch of one material compiles the lookup away).
 
 A scene run inside a batch follows the same trajectory, bit for bit, as the same scene run alone (float64 and
 mixed on the CPU, tested: the same neighbour rows, sorted, and the same arithmetic per grain). A scene that
@@ -39,7 +43,6 @@ import warp as wp
 
 from . import measure as ms
 from .build import build
-from .contact import contact_coefficients, tangential_coefficient
 from .kernels import STATUS_OK, Features, feature_module
 from .model import Control, State, make_control, make_model, make_state
 from .solver import SimulationError, Solver, SolverOptions
@@ -51,12 +54,14 @@ PROFILE_FIELDS = ("velocity", "solid_fraction", "normal_stress", "shear_stress",
 
 def batch_key(scene) -> tuple:
     """What scenes of one batch must share (one time step, one set of kernels, one box): two scenes with equal
-    keys can be batched."""
+    keys can be batched. Not in it, each scene's own: its grains' density and inertia rule and its contact
+    coefficients (friction, damping, stiffness: ``Features.scene_material`` when they differ), its base, packing,
+    seed and slope schedule."""
     g = scene.grains
-    return (Features.from_scene(scene), round(scene.dt, 18), tuple(np.round(contact_coefficients(scene), 12)),
-            float(scene.box.length), float(getattr(scene.box, "width", 0.0)), float(g.diameter), float(g.density),
-            g.inertia, json.dumps(dataclasses.asdict(scene.neighbors), sort_keys=True), int(scene.max_neighbors),
-            float(scene.safety.max_overlap), float(tangential_coefficient(scene)))
+    return (Features.from_scene(scene), round(scene.dt, 18), float(scene.box.length),
+            float(getattr(scene.box, "width", 0.0)), float(g.diameter),
+            json.dumps(dataclasses.asdict(scene.neighbors), sort_keys=True), int(scene.max_neighbors),
+            float(scene.safety.max_overlap))
 
 
 @dataclasses.dataclass
@@ -154,8 +159,8 @@ class Batch:
         for i, key in enumerate(keys):
             if key != keys[0]:
                 raise ValueError(f"scene {i} ({names[i] if names else scenes[i].scene.name}) cannot share a batch "
-                                 "with scene 0: batches share dimension, precision, material, grain sizes, time "
-                                 "step, box and neighbour settings (warpgran.batch.batch_key)")
+                                 "with scene 0: batches share dimension, precision, contact law, grain diameter, "
+                                 "time step, box and neighbour settings (warpgran.batch.batch_key)")
         self.device = device
         self.scenes = scenes
         ref = scenes[0]
@@ -163,7 +168,8 @@ class Batch:
         index = np.repeat(np.arange(len(scenes)), sizes)
         cat = lambda key: np.concatenate([np.asarray(g[key], dtype=np.float64) for g in grains])  # noqa: E731
         fixed = np.concatenate([np.asarray(g["fixed"], bool) for g in grains])
-        self.model = make_model(ref, radius=cat("radius"), fixed=fixed, device=device, scene_index=index)
+        self.model = make_model(ref, radius=cat("radius"), fixed=fixed, device=device, scene_index=index,
+                                scenes=scenes)
         md = self.model
         dt = md.dt
         if state is None:
@@ -420,7 +426,9 @@ class Batch:
     def profiler(self, k: int, *, n_bins: int | None = None):
         """Member ``k``'s SlabProfiler, made on first use; its bins reach from y = 0 to above the surface of the
         state it is made from, so :meth:`restore` passes the bin count of the checkpoint's profiles (``n_bins``):
-        a layer that dilated while flowing would otherwise give the continuation more bins than the first part."""
+        a layer that dilated while flowing would otherwise give the continuation more bins than the first part.
+        Its contact stresses are those of a running member: a finished one is frozen (its grains' inverse masses
+        zeroed), so profile it before it finishes (the batch's own profiles are)."""
         m = self.members[k]
         if m.profiler is None:
             mask = np.zeros(self.model.n, bool)

@@ -38,6 +38,7 @@ def _kernels(features):
     contact_on = k.contact_on
     pair_scale = k.pair_scale
     Grains, Lists, ContactParams = k.Grains, k.Lists, k.ContactParams
+    coefficients = k.coefficients
 
     @kernel
     def image_update(x: wp.array(dtype=vec), prev: wp.array(dtype=vec), box: vec, image: wp.array2d(dtype=wp.int32)):
@@ -71,11 +72,7 @@ def _kernels(features):
         nbr_count = lists.count
         nbr_index = lists.index
         nbr_hist = lists.hist
-        kn = cp.kn
-        kt = cp.kt
-        cn = cp.cn
-        mu = cp.mu
-        ct = cp.ct
+        kn, kt, cn, mu, ct = coefficients(cp, i)
         imi = inv_mass[i]
         for s in range(nbr_index.shape[0]):
             partner[s, i] = -1

@@ -104,6 +104,7 @@ def _contact_slabs(features, ns) -> None:
     kernel = ns.kernel
     contact_on, pair_scale = ns.contact_on, ns.pair_scale
     Grains, Lists, ContactParams = ns.Grains, ns.Lists, ns.ContactParams
+    coefficients = ns.coefficients
 
     @kernel
     def contact_slabs(grains: Grains, lists: Lists, box: vec, cp: ContactParams,
@@ -119,11 +120,7 @@ def _contact_slabs(features, ns) -> None:
         nbr_count = lists.count
         nbr_index = lists.index
         nbr_hist = lists.hist
-        kn = cp.kn
-        kt = cp.kt
-        cn = cp.cn
-        mu = cp.mu
-        ct = cp.ct
+        kn, kt, cn, mu, ct = coefficients(cp, i)
         imi = inv_mass[i]
         if imi == F(0.0) or mass[i] == f64(0.0):
             return  # glued grains have no list; their contacts are in the mobile partner's list
@@ -208,6 +205,7 @@ def _contact_stress(features, ns) -> None:
     kernel = ns.kernel
     contact_on, pair_scale, ang_zero = ns.contact_on, ns.pair_scale, ns.ang_zero
     Grains, Lists, ContactParams = ns.Grains, ns.Lists, ns.ContactParams
+    coefficients = ns.coefficients
 
     @kernel
     def contact_stress(grains: Grains, volume: wp.array(dtype=F), lists: Lists, box: vec, cp: ContactParams,
@@ -225,11 +223,7 @@ def _contact_stress(features, ns) -> None:
         nbr_count = lists.count
         nbr_index = lists.index
         nbr_hist = lists.hist
-        kn = cp.kn
-        kt = cp.kt
-        cn = cp.cn
-        mu = cp.mu
-        ct = cp.ct
+        kn, kt, cn, mu, ct = coefficients(cp, i)
         if wp.static(FIXED):
             if inv_mass[i] == F(0.0):
                 pressure[i] = F(0.0)

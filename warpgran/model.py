@@ -73,6 +73,8 @@ class Model:
     n_scenes: int = 1
     scene_index_np: np.ndarray | None = field(default=None, repr=False)
     scene_start: tuple = ()
+    # per scene of a batch (rows k_n, k_t, c_n, mu, c_t; Features.scene_material when the rows differ); None: one set
+    scene_coefficients: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def dim(self) -> int:
@@ -146,10 +148,11 @@ class Control:
         self.gravity.assign(host)
 
 
-def make_model(scene, *, radius, fixed, device: str = "cpu", scene_index=None) -> Model:
+def make_model(scene, *, radius, fixed, device: str = "cpu", scene_index=None, scenes=None) -> Model:
     """A Model from a scene and per-grain radii [m] and glued flags. ``scene_index`` (per grain, 0..K-1,
-    contiguous and ascending) makes it a batch of K scenes that share ``scene``'s material, box and time step
-    (``warpgran.batch``)."""
+    contiguous and ascending) makes it a batch of K scenes that share ``scene``'s kernels, box and time step
+    (``warpgran.batch``); ``scenes`` (K of them, ``scene`` first) gives each its own grain density and inertia
+    rule and contact coefficients (k_n, k_t, c_n, mu, c_t: ``Features.scene_material`` where they differ)."""
     features = Features.from_scene(scene)
     if not features.fixed and np.any(fixed):
         features = Features(**{**features.__dict__, "fixed": True})
@@ -177,7 +180,25 @@ def make_model(scene, *, radius, fixed, device: str = "cpu", scene_index=None) -
     radius = np.asarray(radius, dtype=np.float64)
     fixed = np.asarray(fixed, dtype=bool)
     g = scene.grains
-    mass, inertia = grain_mass(radius, g.density, dim=scene.dim, inertia=g.inertia, thickness=g.diameter)
+    density = np.full(len(radius), float(g.density))
+    if scenes is not None and scene_index is not None and len(scenes) > 1:
+        if len(scenes) != batch["n_scenes"]:
+            raise ValueError(f"scenes: {len(scenes)} given for {batch['n_scenes']} scenes of scene_index")
+        idx = batch["scene_index_np"]
+        mass, inertia = np.empty(len(radius)), np.empty(len(radius))
+        for k_s, sc_k in enumerate(scenes):  # each scene's density and inertia rule (mass, inertia per grain)
+            sel = idx == k_s
+            gk = sc_k.grains
+            mass[sel], inertia[sel] = grain_mass(radius[sel], gk.density, dim=scene.dim, inertia=gk.inertia,
+                                                 thickness=gk.diameter)
+            density[sel] = float(gk.density)
+        coef = np.array([(*contact_coefficients(sc_k), tangential_coefficient(sc_k)) for sc_k in scenes])
+        if np.any(coef != coef[0]):
+            batch["scene_coefficients"] = coef
+            features = Features(**{**features.__dict__, "scene_material": True})
+            k = build_kernels(features)
+    else:
+        mass, inertia = grain_mass(radius, g.density, dim=scene.dim, inertia=g.inertia, thickness=g.diameter)
     inv_mass = np.where(fixed, 0.0, 1.0 / mass)
     inv_inertia = np.where(fixed, 0.0, 1.0 / inertia)
     finite = np.isfinite(radius)
@@ -189,13 +210,16 @@ def make_model(scene, *, radius, fixed, device: str = "cpu", scene_index=None) -
         box[2] = scene.box.width * g.diameter
     mobile = ~fixed
     area = math.pi * np.sum(radius[mobile] ** 2) if mobile.any() else 1.0
-    thickness = float(np.sum(mass[mobile]) / (g.density * area)) if mobile.any() else g.diameter
+    if np.all(density == g.density):
+        thickness = float(np.sum(mass[mobile]) / (g.density * area)) if mobile.any() else g.diameter
+    else:  # scenes of other densities: sum(m) / sum(rho pi r^2)
+        thickness = float(np.sum(mass[mobile]) / np.sum(density[mobile] * math.pi * radius[mobile] ** 2))
     return Model(
         scene=scene, features=features, device=device, n=len(radius), n_fixed=int(fixed.sum()),
         radius=wp.array(radius.astype(F), dtype=k.F, device=device),
         inv_mass=wp.array(inv_mass.astype(F), dtype=k.F, device=device),
         inv_inertia=wp.array(inv_inertia.astype(F), dtype=k.F, device=device),
-        volume=wp.array((mass / g.density).astype(F), dtype=k.F, device=device),
+        volume=wp.array((mass / density).astype(F), dtype=k.F, device=device),
         box=box, dt=scene.dt, skin=scene.neighbors.skin * g.diameter,
         r_max=float(radius[finite].max()) if finite.any() else 0.0,
         max_neighbors=scene.max_neighbors, max_overlap=scene.safety.max_overlap,

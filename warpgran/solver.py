@@ -135,8 +135,14 @@ class Solver:
         F = k.F
         self.box = model.box_vec  # periodic lengths [m] as the kernels' vector
         fill = k.fill
+        per_scene = {}
+        if model.features.scene_material:  # each scene's coefficients, through the grain's scene index (sorted too)
+            coef = np.asarray(model.scene_coefficients, dtype=np.float64)  # [scene, (kn, kt, cn, mu, ct)]
+            per_scene = {f"{c}_scene": wp.array(coef[:, j].astype(wp.dtype_to_numpy(F)), dtype=F, device=dev)
+                         for j, c in enumerate(("kn", "kt", "cn", "mu", "ct"))}
+            per_scene["scene"] = self.neighbors.scene_index
         self.contact_params = fill(k.ContactParams, kn=F(model.kn), kt=F(model.kt), cn=F(model.cn), mu=F(model.mu),
-                                   ct=F(model.ct), max_overlap=F(model.max_overlap))
+                                   ct=F(model.ct), max_overlap=F(model.max_overlap), **per_scene)
         self.step_params = fill(k.StepParams, box=self.box, dt=F(model.dt), skin=F(model.skin),
                                 reach=F(2.0 * model.r_max))
         self._step_params_0 = fill(k.StepParams, box=self.box, dt=F(0.0), skin=F(model.skin),

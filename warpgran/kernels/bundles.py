@@ -11,7 +11,8 @@ separate parameters (a struct parameter lives in the kernel's parameter space, a
 * ``Kicked``: per grain, the end of a step: force f, torque tq, velocity v, spin w.
 * ``Lists``: the Verlet lists: count per grain, index and shear history [slot, grain].
 * ``ContactParams``: the contact law's coefficients k_n, k_t, c_n, mu, c_t (``warpgran.contact``) and the overlap
-  that stops a run (max_overlap, of the smaller radius).
+  that stops a run (max_overlap, of the smaller radius); with ``Features.scene_material`` also the coefficients of
+  each scene of a batch (``kn_scene``, ...) and each grain's scene (``scene``), read by ``coefficients(cp, i)``.
 * ``StepParams``: periodic box [m], time step dt [s], Verlet skin [m], reach 2 r_max [m].
 * ``Reference``: what the rebuild test measures displacements against: x at the last rebuild, the reference
   flow u per grain [m/s] and its largest shear G [1/s] (``Solver.step``).
@@ -53,8 +54,11 @@ def build(features, ns) -> None:
         "f": wp.array(dtype=vec), "tq": wp.array(dtype=ang), "v": wp.array(dtype=vel), "w": wp.array(dtype=ang)})
     ns.Lists = _struct(ns, "Lists", "Verlet lists [slot, grain] with their shear history.", {
         "count": wp.array(dtype=i32), "index": wp.array2d(dtype=i32), "hist": wp.array2d(dtype=hist)})
-    ns.ContactParams = _struct(ns, "ContactParams", "Contact-law coefficients and the overlap limit.", {
-        "kn": F, "kt": F, "cn": F, "mu": F, "ct": F, "max_overlap": F})
+    params = {"kn": F, "kt": F, "cn": F, "mu": F, "ct": F, "max_overlap": F}
+    if features.scene_material:  # per scene of a batch: the coefficients [scene] and each grain's scene
+        params.update({f"{c}_scene": wp.array(dtype=F) for c in ("kn", "kt", "cn", "mu", "ct")})
+        params["scene"] = wp.array(dtype=i32)
+    ns.ContactParams = _struct(ns, "ContactParams", "Contact-law coefficients and the overlap limit.", params)
     ns.StepParams = _struct(ns, "StepParams", "Box, time step, skin and reach of a step.", {
         "box": vec, "dt": F, "skin": F, "reach": F})
     ns.Reference = _struct(ns, "Reference", "Reference of the rebuild test.", {

@@ -10,8 +10,30 @@ from ..contact import RIGID_WALL_FACTOR  # E* and G* of a grain on a rigid wall 
 def build(features, ns) -> None:
     """Add this part's funcs and kernels for ``features`` to ``ns`` (``warpgran.kernels.build_kernels``): the spring and
     dashpot laws, then the pair force and the canonical-order contact that use them."""
+    _coefficients(features, ns)
     _spring_laws(features, ns)
     _pair_contact(features, ns)
+
+
+def _coefficients(features, ns) -> None:
+    """``coefficients(cp, i)``: (k_n, k_t, c_n, mu, c_t) of grain i's contacts: the batch's one set, or with
+    ``Features.scene_material`` that of grain i's scene (a contact's two grains are of one scene)."""
+    ContactParams, func = ns.ContactParams, ns.func
+
+    if features.scene_material:
+
+        @func
+        def coefficients(cp: ContactParams, i: int):
+            s = cp.scene[i]
+            return cp.kn_scene[s], cp.kt_scene[s], cp.cn_scene[s], cp.mu_scene[s], cp.ct_scene[s]
+
+    else:
+
+        @func
+        def coefficients(cp: ContactParams, i: int):
+            return cp.kn, cp.kt, cp.cn, cp.mu, cp.ct
+
+    vars(ns).update(coefficients=coefficients)
 
 
 def _spring_laws(features, ns) -> None:

@@ -31,6 +31,9 @@ class Features:
     wall: str = "grain"  # glued grains' material in contacts with mobile ones: "grain" or "rigid" (contact.py)
     damping: str = "eq16"  # normal dashpot law: "eq16" | "viscoelastic" | "tsuji" (contact.py)
     tangential_damping: bool = False  # dashpot on the history shear spring (eta_t = c_t eta_n)
+    # contact coefficients (k_n, k_t, c_n, mu, c_t) per scene of a batch (warpgran.batch: scenes of other friction,
+    # damping or tangential stiffness at one time step), read through the grain's scene index; off: one set
+    scene_material: bool = False
 
     @classmethod
     def from_scene(cls, scene) -> "Features":

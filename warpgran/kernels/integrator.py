@@ -143,6 +143,7 @@ def _force_gather(features, ns) -> None:
     func = ns.func
     ang_zero, hist_zero, contact_on, pair_scale = ns.ang_zero, ns.hist_zero, ns.contact_on, ns.pair_scale
     Grains, Lists, ContactParams, StepParams, Flags = ns.Grains, ns.Lists, ns.ContactParams, ns.StepParams, ns.Flags
+    coefficients = ns.coefficients
 
     @func
     def flag_overlap(i: int, j: int, xi: F, ri: F, rj: F, max_overlap: F, status: wp.array(dtype=wp.int32)):
@@ -157,8 +158,7 @@ def _force_gather(features, ns) -> None:
         """Contact force and torque on grain i from its listed neighbours (history updated), and v_half, w_half of i."""
         box = sp.box
         dt = sp.dt
-        kn = cp.kn
-        kt = cp.kt
+        kn, kt, cn, mu, ct = coefficients(cp, i)
         x = grains.x
         x_lo = grains.x_lo
         v_half = grains.v_half
@@ -231,7 +231,7 @@ def _force_gather(features, ns) -> None:
             m_eff = F(1.0) / (im + imj)
             ksc = pair_scale(im, imj)
             fo, to, s_new, fn, xi, dx = contact_on(i, j, xi_, xj, loi, loj, vi, vj, wi, wj, ri, rj, m_eff,
-                                                   sj, dt, kn * ksc, kt * ksc, cp.cn, cp.mu, cp.ct, box)
+                                                   sj, dt, kn * ksc, kt * ksc, cn, mu, ct, box)
             fsum = fsum + fo
             tsum = tsum + to
             if wp.static(TANGENTIAL == "history"):
@@ -350,6 +350,7 @@ def _slot_scheme(features, ns) -> None:
     flag_overlap = ns.flag_overlap
     Grains, Kicked, Lists, ContactParams = ns.Grains, ns.Kicked, ns.Lists, ns.ContactParams
     StepParams, Reference, Flags = ns.StepParams, ns.Reference, ns.Flags
+    coefficients = ns.coefficients
 
     # Per contact (small systems, where a step is bound by memory latency): one thread per listed contact
     # evaluates it (one dependent load, not one per neighbour), then one thread per grain sums its slots in list
@@ -371,11 +372,7 @@ def _slot_scheme(features, ns) -> None:
         nbr_hist = lists.hist
         box = sp.box
         dt = sp.dt
-        kn = cp.kn
-        kt = cp.kt
-        cn = cp.cn
-        mu = cp.mu
-        ct = cp.ct
+        kn, kt, cn, mu, ct = coefficients(cp, i)
         max_overlap = cp.max_overlap
         status = flags.status
         # two memory latencies: the count with the index (in bounds for any k, used only if k < count), then the
