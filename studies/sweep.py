@@ -37,6 +37,7 @@ Spec (TOML; examples in ``studies/specs/``; every key is checked, an unknown one
     h = [12, 16, 24]             # layer thickness packing.height [d]
     d = [0.1]                    # grain diameter [m]
     theta = [17]                 # slope [deg], constant from t = 0
+    # friction = [0.3, 0.5, 0.7]  optional: material.friction of the grains (default: the base scene's)
     # any [study] key but name (seeds, precision, youngs_modulus, duration, every, scene, box_length) overrides it
 
 Cases. A case is one flow: the base scene with ``scene.seed``, ``grains.diameter = d``, ``packing.height = h``,
@@ -49,8 +50,11 @@ d [m], theta [deg], seed, youngs_modulus [Pa] (None = the scene's), precision, d
 run_dir (Path), and scene (base scene path), box_length [d] (None = the scene's), run_id, groups,
 t1_nominal [s], duration_t1 (a runner may ignore the last four).
 
-Batches. Cases are grouped by what one batch must share (base scene, d, Young's modulus, precision: the
-time step dt = dt_factor d sqrt(rho/E) is one per batch), sorted by duration (longest first, so a batch
+A set's optional ``friction`` list is one more dimension of its product (``material.friction``; the case's
+``friction`` key, None = the scene's; run ids then end in ``_mu<value>``).
+
+Batches. Cases are grouped by what one batch must share (``warpgran.batch.batch_key`` of their scenes: one
+time step dt = dt_factor d sqrt(rho/E), kernels, box; friction and other per-scene material may differ), sorted by duration (longest first, so a batch
 holds runs of similar length) and packed first-fit into batches of at most ``max_grains`` grains (estimated:
 mobile grains of the packing plus the base) and ``max_scenes`` scenes. One batch is one call of the runner::
 
@@ -112,6 +116,7 @@ import dataclasses
 import datetime
 import importlib
 import importlib.util
+import itertools
 import json
 import logging
 import math
@@ -157,6 +162,7 @@ SET_KEYS = {
     "h": (lambda v: _nums(v, lambda x: x > 0), "a non-empty list of numbers > 0 [d]", None),
     "d": (lambda v: _nums(v, lambda x: x > 0), "a non-empty list of numbers > 0 [m]", None),
     "theta": (lambda v: _nums(v, lambda x: 0 < x < 90), "a non-empty list of numbers in (0, 90) [deg]", None),
+    "friction": (lambda v: _nums(v, lambda x: 0 < x <= 10), "a non-empty list of numbers in (0, 10]", None),
 }
 BATCH_KEYS = {
     "max_grains": (lambda v: isinstance(v, int) and v > 0, "an integer > 0", None),
@@ -164,7 +170,8 @@ BATCH_KEYS = {
 }
 DEFAULT_MAX_GRAINS = {"cuda": 1_000_000, "cpu": 50_000}
 # the keys that make a run the same run (a finished run is skipped only if they all match)
-IDENTITY = ("h", "d", "theta", "seed", "youngs_modulus", "precision", "duration", "every", "scene", "box_length")
+IDENTITY = ("h", "d", "theta", "seed", "youngs_modulus", "precision", "duration", "every", "scene", "box_length",
+            "friction")
 
 
 def _num(v) -> bool:
@@ -321,8 +328,9 @@ def run_id(case: dict) -> str:
     E = "Escene" if case.get("youngs_modulus") is None else f"E{case['youngs_modulus']:.3g}"
     L = "" if case.get("box_length") is None else f"_L{case['box_length']:g}"
     base = Path(case["scene"]).stem
+    mu = "" if case.get("friction") is None else f"_mu{case['friction']:g}"
     return (f"{base}_h{case['h']:g}_d{case['d']:g}_th{case['theta']:g}_{E}_{case['precision']}{L}"
-            f"_T{case['duration_t1']:g}_s{case['seed']}").replace("+", "")
+            f"_T{case['duration_t1']:g}_s{case['seed']}{mu}").replace("+", "")
 
 
 def expand(spec: Spec, out) -> list[dict]:
@@ -334,29 +342,31 @@ def expand(spec: Spec, out) -> list[dict]:
     for st in spec.sets:
         base = sc.load(st["scene"])
         rho, g = float(base.grains.density), float(base.gravity.g)
-        for h in st["h"]:
-            for d in st["d"]:
-                for th in st["theta"]:
-                    for seed in st["seeds"]:
-                        T1 = nominal_t1(h, d, th, beta=st["t1_beta"], s=st["t1_s"], rho=rho, g=g)
-                        c = dict(h=float(h), d=float(d), theta=float(th), seed=int(seed),
-                                 youngs_modulus=None if st["youngs_modulus"] is None else float(st["youngs_modulus"]),
-                                 precision=st["precision"], duration=st["duration"] * T1, every=st["every"] * T1,
-                                 scene=st["scene"], box_length=None if st["box_length"] is None else float(st["box_length"]),
-                                 duration_t1=float(st["duration"]), t1_nominal=T1)
-                        rid = run_id(c)
-                        if rid in cases:
-                            if st["group"] not in cases[rid]["groups"]:
-                                cases[rid]["groups"].append(st["group"])
-                            continue
-                        c.update(run_id=rid, groups=[st["group"]], run_dir=out / "runs" / rid)
-                        cases[rid] = c
+        for h, d, th, seed, mu in itertools.product(st["h"], st["d"], st["theta"], st["seeds"],
+                                                    st.get("friction") or [None]):
+            T1 = nominal_t1(h, d, th, beta=st["t1_beta"], s=st["t1_s"], rho=rho, g=g)
+            c = dict(h=float(h), d=float(d), theta=float(th), seed=int(seed),
+                     youngs_modulus=None if st["youngs_modulus"] is None else float(st["youngs_modulus"]),
+                     precision=st["precision"], duration=st["duration"] * T1, every=st["every"] * T1,
+                     scene=st["scene"], box_length=None if st["box_length"] is None else float(st["box_length"]),
+                     duration_t1=float(st["duration"]), t1_nominal=T1)
+            if mu is not None:
+                c["friction"] = float(mu)
+                c["overrides"] = {"material": {"friction": float(mu)}}
+            rid = run_id(c)
+            if rid in cases:
+                if st["group"] not in cases[rid]["groups"]:
+                    cases[rid]["groups"].append(st["group"])
+                continue
+            c.update(run_id=rid, groups=[st["group"]], run_dir=out / "runs" / rid)
+            cases[rid] = c
     return list(cases.values())
 
 
 def identity(case: dict) -> dict:
-    """The keys that make two cases the same run (for resume)."""
-    return {k: case.get(k) for k in IDENTITY}
+    """The keys that make two cases the same run (for resume); ``friction`` only where a case has one (so that
+    the summaries written before it was a key still identify their runs)."""
+    return {k: case.get(k) for k in IDENTITY if k != "friction" or case.get("friction") is not None}
 
 
 def estimate_grains(case: dict) -> int:

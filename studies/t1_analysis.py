@@ -196,7 +196,7 @@ def analyse_run(run_dir, *, options: dict | None = None) -> dict:
     c = s["case"]["identity"]
     row = dict(run_id=s["run_id"], groups=s["case"].get("groups", []), h_d=c["h"], d=c["d"], theta=c["theta"],
                seed=c["seed"], youngs_modulus=c["youngs_modulus"], precision=c["precision"],
-               t1_nominal=s["case"].get("t1_nominal"), duration=c["duration"], status=s["status"],
+               friction=c.get("friction"), t1_nominal=s["case"].get("t1_nominal"), duration=c["duration"], status=s["status"],
                message=s.get("message", ""), n_grains=s.get("n_grains"), steps=s.get("steps"), dt=s.get("dt"),
                wall_s=s.get("wall_s"), device=s.get("device"), device_name=s.get("device_name"),
                steady=False, fitted=False, t1_measured=None, t1_predicted=None)
@@ -496,6 +496,8 @@ def markdown(study: dict, *, command: str | None = None, device: str | None = No
               else "at rest" if r.get("arrested") else "not steady")
         d = r["d"]
         grp = ", ".join(r.get("groups") or ([r["group"]] if r.get("group") else [])) or "—"
+        if r.get("friction") is not None:
+            grp += f" (μ = {r['friction']:g})"
         L.append(f"| {grp} | {r['h_d']:g} | {d:g} | {r['theta']:g} | {r['seed']} | {r.get('n_grains') or '—'} | {st} | {win} | "
                  f"{_pm(r.get('t1_measured'), r.get('t1_measured_err'))} | {_g(r.get('v_inf'))} | "
                  f"{_pm(r.get('t1_core'), r.get('t1_core_err'))} | "

@@ -109,7 +109,7 @@ def test_paper_spec_expands_to_the_papers_set_once_each_in_units_of_eq13(tmp_pat
     assert c["duration"] == pytest.approx(5 * T1, rel=1e-12) and c["every"] == pytest.approx(0.02 * T1, rel=1e-12)
     assert c["youngs_modulus"] == 1.31e10 and c["precision"] == "mixed" and c["run_dir"].parent == tmp_path / "runs"
     assert sweep.case_scene(c).dt == pytest.approx(0.1 * 0.1 * math.sqrt(2500 / 1.31e10))
-    for name in ("t1_beyond", "tiny_cpu"):
+    for name in ("t1_beyond", "tiny_cpu", "friction_gpu", "variants_gpu"):
         assert sweep.expand(sweep.load_spec(ROOT / "studies" / "specs" / f"{name}.toml"), tmp_path)
 
 
@@ -361,3 +361,23 @@ def test_study_with_the_batch_runner_exit_3_when_cut_2_for_a_damaged_batch_check
     assert cli.main([*argv, "--no-analysis"]) == 0
     (rd,) = sorted((out / "runs").iterdir())
     assert json.loads((rd / "summary.json").read_text())["status"] == "done"
+
+
+def test_a_friction_set_is_one_more_dimension_and_shares_one_batch(tmp_path):
+    data = {"study": {"name": "mu", "scene": "chute_small", "youngs_modulus": 1e7, "precision": "float64",
+                      "duration": 3.0, "every": 0.1, "seeds": [1, 2]},
+            "sets": [{"group": "friction", "h": [8], "d": [0.1], "theta": [22], "friction": [0.3, 0.5, 0.8]},
+                     {"group": "scene's friction", "h": [8], "d": [0.1], "theta": [22]}]}
+    spec = sweep.spec_from_dict(data, base_dir=ROOT)
+    cases = sweep.expand(spec, tmp_path)
+    assert len(cases) == 2 * 3 + 2 and len({c["run_id"] for c in cases}) == len(cases)
+    mus = sorted({c.get("friction") for c in cases if c.get("friction") is not None})
+    assert mus == [0.3, 0.5, 0.8]
+    plain = [c for c in cases if c.get("friction") is None]
+    assert all("_mu" not in c["run_id"] and "friction" not in sweep.identity(c) for c in plain)
+    for c in cases:  # each scene carries its friction (the scene file's 0.5 where the set gives none)
+        assert sweep.case_scene(c).material.friction == (c.get("friction") or 0.5)
+    (batch,) = sweep.pack(cases, max_grains=10**6)  # one time step and one set of kernels: one batch
+    assert len(batch) == len(cases)
+    with pytest.raises(sweep.SpecError, match=r"sets\[0\]\.friction"):
+        sweep.spec_from_dict({**data, "sets": [{**data["sets"][0], "friction": [0.0]}]}, base_dir=ROOT)
