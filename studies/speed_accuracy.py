@@ -182,18 +182,22 @@ def knob_variants() -> list[dict]:
     changes += [(f"precision_{p}", {"precision": p}) for p in ("float32", "mixed")]
     changes += [("tangential_viscous", {"tangential": "viscous"}), ("kt_mindlin", {"tangential_stiffness": "mindlin"}),
                 ("rotation_off", {"rotation": False}), ("inertia_disk", {"inertia": "disk"})]
-    changes[1:1] = [(f"preset_{name}", preset_knobs(name)) for name in PRESETS]  # measured first: their headers
+    changes[1:1] = [(f"preset_{name}", {k: v for k, v in preset_knobs(name).items() if REFERENCE[k] != v})
+                    for name in PRESETS]  # measured first (their headers); changed: what differs from the reference
     out = [{"variant": name, "changed": kv, "knobs": {**REFERENCE, **kv}} for name, kv in changes]
-    for v in out:  # precision is a knob of the flow: its layers are prepared as the reference's (PREPARE_AS_REFERENCE)
+    for v in out:  # knobs of the flow: their layers are prepared as the reference's (PREPARE_AS_REFERENCE)
         if set(v["changed"]) <= PREPARE_AS_REFERENCE and v["changed"]:
             v["prepare_knobs"] = dict(REFERENCE)
     return out
 
 
-# Knobs whose variants start from layers prepared with the reference's knobs: a float32 layer at quartz stiffness
-# does not settle below K = KE/(M g d) = 1e-6 (its rounding floor; docs/benchmarks.md), so preparing it in its own
-# precision measures the preparation, not the flow (prepare_batch fails after its max_time).
-PREPARE_AS_REFERENCE = {"precision"}
+# Knobs of the flow, not of the layer at rest: their variants start from layers prepared with the reference's
+# knobs, the same layers as the reference's own (the preparation is deterministic), so that their errors are paired
+# differences seed by seed (errors_against_reference) and the layer's realisation cancels. For precision it is
+# also necessary: a float32 layer at quartz stiffness does not settle below K = KE/(M g d) = 1e-6 (its rounding
+# floor; docs/benchmarks.md), so preparing it in its own precision measures the preparation, not the flow. Knobs
+# that change the layer at rest (E, damping, inertia, the contact model) prepare their own.
+PREPARE_AS_REFERENCE = {"precision", "dt_factor"}
 
 
 def overrides_of(knobs: dict) -> dict:
@@ -359,7 +363,10 @@ def summarize(rows, metrics=METRICS) -> dict:
         groups.setdefault((r["scene_key"], r["variant"]), []).append(r)
     out = {}
     for key, rs in groups.items():
-        e = {"n": len(rs), "changed": rs[0].get("changed", {})}
+        e = {"n": len(rs), "changed": rs[0].get("changed", {}),
+             # started from the reference's layers (PREPARE_AS_REFERENCE): its seeds pair with the reference's
+             "paired": all("prepare_overrides" in r for r in rs) and all("seed" in r for r in rs),
+             "by_seed": {m: {int(r["seed"]): float(r[m]) for r in rs if "seed" in r and m in r} for m in metrics}}
         for m in (*metrics, "wall_per_sim_s", "steps_per_sim_s"):
             vals = np.array([r[m] for r in rs if m in r and np.isfinite(r[m])], float)
             mean = float(vals.mean()) if vals.size else float("nan")
@@ -371,9 +378,14 @@ def summarize(rows, metrics=METRICS) -> dict:
 
 def errors_against_reference(summary: dict, *, reference: str = "reference", metrics=METRICS) -> list[dict]:
     """Per scene and variant: cost (wall s and steps per simulated second, speedup against the reference) and for
-    each metric the relative error (mean - ref)/ref, its uncertainty from both seed spreads (std/sqrt(n) each), and
-    the noise floor: the reference's relative seed-to-seed spread std_ref/|ref|. ``resolved`` when
-    |error| > noise floor."""
+    each metric the relative error (mean - ref)/ref with its uncertainty and noise floor, ``resolved`` when
+    |error| > noise floor:
+
+    * a variant that sedimented its own layers: uncertainty from both seed spreads (std/sqrt(n) each); noise
+      floor the reference's relative seed-to-seed spread std_ref/|ref|;
+    * a ``paired`` variant (started from the reference's layers, ``PREPARE_AS_REFERENCE``): the mean over the
+      shared seeds of (variant - reference)/|ref|, uncertainty std of those differences / sqrt(n), noise floor
+      their std (the seed-to-seed spread of one paired difference): the layer's realisation cancels."""
     out = []
     for (scene_key, variant), e in sorted(summary.items()):
         ref = summary.get((scene_key, reference))
@@ -384,11 +396,20 @@ def errors_against_reference(summary: dict, *, reference: str = "reference", met
                "speedup": ref["wall_per_sim_s"] / e["wall_per_sim_s"] if e["wall_per_sim_s"] else float("nan")}
         for m in metrics:
             (mu, sd), (mu0, sd0) = e[m], ref[m]
-            err = (mu - mu0) / mu0
-            unc = math.hypot(sd / math.sqrt(e["n"]) if np.isfinite(sd) else 0.0,
-                             sd0 / math.sqrt(ref["n"]) if np.isfinite(sd0) else 0.0) / abs(mu0)
-            floor = sd0 / abs(mu0) if np.isfinite(sd0) else float("nan")
-            row[m] = {"error": err, "uncertainty": unc, "noise_floor": floor,
+            a, b = e.get("by_seed", {}).get(m, {}), ref.get("by_seed", {}).get(m, {})
+            seeds = sorted(set(a) & set(b))
+            pairs = [(a[k] - b[k]) / abs(mu0) for k in seeds if np.isfinite(a[k]) and np.isfinite(b[k])]
+            paired = bool(e.get("paired")) and variant != reference and len(pairs) >= 2
+            if paired:
+                err = float(np.mean(pairs))
+                floor = float(np.std(pairs, ddof=1))
+                unc = floor / math.sqrt(len(pairs))
+            else:
+                err = (mu - mu0) / mu0
+                unc = math.hypot(sd / math.sqrt(e["n"]) if np.isfinite(sd) else 0.0,
+                                 sd0 / math.sqrt(ref["n"]) if np.isfinite(sd0) else 0.0) / abs(mu0)
+                floor = sd0 / abs(mu0) if np.isfinite(sd0) else float("nan")
+            row[m] = {"error": err, "uncertainty": unc, "noise_floor": floor, "paired": paired,
                       "resolved": bool(np.isfinite(floor) and abs(err) > floor)}
         out.append(row)
     return out
@@ -450,7 +471,7 @@ def pareto_figure(errors: list[dict], path, *, metrics=("T1", "I_inf"), scene: s
 def _fmt_err(x: dict) -> str:
     if not np.isfinite(x["error"]):
         return "n/a"
-    mark = "" if x["resolved"] else " (noise)"
+    mark = ("" if x["resolved"] else " (noise)") + (" (paired)" if x.get("paired") else "")
     return f"{100 * x['error']:+.1f} ± {100 * x['uncertainty']:.1f} %{mark}"
 
 

@@ -190,3 +190,34 @@ def test_a_precision_variant_starts_from_layers_prepared_in_the_reference_precis
         assert z["meta"]["ke_ratio"] < 1e-6
     rows = run_batch(cases, device="cpu", workdir=tmp_path / "w")  # finds them: no preparation of its own
     assert [r["status"] for r in rows] == ["done", "done"] and rows[0]["vbar"][-1] > 0.0
+
+
+def test_a_variant_started_from_the_references_layers_is_compared_seed_by_seed(study):
+    """The seeds' realisations cancel in paired differences: a +3 % shift under a 10 % seed spread is resolved when
+    the variant started from the reference's layers, and lost in the noise when it sedimented its own."""
+    ref_t1 = {1: 9.0, 2: 10.0, 3: 11.0}
+    rows = []
+    for seed, t1 in ref_t1.items():
+        base = {"scene_key": "h24_th20", "seed": seed, "I_inf": 0.1, "wall_per_sim_s": 1.0, "steps_per_sim_s": 1.0}
+        rows.append({**base, "variant": "reference", "changed": {}, "T1": t1})
+        shift = 1.03 + 0.002 * (seed - 2)
+        rows.append({**base, "variant": "dt0.3", "changed": {"dt_factor": 0.3}, "T1": t1 * shift,
+                     "prepare_overrides": {}})
+        rows.append({**base, "variant": "own_layers", "changed": {"x": 1}, "T1": t1 * shift})
+    errors = {e["variant"]: e for e in study.errors_against_reference(study.summarize(rows), metrics=("T1",))}
+    paired, own = errors["dt0.3"]["T1"], errors["own_layers"]["T1"]
+    assert paired["paired"] and not own["paired"] and not errors["reference"]["T1"]["paired"]
+    assert paired["error"] == pytest.approx(0.03, abs=1e-3) and own["error"] == pytest.approx(0.03, abs=1e-3)
+    assert paired["uncertainty"] < 0.004 < 0.05 < own["uncertainty"]
+    assert paired["resolved"] and not own["resolved"]
+    assert "(paired)" in study.markdown_table(list(errors.values()), metrics=("T1",))
+
+
+def test_flow_knobs_start_from_the_references_layers_and_layer_knobs_prepare_their_own(study, tmp_path):
+    cases = study.knob_cases("h24_th20", tmp_path, seeds=(1,))
+    by = {c["variant"]: c for c in cases}
+    for v in ("dt0.05", "dt0.3", "precision_float32", "preset_balanced"):
+        assert by[v]["prepare_overrides"] == study.overrides_of(study.REFERENCE)
+        assert by[v]["prepare_precision"] == study.REFERENCE["precision"]
+    for v in ("reference", "E1e8_fixed", "inertia_disk", "kt_mindlin", "preset_fast"):
+        assert "prepare_overrides" not in by[v]
