@@ -16,8 +16,9 @@ contact law and tangential model, grain diameter, time step, box (periodic lengt
 (``batch_key``). They differ in packing height, base (seed), seed, slope and schedule, duration and sampling,
 and in material: each scene's grains take its density and inertia rule, and where the scenes' contact
 coefficients (k_n, k_t, c_n, mu, c_t: friction, damping, tangential stiffness) differ, the kernels are compiled
-with ``Features.scene_material`` and read each grain's coefficients through its scene index (one more load per
-grain per step; a batch of one material compiles the lookup away).
+with ``Features.scene_material`` and read each grain's coefficients through its scene index (the index and five
+coefficients from arrays of K entries, per grain, or per contact in the per-contact scheme; a batch of one
+material compiles the lookup away; the cost on a card is not yet measured).
 
 A scene run inside a batch follows the same trajectory, bit for bit, as the same scene run alone (float64 and
 mixed on the CPU, tested: the same neighbour rows, sorted, and the same arithmetic per grain). A scene that
