@@ -10,6 +10,8 @@
 #                                                                    (issue 14 item 5: the model variants at 24 d)
 #     bash benchmarks/gpu_suite.sh 560 bench_sort                    (issue 19: spatial sorting at 1M grains, before/after)
 #     bash benchmarks/gpu_suite.sh 560 trade                         (issue 16: the trade study, 24 d at 20 deg; a rerun continues)
+#     TRADE_FROM=.gpu/trade_prev.tgz TRADE_RERUN="dt0.05 dt0.2 dt0.3" bash benchmarks/gpu_suite.sh 590 trade
+#                                                                    (continue an earlier machine's trade study)
 #     STUDY_SPEC=studies/specs/hstop_gpu.toml bash benchmarks/gpu_suite.sh 300 study   (h_stop(theta), 60 thin runs, ~4 min)
 # Warp in one call: `bash benchmarks/gpu_bundle.sh` here packs it into .gpu/one (62 MB), then carry [".gpu/one"] with
 #     mkdir -p /tmp/site && xz -d < .gpu/one/warp.tar.xz | tar x -C /tmp/site && export PYTHONPATH=/tmp/site:$PWD && ...
@@ -110,7 +112,14 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
         --out "$KEEP/study" --wall-limit "$l" --quiet ${STUDY_FLAGS:-}
       keep_tar study "$KEEP/study" ;;
     trade)  # issue 16: the flow-level trade study (one knob at a time against quartz float64), 24 d at 20 deg
+      # TRADE_FROM: an archive of an earlier call's trade.tgz, unpacked into an empty $KEEP/trade (its finished
+      # batches are skipped); TRADE_RERUN: variants whose rows are dropped so that they run again (e.g. "dt0.05 dt0.2")
+      if [ -n "${TRADE_FROM:-}" ] && [ ! -d "$KEEP/trade/${TRADE_SCENE:-h24_th20}" ]; then
+        mkdir -p "$KEEP/trade" && tar xzf "$TRADE_FROM" -C "$KEEP/trade" && echo "trade: unpacked $TRADE_FROM" >> "$OUT/summary.txt"
+        local v; for v in ${TRADE_RERUN:-}; do rm -f "$KEEP/trade/${TRADE_SCENE:-h24_th20}/$v/rows.json"; done
+      fi
       local l; l=$(( $(left) - 60 )); (( l > ${TRADE_S:-540} )) && l=${TRADE_S:-540}
+      (( l < 30 )) && { echo "== trade: skipped (budget)" | tee -a "$OUT/summary.txt"; return; }
       part trade $(( l + 30 )) python -m warpgran.studies.speed_accuracy --knobs ${TRADE_SCENE:-h24_th20} \
         --device cuda:0 --out "$KEEP/trade" --wall "$l" --seeds ${TRADE_SEEDS:-1,2,3}
       part trade_analysis 120 python -m warpgran.studies.speed_accuracy --analyze "$KEEP/trade" \
@@ -119,6 +128,7 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
     paper_flow)  # issue 14: the paper's flow at quartz stiffness, 4 seeds (17 -> 0 deg) + steady 18-20 deg, one batch
       # the batch's wall limit counts its whole call; 60 s for writing the profiles, 30 s for the summaries below
       local l; l=$(( $(left) - 90 )); (( l > ${PF_S:-500} )) && l=${PF_S:-500}
+      (( l < 30 )) && { echo "== paper_flow: skipped (budget)" | tee -a "$OUT/summary.txt"; return; }
       part paper_flow $(( l + 60 )) python -m warpgran.studies.paper_flow batch --device cuda:0 --out "$KEEP/paper" \
         --seeds ${PF_SEEDS:-1,2,3,4} --steady ${PF_STEADY:-18,19,20} --precision ${PF_PRECISION:-mixed} \
         --scheme ${PF_SCHEME:-fused} --wall-limit "$l" ${PF_ARGS:-}
