@@ -84,6 +84,12 @@ MODES = ("per_depth", "depth_averaged", "pooled", "steady")
 BULK_MARGIN = 2.0
 
 
+def _spread(x) -> float:
+    """Sample standard deviation of the finite values of ``x`` (NaN, without a warning, for fewer than two)."""
+    x = np.asarray(x, float)
+    return float(np.nanstd(x, ddof=1)) if np.isfinite(x).sum() > 1 else float("nan")
+
+
 def bulk_mask(depth, thickness: float, d: float, *, margin: float = BULK_MARGIN) -> np.ndarray:
     """The bins of ``depth`` [m] (below the surface) in the bulk of a layer ``thickness`` [m] thick of grains of
     diameter ``d`` [m]: margin d < depth < thickness - margin d."""
@@ -530,9 +536,9 @@ def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float =
     steady = {"window": [float(w0), float(w1)], "n_profiles": len(win), "breathing_period": period,
               "n_periods": n_per, "breathing_resolved": period is not None,
               "I_inf": float(np.nanmean(st.inertial_number[bulk])),
-              "I_inf_spread": float(np.nanstd(st.inertial_number[bulk], ddof=1)),
+              "I_inf_spread": _spread(st.inertial_number[bulk]),
               "s": float(np.nanmean(st.solid_fraction[bulk])),
-              "s_spread": float(np.nanstd(st.solid_fraction[bulk], ddof=1)),
+              "s_spread": _spread(st.solid_fraction[bulk]),
               "v_surface": surface_velocity(st.depth, st.velocity), "thickness": float(h),
               "N_over_weight": float(np.nanmean(st.normal_stress[bulk]) / np.nanmean(wa[bulk])),
               "mu_inf": float(np.nansum(st.shear_stress[bulk]) / np.nansum(st.normal_stress[bulk])),
