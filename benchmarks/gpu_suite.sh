@@ -121,7 +121,8 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       local l; l=$(( $(left) - 60 )); (( l > ${TRADE_S:-540} )) && l=${TRADE_S:-540}
       (( l < 30 )) && { echo "== trade: skipped (budget)" | tee -a "$OUT/summary.txt"; return; }
       part trade $(( l + 30 )) python -m warpgran.studies.speed_accuracy --knobs ${TRADE_SCENE:-h24_th20} \
-        --device cuda:0 --out "$KEEP/trade" --wall "$l" --seeds ${TRADE_SEEDS:-1,2,3}
+        --device cuda:0 --out "$KEEP/trade" --wall "$l" --seeds ${TRADE_SEEDS:-1,2,3} \
+        $( [ -n "${TRADE_VARIANTS:-}" ] && echo --variants "$TRADE_VARIANTS" )
       part trade_analysis 120 python -m warpgran.studies.speed_accuracy --analyze "$KEEP/trade" \
         --figure "$KEEP/trade/pareto.png" --table "$KEEP/trade/table.md" --runs "$KEEP/trade/runs.json"
       keep_tar trade "$KEEP/trade" ;;

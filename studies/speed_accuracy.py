@@ -16,6 +16,7 @@ Contact level (the default command). Knobs, each varied alone around the paper's
 Flow level (issue 16, the trade study; runs on a GPU):
 
     python -m warpgran.studies.speed_accuracy --knobs h96_th17 --device cuda:0 --out results/sa [--wall 500] [--seeds 1,2,3]
+        [--variants dt0.3,E1e9_fixed,preset_balanced]
     python -m warpgran.studies.speed_accuracy --analyze results/sa [--figure pareto.png] [--table table.md] [--runs runs.json]
 
 ``knob_variants()`` lists the variants, each changing one knob (E with both damping rules together) from the
@@ -574,6 +575,8 @@ def main(argv=None):
     p.add_argument("--out", type=Path, default=Path("results/speed_accuracy"))
     p.add_argument("--wall", type=float, default=None)
     p.add_argument("--seeds", default="1,2,3")
+    p.add_argument("--variants", help="with --knobs: only these variants (comma-separated names of knob_variants; "
+                                      "the reference is always run)")
     p.add_argument("--analyze", type=Path, help="measure and tabulate the runs under this directory")
     p.add_argument("--figure")
     p.add_argument("--table")
@@ -581,7 +584,15 @@ def main(argv=None):
     a = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     if a.knobs:
-        cases = knob_cases(a.knobs, a.out, seeds=[int(s) for s in a.seeds.split(",")])
+        chosen = None
+        if a.variants:
+            names = {v["variant"] for v in knob_variants()}
+            want = {"reference", *(x.strip() for x in a.variants.split(",") if x.strip())}
+            unknown = sorted(want - names)
+            if unknown:
+                p.error(f"--variants: unknown {unknown}; variants are {sorted(names)}")
+            chosen = [v for v in knob_variants() if v["variant"] in want]
+        cases = knob_cases(a.knobs, a.out, seeds=[int(s) for s in a.seeds.split(",")], variants=chosen)
         rows = run_knobs(cases, device=a.device, out=a.out, wall=a.wall, progress=lambda x: None)
         print(f"{len(rows)} runs; " + ", ".join(f"{k}: {sum(r['status'] == k for r in rows)}"
                                                  for k in ("done", "incomplete", "failed")))

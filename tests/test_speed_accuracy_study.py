@@ -221,3 +221,14 @@ def test_flow_knobs_start_from_the_references_layers_and_layer_knobs_prepare_the
         assert by[v]["prepare_precision"] == study.REFERENCE["precision"]
     for v in ("reference", "E1e8_fixed", "inertia_disk", "kt_mindlin", "preset_fast"):
         assert "prepare_overrides" not in by[v]
+
+
+def test_the_command_line_runs_only_the_variants_named_and_the_reference(study, tmp_path, monkeypatch, capsys):
+    seen = []
+    monkeypatch.setattr(study, "run_knobs", lambda cases, **kw: seen.extend(cases) or [])
+    study.main(["--knobs", "h96_th17", "--variants", "dt0.3,preset_balanced", "--seeds", "1,2", "--out",
+                str(tmp_path)])
+    assert sorted({c["variant"] for c in seen}) == ["dt0.3", "preset_balanced", "reference"] and len(seen) == 6
+    with pytest.raises(SystemExit):
+        study.main(["--knobs", "h96_th17", "--variants", "dt0.4", "--out", str(tmp_path)])
+    assert "unknown ['dt0.4']" in capsys.readouterr().err
