@@ -42,7 +42,8 @@ def test_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit(precision):
             np.testing.assert_array_equal(x[key][m.start:m.stop], ref[key], err_msg=f"scene {k} {key}")
 
 
-def test_3d_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit():
+@pytest.mark.parametrize("material", ["shared", "per_scene"])
+def test_3d_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit(material):
     """Spheres (scene.dim = 3, periodic in x and z): a few hundred softened grains falling onto the rough base and
     colliding (E = 1e7 Pa, dt = 1.6e-4 s: 1600 steps are 0.25 s, a fall of 3 d), two seeds and slopes, mixed precision
     (the 3D study's), hash grid and cell list."""
@@ -54,13 +55,15 @@ def test_3d_scene_in_a_batch_follows_its_trajectory_alone_bit_for_bit():
         return sc.load(SCENE3D).replace(**base)
 
     a = tiny(scene={"seed": 3})
-    b = tiny(scene={"seed": 4}, packing={"height": 4.0}, gravity={"theta": 18.0})
+    b = tiny(scene={"seed": 4}, packing={"height": 4.0}, gravity={"theta": 18.0},
+             **({"material": {"friction": 0.3, "damping": 0.5}} if material == "per_scene" else {}))
     steps = 1600  # a whole number of time.check_every (a batch's end is rounded up to one)
-    for cell_list in (True, False):
+    for cell_list in (True, False) if material == "shared" else (True,):
         batch = Batch.from_scenes([a, b], device="cpu", durations=[steps * a.dt] * 2, every=[100 * a.dt] * 2,
                                   cell_list=cell_list)
         batch.run()
         assert [m.status for m in batch.members] == ["done", "done"]
+        assert batch.model.features.scene_material == (material == "per_scene")
         x = batch.state.numpy()
         for k, s in enumerate((a, b)):
             sim = Simulation(s, device="cpu")
