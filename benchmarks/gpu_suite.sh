@@ -10,8 +10,10 @@
 #                                                                    (issue 14 item 5: the model variants at 24 d)
 #     bash benchmarks/gpu_suite.sh 560 bench_sort                    (issue 19: spatial sorting at 1M grains, before/after)
 #     bash benchmarks/gpu_suite.sh 560 trade                         (issue 16: the trade study, 24 d at 20 deg; a rerun continues)
-#     TRADE_FROM=.gpu/trade_prev.tgz TRADE_RERUN="dt0.05 dt0.2 dt0.3" bash benchmarks/gpu_suite.sh 590 trade
+#     FROM="trade=.gpu/trade_prev.tgz" TRADE_RERUN="dt0.05 dt0.2 dt0.3" bash benchmarks/gpu_suite.sh 590 trade
 #                                                                    (continue an earlier machine's trade study)
+#     KEEP_CKPT=1 PF_S=500 bash benchmarks/gpu_suite.sh 590 paper_flow, then on a fresh machine (paper.tgz of that
+#     call's results carried as .gpu/paper.tgz): FROM="paper=.gpu/paper.tgz" KEEP_CKPT=1 ... paper_flow (continues)
 #     STUDY_SPEC=studies/specs/hstop_gpu.toml bash benchmarks/gpu_suite.sh 300 study   (h_stop(theta), 60 thin runs, ~4 min)
 # Warp in one call: `bash benchmarks/gpu_bundle.sh` here packs it into .gpu/one (62 MB), then carry [".gpu/one"] with
 #     mkdir -p /tmp/site && xz -d < .gpu/one/warp.tar.xz | tar x -C /tmp/site && export PYTHONPATH=/tmp/site:$PWD && ...
@@ -41,12 +43,22 @@ part() {  # part NAME MAX_SECONDS command...
 KEEP=${KEEP:-/tmp/wg}  # files that later calls on the same (warm) machine reuse: prepared layers, steady states
 mkdir -p "$KEEP"
 keep_tar() {  # keep_tar NAME DIR: DIR's results into $OUT as NAME_key.tgz (JSON, Markdown, figures: small, always
-  # back) and NAME.tgz (all but checkpoints, prepared states and batch work folders: HDF5 profiles, in pieces below)
+  # back) and NAME.tgz (all but checkpoints, prepared states and batch work folders: HDF5 profiles, in pieces below);
+  # KEEP_CKPT=1: NAME.tgz holds them too, so that another machine continues the runs (FROM below)
   local name=$1 dir=$2
+  local skip=(--exclude='*.ckpt*' --exclude='prepared.npz' --exclude='./work')
+  [ "${KEEP_CKPT:-0}" = 1 ] && skip=()
   (cd "$dir" && find . -type f \( -name '*.json' -o -name '*.md' -o -name '*.png' -o -name '*.txt' \) \
      ! -path './work/*' | tar czf "$OUT/${name}_key.tgz" -T - \
-   && tar czf "$OUT/$name.tgz" --exclude='*.ckpt*' --exclude='prepared.npz' --exclude='*.lock' --exclude='./work' .)
+   && tar czf "$OUT/$name.tgz" ${skip[@]+"${skip[@]}"} --exclude='*.lock' --exclude='*.tmp' .)
 }
+# FROM="paper=.gpu/paper.tgz trade=.gpu/trade.tgz": an earlier call's NAME.tgz (KEEP_CKPT=1 for checkpoints),
+# unpacked into an empty $KEEP/DIR before the parts run, so that a fresh machine continues where that call stopped
+for spec in ${FROM:-}; do
+  d=${spec%%=*}; a=${spec#*=}
+  if [ -d "$KEEP/$d" ] && [ -n "$(ls -A "$KEEP/$d")" ]; then echo "FROM $a: $KEEP/$d not empty, kept" >> "$OUT/summary.txt"
+  else mkdir -p "$KEEP/$d" && tar xzf "$a" -C "$KEEP/$d" && echo "FROM $a: unpacked into $KEEP/$d" >> "$OUT/summary.txt"; fi
+done
 CT="python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e8 --out $KEEP/chute"
 CT9="python -m warpgran.studies.chute_targets --device cuda:0 --youngs-modulus 1e9 --out $KEEP/chute_e9"
 run_part() {
@@ -112,11 +124,11 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
         --out "$KEEP/study" --wall-limit "$l" --quiet ${STUDY_FLAGS:-}
       keep_tar study "$KEEP/study" ;;
     trade)  # issue 16: the flow-level trade study (one knob at a time against quartz float64), 24 d at 20 deg
-      # TRADE_FROM: an archive of an earlier call's trade.tgz, unpacked into an empty $KEEP/trade (its finished
-      # batches are skipped); TRADE_RERUN: variants whose rows are dropped so that they run again (e.g. "dt0.05 dt0.2")
-      if [ -n "${TRADE_FROM:-}" ] && [ ! -d "$KEEP/trade/${TRADE_SCENE:-h24_th20}" ]; then
-        mkdir -p "$KEEP/trade" && tar xzf "$TRADE_FROM" -C "$KEEP/trade" && echo "trade: unpacked $TRADE_FROM" >> "$OUT/summary.txt"
-        local v; for v in ${TRADE_RERUN:-}; do rm -f "$KEEP/trade/${TRADE_SCENE:-h24_th20}/$v/rows.json"; done
+      # an earlier call's runs: FROM="trade=ARCHIVE" (its finished batches are skipped); TRADE_RERUN: variants
+      # whose rows are dropped so that they run again (e.g. "dt0.05 dt0.2"), once per machine
+      if [ -n "${TRADE_RERUN:-}" ] && [ ! -f "$KEEP/trade/.rerun_done" ]; then
+        local v; for v in $TRADE_RERUN; do rm -f "$KEEP/trade/${TRADE_SCENE:-h24_th20}/$v/rows.json"; done
+        mkdir -p "$KEEP/trade" && touch "$KEEP/trade/.rerun_done"
       fi
       local l; l=$(( $(left) - 60 )); (( l > ${TRADE_S:-540} )) && l=${TRADE_S:-540}
       (( l < 30 )) && { echo "== trade: skipped (budget)" | tee -a "$OUT/summary.txt"; return; }
