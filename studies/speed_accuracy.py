@@ -266,9 +266,15 @@ def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progr
             break
         workdir.mkdir(parents=True, exist_ok=True)
         try:
+            prep_s = 0.0
             if "prepare_overrides" in group[0]:
+                t_prep = time.perf_counter()
                 prepare_as(group, device=device, progress=progress)
+                prep_s = time.perf_counter() - t_prep
+                left = None if left is None else max(0.0, left - prep_s)
             got = run_batch(group, device=device, workdir=workdir, progress=progress, wall_limit=left)
+            for r in got:  # the cost of a run includes its layers' preparation, wherever it ran
+                r["wall_s"] = float(r.get("wall_s", 0.0)) + prep_s
         except RuntimeError as e:  # the variant cannot prepare or start (prepare_batch): a result, recorded
             msg = (str(e).splitlines() or [type(e).__name__])[0][:300]
             got = [dict(status="failed", message=msg, times=[], vbar=[], wall_s=float("nan")) for _ in group]

@@ -163,12 +163,20 @@ def test_a_variant_that_cannot_prepare_is_a_failed_row_named_in_the_table_and_th
         return [dict(status="done", message="", times=[0.0], vbar=[0.0], wall_s=1.0) for _ in group]
 
     monkeypatch.setattr(wb, "run_batch", fake_run_batch)
-    monkeypatch.setattr(study, "prepare_as", lambda group, **kw: prepared_as.append(group[0]["variant"]))
+    def fake_prepare_as(group, **kw):
+        import time
+
+        prepared_as.append(group[0]["variant"])
+        time.sleep(0.05)
+
+    monkeypatch.setattr(study, "prepare_as", fake_prepare_as)
     rows = study.run_knobs(cases, device="cpu", out=tmp_path)
     status = {(r["variant"], r["seed"]): r["status"] for r in rows}
     assert status == {("reference", 1): "done", ("reference", 2): "done", ("E1e7_fixed", 1): "failed",
                       ("E1e7_fixed", 2): "failed", ("precision_float32", 1): "done", ("precision_float32", 2): "done"}
-    assert prepared_as == ["precision_float32"]  # only precision variants start from the reference's layers
+    assert prepared_as == ["precision_float32"]  # only the knobs of the flow start from the reference's layers
+    wall = {(r["variant"], r["seed"]): r["wall_s"] for r in rows}
+    assert wall[("precision_float32", 1)] >= 1.05 and wall[("reference", 1)] == 1.0  # preparation counted
     saved = json.loads((tmp_path / "h24_th20" / "E1e7_fixed" / "rows.json").read_text())
     assert all(r["status"] == "failed" and "not at rest" in r["message"] for r in saved)
     table = study.failed_table([r for r in rows if r["status"] == "failed"])
