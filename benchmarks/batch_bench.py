@@ -9,7 +9,9 @@ and starts to flow; rebuilds included):
 1. the 96 d layer alone (``Simulation``) and as a batch of one (``Batch``): us/step;
 2. ``--copies`` seeds of the 96 d layer in one batch: aggregate grain-steps/s;
 3. ``--small`` scenes of h = 12 d in one batch against ``--serial`` of them run one after another (each its own
-   Simulation), grain-steps/s and the ratio.
+   Simulation), grain-steps/s and the ratio (``--small 0``: skipped);
+4. the batch of item 2 again with ``--materials`` frictions spread over its scenes (0.4 to 0.6: per-scene contact
+   coefficients, ``Features.scene_material``), the cost of the per-scene lookup (``--materials 0``: skipped).
 Prints a table last; ``--json PATH`` writes the numbers.
 """
 
@@ -33,6 +35,7 @@ def main(argv=None):
     ap.add_argument("--copies", type=int, default=64)
     ap.add_argument("--small", type=int, default=256)
     ap.add_argument("--serial", type=int, default=8)
+    ap.add_argument("--materials", type=int, default=3)
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
     import warp as wp
@@ -45,8 +48,9 @@ def main(argv=None):
     base = sc.load(ROOT / "warpgran/scenes/paper_fig2.toml").replace(
         scene={"precision": "mixed"}, gravity={"theta": 17.0, "schedule": "constant"})
 
-    def scene(h, seed):
-        return base.replace(scene={"seed": seed}, packing={"height": float(h)})
+    def scene(h, seed, friction=None):
+        over = {} if friction is None else {"material": {"friction": float(friction)}}
+        return base.replace(scene={"seed": seed}, packing={"height": float(h)}, **over)
 
     def timed(step):
         step(a.warm)
@@ -56,10 +60,11 @@ def main(argv=None):
         wp.synchronize_device(a.device)
         return time.perf_counter() - t
 
-    def batch_rate(scenes):
+    def batch_rate(scenes, *, per_scene_material=False):
         dt = scenes[0].dt
         b = Batch.from_scenes(scenes, device=a.device, durations=[1e9 * dt] * len(scenes),
                               every=[1e8 * dt] * len(scenes))
+        assert b.model.features.scene_material == per_scene_material
         s = timed(lambda n: b.run(max_steps=n))
         assert all(m.status == "running" for m in b.members), [m.message for m in b.members if m.message]
         return s, b.model.n
@@ -79,15 +84,22 @@ def main(argv=None):
     sc_, nc = batch_rate([scene(96, 1 + k) for k in range(a.copies)])
     out.update(copies=a.copies, copies_grains=nc, copies_us_per_step=1e6 * sc_ / a.steps,
                copies_grain_steps_per_s=nc * a.steps / sc_)
-    ss, ns = batch_rate([scene(12, 1 + k) for k in range(a.small)])
-    serial_t, serial_n = 0.0, 0
-    for k in range(a.serial):
-        t, n = alone(scene(12, 1 + k))
-        serial_t += t
-        serial_n += n
-    out.update(small=a.small, small_grains=ns, small_batch_grain_steps_per_s=ns * a.steps / ss,
-               serial_runs=a.serial, serial_grain_steps_per_s=serial_n * a.steps / serial_t)
-    out["small_speedup"] = out["small_batch_grain_steps_per_s"] / out["serial_grain_steps_per_s"]
+    if a.materials > 1:
+        mus = [0.4 + 0.2 * (k % a.materials) / (a.materials - 1) for k in range(a.copies)]
+        sm, nm = batch_rate([scene(96, 1 + k, friction=mu) for k, mu in enumerate(mus)], per_scene_material=True)
+        out.update(materials=a.materials, materials_grain_steps_per_s=nm * a.steps / sm,
+                   materials_us_per_step=1e6 * sm / a.steps)
+        out["materials_cost"] = sm / sc_  # time per step with per-scene coefficients over one material's
+    if a.small > 0:
+        ss, ns = batch_rate([scene(12, 1 + k) for k in range(a.small)])
+        serial_t, serial_n = 0.0, 0
+        for k in range(a.serial):
+            t, n = alone(scene(12, 1 + k))
+            serial_t += t
+            serial_n += n
+        out.update(small=a.small, small_grains=ns, small_batch_grain_steps_per_s=ns * a.steps / ss,
+                   serial_runs=a.serial, serial_grain_steps_per_s=serial_n * a.steps / serial_t)
+        out["small_speedup"] = out["small_batch_grain_steps_per_s"] / out["serial_grain_steps_per_s"]
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps(out, indent=1))
@@ -96,9 +108,14 @@ def main(argv=None):
     print(f"| 96 d layer as a batch of one | {out['batch_of_one_us_per_step']:.2f} us/step |")
     print(f"| {a.copies} x 96 d ({nc} grains) | {out['copies_grain_steps_per_s']:.3g} grain-steps/s "
           f"({out['copies_us_per_step']:.1f} us/step) |")
-    print(f"| {a.small} x 12 d ({ns} grains) batched | {out['small_batch_grain_steps_per_s']:.3g} grain-steps/s |")
-    print(f"| {a.serial} x 12 d one after another | {out['serial_grain_steps_per_s']:.3g} grain-steps/s |")
-    print(f"| speed-up of the batch | {out['small_speedup']:.1f}x |")
+    if "materials_cost" in out:
+        print(f"| {a.copies} x 96 d, {a.materials} frictions (per-scene coefficients) | "
+              f"{out['materials_grain_steps_per_s']:.3g} grain-steps/s ({out['materials_us_per_step']:.1f} us/step, "
+              f"{out['materials_cost']:.3f}x the time of one material) |")
+    if a.small > 0:
+        print(f"| {a.small} x 12 d ({ns} grains) batched | {out['small_batch_grain_steps_per_s']:.3g} grain-steps/s |")
+        print(f"| {a.serial} x 12 d one after another | {out['serial_grain_steps_per_s']:.3g} grain-steps/s |")
+        print(f"| speed-up of the batch | {out['small_speedup']:.1f}x |")
     print(f"{out.get('card', 'cpu')} {out['date']}")
 
 

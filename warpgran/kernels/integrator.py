@@ -372,7 +372,6 @@ def _slot_scheme(features, ns) -> None:
         nbr_hist = lists.hist
         box = sp.box
         dt = sp.dt
-        kn, kt, cn, mu, ct = coefficients(cp, i)
         max_overlap = cp.max_overlap
         status = flags.status
         # two memory latencies: the count with the index (in bounds for any k, used only if k < count), then the
@@ -381,6 +380,7 @@ def _slot_scheme(features, ns) -> None:
         j = nbr_index[k, i]
         if k >= cnt:
             return
+        kn, kt, cn, mu, ct = coefficients(cp, i)  # after the exit: most slots hold no contact
         xi_ = x[i]
         loi = vec()
         wi = ang_zero()
