@@ -526,6 +526,23 @@ def within_table(errors: list[dict], *, metric: str = "T1", tolerances=(0.01, 0.
     return "\n".join(lines) + "\n"
 
 
+def values_table(summary: dict, *, metrics=(*METRICS, "v_rise")) -> str:
+    """Markdown: per scene and variant, each metric's mean ± standard deviation over the seeds (``summarize``) and the
+    wall seconds per simulated second; the reference first."""
+    units = {"T1": " [s]", "v_surface": " [m/s]"}
+    head = ["scene", "variant", "seeds", *(f"{m}{units.get(m, '')}" for m in metrics), "wall s / sim s"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    order = sorted(summary, key=lambda k: (k[0], k[1] != "reference", k[1]))
+    for key in order:
+        e = summary[key]
+        cells = []
+        for m in metrics:
+            mu, sd = e.get(m, (float("nan"), float("nan")))
+            cells.append("n/a" if not np.isfinite(mu) else f"{mu:.4g}" + (f" ± {sd:.2g}" if np.isfinite(sd) else ""))
+        lines.append("| " + " | ".join([key[0], key[1], str(e["n"]), *cells, f"{e['wall_per_sim_s']:.3g}"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def failed_table(rows) -> str:
     """Markdown: the variants whose runs failed (the engine's stop: overlap, blow-up, a layer that cannot settle),
     per scene and variant the seeds that failed and the first message; empty when none failed."""
@@ -560,10 +577,12 @@ def analyze(out: Path, *, figure=None, table=None, runs=None) -> list[dict]:
                 rows.append({**r, **measure_run(r)})
             elif r.get("status") == "failed":
                 failed.append(r)
-    errors = errors_against_reference(summarize(rows))
+    summary = summarize(rows, metrics=(*METRICS, "v_rise"))
+    errors = errors_against_reference(summary)
     if table:
         within = "\n".join(within_table(errors, metric=m) for m in WITHIN_METRICS)
-        Path(table).write_text(markdown_table(errors) + "\n" + within + "\n" + failed_table(failed))
+        Path(table).write_text(values_table(summary) + "\n" + markdown_table(errors) + "\n" + within + "\n"
+                               + failed_table(failed))
     if figure:
         pareto_figure(errors, figure)
     if runs:

@@ -101,6 +101,8 @@ def test_tables_name_the_cheapest_variant_within_each_tolerance(study):
     soft = next(r for r in errors if r["variant"] == "soft")["T1"]
     assert abs(soft["error"]) < 0.11 < abs(soft["error"]) + soft["uncertainty"]
     assert study.cheapest_within(errors, "T1", 0.11, scene="h96_th17")["variant"] == "same"
+    values = study.values_table(study.summarize(_synthetic_rows(None)), metrics=("T1",)).splitlines()
+    assert values[2].startswith("| h96_th17 | reference | 3 | 10 ± 0.2 |") and len(values) == 2 + 3
     within = study.within_table(errors, tolerances=(0.05, 0.15))
     assert "| h96_th17 | 5 % | same |" in within and "| h96_th17 | 15 % | soft |" in within
 
