@@ -67,6 +67,19 @@ def test_grains_too_soft_for_their_load_stop_naming_the_grains_and_the_key():
     assert i != j and max(i, j) < sim.model.n
 
 
+@pytest.mark.parametrize("E, verdict", [(1e5, "too soft for the weight of their layer"),
+                                        (1e6, "an impact (a fall, a release)")])
+def test_an_overlap_stop_says_whether_the_layer_is_too_heavy_or_an_impact_too_hard(E, verdict):
+    """The contact law at the cap in grain weights against the grain's depth: at 1e5 Pa the cap carries less than
+    one grain weight (no dt helps), at 1e6 Pa about ten, more than the 2 d of layer above (the fall's impacts)."""
+    scene = sc.from_dict({**PILE, "material": {"youngs_modulus": E}, "time": {"dt_factor": 0.05}})
+    sim = Simulation(scene, keep_last_good=False)
+    with pytest.raises(SimulationError) as e:
+        sim.run(20000, output_every=20000)
+    msg = str(e.value)
+    assert verdict in msg and "grain weights" in msg and "material.youngs_modulus" in msg, msg
+
+
 def test_a_100_m_s_impact_of_quartz_grains_is_resolved_at_the_papers_time_step():
     """Head-on at 100 m/s relative, dt = 0.1 d sqrt(rho/E): ~50 steps per contact, overlap 0.16 r below the cap;
     the rebound matches the collision ODE."""
