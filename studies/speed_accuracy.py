@@ -248,7 +248,7 @@ def batch_groups(cases) -> list[list[dict]]:
 def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progress=None) -> list[dict]:
     """Run the cases batch by batch (resumable: a batch whose rows.json says done is skipped); each batch's rows in
     OUT/SCENE/VARIANT/rows.json. Returns all rows (with the case keys)."""
-    from warpgran.batch import run_batch
+    from warpgran.batch import PreparationError, run_batch
 
     t0 = time.perf_counter()
     rows = []
@@ -275,7 +275,8 @@ def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progr
             got = run_batch(group, device=device, workdir=workdir, progress=progress, wall_limit=left)
             for r in got:  # the cost of a run includes its layers' preparation, wherever it ran
                 r["wall_s"] = float(r.get("wall_s", 0.0)) + prep_s
-        except RuntimeError as e:  # the variant cannot prepare or start (prepare_batch): a result, recorded
+        except PreparationError as e:  # the variant's layers cannot be prepared: a result, recorded (anything else
+            # - a device error, a damaged checkpoint - propagates: recorded as failed it would never run again)
             msg = (str(e).splitlines() or [type(e).__name__])[0][:300]
             got = [dict(status="failed", message=msg, times=[], vbar=[], wall_s=float("nan")) for _ in group]
         for c, r in zip(group, got):

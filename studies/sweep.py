@@ -172,6 +172,9 @@ DEFAULT_MAX_GRAINS = {"cuda": 1_000_000, "cpu": 50_000}
 # the keys that make a run the same run (a finished run is skipped only if they all match)
 IDENTITY = ("h", "d", "theta", "seed", "youngs_modulus", "precision", "duration", "every", "scene", "box_length",
             "friction")
+# identity keys added after runs were written: part of a run's identity only where the case sets them, so that the
+# summaries written before them still identify their runs
+OPTIONAL_IDENTITY = ("friction",)
 
 
 def _num(v) -> bool:
@@ -364,9 +367,8 @@ def expand(spec: Spec, out) -> list[dict]:
 
 
 def identity(case: dict) -> dict:
-    """The keys that make two cases the same run (for resume); ``friction`` only where a case has one (so that
-    the summaries written before it was a key still identify their runs)."""
-    return {k: case.get(k) for k in IDENTITY if k != "friction" or case.get("friction") is not None}
+    """The keys that make two cases the same run (for resume); those of ``OPTIONAL_IDENTITY`` only where set."""
+    return {k: case.get(k) for k in IDENTITY if k not in OPTIONAL_IDENTITY or case.get(k) is not None}
 
 
 def estimate_grains(case: dict) -> int:

@@ -161,7 +161,7 @@ def test_a_variant_that_cannot_prepare_is_a_failed_row_named_in_the_table_and_th
 
     def fake_run_batch(group, **kw):
         if group[0]["variant"] == "E1e7_fixed":
-            raise RuntimeError("prepare_batch: not at rest after 29.1 s: the drag brings K to ...")
+            raise wb.PreparationError("prepare_batch: not at rest after 29.1 s: the drag brings K to ...")
         return [dict(status="done", message="", times=[0.0], vbar=[0.0], wall_s=1.0) for _ in group]
 
     monkeypatch.setattr(wb, "run_batch", fake_run_batch)

@@ -572,7 +572,7 @@ class Batch:
         self.last_good.assign(self.state)
 
 
-__all__ = ["Batch", "Member", "batch_key"]
+__all__ = ["Batch", "Member", "PreparationError", "batch_key"]
 
 
 # ----------------------------------------------------------------------------- batched chute runs
@@ -602,6 +602,11 @@ def _ke_per_scene(batch: "Batch") -> np.ndarray:
         ke = kinetic_energy(m, v[sl][mob], inertia=inertia, angular_velocity=w[sl][mob])
         out[k] = ke / (float(np.sum(m)) * mem.scene.gravity.g * mem.scene.diameter)
     return out
+
+
+class PreparationError(RuntimeError):
+    """The scenes' layers could not be prepared (not at rest within max_time, or a scene failed while
+    sedimenting): a property of the scenes, not of the machine; one line."""
 
 
 def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rate: float = 1.0,
@@ -642,7 +647,7 @@ def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rat
             if np.all(K < ke_tol):
                 break
         if not np.all(K < ke_tol):
-            raise RuntimeError(f"prepare_batch: not at rest after {b.time:.3g} s with the drag on (K = "
+            raise PreparationError(f"prepare_batch: not at rest after {b.time:.3g} s with the drag on (K = "
                                f"{np.array2string(K, precision=2)} > {ke_tol:g}); raise max_time")
         b.run(max_steps=max(1, int(round(relax_time / dt))))
         K_drag, K = K, _ke_per_scene(b)
@@ -651,13 +656,13 @@ def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rat
         if np.all(K < ke_tol):
             break
         if b.time >= max_time:
-            raise RuntimeError(f"prepare_batch: not at rest after {b.time:.3g} s: the drag brings K to "
+            raise PreparationError(f"prepare_batch: not at rest after {b.time:.3g} s: the drag brings K to "
                                f"{np.array2string(K_drag, precision=2)}, but {relax_time:.3g} s without it K is "
                                f"{np.array2string(K, precision=2)} > {ke_tol:g} (a layer that cannot settle, e.g. "
                                f"the rounding floor of float32 at this stiffness: use 'mixed' or 'float64')")
     if any(m.status == "failed" for m in b.members):
         bad = [m.message for m in b.members if m.status == "failed"]
-        raise RuntimeError("prepare_batch: " + "; ".join(bad))
+        raise PreparationError("prepare_batch: " + "; ".join(bad))
     st = b.state
     host = st.numpy()
     cnt, idx, hist = st.nbr_count.numpy(), st.nbr_index.numpy(), st.nbr_hist.numpy()

@@ -568,34 +568,36 @@ class Solver:
         raise SimulationError(msg)
 
     def _overlap_diagnosis(self, x, i: int, j: int) -> str:
-        """Why a contact reached the overlap cap, from the contact law at the cap: the force F_cap it carries there
-        in weights of its lighter grain, against the depth of grain i below the top of its layer (a contact at
-        depth D grains carries some D grain weights at rest, more along force chains). Soft grains under their own
-        layer, or an impact or a time step too large: each with its key."""
+        """Why a contact reached the overlap cap, from the grain-grain law at the cap (Eq. 16: F = k_n sqrt(R_ij xi)
+        xi, ``contact.harmonic_mean_radius``; linear: k_n xi): the force it carries there in weights of its lighter
+        grain, against the depth of grain i below the top of its layer (a contact at depth D grains carries some D
+        grain weights at rest, more along force chains). Soft grains under their own layer, or an impact or a time
+        step too large: each with its key."""
+        from .contact import harmonic_mean_radius
+
         md = self.model
         fix = "raise material.youngs_modulus or lower time.dt_factor"
+        unknown = f"the time step ({md.dt:.3g} s) is too large or the contacts too soft for the load ({fix})"
         if not (0 <= i < md.n and 0 <= j < md.n):
-            return f"the time step ({md.dt:.3g} s) is too large or the contacts too soft for the load ({fix})"
-        ri, rj = float(md.radius_np[i]), float(md.radius_np[j])
-        kn = float(md.kn)
-        if md.scene_coefficients is not None and md.scene_index_np is not None:
-            kn = float(md.scene_coefficients[md.scene_index_np[i], 0])
-        xi = md.max_overlap * min(ri, rj)
-        f_cap = kn * math.sqrt(ri * rj / (ri + rj) * xi) * xi if md.features.law == "hertz_mindlin" else kn * xi
+            return unknown
         masses = [float(m) for m in (md.mass_np[i], md.mass_np[j]) if np.isfinite(m)]
         g = float(md.scene.gravity.g)
         if not masses or g <= 0.0:
-            return f"the time step ({md.dt:.3g} s) is too large or the contacts too soft for the load ({fix})"
+            return unknown
+        ri, rj = float(md.radius_np[i]), float(md.radius_np[j])
+        kn = float(md.kn if md.scene_coefficients is None else md.scene_coefficients[md.scene_index_np[i], 0])
+        xi = md.max_overlap * min(ri, rj)
+        f_cap = kn * math.sqrt(harmonic_mean_radius(ri, rj) * xi) * xi if md.features.law == "hertz_mindlin" else kn * xi
         n_w = f_cap / (min(masses) * g)
         mob = ~md.fixed_np
         if md.scene_index_np is not None:
             mob = mob & (md.scene_index_np == md.scene_index_np[i])
         top = float(np.max(x[mob, 1] + md.radius_np[mob])) if mob.any() else float(x[i][1])
-        depth = max(0.0, (top - float(x[i][1])) / (2.0 * float(md.r_max or ri)))
-        at_cap = f"at the cap a contact carries about {n_w:.3g} grain weights, and grain {i} lies {depth:.3g} d below the top of its layer"
+        depth = max(0.0, (top - float(x[i][1])) / md.scene.diameter)
+        at_cap = (f"at the cap a contact carries about {n_w:.3g} grain weights, and grain {i} lies {depth:.3g} d "
+                  "below the top of its layer")
         if n_w < 3.0 * max(depth, 1.0):
-            return (f"{at_cap}: the grains are too soft for the weight of their layer (raise "
-                    f"material.youngs_modulus)")
+            return f"{at_cap}: the grains are too soft for the weight of their layer (raise material.youngs_modulus)"
         return (f"{at_cap}, far more than the weight above: an impact (a fall, a release) or a time step "
                 f"({md.dt:.3g} s) too large for it ({fix})")
 
