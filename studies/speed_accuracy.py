@@ -269,9 +269,8 @@ def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progr
             prep_s = 0.0
             if "prepare_overrides" in group[0]:
                 t_prep = time.perf_counter()
-                prepare_as(group, device=device, progress=progress)
-                prep_s = time.perf_counter() - t_prep
-                left = None if left is None else max(0.0, left - prep_s)
+                prep_s = prepare_as(group, device=device, progress=progress)
+                left = None if left is None else max(0.0, left - (time.perf_counter() - t_prep))
             got = run_batch(group, device=device, workdir=workdir, progress=progress, wall_limit=left)
             for r in got:  # the cost of a run includes its layers' preparation, wherever it ran
                 r["wall_s"] = float(r.get("wall_s", 0.0)) + prep_s
@@ -286,23 +285,37 @@ def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progr
     return rows
 
 
-def prepare_as(group, *, device: str, progress=None) -> None:
+def prepare_as(group, *, device: str, progress=None) -> float:
     """Write each case's ``run_dir/prepared.npz`` from layers sedimented with the case's ``prepare_overrides`` and
     ``prepare_precision`` (the reference's knobs) instead of its own, unless all exist; ``run_batch`` then starts
-    the flows from them."""
+    the flows from them. Where the reference variant's own files exist (``knob_cases``' layout:
+    OUT/SCENE/reference/NAME/prepared.npz) they are copied: the preparation is deterministic and a scene in a batch
+    is the scene alone, so they are the same layers, without sedimenting them again. Returns the preparation's wall
+    time [s] (of the copied files' batch, from their ``prepare_wall_s``; 0 where nothing was done)."""
     from warpgran.batch import case_scene, prepare_batch
-    from warpgran.chute import write_prepared
+    from warpgran.chute import load_prepared, write_prepared
+    from warpgran.paths import atomic_file
 
     paths = [Path(c["run_dir"]) / "prepared.npz" for c in group]
     if all(p.exists() for p in paths):
-        return
+        return 0.0
+    refs = [Path(c["run_dir"]).parent.parent / "reference" / Path(c["run_dir"]).name / "prepared.npz" for c in group]
+    if all(r.exists() for r in refs):
+        for p, r in zip(paths, refs):
+            p.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_file(p) as fh:
+                fh.write(r.read_bytes())
+        return float(load_prepared(refs[0])["meta"].get("prepare_wall_s", 0.0))
+    t0 = time.perf_counter()
     scenes = [case_scene({**c, "overrides": c["prepare_overrides"], "precision": c["prepare_precision"]})
               for c in group]
     prepared = prepare_batch(scenes, device=device, progress=progress)
+    wall = time.perf_counter() - t0
     for p, s, g in zip(paths, scenes, prepared):
         p.parent.mkdir(parents=True, exist_ok=True)
-        write_prepared(p, scene=s, arrays=g, device=device,
-                       meta=dict(ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"], prepared_as="reference"))
+        write_prepared(p, scene=s, arrays=g, device=device, meta=dict(
+            ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"], prepared_as="reference", prepare_wall_s=wall))
+    return wall
 
 
 def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_min: float | None = None) -> dict:

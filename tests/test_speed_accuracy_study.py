@@ -170,6 +170,7 @@ def test_a_variant_that_cannot_prepare_is_a_failed_row_named_in_the_table_and_th
 
         prepared_as.append(group[0]["variant"])
         time.sleep(0.05)
+        return 0.05
 
     monkeypatch.setattr(study, "prepare_as", fake_prepare_as)
     rows = study.run_knobs(cases, device="cpu", out=tmp_path)
@@ -242,3 +243,20 @@ def test_the_command_line_runs_only_the_variants_named_and_the_reference(study, 
     with pytest.raises(SystemExit):
         study.main(["--knobs", "h96_th17", "--variants", "dt0.4", "--out", str(tmp_path)])
     assert "unknown ['dt0.4']" in capsys.readouterr().err
+
+
+def test_flow_knob_variants_copy_the_references_prepared_layers_where_they_exist(study, tmp_path):
+    """Not sedimented again: the reference's own files (the same layers), with the preparation time they cost."""
+    def cases(variant, precision):
+        return [dict(h=4, d=0.1, theta=22, seed=s, youngs_modulus=2.0e7, precision=precision, duration=0.1,
+                     every=0.05, box_length=12, run_dir=tmp_path / "h4" / variant / f"r{s}", prepare_overrides={},
+                     prepare_precision="float64") for s in (1, 2)]
+
+    first = study.prepare_as(cases("reference", "float64"), device="cpu")  # sediments
+    assert first > 0.0
+    again = study.prepare_as(cases("precision_float32", "float32"), device="cpu")  # copies
+    assert again == pytest.approx(first)
+    for s in (1, 2):
+        ref = (tmp_path / "h4" / "reference" / f"r{s}" / "prepared.npz").read_bytes()
+        assert (tmp_path / "h4" / "precision_float32" / f"r{s}" / "prepared.npz").read_bytes() == ref
+    assert study.prepare_as(cases("precision_float32", "float32"), device="cpu") == 0.0  # already there

@@ -742,9 +742,10 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     prep_paths = [p / "prepared.npz" for p in dirs]
     if not all(p.exists() for p in prep_paths):
         prepared = prepare_batch(scenes, device=device, progress=say, solver_options=solver_options)
+        prep_s = _time.perf_counter() - t0  # the batch's preparation [s] (a reuse of the files can count it)
         for p, s, g in zip(prep_paths, scenes, prepared):  # atomic: a half-written file would count as prepared
-            write_prepared(p, scene=s, arrays=g, meta=dict(ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"]),
-                           device=device)
+            write_prepared(p, scene=s, arrays=g, device=device, meta=dict(
+                ke_ratio=g["ke_ratio"], sediment_time=g["sediment_time"], prepare_wall_s=prep_s))
     prep_wall = _time.perf_counter() - t0
     try:
         b = Batch.from_prepared(prep_paths, scenes, device=device, names=[case_name(c) for c in cases],
