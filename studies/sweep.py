@@ -354,8 +354,7 @@ def expand(spec: Spec, out) -> list[dict]:
                      scene=st["scene"], box_length=None if st["box_length"] is None else float(st["box_length"]),
                      duration_t1=float(st["duration"]), t1_nominal=T1)
             if mu is not None:
-                c["friction"] = float(mu)
-                c["overrides"] = {"material": {"friction": float(mu)}}
+                c["friction"] = float(mu)  # material.friction of its scene (warpgran.batch.case_scene)
             rid = run_id(c)
             if rid in cases:
                 if st["group"] not in cases[rid]["groups"]:

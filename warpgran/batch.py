@@ -683,7 +683,8 @@ CASE_SCENE_3D = Path(__file__).resolve().parent / "scenes" / "paper3d_h24_w16.to
 def case_scene(case: dict):
     """The scene of one study case: the paper's grains and 96 d periodic box (``scenes/paper_fig2.toml``) with
     ``packing.height = h`` [d], ``grains.diameter = d`` [m], a constant slope ``theta`` [deg], ``seed``, and
-    optionally ``youngs_modulus`` [Pa] (default: quartz, 1.31e10), ``precision`` (default "mixed"),
+    optionally ``youngs_modulus`` [Pa] (default: quartz, 1.31e10), ``friction`` (material.friction, default the
+    scene's), ``precision`` (default "mixed"),
     ``box_length`` [d], ``overrides`` ({section: {key: value}}, applied last). ``scene``: another base scene
     file; ``dim`` (2 or 3): 3 takes spheres, by default on the rough base and box of
     ``scenes/paper3d_h24_w16.toml``; ``width`` [d]: the periodic width across the flow (3D)."""
@@ -697,6 +698,8 @@ def case_scene(case: dict):
             "gravity": {"theta": float(case["theta"]), "schedule": "constant"}}
     if case.get("youngs_modulus"):
         over["material"] = {"youngs_modulus": float(case["youngs_modulus"])}
+    if case.get("friction") is not None:
+        over.setdefault("material", {})["friction"] = float(case["friction"])
     if case.get("box_length"):
         over["box"] = {"length": float(case["box_length"])}
     if dim:
