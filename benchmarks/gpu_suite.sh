@@ -12,6 +12,8 @@
 #     bash benchmarks/gpu_suite.sh 560 trade                         (issue 16: the trade study, 24 d at 20 deg; a rerun continues)
 #     FROM="trade=.gpu/trade_prev.tgz" TRADE_RERUN="dt0.05 dt0.2 dt0.3" bash benchmarks/gpu_suite.sh 590 trade
 #                                                                    (continue an earlier machine's trade study)
+#     FROM="trade=.gpu/trade_prev.tgz" TRADE_RERUN=reference TRADE_VARIANTS="reference_replica,tangential_viscous,inertia_disk" \
+#         bash benchmarks/gpu_suite.sh 590 trade    (the replica, the reference again on today's code, the last two variants)
 #     KEEP_CKPT=1 PF_S=500 bash benchmarks/gpu_suite.sh 590 paper_flow, then on a fresh machine (paper.tgz of that
 #     call's results carried as .gpu/paper.tgz): FROM="paper=.gpu/paper.tgz" KEEP_CKPT=1 ... paper_flow (continues)
 #     STUDY_SPEC=studies/specs/hstop_gpu.toml bash benchmarks/gpu_suite.sh 300 study   (h_stop(theta), 60 thin runs, ~4 min)
@@ -125,9 +127,11 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       keep_tar study "$KEEP/study" ;;
     trade)  # issue 16: the flow-level trade study (one knob at a time against quartz float64), 24 d at 20 deg
       # an earlier call's runs: FROM="trade=ARCHIVE" (its finished batches are skipped); TRADE_RERUN: variants
-      # whose rows are dropped so that they run again (e.g. "dt0.05 dt0.2"), once per machine
+      # whose rows are set aside (VARIANT/rows.json -> rows_before_rerun.json, for the comparison of the two) so
+      # that they run again (e.g. "dt0.05 dt0.2"), once per machine
       if [ -n "${TRADE_RERUN:-}" ] && [ ! -f "$KEEP/trade/.rerun_done" ]; then
-        local v; for v in $TRADE_RERUN; do rm -f "$KEEP/trade/${TRADE_SCENE:-h24_th20}/$v/rows.json"; done
+        local v w; for v in $TRADE_RERUN; do w="$KEEP/trade/${TRADE_SCENE:-h24_th20}/$v"
+          [ -f "$w/rows.json" ] && mv "$w/rows.json" "$w/rows_before_rerun.json"; done
         mkdir -p "$KEEP/trade" && touch "$KEEP/trade/.rerun_done"
       fi
       local l; l=$(( $(left) - 60 )); (( l > ${TRADE_S:-540} )) && l=${TRADE_S:-540}

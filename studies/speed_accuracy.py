@@ -159,6 +159,10 @@ SCENES = {"h96_th17": dict(h=96.0, theta=17.0), "h24_th20": dict(h=24.0, theta=2
 METRICS = ("T1", "beta", "tan_theta_r", "I_inf", "v_surface", "s")
 
 
+REPLICA = "reference_replica"  # knob_variants: the reference run again, chaos its only difference
+REPLICA_DT = 1e-6  # the replica's relative change of the time step
+FLOW_MIN = 0.01  # [sqrt(g d)]: a run whose mean velocity over its last fifth is below this is at rest (no flow: no T1,
+# beta or tan(theta_r) to fit; chute.default_v_stop's floor)
 PRESETS = ("fast", "balanced")  # scene.preset (warpgran/scenes/presets/): several knobs at once; "paper" is REFERENCE
 
 
@@ -173,7 +177,9 @@ def preset_knobs(name: str) -> dict:
 
 def knob_variants() -> list[dict]:
     """The variants of the trade study: {"variant": name, "changed": {knob: value}, "knobs": all knobs}."""
-    changes = [("reference", {})]
+    # the reference again, its time step changed by REPLICA_DT (a physically identical run whose trajectory
+    # decorrelates within milliseconds): its paired difference from the reference is the trajectory noise alone
+    changes = [("reference", {}), (REPLICA, {"dt_factor": REFERENCE["dt_factor"] * (1.0 + REPLICA_DT)})]
     for E in (1e7, 1e8, 1e9, 1.31e10):
         for rule in ("fixed", "restitution"):
             if E == REFERENCE["youngs_modulus"]:
@@ -197,8 +203,12 @@ def knob_variants() -> list[dict]:
 # differences seed by seed (errors_against_reference) and the layer's realisation cancels. For precision it is
 # also necessary: a float32 layer at quartz stiffness does not settle below K = KE/(M g d) = 1e-6 (its rounding
 # floor; docs/benchmarks.md), so preparing it in its own precision measures the preparation, not the flow. Knobs
-# that change the layer at rest (E, damping, inertia, the contact model) prepare their own.
-PREPARE_AS_REFERENCE = {"precision", "dt_factor"}
+# that change the layer at rest (E, damping, inertia, the contact model) prepare their own, except the viscous
+# tangential law: without static friction its layer creeps instead of settling (on the card at quartz stiffness,
+# 24 d: K = 0.5-1.3e-6 after the 29 s the preparation allows; on the CPU at E = 2e7 Pa, 6 d: K falls by ~1/3 per
+# second under a drag that damps free motion by e^-20 per second), so it starts from the reference's layers and
+# measures the flow's tangential law.
+PREPARE_AS_REFERENCE = {"precision", "dt_factor", "tangential"}
 
 
 def overrides_of(knobs: dict) -> dict:
@@ -274,6 +284,7 @@ def run_knobs(cases, *, device: str, out: Path, wall: float | None = None, progr
             got = run_batch(group, device=device, workdir=workdir, progress=progress, wall_limit=left)
             for r in got:  # the cost of a run includes its layers' preparation, wherever it ran
                 r["wall_s"] = float(r.get("wall_s", 0.0)) + prep_s
+                r["prepare_wall_s"] = float(r.get("prepare_wall_s", 0.0)) + prep_s
         except PreparationError as e:  # the variant's layers cannot be prepared: a result, recorded (anything else
             # - a device error, a damaged checkpoint - propagates: recorded as failed it would never run again)
             msg = (str(e).splitlines() or [type(e).__name__])[0][:300]
@@ -331,18 +342,27 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
       ``v_surface`` [m/s] (surface bin), ``s`` (mean solid fraction 2 d below the surface to 2 d above the base),
       and ``v_rise``, the relative change of v over that window (straight-line fit): a run whose |v_rise| is
       ``warpgran.analysis.STEADY_RISE`` (2 %) or more has not reached its steady state, and its I_inf, v_surface are lower bounds;
-    * the cost: steps and wall seconds per simulated second.
+    * ``flowing``: False when the mean |v| over that window is below ``FLOW_MIN`` sqrt(g d) (a layer that did not
+      flow or stopped): its T1, beta and tan(theta_r) are not fitted (NaN; the tables say "at rest");
+    * the cost: steps and wall seconds per simulated second, preparation included (``wall_per_sim_s``) and of the
+      flow alone (``flow_wall_per_sim_s``, from the rows' ``prepare_wall_s``).
     Missing inputs (no profiles file, too few points) give NaN."""
     from warpgran import analysis as an
 
     mu_t_min = an.MU_T_MIN if mu_t_min is None else mu_t_min
     t, v = np.asarray(row["times"], float), np.asarray(row["vbar"], float)
     nan = float("nan")
-    out = {"T1": nan, "beta": nan, "tan_theta_r": nan, "I_inf": nan, "v_surface": nan, "s": nan, "v_rise": nan}
+    out = {"T1": nan, "beta": nan, "tan_theta_r": nan, "I_inf": nan, "v_surface": nan, "s": nan, "v_rise": nan,
+           "flowing": True}
     if t.size >= 5:
         t_end = float(t[-1])
+        late = t >= (1.0 - tail) * t_end
+        d = float(row.get("d") or 0.0)
+        if d > 0 and np.mean(np.abs(v[late])) < FLOW_MIN * math.sqrt(9.81 * d):
+            out["flowing"] = False  # at rest: I_inf, v_surface, s are measured (I = 0); T1 and the rheology are not
         try:
-            out["T1"] = float(an.fit_t1_two_pass(t, v, t_end=t_end, start_fraction=t1_start)["t1"])
+            if out["flowing"]:
+                out["T1"] = float(an.fit_t1_two_pass(t, v, t_end=t_end, start_fraction=t1_start)["t1"])
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
             pass
         rise = an.velocity_rise(t, v, (1.0 - tail) * t_end, t_end)
@@ -362,7 +382,7 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
                 if bulk.any():
                     out["s"] = float(np.nanmean(avg.solid_fraction[bulk]))
             T1 = out["T1"] if math.isfinite(out["T1"]) else float(row.get("t1_paper") or nan)
-            if math.isfinite(T1):
+            if math.isfinite(T1) and out["flowing"]:
                 try:
                     fit = chute.fit_mu_of_I_profiles(allp, mode="depth_averaged", t_range=(mu_t_min * T1, t_end),
                                                      I_min=1e-4)
@@ -373,6 +393,10 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
     dt = float(row.get("dt", nan))
     out["steps_per_sim_s"] = 1.0 / dt if dt > 0 else nan
     out["wall_per_sim_s"] = float(row.get("wall_s", nan)) / sim_t if sim_t > 0 else nan
+    # the flow alone: a paired variant's layers were prepared with the reference's (costlier) knobs, where a user of
+    # the variant would prepare with its own; rows of before this field: NaN
+    flow_s = float(row.get("wall_s", nan)) - float(row.get("prepare_wall_s", nan))
+    out["flow_wall_per_sim_s"] = flow_s / sim_t if sim_t > 0 else nan
     return out
 
 
@@ -385,6 +409,7 @@ def summarize(rows, metrics=METRICS) -> dict:
     out = {}
     for key, rs in groups.items():
         e = {"n": len(rs), "changed": rs[0].get("changed", {}),
+             "at_rest": sum(not r.get("flowing", True) for r in rs),  # runs that did not flow (measure_run)
              # started from the reference's layers (PREPARE_AS_REFERENCE): its seeds pair with the reference's
              "paired": all("prepare_overrides" in r for r in rs) and all("seed" in r for r in rs),
              "by_seed": {m: {int(r["seed"]): float(r[m]) for r in rs if "seed" in r and m in r} for m in metrics}}
@@ -397,16 +422,47 @@ def summarize(rows, metrics=METRICS) -> dict:
     return out
 
 
+def _paired_differences(e: dict, ref: dict, m: str, mu0: float) -> list[float]:
+    """(variant - reference)/|reference mean| of metric ``m``, seed by seed, over the seeds both have finite."""
+    a, b = e.get("by_seed", {}).get(m, {}), ref.get("by_seed", {}).get(m, {})
+    return [(a[k] - b[k]) / abs(mu0) for k in sorted(set(a) & set(b)) if np.isfinite(a[k]) and np.isfinite(b[k])]
+
+
+def pooled_paired_spread(summary: dict, *, reference: str = "reference", metrics=METRICS) -> dict:
+    """{(scene, metric): (sd, dof)}: the standard deviation of one paired difference (variant - reference, seed by
+    seed, relative to the reference mean), pooled over every paired variant of the scene: each variant's own mean
+    is removed, sd^2 = sum over variants and seeds of (d - mean_variant)^2 / sum of (n - 1). Started from the same
+    layers, a paired difference is the knob's effect plus the chaos of two trajectories; with 3 seeds a variant's
+    own sd has 2 degrees of freedom (a factor ~3 either way by chance: on the 24 d scene at quartz stiffness it
+    ranged 4-13 % for T1), while the trajectory noise is one property of the scene, so it is estimated once from
+    all paired variants (the replica, ``REPLICA``, measures it alone)."""
+    acc: dict = {}
+    for (scene_key, variant), e in summary.items():
+        ref = summary.get((scene_key, reference))
+        if variant == reference or ref is None or not e.get("paired"):
+            continue
+        for m in metrics:
+            mu0 = ref[m][0]
+            diffs = np.array(_paired_differences(e, ref, m, mu0)) if np.isfinite(mu0) and mu0 else np.array([])
+            if diffs.size >= 2:
+                ss, dof = acc.get((scene_key, m), (0.0, 0))
+                acc[(scene_key, m)] = (ss + float(np.sum((diffs - diffs.mean()) ** 2)), dof + diffs.size - 1)
+    return {k: (math.sqrt(ss / dof), dof) for k, (ss, dof) in acc.items() if dof > 0}
+
+
 def errors_against_reference(summary: dict, *, reference: str = "reference", metrics=METRICS) -> list[dict]:
     """Per scene and variant: cost (wall s and steps per simulated second, speedup against the reference) and for
-    each metric the relative error (mean - ref)/ref with its uncertainty and noise floor, ``resolved`` when
-    |error| > noise floor:
+    each metric the relative error (mean - ref)/ref with its uncertainty (one standard error) and noise floor,
+    ``resolved`` when |error| > noise floor, ``at_rest`` when every run of the variant did not flow:
 
     * a variant that sedimented its own layers: uncertainty from both seed spreads (std/sqrt(n) each); noise
       floor the reference's relative seed-to-seed spread std_ref/|ref|;
     * a ``paired`` variant (started from the reference's layers, ``PREPARE_AS_REFERENCE``): the mean over the
-      shared seeds of (variant - reference)/|ref|, uncertainty std of those differences / sqrt(n), noise floor
-      their std (the seed-to-seed spread of one paired difference): the layer's realisation cancels."""
+      shared seeds of (variant - reference)/|ref|; noise floor the sd of one paired difference pooled over the
+      scene's paired variants (``pooled_paired_spread``, ``dof`` its degrees of freedom), uncertainty that sd /
+      sqrt(n). The paired variants share the reference's runs: their errors are correlated (coefficient ~1/2), and
+      a common offset of all of them is a fluctuation of the reference until the replica (``REPLICA``) shows it."""
+    pooled = pooled_paired_spread(summary, reference=reference, metrics=metrics)
     out = []
     for (scene_key, variant), e in sorted(summary.items()):
         ref = summary.get((scene_key, reference))
@@ -415,23 +471,23 @@ def errors_against_reference(summary: dict, *, reference: str = "reference", met
         row = {"scene": scene_key, "variant": variant, "changed": e["changed"], "n": e["n"],
                "wall_per_sim_s": e["wall_per_sim_s"], "steps_per_sim_s": e["steps_per_sim_s"],
                "speedup": ref["wall_per_sim_s"] / e["wall_per_sim_s"] if e["wall_per_sim_s"] else float("nan")}
+        at_rest = e.get("at_rest", 0) == e["n"] > 0
         for m in metrics:
             (mu, sd), (mu0, sd0) = e[m], ref[m]
-            a, b = e.get("by_seed", {}).get(m, {}), ref.get("by_seed", {}).get(m, {})
-            seeds = sorted(set(a) & set(b))
-            pairs = [(a[k] - b[k]) / abs(mu0) for k in seeds if np.isfinite(a[k]) and np.isfinite(b[k])]
+            pairs = _paired_differences(e, ref, m, mu0)
             paired = bool(e.get("paired")) and variant != reference and len(pairs) >= 2
+            dof = None
             if paired:
                 err = float(np.mean(pairs))
-                floor = float(np.std(pairs, ddof=1))
+                floor, dof = pooled.get((scene_key, m), (float(np.std(pairs, ddof=1)), len(pairs) - 1))
                 unc = floor / math.sqrt(len(pairs))
             else:
                 err = (mu - mu0) / mu0
                 unc = math.hypot(sd / math.sqrt(e["n"]) if np.isfinite(sd) else 0.0,
                                  sd0 / math.sqrt(ref["n"]) if np.isfinite(sd0) else 0.0) / abs(mu0)
                 floor = sd0 / abs(mu0) if np.isfinite(sd0) else float("nan")
-            row[m] = {"error": err, "uncertainty": unc, "noise_floor": floor, "paired": paired,
-                      "resolved": bool(np.isfinite(floor) and abs(err) > floor)}
+            row[m] = {"error": err, "uncertainty": unc, "noise_floor": floor, "paired": paired, "dof": dof,
+                      "resolved": bool(np.isfinite(floor) and abs(err) > floor), "at_rest": at_rest}
         out.append(row)
     return out
 
@@ -491,7 +547,7 @@ def pareto_figure(errors: list[dict], path, *, metrics=("T1", "I_inf"), scene: s
 
 def _fmt_err(x: dict) -> str:
     if not np.isfinite(x["error"]):
-        return "n/a"
+        return "at rest" if x.get("at_rest") else "n/a"
     mark = ("" if x["resolved"] else " (noise)") + (" (paired)" if x.get("paired") else "")
     return f"{100 * x['error']:+.1f} ± {100 * x['uncertainty']:.1f} %{mark}"
 
@@ -552,7 +608,8 @@ def values_table(summary: dict, *, metrics=(*METRICS, "v_rise")) -> str:
         cells = []
         for m in metrics:
             mu, sd = e.get(m, (float("nan"), float("nan")))
-            cells.append("n/a" if not np.isfinite(mu) else f"{mu:.4g}" + (f" ± {sd:.2g}" if np.isfinite(sd) else ""))
+            empty = "at rest" if e.get("at_rest", 0) == e["n"] > 0 else "n/a"
+            cells.append(empty if not np.isfinite(mu) else f"{mu:.4g}" + (f" ± {sd:.2g}" if np.isfinite(sd) else ""))
         lines.append("| " + " | ".join([key[0], key[1], str(e["n"]), *cells, f"{e['wall_per_sim_s']:.3g}"]) + " |")
     return "\n".join(lines) + "\n"
 
@@ -576,7 +633,7 @@ def failed_table(rows) -> str:
 
 
 WITHIN_METRICS = ("T1", "beta", "I_inf", "v_surface")  # the "cheapest within X %" tables of analyze
-MEASURED = (*METRICS, "v_rise", "steps_per_sim_s", "wall_per_sim_s")  # what measure_run gives
+MEASURED = (*METRICS, "v_rise", "flowing", "steps_per_sim_s", "wall_per_sim_s", "flow_wall_per_sim_s")  # what measure_run gives
 RUN_KEYS = ("scene_key", "variant", "seed", "status", "message", "n_grains", "steps", "wall_s", "dt", "device",
             "batch_size")
 

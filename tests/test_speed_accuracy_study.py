@@ -32,7 +32,10 @@ def test_variants_cover_every_knob_value_of_the_issue_one_knob_at_a_time(study):
             continue
         assert len(changed) <= 1 or changed == {"youngs_modulus", "damping_rule"}
     assert seen["youngs_modulus"] == {1e7, 1e8, 1e9, 1.31e10}
-    assert seen["dt_factor"] == {0.05, 0.1, 0.2, 0.3}
+    replica = next(v for v in variants if v["variant"] == study.REPLICA)  # the reference again, chaos apart
+    assert replica["changed"] == {"dt_factor": pytest.approx(0.1 * (1 + 1e-6), rel=1e-12)}
+    assert replica["prepare_knobs"] == study.REFERENCE  # paired with the reference: the same layers
+    assert {f for f in seen["dt_factor"] if abs(f / 0.1 - 1) > 1e-5} | {0.1} == {0.05, 0.1, 0.2, 0.3}
     assert seen["precision"] == {"float32", "mixed", "float64"}
     assert seen["damping_rule"] == {"fixed", "restitution"}
     assert seen["tangential"] == {"history", "viscous"} and seen["tangential_stiffness"] == {"paper", "mindlin"}
@@ -227,7 +230,7 @@ def test_a_variant_started_from_the_references_layers_is_compared_seed_by_seed(s
 def test_flow_knobs_start_from_the_references_layers_and_layer_knobs_prepare_their_own(study, tmp_path):
     cases = study.knob_cases("h24_th20", tmp_path, seeds=(1,))
     by = {c["variant"]: c for c in cases}
-    for v in ("dt0.05", "dt0.3", "precision_float32", "preset_balanced"):
+    for v in ("dt0.05", "dt0.3", "precision_float32", "preset_balanced", "tangential_viscous", study.REPLICA):
         assert by[v]["prepare_overrides"] == study.overrides_of(study.REFERENCE)
         assert by[v]["prepare_precision"] == study.REFERENCE["precision"]
     for v in ("reference", "E1e8_fixed", "inertia_disk", "kt_mindlin", "preset_fast"):
@@ -260,3 +263,58 @@ def test_flow_knob_variants_copy_the_references_prepared_layers_where_they_exist
         ref = (tmp_path / "h4" / "reference" / f"r{s}" / "prepared.npz").read_bytes()
         assert (tmp_path / "h4" / "precision_float32" / f"r{s}" / "prepared.npz").read_bytes() == ref
     assert study.prepare_as(cases("precision_float32", "float32"), device="cpu") == 0.0  # already there
+
+
+def _paired_rows(ref_t1: dict, diffs: dict) -> list[dict]:
+    """Rows of a reference and of paired variants (started from its layers) whose T1 differs from the reference's
+    by ``diffs[variant][seed]`` (relative to the reference mean)."""
+    mu0 = float(np.mean(list(ref_t1.values())))
+    base = {"scene_key": "h24_th20", "wall_per_sim_s": 1.0, "steps_per_sim_s": 1.0}
+    rows = [{**base, "variant": "reference", "changed": {}, "seed": k, "T1": t} for k, t in ref_t1.items()]
+    for variant, dv in diffs.items():
+        rows += [{**base, "variant": variant, "changed": {"dt_factor": 0.3}, "seed": k, "prepare_overrides": {},
+                  "T1": ref_t1[k] + dv[k] * mu0} for k in ref_t1]
+    return rows
+
+
+def test_a_paired_variant_whose_three_seeds_happen_to_agree_gets_the_scenes_pooled_trajectory_noise(study):
+    """With 3 seeds a variant's own spread of paired differences has 2 degrees of freedom: 'lucky' differs from the
+    reference by +5 % on every seed (sd 0) while 'spread' scatters by 10 %; the trajectory noise is one property of
+    the scene, estimated from both (4 degrees of freedom), so +5 % is not a resolved error."""
+    rows = _paired_rows({1: 10.0, 2: 10.5, 3: 9.5}, {"lucky": {1: 0.05, 2: 0.05, 3: 0.05},
+                                                      "spread": {1: -0.1, 2: 0.0, 3: 0.1}})
+    summary = study.summarize(rows, metrics=("T1",))
+    assert study.pooled_paired_spread(summary, metrics=("T1",))[("h24_th20", "T1")] == pytest.approx(
+        (math.sqrt(0.02 / 4), 4))
+    errors = {e["variant"]: e["T1"] for e in study.errors_against_reference(summary, metrics=("T1",))}
+    lucky = errors["lucky"]
+    assert lucky["paired"] and lucky["error"] == pytest.approx(0.05) and lucky["dof"] == 4
+    assert lucky["noise_floor"] == pytest.approx(math.sqrt(0.005))
+    assert lucky["uncertainty"] == pytest.approx(math.sqrt(0.005 / 3))
+    assert not lucky["resolved"]  # its own sd (0) would have called +5 % +- 0 % a measured error
+    assert errors["spread"]["uncertainty"] == pytest.approx(lucky["uncertainty"])
+
+
+def test_a_layer_that_does_not_flow_has_no_t1_and_the_tables_say_at_rest(study):
+    """Rotation off at 20 deg on the card: the layer slipped for an instant and stayed at rest; an exponential fitted
+    to that gave "T1 = 1.1 s, beta = 3.3". A run at rest has no transient to fit: T1 and the rheology are NaN,
+    I_inf = 0 stays a measurement, and the tables say "at rest"."""
+    t = np.linspace(0.0, 20.0, 121)
+    still = np.where((t > 1.0) & (t < 2.0), 0.3, 0.0)
+    moving = 2.7 * (1.0 - np.exp(-t / 5.0))
+    rows = []
+    for variant, v in (("reference", moving), ("rotation_off", still)):
+        for seed in (1, 2, 3):
+            m = study.measure_run({"times": t.tolist(), "vbar": (v * (1 + 0.01 * seed)).tolist(), "d": 0.1,
+                                   "duration": 20.0, "dt": 1e-5, "wall_s": 10.0})
+            rows.append({"scene_key": "h24_th20", "variant": variant, "seed": seed,
+                         "changed": {} if variant == "reference" else {"rotation": False}, **m})
+    by = {(r["variant"], r["seed"]): r for r in rows}
+    assert by[("reference", 1)]["flowing"] and by[("reference", 1)]["T1"] == pytest.approx(5.0, rel=1e-3)
+    assert not by[("rotation_off", 1)]["flowing"] and math.isnan(by[("rotation_off", 1)]["T1"])
+    summary = study.summarize(rows, metrics=("T1",))
+    errors = study.errors_against_reference(summary, metrics=("T1",))
+    off = next(e for e in errors if e["variant"] == "rotation_off")["T1"]
+    assert off["at_rest"] and math.isnan(off["error"])
+    assert "| rotation_off | rotation=False | 0.5 | 1.00 | at rest |" in study.markdown_table(errors, metrics=("T1",))
+    assert "| h24_th20 | rotation_off | 3 | at rest |" in study.values_table(summary, metrics=("T1",))

@@ -728,7 +728,8 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
     per case ``run_dir/prepared.npz``, ``vbar.npz`` (times [s], vbar [m/s]), ``profiles.h5`` and returns one
     dict per case: status ("done" | "failed" | "incomplete": ``wall_limit`` [s] of the whole call, preparation and
     restore included, reached; rerun to continue from
-    ``workdir/batch.ckpt.npz``), message, times, vbar, n_grains, steps, wall_s, dt, h_base [m] (top of the glued
+    ``workdir/batch.ckpt.npz``), message, times, vbar, n_grains, steps, wall_s (preparation included),
+    prepare_wall_s (the part before the flows: sedimentation or loading the prepared files), dt, h_base [m] (top of the glued
     base), surface [m] (last profile). ``solver_options``: how the solver steps (``warpgran.solver.SolverOptions``)."""
     from .checkpoint import CheckpointError
     from .chute import write_prepared  # the format of chute.prepare's files, with their digest
@@ -780,7 +781,8 @@ def run_batch(cases: list[dict], *, device: str = "cpu", workdir, progress=None,
         pr = b.profiler(b.members.index(m))
         rows.append(dict(status=status, message=m.message, times=list(m.times), vbar=list(m.vbar), n_grains=m.n,
                          n_mobile=int(np.sum(~b.model.fixed_np[m.start:m.stop])), steps=int(b.step_count),
-                         wall_s=float(b.wall_s + prep_wall), dt=float(b.model.dt), h_base=float(pr.base_level),
+                         wall_s=float(b.wall_s + prep_wall), prepare_wall_s=float(prep_wall), dt=float(b.model.dt),
+                         h_base=float(pr.base_level),
                          surface=float(m.profiles[-1].surface) if m.profiles else float("nan"), name=m.name,
                          device=device, batch_size=len(cases), batch_grains=int(b.model.n)))
     return rows
