@@ -176,6 +176,28 @@ def test_a_batch_resumed_from_its_checkpoint_is_bit_identical(tmp_path):
         assert len(m1.profiles) == len(m2.profiles) == m1.end_step // m1.every + 1
 
 
+def test_a_batch_resumed_from_its_checkpoint_keeps_its_time_averaged_profiles_and_says_they_are_averages(tmp_path):
+    """The paper's flow resumed on a card at t = 118.8 s: its summaries said that the profiles of 0-118 s were
+    snapshots (n_samples 1, sample_every 0). Their values were averages, but the checkpoint kept only the arrays,
+    not how they were sampled."""
+    a = _scene(scene={"seed": 5}, time={"check_every": 50})  # 4 samples per profile interval
+    kw = dict(device="cpu", durations=[600 * a.dt], every=[200 * a.dt], profile_every=1, average_profiles=True)
+    full = Batch.from_scenes([a], **kw)
+    full.run()
+    part = Batch.from_scenes([a], **kw)
+    part.run(max_steps=400)
+    ck = part.write_checkpoint(tmp_path / "b.ckpt.npz")
+    again = Batch.from_scenes([a], **kw)
+    again.restore(ck)
+    again.run()
+    p_full, p_again = full.members[0].profiles, again.members[0].profiles
+    assert len(p_full) == len(p_again) == 4 and {p.n_samples for p in p_full[1:]} == {4}
+    for p1, p2 in zip(p_full, p_again):
+        assert (p1.n_samples, p1.sample_every, p1.time) == (p2.n_samples, p2.sample_every, p2.time)
+        np.testing.assert_array_equal(p1.velocity, p2.velocity)
+        np.testing.assert_array_equal(p1.normal_stress, p2.normal_stress)
+
+
 def test_a_batch_resumed_after_its_layer_dilated_keeps_the_bins_of_its_first_profiles(tmp_path):
     """The paper's 175 s flow stopped on a card with "all input arrays must have the same shape" at its first
     checkpoint after a resume: the continuation's profiler took its bins from the dilated layer it was restored

@@ -51,6 +51,7 @@ from .solver import SimulationError, Solver, SolverOptions
 BATCH_FORMAT = "warpgran-batch-checkpoint/2"  # /2: a sha256 digest and the batch's identity (Batch.identity)
 PROFILE_FIELDS = ("velocity", "solid_fraction", "normal_stress", "shear_stress", "inertial_number", "friction", "mass",
                   "normal_stress_kinetic", "shear_stress_kinetic", "shear_rate")  # per-bin arrays of a measure.Profile
+PROFILE_SCALARS = ("time", "step", "slope", "surface", "n_samples", "sample_every")  # one number per Profile
 
 
 def batch_key(scene) -> tuple:
@@ -484,7 +485,7 @@ class Batch:
             if m.profiles:
                 for f in PROFILE_FIELDS:
                     arrays[f"p{k}_{f}"] = np.stack([getattr(p, f) for p in m.profiles])
-                for f in ("time", "step", "slope", "surface"):
+                for f in PROFILE_SCALARS:
                     arrays[f"p{k}_{f}"] = np.array([getattr(p, f) for p in m.profiles])
         meta = json.dumps(dict(format=BATCH_FORMAT, step=int(self._step), segment=self.solver.segment_state(),
                                members=members, scenes=[s.to_json() for s in self.scenes], wall_s=self.wall_s,
@@ -562,10 +563,14 @@ class Batch:
                 pr = self.profiler(k, n_bins=z[f"p{k}_{PROFILE_FIELDS[0]}"].shape[1])
                 for i in range(len(z[f"p{k}_time"])):
                     f = {f: z[f"p{k}_{f}"][i] for f in PROFILE_FIELDS}
+                    # how each profile was sampled (time average of n_samples); checkpoints of before 2026-12-22
+                    # lack it: -1, unknown (not 1, which would call an average a snapshot)
+                    sampling = {f: int(z[f"p{k}_{f}"][i]) if f"p{k}_{f}" in z else -1
+                                for f in ("n_samples", "sample_every")}
                     m.profiles.append(ms.Profile(time=float(z[f"p{k}_time"][i]), step=int(z[f"p{k}_step"][i]),
                                                  slope=float(z[f"p{k}_slope"][i]),
                                                  surface=float(z[f"p{k}_surface"][i]), base_level=pr.base_level,
-                                                 depth=pr.depth.copy(), d=pr.d, rho=pr.rho, **f))
+                                                 depth=pr.depth.copy(), d=pr.d, rho=pr.rho, **sampling, **f))
         self._step = int(meta["step"])
         self.wall_s = float(meta.get("wall_s", 0.0))
         self.solver.set_segment_state(meta["segment"])
