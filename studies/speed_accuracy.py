@@ -21,10 +21,10 @@ Flow level (issue 16, the trade study; runs on a GPU):
 
 ``knob_variants()`` lists the variants, each changing one knob (E with both damping rules together) from the
 reference: quartz E = 1.31e10 Pa, damping rule fixed, dt factor 0.1, float64, history friction, paper k_t,
-rotation on, sphere inertia. E in {1e7, 1e8, 1e9, 1.31e10} Pa x {fixed, restitution}; dt factor in {0.05, 0.1,
+rotation on, sphere inertia. E in {1e7, 2e7, 1e8, 1e9, 1.31e10} Pa x {fixed, restitution}; dt factor in {0.05, 0.1,
 0.2, 0.3}; precision float32 / mixed / float64; tangential history / viscous; tangential_stiffness paper / mindlin;
 rotation on / off; 2D inertia sphere / disk. ``knob_cases`` makes the runs of one scene (``SCENES``: h = 96 d at
-17 deg, h = 24 d at 20 deg; the paper's 96 d box) for each variant and seed; ``run_knobs`` runs them in batches
+17 deg, h = 24 d at 20 deg, on the paper's 96 d box; h = 12 d at 22 deg on chute_small's 32 d box) for each variant and seed; ``run_knobs`` runs them in batches
 (``warpgran.batch.run_batch``: one batch per batch key, i.e. the seeds of a variant together), resumable.
 ``measure_run`` turns a run into T1 (v_inf free, from 0.25 T1), beta and tan(theta_r) (depth-averaged mu(I) from
 0.1 T1), I_inf, v_surface and s (profiles of the last fifth), and whether it was steady there;
@@ -155,7 +155,9 @@ KNOB_KEYS = {"youngs_modulus": ("material", "youngs_modulus"), "damping_rule": (
              "dt_factor": ("time", "dt_factor"), "precision": ("scene", "precision"),
              "tangential": ("contact", "tangential"), "tangential_stiffness": ("contact", "tangential_stiffness"),
              "rotation": ("contact", "rotation"), "inertia": ("grains", "inertia")}
-SCENES = {"h96_th17": dict(h=96.0, theta=17.0), "h24_th20": dict(h=24.0, theta=20.0)}
+SCENES = {"h96_th17": dict(h=96.0, theta=17.0), "h24_th20": dict(h=24.0, theta=20.0),
+          # the layer of the shipped chute_small scenes (12 d on a 32 d box at 22 deg): a CPU-sized trade scene
+          "h12_th22": dict(h=12.0, theta=22.0, box_length=32.0)}
 METRICS = ("T1", "beta", "tan_theta_r", "I_inf", "v_surface", "s")
 
 
@@ -180,7 +182,7 @@ def knob_variants() -> list[dict]:
     # the reference again, its time step changed by REPLICA_DT (a physically identical run whose trajectory
     # decorrelates within milliseconds): its paired difference from the reference is the trajectory noise alone
     changes = [("reference", {}), (REPLICA, {"dt_factor": REFERENCE["dt_factor"] * (1.0 + REPLICA_DT)})]
-    for E in (1e7, 1e8, 1e9, 1.31e10):
+    for E in (1e7, 2e7, 1e8, 1e9, 1.31e10):  # 1e7: demo.toml's, 2e7: chute_small's, 1e8: chute_medium's
         for rule in ("fixed", "restitution"):
             if E == REFERENCE["youngs_modulus"]:
                 continue  # both rules are the reference at the reference modulus (factor (E/E_ref)^0.1 = 1)
@@ -233,6 +235,7 @@ def knob_cases(scene_key: str, out: Path, *, seeds=(1, 2, 3), multiple: float = 
     for v in variants or knob_variants():
         for seed in seeds:
             c = dict(h=sc_["h"], d=0.1, theta=sc_["theta"], seed=int(seed), duration=multiple * T1,
+                     **({"box_length": sc_["box_length"]} if "box_length" in sc_ else {}),
                      every=min(1.0, T1 / 25.0), t1_paper=T1, precision=v["knobs"]["precision"],
                      overrides=overrides_of(v["knobs"]), variant=v["variant"], changed=v["changed"], scene_key=scene_key)
             if "prepare_knobs" in v:

@@ -31,7 +31,7 @@ def test_variants_cover_every_knob_value_of_the_issue_one_knob_at_a_time(study):
             assert {v["knobs"][k] for k in changed} <= {x for kv in keys.values() for x in kv.values()} and changed
             continue
         assert len(changed) <= 1 or changed == {"youngs_modulus", "damping_rule"}
-    assert seen["youngs_modulus"] == {1e7, 1e8, 1e9, 1.31e10}
+    assert seen["youngs_modulus"] == {1e7, 2e7, 1e8, 1e9, 1.31e10}  # the issue's, and chute_small's 2e7
     replica = next(v for v in variants if v["variant"] == study.REPLICA)  # the reference again, chaos apart
     assert replica["changed"] == {"dt_factor": pytest.approx(0.1 * (1 + 1e-6), rel=1e-12)}
     assert replica["prepare_knobs"] == study.REFERENCE  # paired with the reference: the same layers
@@ -44,7 +44,7 @@ def test_variants_cover_every_knob_value_of_the_issue_one_knob_at_a_time(study):
     assert {(E, r) for E in (1e7, 1e8, 1e9) for r in ("fixed", "restitution")} <= softened
 
 
-@pytest.mark.parametrize("scene_key", ["h96_th17", "h24_th20"])
+@pytest.mark.parametrize("scene_key", ["h96_th17", "h24_th20", "h12_th22"])
 def test_every_case_is_a_valid_scene_with_its_knobs(study, scene_key, tmp_path):
     from warpgran.batch import case_scene
 
@@ -57,6 +57,7 @@ def test_every_case_is_a_valid_scene_with_its_knobs(study, scene_key, tmp_path):
             want = {**study.REFERENCE, **c["changed"]}[knob]
             assert getattr(getattr(s, sec), key) == want
         assert s.packing.height == study.SCENES[scene_key]["h"] and s.gravity.theta == study.SCENES[scene_key]["theta"]
+        assert s.box.length == study.SCENES[scene_key].get("box_length", 96.0)
     # seeds of one variant share a batch; variants with another dt or contact law do not
     groups = study.batch_groups(cases)
     assert all(len({c["variant"] for c in g}) >= 1 and len(g) % 2 == 0 for g in groups)
