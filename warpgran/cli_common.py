@@ -19,6 +19,13 @@ def _err(msg: str, code: int = 2) -> int:
     return code
 
 
+def _done(msg: str) -> int:
+    """Print ``warpgran: msg`` (what a command wrote) to stderr and return 0: the subcommands' handlers in the
+    library's modules (export, prepare) report through here, so that only the command line prints."""
+    print(f"warpgran: {msg}", file=sys.stderr)
+    return 0
+
+
 # the environment variables of the solver's options, read by the command line only (``solver_options``)
 SOLVER_ENVIRONMENT = ("WARPGRAN_SCHEME", "WARPGRAN_CELL_LIST", "WARPGRAN_GRAPH", "WARPGRAN_FUSED")
 

@@ -172,7 +172,7 @@ def export_run(run, out, *, fmt: str, frames: str | None = None, force: bool = F
 
 
 def cmd_export(args) -> int:
-    from .cli_common import _err
+    from .cli_common import _done, _err
 
     from .paths import LockedError
 
@@ -184,10 +184,7 @@ def cmd_export(args) -> int:
         return _err(str(e), 4)
     except OSError as e:  # writing the output (a full disk...): no partial file is left
         return _err(f"could not write {args.out}: {e.strerror or e}", 5)
-    import sys
-
-    print(f"warpgran: wrote {n} frames to {args.out} ({args.format})", file=sys.stderr)
-    return 0
+    return _done(f"wrote {n} frames to {args.out} ({args.format})")
 
 
 def register(sub) -> None:

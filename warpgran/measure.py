@@ -297,7 +297,9 @@ def surface_from_fraction(s: np.ndarray, y_top: float, dy: float) -> float:
 # ----------------------------------------------------------------------------- writer
 
 
-def _attrs(profiler: "SlabProfiler", sim) -> dict:
+def profile_attrs(profiler: "SlabProfiler", sim) -> dict:
+    """The attributes a profiles file keeps beside its bins (bin height, density, the scene...): what
+    ``load_profiles`` needs to read it back as the profiler's ``Profile``s."""
     return dict(dy=profiler.dy, n_above=profiler.n_above, d=profiler.d, rho=profiler.rho, dim=profiler.dim,
                 thickness_2d=sim.model.thickness_2d, base_level=profiler.base_level, scene=sim.scene.to_json())
 
@@ -349,7 +351,7 @@ class ProfileWriter(Writer):
         else:
             parent = self.target
         self._group = _pf.create_group(parent, self.group_name, depth=self.profiler.depth,
-                                       attrs=_attrs(self.profiler, sim))
+                                       attrs=profile_attrs(self.profiler, sim))
 
     def _emit(self, p: Profile) -> None:
         self.profiles.append(p)
@@ -379,7 +381,7 @@ class ProfileWriter(Writer):
 def save_profiles(path, profiles, *, profiler: "SlabProfiler", sim, group: str = "profiles") -> Path:
     """Write a list of profiles (one run, one profiler) to a new HDF5 file in the layout of
     :mod:`warpgran.profiles` (overwrites)."""
-    return _pf.write_profiles(path, profiles, attrs=_attrs(profiler, sim), group=group, force=True)
+    return _pf.write_profiles(path, profiles, attrs=profile_attrs(profiler, sim), group=group, force=True)
 
 
 __all__ = ["SlabProfiler", "Profile", "Averaged", "ProfileWriter", "average", "time_average", "ensemble_average",

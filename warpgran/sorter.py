@@ -76,11 +76,13 @@ def sorter_kernels(features: Features) -> SimpleNamespace:
 
     @kernel
     def sort_keys(x: wp.array(dtype=vec), scene: wp.array(dtype=wp.int32), batched: int, z_scale: F, inv_cell: F,
-                  nx: int, ny: int, nz: int, morton: int, bits: int, cell_bits: int, keys: wp.array(dtype=i64),
+                  dims: wp.vec3i, morton: int, bits: int, cell_bits: int, keys: wp.array(dtype=i64),
                   values: wp.array(dtype=wp.int32)):
         """Key of grain i: (scene, cell) with the cell's Morton index (``morton``, ``bits`` per axis) or its
-        row-major index (cz ny + cy) nx + cx; x (and z) periodic, y clamped into the grid (one scene's rows)."""
+        row-major index (cz ny + cy) nx + cx, ``dims`` = (nx, ny, nz) cells; x (and z) periodic, y clamped into
+        the grid (one scene's rows)."""
         i = wp.tid()
+        nx, ny, nz = dims[0], dims[1], dims[2]
         p = x[i]
         cx = int(wp.floor(p[0] * inv_cell))
         cx = ((cx % nx) + nx) % nx
@@ -241,7 +243,7 @@ class Sorter:
         nx, ny, nz = self._dims
         batched = md.features.batched
         wp.launch(k.sort_keys, n, inputs=[state.position, nb.scene_index, int(batched), k.F(nb.z_scale),
-                                          k.F(1.0 / nb.cell), nx, ny, nz, int(self.key == "morton"), self._bits,
+                                          k.F(1.0 / nb.cell), wp.vec3i(nx, ny, nz), int(self.key == "morton"), self._bits,
                                           self._cell_bits, self._keys, self._values], device=dev)
         wp.utils.radix_sort_pairs(self._keys, self._values, n, end_bit=self._end_bit)
         wp.copy(self._perm, self._values, count=n)

@@ -104,7 +104,7 @@ class RunProfiles(Writer, FileExtra):
         from . import measure as ms
 
         self.profiler = ms.SlabProfiler(sim, dy=self.dy)
-        self.group = pf.create_group(f, "profiles", depth=self.profiler.depth, attrs=ms._attrs(self.profiler, sim),
+        self.group = pf.create_group(f, "profiles", depth=self.profiler.depth, attrs=ms.profile_attrs(self.profiler, sim),
                                       fields=self.fields)
         self.group.attrs.update(every_steps=self.every_steps, fields=",".join(self.fields))
 
@@ -229,7 +229,7 @@ def _prepare(args, scene, out: Path, options) -> int:
     """The preparation itself, under the writer lock of ``out`` (see cmd_prepare); ``options``: the
     ``SolverOptions`` of the command."""
     from . import chute
-    from .cli_common import _err
+    from .cli_common import _done, _err
     from .simulation import SimulationError
 
     kw = {k: getattr(args, k) for k in ("ke_tol", "max_time", "relax_time") if getattr(args, k) is not None}
@@ -246,10 +246,9 @@ def _prepare(args, scene, out: Path, options) -> int:
     except OSError as e:  # the state could not be written (a full disk...): no partial file is left
         return _err(f"could not write {out}: {e.strerror or e}", 5)
     d = scene.diameter
-    print(f"warpgran: prepared {prep.sim.model.n} grains ({prep.sim.model.n_fixed} glued) in {prep.time:.4g} s "
-          f"({prep.steps} steps): K = {prep.ke_ratio:.3g} < {prep.ke_tol:g}, layer h = {prep.thickness / d:.4g} d, "
-          f"solid fraction {prep.solid_fraction:.3f}; wrote {out}", file=sys.stderr)
-    return 0
+    return _done(f"prepared {prep.sim.model.n} grains ({prep.sim.model.n_fixed} glued) in {prep.time:.4g} s "
+                 f"({prep.steps} steps): K = {prep.ke_ratio:.3g} < {prep.ke_tol:g}, layer h = {prep.thickness / d:.4g} "
+                 f"d, solid fraction {prep.solid_fraction:.3f}; wrote {out}")
 
 
 def register(sub) -> None:
