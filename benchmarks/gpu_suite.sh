@@ -141,6 +141,8 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
         $( [ -n "${TRADE_VARIANTS:-}" ] && echo --variants "$TRADE_VARIANTS" )
       part trade_analysis 120 python -m warpgran.studies.speed_accuracy --analyze "$KEEP/trade" \
         --figure "$KEEP/trade/pareto.png" --table "$KEEP/trade/table.md" --runs "$KEEP/trade/runs.json"
+      [ -n "${TRADE_RERUN:-}" ] && part trade_rerun 60 python -m warpgran.studies.speed_accuracy \
+        --compare-rerun "$KEEP/trade"  # did the rerun reproduce the rows it replaced (bit for bit)?
       keep_tar trade "$KEEP/trade" ;;
     paper_flow)  # issue 14: the paper's flow at quartz stiffness, 4 seeds (17 -> 0 deg) + steady 18-20 deg, one batch
       # the batch's wall limit counts its whole call; 60 s for writing the profiles, 30 s for the summaries below

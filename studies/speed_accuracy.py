@@ -666,6 +666,33 @@ def analyze(out: Path, *, figure=None, table=None, runs=None) -> list[dict]:
     return errors
 
 
+def rerun_agreement(out: Path) -> list[dict]:
+    """Per variant rerun with ``TRADE_RERUN`` (benchmarks/gpu_suite.sh sets the earlier rows aside as
+    OUT/SCENE/VARIANT/rows_before_rerun.json): per seed whether the two records of v(t) are identical (a
+    deterministic card and unchanged code reproduce a run bit for bit from the same layers) or how far apart they
+    are: the first sample where they differ, the largest |difference| [m/s], and both runs' T1 (measure_run)."""
+    rows = []
+    for before in sorted(Path(out).glob("*/*/rows_before_rerun.json")):
+        now = before.with_name("rows.json")
+        if not now.exists():
+            continue
+        old = {r.get("seed"): r for r in json.loads(before.read_text()) if r.get("status") == "done"}
+        for r in json.loads(now.read_text()):
+            o = old.get(r.get("seed"))
+            if o is None or r.get("status") != "done":
+                continue
+            a, b = np.asarray(o["vbar"], float), np.asarray(r["vbar"], float)
+            n = min(a.size, b.size)
+            diff = np.nonzero(a[:n] != b[:n])[0]
+            rows.append({"scene": before.parent.parent.name, "variant": before.parent.name, "seed": r["seed"],
+                         "identical": bool(a.size == b.size and diff.size == 0),
+                         "first_difference": None if diff.size == 0 else int(diff[0]),
+                         "first_difference_t": None if diff.size == 0 else float(r["times"][diff[0]]),
+                         "max_abs_difference": float(np.max(np.abs(a[:n] - b[:n]))) if n else float("nan"),
+                         "T1_before": measure_run(o)["T1"], "T1_now": measure_run(r)["T1"]})
+    return rows
+
+
 def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--device", default="cpu")
@@ -680,6 +707,8 @@ def main(argv=None):
     p.add_argument("--figure")
     p.add_argument("--table")
     p.add_argument("--runs", help="with --analyze: a JSON file of every run's measured outputs")
+    p.add_argument("--compare-rerun", type=Path, help="compare the rows of rerun variants with the rows they replaced "
+                                                      "(rows_before_rerun.json) under this directory")
     a = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     if a.knobs:
@@ -695,6 +724,13 @@ def main(argv=None):
         rows = run_knobs(cases, device=a.device, out=a.out, wall=a.wall, progress=lambda x: None)
         print(f"{len(rows)} runs; " + ", ".join(f"{k}: {sum(r['status'] == k for r in rows)}"
                                                  for k in ("done", "incomplete", "failed")))
+        return
+    if a.compare_rerun:
+        for r in rerun_agreement(a.compare_rerun):
+            same = "identical" if r["identical"] else (f"differ from sample {r['first_difference']} (t = "
+                                                       f"{r['first_difference_t']:.3g} s), max |dv| "
+                                                       f"{r['max_abs_difference']:.3g} m/s")
+            print(f"{r['scene']} {r['variant']} seed {r['seed']}: {same}; T1 {r['T1_before']:.4g} -> {r['T1_now']:.4g} s")
         return
     if a.analyze:
         errors = analyze(a.analyze, figure=a.figure, table=a.table, runs=a.runs)

@@ -319,3 +319,26 @@ def test_a_layer_that_does_not_flow_has_no_t1_and_the_tables_say_at_rest(study):
     assert off["at_rest"] and math.isnan(off["error"])
     assert "| rotation_off | rotation=False | 0.5 | 1.00 | at rest |" in study.markdown_table(errors, metrics=("T1",))
     assert "| h24_th20 | rotation_off | 3 | at rest |" in study.values_table(summary, metrics=("T1",))
+
+
+def test_a_rerun_reports_whether_it_reproduced_the_runs_it_replaced(study, tmp_path, capsys):
+    """TRADE_RERUN=reference on the card sets the old rows aside: the same layers on a deterministic card and the
+    same code give the same v(t) bit for bit, and a change shows as the first sample that differs."""
+    import json
+
+    t = np.linspace(0.0, 20.0, 41)
+    v = 2.7 * (1.0 - np.exp(-t / 5.0))
+    w = tmp_path / "h24_th20" / "reference"
+    w.mkdir(parents=True)
+    row = lambda seed, vb: {"status": "done", "seed": seed, "times": t.tolist(), "vbar": vb.tolist(), "d": 0.1}
+    w.joinpath("rows_before_rerun.json").write_text(json.dumps([row(1, v), row(2, v)]))
+    changed = v.copy()
+    changed[7:] *= 1.01
+    w.joinpath("rows.json").write_text(json.dumps([row(1, v), row(2, changed)]))
+    got = {r["seed"]: r for r in study.rerun_agreement(tmp_path)}
+    assert got[1]["identical"] and got[1]["first_difference"] is None and got[1]["max_abs_difference"] == 0.0
+    assert not got[2]["identical"] and got[2]["first_difference"] == 7
+    assert got[2]["first_difference_t"] == pytest.approx(t[7])
+    study.main(["--compare-rerun", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "reference seed 1: identical" in out and "reference seed 2: differ from sample 7" in out
