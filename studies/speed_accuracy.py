@@ -23,7 +23,7 @@ Flow level (issue 16, the trade study; runs on a GPU):
 reference: quartz E = 1.31e10 Pa, damping rule fixed, dt factor 0.1, float64, history friction, paper k_t,
 rotation on, sphere inertia. E in {1e7, 2e7, 1e8, 1e9, 1.31e10} Pa x {fixed, restitution}; dt factor in {0.05, 0.1,
 0.2, 0.3}; precision float32 / mixed / float64; tangential history / viscous; tangential_stiffness paper / mindlin;
-rotation on / off; 2D inertia sphere / disk. ``knob_cases`` makes the runs of one scene (``SCENES``: h = 96 d at
+rotation on / off; 2D inertia sphere / disk; base spacing 1.5 / 1.0 / 1.6 d and jitter 0.3 / 0 / 0.6 d. ``knob_cases`` makes the runs of one scene (``SCENES``: h = 96 d at
 17 deg, h = 24 d at 20 deg, on the paper's 96 d box; h = 12 d at 22 deg on chute_small's 32 d box) for each variant and seed; ``run_knobs`` runs them in batches
 (``warpgran.batch.run_batch``: one batch per batch key, i.e. the seeds of a variant together), resumable.
 ``measure_run`` turns a run into T1 (v_inf free, from 0.25 T1), beta and tan(theta_r) (depth-averaged mu(I) from
@@ -150,11 +150,13 @@ def precision_rows(device):
 # =============================================================================================== flow-level study
 
 REFERENCE = {"youngs_modulus": 1.31e10, "damping_rule": "fixed", "dt_factor": 0.1, "precision": "float64",
-             "tangential": "history", "tangential_stiffness": "paper", "rotation": True, "inertia": "sphere"}
+             "tangential": "history", "tangential_stiffness": "paper", "rotation": True, "inertia": "sphere",
+             "base_spacing": 1.5, "base_jitter": 0.3}  # the base: paper_fig2.toml's (spacing [d], jitter [d])
 KNOB_KEYS = {"youngs_modulus": ("material", "youngs_modulus"), "damping_rule": ("material", "damping_rule"),
              "dt_factor": ("time", "dt_factor"), "precision": ("scene", "precision"),
              "tangential": ("contact", "tangential"), "tangential_stiffness": ("contact", "tangential_stiffness"),
-             "rotation": ("contact", "rotation"), "inertia": ("grains", "inertia")}
+             "rotation": ("contact", "rotation"), "inertia": ("grains", "inertia"),
+             "base_spacing": ("base", "spacing"), "base_jitter": ("base", "jitter")}
 SCENES = {"h96_th17": dict(h=96.0, theta=17.0), "h24_th20": dict(h=24.0, theta=20.0),
           # the layer of the shipped chute_small scenes (12 d on a 32 d box at 22 deg): a CPU-sized trade scene
           "h12_th22": dict(h=12.0, theta=22.0, box_length=32.0)}
@@ -191,6 +193,10 @@ def knob_variants() -> list[dict]:
     changes += [(f"precision_{p}", {"precision": p}) for p in ("float32", "mixed")]
     changes += [("tangential_viscous", {"tangential": "viscous"}), ("kt_mindlin", {"tangential_stiffness": "mindlin"}),
                 ("rotation_off", {"rotation": False}), ("inertia_disk", {"inertia": "disk"})]
+    # the base's roughness (it decides how much a flow slips): gaps closed or wider, a flat or a rougher row
+    changes += [(f"base_spacing{x:g}", {"base_spacing": x}) for x in (1.0, 1.6)]  # 1.6: the widest gap (0.8 d) a
+    # smallest grain (0.8 d) cannot pass between two smallest base grains
+    changes += [(f"base_jitter{x:g}", {"base_jitter": x}) for x in (0.0, 0.6)]
     changes[1:1] = [(f"preset_{name}", {k: v for k, v in preset_knobs(name).items() if REFERENCE[k] != v})
                     for name in PRESETS]  # measured first (their headers); changed: what differs from the reference
     out = [{"variant": name, "changed": kv, "knobs": {**REFERENCE, **kv}} for name, kv in changes]

@@ -40,6 +40,7 @@ def test_variants_cover_every_knob_value_of_the_issue_one_knob_at_a_time(study):
     assert seen["damping_rule"] == {"fixed", "restitution"}
     assert seen["tangential"] == {"history", "viscous"} and seen["tangential_stiffness"] == {"paper", "mindlin"}
     assert seen["rotation"] == {True, False} and seen["inertia"] == {"sphere", "disk"}
+    assert seen["base_spacing"] == {1.0, 1.5, 1.6} and seen["base_jitter"] == {0.0, 0.3, 0.6}
     softened = {(v["knobs"]["youngs_modulus"], v["knobs"]["damping_rule"]) for v in variants}
     assert {(E, r) for E in (1e7, 1e8, 1e9) for r in ("fixed", "restitution")} <= softened
 
