@@ -159,7 +159,9 @@ KNOB_KEYS = {"youngs_modulus": ("material", "youngs_modulus"), "damping_rule": (
              "base_spacing": ("base", "spacing"), "base_jitter": ("base", "jitter")}
 SCENES = {"h96_th17": dict(h=96.0, theta=17.0), "h24_th20": dict(h=24.0, theta=20.0),
           # the layer of the shipped chute_small scenes (12 d on a 32 d box at 22 deg): a CPU-sized trade scene
-          "h12_th22": dict(h=12.0, theta=22.0, box_length=32.0)}
+          # (its measured T1, ~3 s with the thin layer's beta ~0.6, is twice Eq. 13's with the paper's 1.35; 5 of the
+          # latter ended at 2.3 measured T1 with v still rising by 9 % on the CPU: 14 of them, 20.4 s)
+          "h12_th22": dict(h=12.0, theta=22.0, box_length=32.0, t1_multiple=14.0)}
 METRICS = ("T1", "beta", "tan_theta_r", "I_inf", "v_surface", "s")
 
 
@@ -228,14 +230,17 @@ def overrides_of(knobs: dict) -> dict:
     return out
 
 
-def knob_cases(scene_key: str, out: Path, *, seeds=(1, 2, 3), multiple: float = 5.0, variants=None) -> list[dict]:
+def knob_cases(scene_key: str, out: Path, *, seeds=(1, 2, 3), multiple: float | None = None,
+               variants=None) -> list[dict]:
     """One ``warpgran.batch`` case per variant and seed on scene ``SCENES[scene_key]`` (d = 0.1 m, the paper's
-    96 d box), run for ``multiple`` T1 of Eq. 13 with the paper's rheology; run_dir OUT/SCENE/VARIANT/NAME."""
+    96 d box), run for ``multiple`` T1 of Eq. 13 with the paper's rheology (default the scene's ``t1_multiple``,
+    else 5); run_dir OUT/SCENE/VARIANT/NAME."""
     from warpgran.batch import case_name
 
     from warpgran.studies.sweep import nominal_t1
 
     sc_ = SCENES[scene_key]
+    multiple = float(sc_.get("t1_multiple", 5.0)) if multiple is None else multiple
     T1 = nominal_t1(sc_["h"], 0.1, sc_["theta"])
     cases = []
     for v in variants or knob_variants():
