@@ -449,7 +449,10 @@ def pooled_paired_spread(summary: dict, *, reference: str = "reference", metrics
     layers, a paired difference is the knob's effect plus the chaos of two trajectories; with 3 seeds a variant's
     own sd has 2 degrees of freedom (a factor ~3 either way by chance: on the 24 d scene at quartz stiffness it
     ranged 4-13 % for T1), while the trajectory noise is one property of the scene, so it is estimated once from
-    all paired variants (the replica, ``REPLICA``, measures it alone)."""
+    all paired variants. The replica (``REPLICA``) measures it alone: its true difference is zero, so its
+    differences count whole, mean included (sum of d^2, n degrees of freedom); on the CPU at 12 d its four seeds
+    all came out 8-36 % below the reference's T1, a mean that its own spread about the mean would have called
+    resolved."""
     acc: dict = {}
     for (scene_key, variant), e in summary.items():
         ref = summary.get((scene_key, reference))
@@ -460,7 +463,10 @@ def pooled_paired_spread(summary: dict, *, reference: str = "reference", metrics
             diffs = np.array(_paired_differences(e, ref, m, mu0)) if np.isfinite(mu0) and mu0 else np.array([])
             if diffs.size >= 2:
                 ss, dof = acc.get((scene_key, m), (0.0, 0))
-                acc[(scene_key, m)] = (ss + float(np.sum((diffs - diffs.mean()) ** 2)), dof + diffs.size - 1)
+                if variant == REPLICA:  # chaos alone: the mean is noise too
+                    acc[(scene_key, m)] = (ss + float(np.sum(diffs ** 2)), dof + diffs.size)
+                else:
+                    acc[(scene_key, m)] = (ss + float(np.sum((diffs - diffs.mean()) ** 2)), dof + diffs.size - 1)
     return {k: (math.sqrt(ss / dof), dof) for k, (ss, dof) in acc.items() if dof > 0}
 
 

@@ -343,3 +343,19 @@ def test_a_rerun_reports_whether_it_reproduced_the_runs_it_replaced(study, tmp_p
     study.main(["--compare-rerun", str(tmp_path)])
     out = capsys.readouterr().out
     assert "reference seed 1: identical" in out and "reference seed 2: differ from sample 7" in out
+
+
+def test_the_replicas_whole_difference_is_noise_its_mean_included(study):
+    """The replica is the reference again (its time step changed by 1 ppm): on the CPU at 12 d its four seeds all
+    came out below the reference's T1 (-8 to -36 %). Its spread about its own mean would call that -27 % a measured
+    error; its true difference is zero, so its differences count whole (mean included) in the noise floor."""
+    diffs = {1: -0.29, 2: -0.08, 3: -0.36, 4: -0.35}
+    rows = _paired_rows({1: 2.64, 2: 1.93, 3: 4.22, 4: 2.73}, {study.REPLICA: diffs})
+    summary = study.summarize(rows, metrics=("T1",))
+    sd, dof = study.pooled_paired_spread(summary, metrics=("T1",))[("h24_th20", "T1")]
+    assert dof == 4 and sd == pytest.approx(math.sqrt(sum(d * d for d in diffs.values()) / 4))
+    replica = next(e for e in study.errors_against_reference(summary, metrics=("T1",))
+                   if e["variant"] == study.REPLICA)["T1"]
+    assert replica["error"] == pytest.approx(np.mean(list(diffs.values())))
+    assert not replica["resolved"]  # about its mean the spread is 0.13: -0.27 would have been "resolved"
+    assert np.std(list(diffs.values()), ddof=1) < abs(replica["error"])
