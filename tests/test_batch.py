@@ -240,6 +240,28 @@ def test_run_batch_prepares_runs_and_resumes_study_cases(tmp_path):
     assert rows[0]["vbar"][-1] > rows[1]["vbar"][-1]  # steeper is faster
 
 
+def test_a_run_started_from_another_runs_prepared_files_follows_it_bit_for_bit(tmp_path):
+    """What the trade study's paired variants rest on: a run that finds the reference's prepared layers (copied
+    files) starts where the reference started, so a variant's difference from it is its knob and chaos, nothing
+    of the preparation or of the path (sedimented in the same call, or read back)."""
+    import shutil
+
+    from warpgran.batch import run_batch
+
+    def cases(tag):
+        return [dict(h=4, d=0.1, theta=22, seed=s, youngs_modulus=2.0e7, precision="float64", duration=0.3,
+                     every=0.05, box_length=12, run_dir=tmp_path / tag / f"r{s}") for s in (1, 2)]
+
+    first = run_batch(cases("a"), device="cpu", workdir=tmp_path / "a")  # sediments, writes, reads back, flows
+    for s in (1, 2):
+        (tmp_path / "b" / f"r{s}").mkdir(parents=True)
+        shutil.copy(tmp_path / "a" / f"r{s}" / "prepared.npz", tmp_path / "b" / f"r{s}" / "prepared.npz")
+    again = run_batch(cases("b"), device="cpu", workdir=tmp_path / "b")  # finds them: no sedimentation
+    assert again[0]["prepare_wall_s"] < first[0]["prepare_wall_s"]
+    for r1, r2 in zip(first, again):
+        assert r1["vbar"] == r2["vbar"] and r1["times"] == r2["times"] and r1["vbar"][-1] > 0.0
+
+
 def _refused(batch, path, needle: str) -> str:
     """The one-line CheckpointError of ``batch.restore(path)``: it names the file and says ``needle``."""
     from warpgran.checkpoint import CheckpointError
