@@ -167,6 +167,8 @@ METRICS = ("T1", "beta", "tan_theta_r", "I_inf", "v_surface", "s")
 
 REPLICA = "reference_replica"  # knob_variants: the reference run again, chaos its only difference
 REPLICA_DT = 1e-6  # the replica's relative change of the time step
+T1_MAX_REL_ERR = 0.5  # a T1 fit whose own standard error exceeds half of T1 is not a measurement: v(t) did not
+# approach a plateau in the record (on the CPU at 12 d, one thin layer plateaued, then rose again: T1 = 343 +- 1779 s)
 FLOW_MIN = 0.01  # [sqrt(g d)]: a run whose mean velocity over its last fifth is below this is at rest (no flow: no T1,
 # beta or tan(theta_r) to fit; chute.default_v_stop's floor)
 PRESETS = ("fast", "balanced")  # scene.preset (warpgran/scenes/presets/): several knobs at once; "paper" is REFERENCE
@@ -347,7 +349,8 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
     """The science outputs of one run, by the estimators of the T1 study and of the paper-flow summary:
 
     * ``T1`` [s]: ``warpgran.analysis.fit_t1_two_pass`` of the depth-averaged v(t), v_inf free, over
-      [``t1_start`` T1, end] (the faster modes have decayed; fixing v_inf at a late mean biases T1);
+      [``t1_start`` T1, end] (the faster modes have decayed; fixing v_inf at a late mean biases T1); NaN where
+      the fit's own standard error exceeds ``T1_MAX_REL_ERR`` T1 (the record does not constrain it);
     * ``beta``, ``tan_theta_r``: the depth-averaged mu(I) fit (``chute.fit_mu_of_I_profiles``, mode
       "depth_averaged") over t >= ``mu_t_min`` T1: on the paper's scene at quartz stiffness this is the estimator
       whose Eq. 13 reproduces the measured T1 (docs/results/t1_study.md), the first instants after release and
@@ -376,7 +379,9 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
             out["flowing"] = False  # at rest: I_inf, v_surface, s are measured (I = 0); T1 and the rheology are not
         try:
             if out["flowing"]:
-                out["T1"] = float(an.fit_t1_two_pass(t, v, t_end=t_end, start_fraction=t1_start)["t1"])
+                fit = an.fit_t1_two_pass(t, v, t_end=t_end, start_fraction=t1_start)
+                if np.isfinite(fit["t1_err"]) and fit["t1_err"] <= T1_MAX_REL_ERR * abs(fit["t1"]):
+                    out["T1"] = float(fit["t1"])
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
             pass
         rise = an.velocity_rise(t, v, (1.0 - tail) * t_end, t_end)

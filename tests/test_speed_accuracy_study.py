@@ -359,3 +359,15 @@ def test_the_replicas_whole_difference_is_noise_its_mean_included(study):
     assert replica["error"] == pytest.approx(np.mean(list(diffs.values())))
     assert not replica["resolved"]  # about its mean the spread is 0.13: -0.27 would have been "resolved"
     assert np.std(list(diffs.values()), ddof=1) < abs(replica["error"])
+
+
+def test_a_t1_fit_the_record_does_not_constrain_is_not_a_measurement(study):
+    """On the CPU at 12 d one run plateaued and then rose again late in its record; v_inf free, the fit said
+    T1 = 343 +- 1779 s, and that one number put the variant's T1 error at +3036 %. A fit whose own standard error
+    exceeds half of T1 gives NaN; a record that does approach its plateau keeps its T1."""
+    t = np.linspace(0.0, 20.4, 351)
+    late_rise = (1.0 - np.exp(-t / 1.5)) + np.where(t > 13.0, 0.06 * (t - 13.0), 0.0)
+    row = {"times": t.tolist(), "vbar": late_rise.tolist(), "d": 0.1, "duration": 20.4, "dt": 1e-5, "wall_s": 1.0}
+    assert math.isnan(study.measure_run(row)["T1"])
+    steady = 1.3 * (1.0 - np.exp(-t / 3.0))
+    assert study.measure_run({**row, "vbar": steady.tolist()})["T1"] == pytest.approx(3.0, rel=1e-3)
