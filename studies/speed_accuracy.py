@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
+from warpgran.chute import V_STOP_FLOOR
 from warpgran.paths import write_json
 
 
@@ -169,8 +170,8 @@ REPLICA = "reference_replica"  # knob_variants: the reference run again, chaos i
 REPLICA_DT = 1e-6  # the replica's relative change of the time step
 T1_MAX_REL_ERR = 0.5  # a T1 fit whose own standard error exceeds half of T1 is not a measurement: v(t) did not
 # approach a plateau in the record (on the CPU at 12 d, one thin layer plateaued, then rose again: T1 = 343 +- 1779 s)
-FLOW_MIN = 0.01  # [sqrt(g d)]: a run whose mean velocity over its last fifth is below this is at rest (no flow: no T1,
-# beta or tan(theta_r) to fit; chute.default_v_stop's floor)
+FLOW_MIN = V_STOP_FLOOR  # [sqrt(g d)]: a run whose mean velocity over its last fifth is below this is at rest (no
+# flow: no T1, beta or tan(theta_r) to fit)
 PRESETS = ("fast", "balanced")  # scene.preset (warpgran/scenes/presets/): several knobs at once; "paper" is REFERENCE
 
 
@@ -345,6 +346,28 @@ def prepare_as(group, *, device: str, progress=None) -> float:
     return wall
 
 
+def flows(t, v, d: float, *, tail: float = 0.2, g: float = 9.81) -> bool:
+    """Whether a run flowed: its mean |v| [m/s] over the last ``tail`` of the record is at least ``FLOW_MIN``
+    sqrt(g d) (d [m]); unknown d (0): True."""
+    t, v = np.asarray(t, float), np.asarray(v, float)
+    return not (d > 0 and np.mean(np.abs(v[t >= (1.0 - tail) * t[-1]])) < FLOW_MIN * math.sqrt(g * d))
+
+
+def run_t1(t, v, *, t1_start: float = 0.25) -> float:
+    """T1 [s] of a v(t) record: ``warpgran.analysis.fit_t1_two_pass``, v_inf free, from ``t1_start`` T1 to the end;
+    NaN where the fit fails or its own standard error exceeds ``T1_MAX_REL_ERR`` T1 (the record does not constrain
+    it)."""
+    from warpgran import analysis as an
+
+    t, v = np.asarray(t, float), np.asarray(v, float)
+    try:
+        fit = an.fit_t1_two_pass(t, v, t_end=float(t[-1]), start_fraction=t1_start)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError):
+        return float("nan")
+    ok = np.isfinite(fit["t1_err"]) and fit["t1_err"] <= T1_MAX_REL_ERR * abs(fit["t1"])
+    return float(fit["t1"]) if ok else float("nan")
+
+
 def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_min: float | None = None) -> dict:
     """The science outputs of one run, by the estimators of the T1 study and of the paper-flow summary:
 
@@ -373,17 +396,10 @@ def measure_run(row: dict, *, tail: float = 0.2, t1_start: float = 0.25, mu_t_mi
            "flowing": True}
     if t.size >= 5:
         t_end = float(t[-1])
-        late = t >= (1.0 - tail) * t_end
-        d = float(row.get("d") or 0.0)
-        if d > 0 and np.mean(np.abs(v[late])) < FLOW_MIN * math.sqrt(9.81 * d):
-            out["flowing"] = False  # at rest: I_inf, v_surface, s are measured (I = 0); T1 and the rheology are not
-        try:
-            if out["flowing"]:
-                fit = an.fit_t1_two_pass(t, v, t_end=t_end, start_fraction=t1_start)
-                if np.isfinite(fit["t1_err"]) and fit["t1_err"] <= T1_MAX_REL_ERR * abs(fit["t1"]):
-                    out["T1"] = float(fit["t1"])
-        except (RuntimeError, ValueError, np.linalg.LinAlgError):
-            pass
+        # at rest: I_inf, v_surface, s are measured (I = 0); T1 and the rheology are not
+        out["flowing"] = flows(t, v, float(row.get("d") or 0.0), tail=tail)
+        if out["flowing"]:
+            out["T1"] = run_t1(t, v, t1_start=t1_start)
         rise = an.velocity_rise(t, v, (1.0 - tail) * t_end, t_end)
         out["v_rise"] = nan if rise is None else rise
         prof = Path(row.get("run_dir", "")) / "profiles.h5"
@@ -428,7 +444,7 @@ def summarize(rows, metrics=METRICS) -> dict:
     out = {}
     for key, rs in groups.items():
         e = {"n": len(rs), "changed": rs[0].get("changed", {}),
-             "at_rest": sum(not r.get("flowing", True) for r in rs),  # runs that did not flow (measure_run)
+             "at_rest": all(not r.get("flowing", True) for r in rs),  # no run of it flowed (measure_run)
              # started from the reference's layers (PREPARE_AS_REFERENCE): its seeds pair with the reference's
              "paired": all("prepare_overrides" in r for r in rs) and all("seed" in r for r in rs),
              "by_seed": {m: {int(r["seed"]): float(r[m]) for r in rs if "seed" in r and m in r} for m in metrics}}
@@ -496,15 +512,15 @@ def errors_against_reference(summary: dict, *, reference: str = "reference", met
         row = {"scene": scene_key, "variant": variant, "changed": e["changed"], "n": e["n"],
                "wall_per_sim_s": e["wall_per_sim_s"], "steps_per_sim_s": e["steps_per_sim_s"],
                "speedup": ref["wall_per_sim_s"] / e["wall_per_sim_s"] if e["wall_per_sim_s"] else float("nan")}
-        at_rest = e.get("at_rest", 0) == e["n"] > 0
+        at_rest = bool(e.get("at_rest"))
         for m in metrics:
             (mu, sd), (mu0, sd0) = e[m], ref[m]
-            pairs = _paired_differences(e, ref, m, mu0)
+            pairs = _paired_differences(e, ref, m, mu0) if np.isfinite(mu0) and mu0 else []
             paired = bool(e.get("paired")) and variant != reference and len(pairs) >= 2
             dof = None
-            if paired:
+            if paired:  # then pooled_paired_spread counted these pairs
                 err = float(np.mean(pairs))
-                floor, dof = pooled.get((scene_key, m), (float(np.std(pairs, ddof=1)), len(pairs) - 1))
+                floor, dof = pooled[(scene_key, m)]
                 unc = floor / math.sqrt(len(pairs))
             else:
                 err = (mu - mu0) / mu0
@@ -633,7 +649,7 @@ def values_table(summary: dict, *, metrics=(*METRICS, "v_rise")) -> str:
         cells = []
         for m in metrics:
             mu, sd = e.get(m, (float("nan"), float("nan")))
-            empty = "at rest" if e.get("at_rest", 0) == e["n"] > 0 else "n/a"
+            empty = "at rest" if e.get("at_rest") else "n/a"
             cells.append(empty if not np.isfinite(mu) else f"{mu:.4g}" + (f" ± {sd:.2g}" if np.isfinite(sd) else ""))
         lines.append("| " + " | ".join([key[0], key[1], str(e["n"]), *cells, f"{e['wall_per_sim_s']:.3g}"]) + " |")
     return "\n".join(lines) + "\n"
@@ -711,7 +727,7 @@ def rerun_agreement(out: Path) -> list[dict]:
                          "first_difference": None if diff.size == 0 else int(diff[0]),
                          "first_difference_t": None if diff.size == 0 else float(r["times"][diff[0]]),
                          "max_abs_difference": float(np.max(np.abs(a[:n] - b[:n]))) if n else float("nan"),
-                         "T1_before": measure_run(o)["T1"], "T1_now": measure_run(r)["T1"]})
+                         "T1_before": run_t1(o["times"], o["vbar"]), "T1_now": run_t1(r["times"], r["vbar"])})
     return rows
 
 

@@ -481,7 +481,7 @@ def stage_repose(c: dict, *, device: str, bin_height: float) -> dict:
     r = chute.angle_of_repose(sim, theta_start=c["theta_start"], rate=c["rate"], fast_rate=c["fast_rate"],
                               hold_time=c["hold_time"], overshoot=c["overshoot"], theta_max=c["theta_max"],
                               sample=c["sample"])
-    v_stop = 0.01 * math.sqrt(sim.scene.gravity.g * sim.scene.diameter)  # angle_of_repose's default
+    v_stop = chute.V_STOP_FLOOR * math.sqrt(sim.scene.gravity.g * sim.scene.diameter)  # angle_of_repose's default
     return dict(theta_static=_f(r.theta_static), theta_dynamic=_f(r.theta_dynamic), avalanches=list(r.avalanches),
                 hysteresis=_f(r.theta_static - r.theta_dynamic) if r.theta_dynamic is not None else None,
                 at_rest_end=bool(len(r.mean_velocity) and abs(r.mean_velocity[-1]) < v_stop), steps=sim.step_count,

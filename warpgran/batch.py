@@ -43,15 +43,16 @@ import numpy as np
 import warp as wp
 
 from . import measure as ms
+from . import profiles as _profiles
 from .build import build
 from .kernels import STATUS_OK, Features, feature_module
 from .model import Control, State, make_control, make_model, make_state
 from .solver import SimulationError, Solver, SolverOptions
 
 BATCH_FORMAT = "warpgran-batch-checkpoint/2"  # /2: a sha256 digest and the batch's identity (Batch.identity)
-PROFILE_FIELDS = ("velocity", "solid_fraction", "normal_stress", "shear_stress", "inertial_number", "friction", "mass",
-                  "normal_stress_kinetic", "shear_stress_kinetic", "shear_rate")  # per-bin arrays of a measure.Profile
-PROFILE_SCALARS = ("time", "step", "slope", "surface", "n_samples", "sample_every")  # one number per Profile
+# what a checkpoint keeps of each member's profiles: the profiles file's per-bin fields and mass, and its scalars
+PROFILE_FIELDS = (*_profiles.FIELDS, "mass")
+PROFILE_SCALARS = tuple(name for name, _unit, _dtype in _profiles.SCALARS)
 
 
 def batch_key(scene) -> tuple:
@@ -564,9 +565,10 @@ class Batch:
                 for i in range(len(z[f"p{k}_time"])):
                     f = {f: z[f"p{k}_{f}"][i] for f in PROFILE_FIELDS}
                     # how each profile was sampled (time average of n_samples); checkpoints of before 2026-12-22
-                    # lack it: -1, unknown (not 1, which would call an average a snapshot)
+                    # lack it: -1, unknown (not the profiles file's default 1, which would call an average a
+                    # snapshot)
                     sampling = {f: int(z[f"p{k}_{f}"][i]) if f"p{k}_{f}" in z else -1
-                                for f in ("n_samples", "sample_every")}
+                                for f in _profiles.SCALAR_DEFAULTS}
                     m.profiles.append(ms.Profile(time=float(z[f"p{k}_time"][i]), step=int(z[f"p{k}_step"][i]),
                                                  slope=float(z[f"p{k}_slope"][i]),
                                                  surface=float(z[f"p{k}_surface"][i]), base_level=pr.base_level,

@@ -533,13 +533,16 @@ def surface_velocity(profile) -> float:
     return an.surface_velocity(profile.depth, profile.velocity)
 
 
+V_STOP_FLOOR = 0.01  # [sqrt(g d)]: below this mean speed a layer counts as at rest (default_v_stop's floor)
+
+
 def default_v_stop(profile, sim=None) -> float:
     """Stop threshold [m/s]: 5% of the surface velocity of ``profile`` (the start of the deceleration),
     at least 0.01 sqrt(g d). Softened grains ring elastically when the flow locks (velocity amplitude
     ~ (tau h / G) * (c_s / h), ~0.1 m/s for E = 1e7 Pa, h = 12 d): a lower threshold times the ringing,
     not the stop."""
-    floor = 0.01 * math.sqrt(9.81 * profile.d) if sim is None else 0.01 * math.sqrt(
-        sim.scene.gravity.g * sim.scene.diameter)
+    floor = V_STOP_FLOOR * (math.sqrt(9.81 * profile.d) if sim is None else math.sqrt(
+        sim.scene.gravity.g * sim.scene.diameter))
     return max(floor, 0.05 * abs(surface_velocity(profile)))
 
 
@@ -695,7 +698,7 @@ def angle_of_repose(sim, *, theta_start: float = 10.0, theta_max: float = 30.0, 
     g, d = sim.scene.gravity.g, sim.scene.diameter
     vg, tg = math.sqrt(g * d), math.sqrt(d / g)
     v_flow = 0.1 * vg if v_flow is None else v_flow
-    v_stop = 0.01 * vg if v_stop is None else v_stop
+    v_stop = V_STOP_FLOOR * vg if v_stop is None else v_stop
     confirm = 10.0 * tg if confirm is None else confirm
     hold_time = 50.0 * tg if hold_time is None else hold_time
     fast_rate = 10.0 * rate if fast_rate is None else fast_rate

@@ -15,7 +15,8 @@ a ``unit`` attribute)::
     /profiles/step          (T,)    1
     /profiles/surface       (T,)    m     free-surface height y_s above y = 0 (of the bins' frame)
     /profiles/slope         (T,)    deg   slope at the frame
-    /profiles/n_samples     (T,)    1     samples averaged into the profile (1: a snapshot)
+    /profiles/n_samples     (T,)    1     samples averaged into the profile (1: a snapshot; -1: unknown, a
+                                          profile restored from a batch checkpoint of before 2026-12-22)
     /profiles/sample_every  (T,)    1     steps between samples (0: a snapshot)
     /profiles/velocity      (T, B)  m/s   mass-weighted v_x (NaN in slabs without mobile grains)
     /profiles/solid_fraction (T, B) 1

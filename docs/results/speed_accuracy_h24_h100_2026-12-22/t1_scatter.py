@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from warpgran import analysis as an
-from warpgran.studies.speed_accuracy import FLOW_MIN
+from warpgran.studies import speed_accuracy as sa
 
 HERE = Path(__file__).resolve().parent
 
@@ -24,7 +24,7 @@ def main():
             if r["status"] != "done":
                 continue
             t, v = np.asarray(r["times"]), np.asarray(r["vbar"])
-            if np.mean(np.abs(v[t >= 0.8 * t[-1]])) < FLOW_MIN * np.sqrt(9.81 * r["d"]):
+            if not sa.flows(t, v, r["d"]):
                 continue  # at rest: no transient to fit
             fit = an.fit_t1_two_pass(t, v, t_end=t[-1], start_fraction=0.25)
             fits.append((fit["t1"], fit["v_inf"], fit["t1_err"]))
@@ -44,31 +44,32 @@ def main():
     paired_noise()
 
 
-def _t1_by_seed(path: Path) -> dict:
-    rows = [r for r in json.loads(path.read_text()) if r["status"] == "done"]
-    return {r["seed"]: an.fit_t1_two_pass(np.asarray(r["times"]), np.asarray(r["vbar"]), t_end=r["times"][-1],
-                                          start_fraction=0.25)["t1"] for r in rows}, rows
-
-
 def paired_noise():
-    ref, _ = _t1_by_seed(HERE / "rows" / "reference.json")
-    mu0 = np.mean(list(ref.values()))
-    ss, dof, per_seed = 0.0, 0, {k: [] for k in ref}
-    print(f"paired variants (started from the reference's layers), T1 - T1_ref per seed / {mu0:.3f} s:")
+    """The study's own estimators (``speed_accuracy.run_t1``, ``summarize``, ``pooled_paired_spread``) on T1 alone."""
+    rows = []
     for f in sorted((HERE / "rows").glob("*.json")):
-        t1, rows = _t1_by_seed(f)
-        if not rows or "prepare_overrides" not in rows[0] or f.stem == "reference":
+        for r in json.loads(f.read_text()):
+            if r["status"] == "done":
+                rows.append({**{k: r[k] for k in ("scene_key", "variant", "seed", "changed") if k in r},
+                             **({"prepare_overrides": r["prepare_overrides"]} if "prepare_overrides" in r else {}),
+                             "T1": sa.run_t1(r["times"], r["vbar"])})
+    summary = sa.summarize(rows, metrics=("T1",))
+    (scene, _), ref = next((k, e) for k, e in summary.items() if k[1] == "reference")
+    by_ref, mu0 = ref["by_seed"]["T1"], ref["T1"][0]
+    print(f"paired variants (started from the reference's layers), T1 - T1_ref per seed / {mu0:.3f} s:")
+    per_seed = {k: [] for k in by_ref}
+    for (sc, variant), e in sorted(summary.items()):
+        if sc != scene or variant == "reference" or not e["paired"]:
             continue
-        d = np.array([(t1[k] - ref[k]) / mu0 for k in sorted(ref) if k in t1])
-        ss, dof = ss + float(np.sum((d - d.mean()) ** 2)), dof + d.size - 1
-        for k in ref:
-            per_seed[k].append(t1[k])
-        print(f"  {f.stem}: " + ", ".join(f"{100 * x:+.1f} %" for x in d) + f"; own sd {100 * d.std(ddof=1):.1f} %")
-    sd = np.sqrt(ss / dof)
+        d = np.array([(e["by_seed"]["T1"][k] - by_ref[k]) / mu0 for k in sorted(by_ref)])
+        for k in by_ref:
+            per_seed[k].append(e["by_seed"]["T1"][k])
+        print(f"  {variant}: " + ", ".join(f"{100 * x:+.1f} %" for x in d) + f"; own sd {100 * d.std(ddof=1):.1f} %")
+    sd, dof = sa.pooled_paired_spread(summary, metrics=("T1",))[(scene, "T1")]
     print(f"pooled sd of one paired difference {100 * sd:.1f} % ({dof} dof): trajectory noise of one run "
           f"{100 * sd / np.sqrt(2):.1f} %")
     for k, vals in per_seed.items():
-        print(f"  seed {k}: reference {ref[k]:.2f} s, the paired variants {np.mean(vals):.2f} +- "
+        print(f"  seed {k}: reference {by_ref[k]:.2f} s, the paired variants {np.mean(vals):.2f} +- "
               f"{np.std(vals, ddof=1):.2f} s (mean +- sd over {len(vals)})")
 
 
