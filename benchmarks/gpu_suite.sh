@@ -129,10 +129,16 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       # an earlier call's runs: FROM="trade=ARCHIVE" (its finished batches are skipped); TRADE_RERUN: variants
       # whose rows are set aside (VARIANT/rows.json -> rows_before_rerun.json, for the comparison of the two) so
       # that they run again (e.g. "dt0.05 dt0.2"), once per machine
-      if [ -n "${TRADE_RERUN:-}" ] && [ ! -f "$KEEP/trade/.rerun_done" ]; then
-        local v w; for v in $TRADE_RERUN; do w="$KEEP/trade/${TRADE_SCENE:-h24_th20}/$v"
-          [ -f "$w/rows.json" ] && mv "$w/rows.json" "$w/rows_before_rerun.json"; done
-        mkdir -p "$KEEP/trade" && touch "$KEEP/trade/.rerun_done"
+      # the marker lives beside $KEEP/trade, not in it: an archive of $KEEP/trade (FROM) must not carry it to
+      # another machine, where it would skip that machine's rerun
+      if [ -n "${TRADE_RERUN:-}" ] && [ "$(cat "$KEEP/.trade_rerun_done" 2>/dev/null)" != "$TRADE_RERUN" ]; then
+        local v w n; for v in $TRADE_RERUN; do w="$KEEP/trade/${TRADE_SCENE:-h24_th20}/$v"
+          [ -f "$w/rows.json" ] || continue
+          if [ -f "$w/rows_before_rerun.json" ]; then  # an earlier rerun's set-aside rows: kept, numbered
+            n=1; while [ -f "$w/rows_before_rerun.$n.json" ]; do n=$((n + 1)); done
+            mv "$w/rows_before_rerun.json" "$w/rows_before_rerun.$n.json"; fi
+          mv "$w/rows.json" "$w/rows_before_rerun.json"; done
+        mkdir -p "$KEEP/trade" && echo "$TRADE_RERUN" > "$KEEP/.trade_rerun_done"
       fi
       local l; l=$(( $(left) - 60 )); (( l > ${TRADE_S:-540} )) && l=${TRADE_S:-540}
       (( l < 30 )) && { echo "== trade: skipped (budget)" | tee -a "$OUT/summary.txt"; return; }
