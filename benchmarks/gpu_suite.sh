@@ -151,11 +151,12 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
         --compare-rerun "$KEEP/trade"  # did the rerun reproduce the rows it replaced (bit for bit)?
       keep_tar trade "$KEEP/trade" ;;
     paper_flow)  # issue 14: the paper's flow at quartz stiffness, 4 seeds (17 -> 0 deg) + steady 18-20 deg, one batch
+      # PF_STEADY=none: the seeds alone (no steady slopes); PF_PRECISION=float64 for the float64 counterpart
       # the batch's wall limit counts its whole call; 60 s for writing the profiles, 30 s for the summaries below
       local l; l=$(( $(left) - 90 )); (( l > ${PF_S:-500} )) && l=${PF_S:-500}
       (( l < 30 )) && { echo "== paper_flow: skipped (budget)" | tee -a "$OUT/summary.txt"; return; }
       part paper_flow $(( l + 60 )) python -m warpgran.studies.paper_flow batch --device cuda:0 --out "$KEEP/paper" \
-        --seeds ${PF_SEEDS:-1,2,3,4} --steady ${PF_STEADY:-18,19,20} --precision ${PF_PRECISION:-mixed} \
+        --seeds ${PF_SEEDS:-1,2,3,4} --steady "$( [ "${PF_STEADY:-}" = none ] || echo "${PF_STEADY:-18,19,20}" )" --precision ${PF_PRECISION:-mixed} \
         --scheme ${PF_SCHEME:-fused} --wall-limit "$l" ${PF_ARGS:-}
       local r; for r in "$KEEP"/paper/*/profiles.h5; do
         python -m warpgran.studies.paper_flow summarize "$r" --out "${r%/profiles.h5}.summary.json" \

@@ -679,14 +679,38 @@ RUN_KEYS = ("scene_key", "variant", "seed", "status", "message", "n_grains", "st
             "batch_size")
 
 
-def analyze(out: Path, *, figure=None, table=None, runs=None) -> list[dict]:
+PROFILE_METRICS = ("beta", "tan_theta_r", "I_inf", "v_surface", "s")  # what measure_run reads from profiles.h5
+
+
+def profile_metrics_from(runs_file) -> dict:
+    """{(scene_key, variant, seed): {metric: value}} of the profile-based metrics (``PROFILE_METRICS``) in an earlier
+    ``--runs`` file, for rows whose profiles are no longer on disk (``analyze(measured_before=...)``)."""
+    got = {}
+    for r in json.loads(Path(runs_file).read_text())["runs"]:
+        if r.get("status") == "done":
+            got[(r["scene_key"], r["variant"], r.get("seed"))] = {m: r[m] for m in PROFILE_METRICS if m in r}
+    return got
+
+
+def analyze(out: Path, *, figure=None, table=None, runs=None, measured_before=None) -> list[dict]:
     """Read every OUT/*/*/rows.json, measure the runs, and write the error table / Pareto figure; ``runs``: a JSON
-    file of every run's measured outputs (``measure_run``) and identity (``RUN_KEYS``), failed runs included."""
+    file of every run's measured outputs (``measure_run``) and identity (``RUN_KEYS``), failed runs included.
+
+    ``measured_before``: an earlier ``runs`` file (e.g. the committed ``runs.json`` of a study whose HDF5 profiles
+    stayed on another machine). A row whose ``profiles.h5`` is missing takes its profile-based metrics
+    (``PROFILE_METRICS``) from there, and says so (``profile_metrics_from``); T1, v_rise, flowing and the cost are
+    always measured again from the row's own v(t) record. A row found in neither keeps NaN."""
+    before = profile_metrics_from(measured_before) if measured_before else {}
     rows, failed = [], []
     for f in sorted(Path(out).glob("*/*/rows.json")):
         for r in json.loads(f.read_text()):
             if r.get("status") == "done":
-                rows.append({**r, **measure_run(r)})
+                m = measure_run(r)
+                prev = before.get((r.get("scene_key"), r.get("variant"), r.get("seed")))
+                if prev and not (Path(r.get("run_dir", "")) / "profiles.h5").exists():
+                    m.update(prev)
+                    m["profile_metrics_from"] = str(measured_before)
+                rows.append({**r, **m})
             elif r.get("status") == "failed":
                 failed.append(r)
     summary = summarize(rows, metrics=(*METRICS, "v_rise"))
@@ -698,7 +722,7 @@ def analyze(out: Path, *, figure=None, table=None, runs=None) -> list[dict]:
     if figure:
         pareto_figure(errors, figure)
     if runs:
-        keep = [{**{k: r.get(k) for k in RUN_KEYS}, **{m: r[m] for m in MEASURED if m in r}}
+        keep = [{**{k: r.get(k) for k in RUN_KEYS}, **{m: r[m] for m in (*MEASURED, "profile_metrics_from") if m in r}}
                 for r in rows + failed]
         write_json(runs, {"runs": keep, "errors": errors})
     return errors
@@ -745,6 +769,8 @@ def main(argv=None):
     p.add_argument("--figure")
     p.add_argument("--table")
     p.add_argument("--runs", help="with --analyze: a JSON file of every run's measured outputs")
+    p.add_argument("--measured-before", help="with --analyze: an earlier --runs file; rows whose profiles.h5 is gone "
+                                             "take their profile-based metrics from it")
     p.add_argument("--compare-rerun", type=Path, help="compare the rows of rerun variants with the rows they replaced "
                                                       "(rows_before_rerun.json) under this directory")
     a = p.parse_args(argv)
@@ -771,7 +797,7 @@ def main(argv=None):
             print(f"{r['scene']} {r['variant']} seed {r['seed']}: {same}; T1 {r['T1_before']:.4g} -> {r['T1_now']:.4g} s")
         return
     if a.analyze:
-        errors = analyze(a.analyze, figure=a.figure, table=a.table, runs=a.runs)
+        errors = analyze(a.analyze, figure=a.figure, table=a.table, runs=a.runs, measured_before=a.measured_before)
         print(markdown_table(errors))
         return
     out = {"dt_factor": dt_rows(a.device), "youngs_modulus": stiffness_rows(a.device), "skin": skin_rows(a.device),

@@ -371,3 +371,34 @@ def test_a_t1_fit_the_record_does_not_constrain_is_not_a_measurement(study):
     assert math.isnan(study.measure_run(row)["T1"])
     steady = 1.3 * (1.0 - np.exp(-t / 3.0))
     assert study.measure_run({**row, "vbar": steady.tolist()})["T1"] == pytest.approx(3.0, rel=1e-3)
+
+
+def test_rows_whose_profiles_stayed_on_another_machine_take_their_profile_metrics_from_the_earlier_runs_file(
+        study, tmp_path):
+    """A card run's HDF5 profiles may not come back (only its rows and runs.json are committed): analysing those rows
+    beside new runs takes I_inf, v_surface, s, beta and tan(theta_r) from the earlier runs file, says so per run,
+    and still fits T1 from the row's own v(t); a row with profiles or with no earlier entry is not touched."""
+    import json
+
+    t = np.linspace(0.0, 20.0, 81)
+    v = 2.7 * (1.0 - np.exp(-t / 4.0))
+    row = lambda variant, seed: {"status": "done", "seed": seed, "times": t.tolist(), "vbar": v.tolist(), "d": 0.1,
+                                 "duration": 20.0, "dt": 1e-5, "wall_s": 40.0, "scene_key": "h24_th20",
+                                 "variant": variant, "changed": {}, "run_dir": str(tmp_path / "gone" / f"{variant}_{seed}")}
+    for variant in ("reference", "dt0.3"):
+        w = tmp_path / "h24_th20" / variant
+        w.mkdir(parents=True)
+        w.joinpath("rows.json").write_text(json.dumps([row(variant, 1), row(variant, 2)]))
+    before = tmp_path / "runs_before.json"
+    before.write_text(json.dumps({"runs": [
+        {"scene_key": "h24_th20", "variant": "reference", "seed": 1, "status": "done", "I_inf": 0.05,
+         "v_surface": 3.0, "s": 0.8, "beta": 1.2, "tan_theta_r": 0.26, "T1": 999.0},
+        {"scene_key": "h24_th20", "variant": "dt0.3", "seed": 1, "status": "failed", "I_inf": 0.07}]}))
+    runs = tmp_path / "runs.json"
+    study.analyze(tmp_path, runs=runs, measured_before=before)
+    got = {(r["variant"], r["seed"]): r for r in json.loads(runs.read_text())["runs"]}
+    ref1 = got[("reference", 1)]
+    assert ref1["I_inf"] == 0.05 and ref1["beta"] == 1.2 and ref1["profile_metrics_from"] == str(before)
+    assert ref1["T1"] == pytest.approx(4.0, rel=1e-3)  # from its own v(t), not the earlier file's 999
+    for key in (("reference", 2), ("dt0.3", 1), ("dt0.3", 2)):  # no earlier done entry: NaN, not borrowed
+        assert got[key]["I_inf"] is None and "profile_metrics_from" not in got[key]  # NaN is written as null
