@@ -168,10 +168,14 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
     before_after)  # the same probes from an older tree (BEFORE, e.g. git archive cc06303 unpacked under .gpu/before)
       local tree=${BEFORE:-.gpu/before} k
       [ -d "$tree/warpgran" ] || { echo "== before_after: no tree at $tree" | tee -a "$OUT/summary.txt"; return; }
-      for k in 1 2; do  # alternated, twice, on the same card
+      # alternated, twice, on the same card, all four on the one layer the first probe sediments (both trees read
+      # chute.prepare's npz): the layer is not a difference between the trees
+      local prep=/tmp/wg_probe_prepared.npz
+      for k in 1 2; do
+        part latency_after_$k 120 python benchmarks/latency_probe.py --device cuda:0 --json "$OUT/latency_after_$k.json" \
+          $( [ -f $prep ] && echo --prepared $prep )
         part latency_before_$k 120 env PYTHONPATH="/tmp/site:$tree" python "$tree/benchmarks/latency_probe.py" \
-          --device cuda:0 --json "$OUT/latency_before_$k.json"
-        part latency_after_$k 120 python benchmarks/latency_probe.py --device cuda:0 --json "$OUT/latency_after_$k.json"
+          --device cuda:0 --json "$OUT/latency_before_$k.json" $( [ -f $prep ] && echo --prepared $prep )
       done
       part bench_before 150 env PYTHONPATH="/tmp/site:$tree" python "$tree/benchmarks/bench.py" --device cuda:0 --dims 2 \
         --sizes 10000,1000000 --settle 40000 --chunk 1000 --repeat 3 --json "$OUT/bench_before.json"
