@@ -688,7 +688,9 @@ def profile_metrics_from(runs_file) -> dict:
     got = {}
     for r in json.loads(Path(runs_file).read_text())["runs"]:
         if r.get("status") == "done":
-            got[(r["scene_key"], r["variant"], r.get("seed"))] = {m: r[m] for m in PROFILE_METRICS if m in r}
+            # NaN is written as null (write_json): read back as NaN
+            got[(r["scene_key"], r["variant"], r.get("seed"))] = {
+                m: float("nan") if r[m] is None else r[m] for m in PROFILE_METRICS if m in r}
     return got
 
 

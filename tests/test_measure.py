@@ -207,6 +207,37 @@ def test_time_averaged_profiles_remove_the_breathing_noise_of_the_depth_averaged
         pr.flush()
 
 
+def test_a_time_averaged_profile_dates_from_the_mean_time_of_its_samples_not_the_end_of_its_interval(
+        prepared, small_scene):
+    """A profile averaged over an interval is the field's mean over it: compared with an instantaneous value (the
+    theory of Figs. 4-5, a stop time) it belongs half an interval before its stored time (the interval's end). On a
+    running simulation, ``Profile.sample_time`` is the mean of the times at which the samples were taken; a snapshot
+    keeps its time; and a uniformly decelerating velocity averaged over the interval equals its value then."""
+    from warpgran.profiles import sample_mean_time
+
+    sim = chute.from_prepared(prepared.path, small_scene.replace(gravity={"theta": 24.0}))
+    sim.run(chute._steps(sim, 0.2))
+    pr = ms.SlabProfiler(sim)
+    every, n = 20, 5
+    times = []
+    for _ in range(n):
+        sim.run(every, output_every=every)
+        pr.accumulate(sim)
+        times.append(sim.time)
+    avg = pr.flush()
+    assert avg.time == pytest.approx(times[-1])
+    assert avg.sample_time == pytest.approx(np.mean(times), rel=1e-12)
+    assert avg.sample_time < avg.time - 0.4 * (times[-1] - times[0])
+    assert pr.profile().sample_time == pr.profile().time  # a snapshot
+    # v = v0 - a t, sampled every k steps of dt over the interval ending at t_end: the mean is v(sample time)
+    dt, k, m, t_end = 1e-3, 7, 11, 2.0
+    ts = t_end - dt * k * np.arange(m)[::-1]
+    v0, a = 5.0, 3.0
+    t_mid = sample_mean_time(t_end, round(t_end / dt), m, k)
+    assert np.mean(v0 - a * ts) == pytest.approx(v0 - a * t_mid, rel=1e-12)
+    assert sample_mean_time([1.0, 2.0], [1000, 2000], [-1, 1], [200, 0]).tolist() == [1.0, 2.0]  # unknown, snapshot
+
+
 def test_one_sample_per_interval_equals_the_snapshot_profiles(prepared, small_scene, tmp_path):
     scene = small_scene.replace(gravity={"theta": 24.0})
     a, b = (chute.from_prepared(prepared.path, scene) for _ in range(2))  # bit-identical runs on the CPU

@@ -393,6 +393,8 @@ def test_rows_whose_profiles_stayed_on_another_machine_take_their_profile_metric
     before.write_text(json.dumps({"runs": [
         {"scene_key": "h24_th20", "variant": "reference", "seed": 1, "status": "done", "I_inf": 0.05,
          "v_surface": 3.0, "s": 0.8, "beta": 1.2, "tan_theta_r": 0.26, "T1": 999.0},
+        {"scene_key": "h24_th20", "variant": "reference", "seed": 2, "status": "done", "I_inf": 0.04,
+         "v_surface": 2.0, "s": 0.8, "beta": None, "tan_theta_r": None},  # a NaN written as null (at rest)
         {"scene_key": "h24_th20", "variant": "dt0.3", "seed": 1, "status": "failed", "I_inf": 0.07}]}))
     runs = tmp_path / "runs.json"
     study.analyze(tmp_path, runs=runs, measured_before=before)
@@ -400,5 +402,7 @@ def test_rows_whose_profiles_stayed_on_another_machine_take_their_profile_metric
     ref1 = got[("reference", 1)]
     assert ref1["I_inf"] == 0.05 and ref1["beta"] == 1.2 and ref1["profile_metrics_from"] == str(before)
     assert ref1["T1"] == pytest.approx(4.0, rel=1e-3)  # from its own v(t), not the earlier file's 999
-    for key in (("reference", 2), ("dt0.3", 1), ("dt0.3", 2)):  # no earlier done entry: NaN, not borrowed
+    ref2 = got[("reference", 2)]  # null read back as NaN: the summary's means skip it
+    assert ref2["I_inf"] == 0.04 and ref2["beta"] is None
+    for key in (("dt0.3", 1), ("dt0.3", 2)):  # no earlier done entry: NaN, not borrowed
         assert got[key]["I_inf"] is None and "profile_metrics_from" not in got[key]  # NaN is written as null

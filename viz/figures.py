@@ -235,8 +235,11 @@ def _open(path):
 
 def load_run(path, *, label: str | None = None) -> RunProfiles:
     """``/profiles`` and the scene of a run file as :class:`RunProfiles`, read by
-    :func:`warpgran.profiles.read_profiles` (the one reader); :class:`VizError` if it has none."""
-    from warpgran.profiles import ProfilesError, read_profiles, thickness
+    :func:`warpgran.profiles.read_profiles` (the one reader); :class:`VizError` if it has none. ``time`` is each
+    profile's sample-mean time (:func:`warpgran.profiles.sample_mean_time`): a profile time-averaged over the
+    interval that ends at its stored time is drawn, and compared with the theory, half an interval earlier (0.5 s
+    for the 1 s averages of the paper-flow runs; a snapshot keeps its time)."""
+    from warpgran.profiles import ProfilesError, read_profiles, sample_mean_time, thickness
 
     path = str(path)
     try:
@@ -244,6 +247,8 @@ def load_run(path, *, label: str | None = None) -> RunProfiles:
     except ProfilesError as e:
         raise VizError(str(e)) from None
     time, depth = r["time"], r["depth"]
+    if "step" in r:
+        time = np.asarray(sample_mean_time(time, r["step"], r["n_samples"], r["sample_every"]), float).ravel()
     fields, errors = {}, {}
     for k in PROFILE_FIELDS:
         if k in r:
@@ -403,8 +408,13 @@ def flow_params(run, theta_deg: float, *, theta_r=None, beta=None, s=None, h=Non
 
 
 def _dem_v0(run: RunProfiles, t0: float, h: float):
-    """DEM velocity profile at t0 as (depth, v) samples for theory.solve (None if at rest)."""
-    v = run.field("velocity")[run.index_after(t0)]
+    """DEM velocity profile at t0 as (depth, v) samples for theory.solve (None if at rest): the last profile
+    dated at or before t0 (its sample-mean time), so that a time average whose interval reaches into the new phase
+    (the first after the switch) is not taken as the state at the switch."""
+    i = run.index_after(t0)
+    if i > 0 and run.time[i] > t0 + 1e-12 * max(abs(t0), 1.0):
+        i -= 1
+    v = run.field("velocity")[i]
     y = run.depth
     ok = np.isfinite(v) & (y >= 0) & (y < h * (1 - 1e-9))
     if ok.sum() < 2 or np.nanmax(np.abs(v[ok])) < 1e-9:
@@ -728,7 +738,8 @@ def fig5_velocity_time(runs, *, depths=None, theta_r=None, beta=None, s=None, h=
     for k, (ax, p) in enumerate(zip(axes, ph)):
         sel = (run.time >= p.t0) & (run.time <= p.t1)
         t = run.time[sel]
-        tt = np.linspace(p.t0, min(p.t1, run.t_end), 200)
+        t_hi = min(p.t1, run.t_end)  # the phase's own theory up to (not at) its end: t1 starts the next phase
+        tt = np.linspace(p.t0, t_hi - 1e-9 * max(abs(t_hi), 1.0), 200)
         every = max(1, t.size // 15)
         for j, y in enumerate(depths):
             b = run.depth_index(y)

@@ -576,9 +576,10 @@ def run_until_stopped(sim, *, v_stop: float | None = None, every: float = 0.05, 
 
 def stop_times(profiles, v_stop: float | None = None) -> np.ndarray:
     """Per depth bin, the first time [s] after which |v| < v_stop (default :func:`default_v_stop` of the
-    first profile) for the rest of the record (NaN: never stops, or no grains there)."""
+    first profile) for the rest of the record (NaN: never stops, or no grains there). Times are the profiles'
+    sample-mean times (``Profile.sample_time``: a time-averaged profile dates from the middle of its interval)."""
     v_stop = default_v_stop(profiles[0]) if v_stop is None else v_stop
-    t = np.array([p.time for p in profiles])
+    t = np.array([p.sample_time for p in profiles])
     v = np.stack([p.velocity for p in profiles])  # (T, B)
     moving = ~(np.abs(v) < v_stop)  # NaN counts as not stopped
     out = np.full(v.shape[1], np.nan)

@@ -61,6 +61,25 @@ class ProfilesError(ValueError):
     """A profiles file or group that cannot be read (one line naming the file and what is missing)."""
 
 
+def sample_mean_time(time, step, n_samples, sample_every):
+    """The mean time [s] of the samples averaged into each profile: a time-averaged profile (``n_samples`` > 1
+    samples, one every ``sample_every`` steps, over the interval that ends at ``time``) is the mean of the field over
+    that interval, which for a field that varies smoothly is its value half an interval before ``time``:
+    ``time - (n_samples - 1) sample_every dt / 2``, with the run's (constant) time step dt = ``time / step``. Compare
+    an average with an instantaneous prediction (the theory, Figs. 4-5) or date an event (a stop) at this time, not
+    at ``time``. Snapshots (``n_samples`` <= 1, including -1: unknown) and profiles without a step count keep
+    ``time``. Arrays or scalars (numpy broadcasting)."""
+    time = np.asarray(time, float)
+    step = np.asarray(step, float)
+    n = np.asarray(n_samples, float)
+    every = np.asarray(sample_every, float)
+    averaged = (n > 1) & (every > 0) & (step > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shift = np.where(averaged, 0.5 * (n - 1) * every * time / np.where(step > 0, step, 1.0), 0.0)
+    out = time - shift
+    return float(out) if out.ndim == 0 else out
+
+
 @dataclasses.dataclass
 class Profile:
     """One depth profile (SI units): a snapshot (``n_samples`` = 1) or the mean of ``n_samples`` samples
@@ -86,6 +105,12 @@ class Profile:
     rho: float = 2500.0
     n_samples: int = 1
     sample_every: int = 0  # steps between samples (0: snapshot)
+
+    @property
+    def sample_time(self) -> float:
+        """The mean time [s] of the samples averaged into this profile (:func:`sample_mean_time`): ``time`` for a
+        snapshot, half the averaging interval before ``time`` for a time average."""
+        return sample_mean_time(self.time, self.step, self.n_samples, self.sample_every)
 
     @property
     def thickness(self) -> float:
