@@ -134,6 +134,9 @@ def cmd_summarize(a) -> int:
             kw = dict(times=z["times"].tolist(), mean_velocity_series=z["vbar"].tolist())
         info = vbar
     g = float(r["scene"].get("gravity", {}).get("g", 9.81))
+    grav = r["scene"].get("gravity", {})
+    if grav.get("schedule") == "step" and grav.get("t_switch") is not None:
+        kw["t_switch"] = float(grav["t_switch"])  # the slope is lowered then: the deceleration is summarised too
     sm = an.summarize_run(profiles, g=g, label=a.label or Path(a.run).stem, **kw)
     sm["source"] = {"profiles": str(a.run), "mean_velocity": str(info) if kw else "profiles (mass-weighted)"}
     an.write_summary(a.out, sm)

@@ -240,3 +240,43 @@ def test_seed_combination_and_the_paper_table(synthetic, tmp_path):
     assert "not measured" in theta_r_row  # no tilt-down result given
     sr = next(r for r in lines if r.startswith("| theta_sr [deg]"))
     assert "16.5" in sr and "-0.5" in sr
+
+
+def test_a_flow_stopping_on_the_flat_gives_back_its_yield_friction_its_stop_times_and_stops_from_the_bottom_up():
+    """Time-averaged profiles (0.5 s) of a flow on the flat after the switch at 160 s that follows Eq. 11b to first
+    order, v = max(0, v0(y) exp(-t/T1) - g tan(theta_r) t) with v0 the Bagnold profile: the deceleration summary
+    recovers tan(theta_r) from the per-depth decelerations, the stop times it predicts, the order of the stops
+    (deeper first), and leaves out the profile whose interval straddles the switch."""
+    d, h, g, T1, tan_r = 0.1, 9.6, 9.81, 33.0, 0.262
+    dy = 2 * d
+    depth = (np.arange(-2, 48) + 0.5) * dy
+    inside = (depth > 0) & (depth < h)
+    v0 = np.where(inside, 16.0 * (1.0 - (np.clip(depth, 0, h) / h) ** 1.5), np.nan)
+    dt, every, n = 1e-3, 10, 51  # 50 x 10 steps of 1 ms: 0.5 s per profile
+    zero = np.zeros_like(depth)
+    out = []
+    for t_end in np.arange(158.0, 170.01, 0.5):
+        tm = t_end - 0.5 * (n - 1) * every * dt  # the mean time of the samples
+        tt = max(0.0, tm - 160.0)
+        v = np.where(inside, np.maximum(0.0, v0 * math.exp(-tt / T1) - g * tan_r * tt), np.nan)
+        out.append(pf.Profile(time=float(t_end), step=int(round(t_end / dt)), slope=17.0 if t_end <= 160.0 else 0.0,
+                              surface=h, base_level=0.0, depth=depth, velocity=v, solid_fraction=np.where(inside, 0.8, 0),
+                              normal_stress=zero, shear_stress=zero, normal_stress_kinetic=zero,
+                              shear_stress_kinetic=zero, shear_rate=zero, inertial_number=zero, friction=zero,
+                              mass=np.where(inside, 1.0, 0.0), d=d, n_samples=n, sample_every=every))
+    dec = an.deceleration_summary(out, t_switch=160.0, t1=T1, tan_theta_r=tan_r)
+    assert dec["theta"] == 0.0 and dec["v0_surface"] == pytest.approx(v0[np.argmax(depth > 0)])
+    fo = dec["first_order"]
+    assert fo["n_depths"] >= 20 and fo["tan_theta_r"] == pytest.approx(tan_r, rel=0.01)
+    assert dec["predicted_t_stop"]["stop_over_predicted"] == pytest.approx(1.0, abs=0.03)
+    surface_pred = dec["predicted_t_stop"]["t_stop"][int(np.argmax(np.asarray(dec["stop"]["depth"]) > 0))]
+    assert dec["stop"]["t_stop_surface_interpolated"] == pytest.approx(surface_pred, rel=0.03)
+    assert dec["stop"]["rank_corr"] < -0.9  # the deeper bins stop first
+    from scipy.optimize import brentq
+
+    vs0 = dec["v0_surface"]
+    surface_zero = brentq(lambda t: vs0 * math.exp(-t / T1) - g * tan_r * t, 0.0, 10.0)
+    assert surface_pred < dec["t_stop_mean"] <= surface_zero + 0.25  # the mean reaches 1 % of v0 as the top stops
+    # the profile ending at 160.25 s averages 159.75-160.25 s: neither the flow at the switch nor the deceleration
+    with pytest.raises(ValueError, match="wholly after"):
+        an.deceleration_summary(out[:6], t_switch=160.0, t1=T1)

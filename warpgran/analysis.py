@@ -478,7 +478,7 @@ def velocity_rise(t, v, t0: float, t1: float) -> float | None:
 
 def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float = 9.81, label: str = "",
                   steady_fraction: float = 0.25, t1_start_fraction: float = 0.25, mu_t_min_fraction: float = MU_T_MIN,
-                  mu_t_max_t1: float = 4.0, exclude_top: float | None = None) -> dict:
+                  mu_t_max_t1: float = 4.0, exclude_top: float | None = None, t_switch: float | None = None) -> dict:
     """JSON-able summary of one run accelerating from rest at the slope of its first profile (the first
     constant-slope phase of the record is used; a later phase, e.g. the deceleration of paper_fig2, is ignored).
 
@@ -495,6 +495,8 @@ def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float =
       ``reached``, |v_rise| < :data:`STEADY_RISE`: a window that is not steady is said so in ``notes`` and in
       :func:`paper_table`, where its I_inf is a lower bound of the steady one.
     * ``bagnold``: :func:`bagnold_fit` of that steady profile (alpha, H, rms_dev, I(depth)).
+    * ``deceleration`` (with ``t_switch`` [s], the time the slope was lowered, and profiles after it):
+      :func:`deceleration_summary` with this run's T1 and the depth-averaged mu(I) fit's tan theta_r.
     """
     profiles = list(profiles)
     if len(profiles) < 5:
@@ -590,8 +592,166 @@ def summarize_run(profiles, *, times=None, mean_velocity_series=None, g: float =
         if err:
             notes.append(f"beta from T1: {err}")
     out["mu_of_I"] = mus
+    if t_switch is not None and any(p.sample_time > t_switch for p in profiles):
+        tr = (mus.get("depth_averaged") or {}).get("tan_theta_r")
+        dec, err = _safe(deceleration_summary, profiles, t_switch=t_switch, t1=T1v, tan_theta_r=tr,
+                         times=times, mean_velocity_series=mean_velocity_series, g=g)
+        out["deceleration"] = dec
+        if err:
+            notes.append(f"deceleration: {err}")
     out["notes"] = notes
     return out
+
+
+V_STOP_FLOOR = 0.01  # [sqrt(g d)]: below this mean speed a layer counts as at rest (default_v_stop's floor)
+DECEL_V_STOP = 0.05  # a depth has stopped below 5 % of the surface velocity at the start of the deceleration
+
+
+def default_v_stop(depth, velocity, *, d: float, g: float = 9.81) -> float:
+    """Stop threshold [m/s]: ``DECEL_V_STOP`` (5 %) of the surface velocity of the profile (depth, velocity) at the
+    start of a deceleration, at least ``V_STOP_FLOOR`` sqrt(g d). Softened grains ring elastically when the flow
+    locks (velocity amplitude ~ (tau h / G) (c_s / h), ~0.1 m/s for E = 1e7 Pa, h = 12 d): a lower threshold
+    times the ringing, not the stop."""
+    return max(V_STOP_FLOOR * math.sqrt(g * d), DECEL_V_STOP * abs(surface_velocity(depth, velocity)))
+
+
+def stop_times(profiles, v_stop: float) -> np.ndarray:
+    """Per depth bin, the first time [s] after which |v| < ``v_stop`` [m/s] for the rest of the record (NaN: never
+    stops, or no grains there). Times are the profiles' sample-mean times (``Profile.sample_time``: a time-averaged
+    profile dates from the middle of its interval), so the resolution is one profile interval."""
+    t = np.array([p.sample_time for p in profiles])
+    v = np.stack([p.velocity for p in profiles])  # (T, B)
+    moving = ~(np.abs(v) < v_stop)  # NaN counts as not stopped
+    out = np.full(v.shape[1], np.nan)
+    for b in range(v.shape[1]):
+        if not np.isfinite(v[:, b]).any():
+            continue
+        idx = np.nonzero(moving[:, b])[0]
+        if len(idx) == 0:
+            out[b] = t[0]
+        elif idx[-1] < len(t) - 1:
+            out[b] = t[idx[-1] + 1]
+    return out
+
+
+def _crossing_time(t, v, level: float) -> float:
+    """First time [s] at which the series v(t) falls to ``level``, linearly interpolated between the samples
+    around it (NaN if it never does)."""
+    t, v = np.asarray(t, float), np.asarray(v, float)
+    below = np.nonzero(v <= level)[0]
+    if below.size == 0:
+        return float("nan")
+    k = int(below[0])
+    if k == 0:
+        return float(t[0])
+    return float(t[k - 1] + (t[k] - t[k - 1]) * (v[k - 1] - level) / (v[k - 1] - v[k]))
+
+
+def deceleration_summary(profiles, *, t_switch: float, t1: float, tan_theta_r: float | None = None, times=None,
+                         mean_velocity_series=None, g: float = 9.81, min_points: int = 3) -> dict:
+    """The deceleration after the slope is lowered below theta_r at ``t_switch`` [s] (paper Sec. IV.C, Figs. 4b
+    and 5b), from the profiles after it (dated at their sample-mean times: a profile whose averaging interval
+    straddles the switch is neither the flow at the switch nor the deceleration, and is left out) and the mean
+    velocity series (``times``, ``mean_velocity_series``; default the profiles' mass-weighted mean):
+
+    * ``v0_mean`` [m/s], ``v0_surface`` [m/s]: the flow at the switch (the last sample / the last profile dated
+      at or before it); ``t_stop_mean`` [s after the switch]: when the mean velocity falls to 1 % of v0_mean
+      (linear between samples);
+    * ``stop``: per depth bin, the stop time [s after the switch] (:func:`stop_times`, |v| below
+      :func:`default_v_stop` of the profile at the switch for the rest of the record), the surface bin's
+      (``t_stop_surface``) and the rank correlation of depth and stop time (``rank_corr``: -1 when the deeper
+      bins stop first, "from the bottom upward", Sec. V (iv));
+    * ``first_order``: Eq. 11b to first order, v(y, t) ~ v0(y) exp(-t/T1) - g cos(theta) (tan theta_r - tan theta)
+      t (Sec. V): per depth bin still moving at ``min_points`` profiles or more, the deceleration a(y) [m/s^2]
+      of a straight line through those profiles (and v0) and the tan theta_r it implies, tan theta +
+      (a(y) - v0(y) / T1) / (g cos theta), with T1 [s] the acceleration's (``t1``); ``tan_theta_r``: their median
+      over the bins fitted, and ``tan_theta_r_spread`` their standard deviation. This is an estimator of the
+      rheology's yield value that does not go through mu(I) (mu = tau / N), the tilt or T1's beta;
+    * ``predicted_t_stop`` [s after the switch]: per depth, the first-order time at which v falls to the stop
+      threshold, v0(y) exp(-t/T1) - g cos(theta)(tan theta_r - tan theta) t = v_stop, with ``tan_theta_r`` given (e.g. the mu(I) fit's) or, if None, the
+      first-order estimate above; ``stop_over_predicted``: the median ratio of measured (``t_stop_interpolated``:
+      where the bin's v first falls to the threshold, linear between its samples) to predicted stop times over the
+      bins that stopped.
+    Raises ValueError when fewer than 2 profiles follow the switch or none precedes it."""
+    profiles = list(profiles)
+    tol = 1e-6 * max(1.0, abs(t_switch))
+    before = [p for p in profiles if p.sample_time <= t_switch + tol]
+    # a profile's samples span [2 sample_time - time, time]: the deceleration's profiles are sampled wholly after
+    # the switch
+    after = [p for p in profiles if 2.0 * p.sample_time - p.time >= t_switch - tol and p.sample_time > t_switch + tol]
+    if not before or len(after) < 2:
+        raise ValueError(f"deceleration_summary: {len(before)} profiles dated before the switch at {t_switch:g} s and "
+                         f"{len(after)} sampled wholly after it; need at least 1 and 2")
+    p0 = before[-1]
+    d, theta = p0.d, float(after[0].slope)
+    th = math.radians(theta)
+    ca = math.cos(th)
+    if times is None:
+        ts = np.array([p.sample_time for p in profiles])
+        vs = mean_velocity(profiles)
+    else:
+        ts, vs = np.asarray(times, float), np.asarray(mean_velocity_series, float)
+    k0 = int(np.nonzero(ts <= t_switch + 1e-9)[0][-1])
+    v0_mean = float(vs[k0])
+    t_stop_mean = _crossing_time(ts[k0:], vs[k0:], 0.01 * v0_mean) - t_switch
+    depth, v0 = p0.depth, np.asarray(p0.velocity, float)
+    v_stop = default_v_stop(depth, v0, d=d, g=g)
+    ts_depth = stop_times([p0, *after], v_stop) - t_switch
+    ts_depth[ts_depth <= 0.0] = np.nan  # at rest already at the switch (the base, the bins above the surface)
+    inside = (depth > 0) & (depth < p0.thickness - 0.5 * d)
+    ok = inside & np.isfinite(ts_depth)
+    rank = float("nan")
+    if ok.sum() > 2:
+        rd = np.argsort(np.argsort(depth[ok]))
+        rt = np.argsort(np.argsort(ts_depth[ok]))
+        rank = float(np.corrcoef(rd, rt)[0, 1])
+    ta = np.array([p.sample_time for p in after]) - t_switch
+    V = np.stack([p.velocity for p in after])  # (T, B)
+    a = np.full(depth.size, np.nan)
+    tan_r = np.full(depth.size, np.nan)
+    for b in np.nonzero(inside)[0]:
+        mv = np.abs(V[:, b]) >= v_stop
+        n = int(np.argmin(mv)) if not mv.all() else mv.size  # the profiles before this bin first stops
+        if n < min_points or not np.isfinite(v0[b]):
+            continue
+        x = np.concatenate([[0.0], ta[:n]])
+        y = np.concatenate([[v0[b]], V[:n, b]])
+        slope = np.polyfit(x, y, 1)[0]
+        a[b] = -slope
+        tan_r[b] = math.tan(th) + (a[b] - v0[b] / t1) / (g * ca)
+    fitted = np.isfinite(tan_r)
+    tr_fo = float(np.median(tan_r[fitted])) if fitted.any() else float("nan")
+    tr_use = tr_fo if tan_theta_r is None else float(tan_theta_r)
+    decel = g * ca * (tr_use - math.tan(th))
+    pred = np.full(depth.size, np.nan)
+    if decel > 0 and math.isfinite(t1) and t1 > 0:
+        from scipy.optimize import brentq
+
+        for b in np.nonzero(inside & (v0 > v_stop))[0]:  # when v falls to the threshold the measurement uses
+            f = lambda t, vb=v0[b]: vb * math.exp(-t / t1) - decel * t - v_stop  # noqa: E731
+            pred[b] = brentq(f, 0.0, v0[b] / decel + 1e-12)
+    # the stop per depth between samples: where the bin's v (v0 at the switch, then the profiles) first falls to
+    # v_stop, linearly interpolated (stop_times gives the first profile below it: up to one interval late)
+    t_cross = np.full(depth.size, np.nan)
+    for b in np.nonzero(ok)[0]:
+        t_cross[b] = _crossing_time(np.concatenate([[0.0], ta]), np.concatenate([[v0[b]], V[:, b]]), v_stop)
+    both = ok & np.isfinite(pred) & (pred > 0) & np.isfinite(t_cross)
+    return {"t_switch": float(t_switch), "theta": theta, "t1": float(t1), "v_stop": float(v_stop),
+            "v0_mean": v0_mean, "v0_surface": surface_velocity(depth, v0),
+            "t_stop_mean": t_stop_mean,
+            "stop": {"depth": depth[inside].tolist(), "t_stop": ts_depth[inside].tolist(),
+                     "t_stop_interpolated": t_cross[inside].tolist(),
+                     "t_stop_surface_interpolated": float(t_cross[int(np.argmax(depth > 0))]),
+                     "t_stop_surface": float(ts_depth[int(np.argmax(depth > 0))]), "rank_corr": rank,
+                     "resolution": float(np.median(np.diff(ta))) if ta.size > 1 else float("nan")},
+            "first_order": {"depth": depth[fitted].tolist(), "deceleration": a[fitted].tolist(),
+                            "tan_theta_r_per_depth": tan_r[fitted].tolist(), "tan_theta_r": tr_fo,
+                            "tan_theta_r_spread": float(np.std(tan_r[fitted], ddof=1)) if fitted.sum() > 1
+                            else float("nan"), "n_depths": int(fitted.sum()), "min_points": int(min_points)},
+            "predicted_t_stop": {"tan_theta_r": tr_use, "depth": depth[inside].tolist(),
+                                 "t_stop": pred[inside].tolist(),
+                                 "stop_over_predicted": float(np.median(t_cross[both] / pred[both]))
+                                 if both.any() else float("nan")}}
 
 
 def steady_estimator(summaries) -> dict | None:
@@ -749,6 +909,23 @@ def paper_table(summary: dict, *, steady: dict | None = None, repose: dict | Non
     add("T1 [s]", "T1", v, e, how, "exponential fit of the mean velocity, v_inf free")
     v, e, how = _value(summary, ("t1_per_depth", "median"), "spread", "std over depths")
     add("T1 [s]", "T1", v, e, how, "exponential fit per depth bin, v_inf free (median)")
+    v, e, how = _value(summary, ("deceleration", "first_order", "tan_theta_r"), "tan_theta_r_spread",
+                       "std over depths")
+    if v is not None:
+        add("tan theta_r", "tan_theta_r", v, e, how, "deceleration at 0 deg, per depth: a(y) = -dv/dt before the "
+            "bin stops, tan theta_r = (a - v0/T1)/g (Eq. 11b to first order, Sec. V), median over depths")
+        v, e, how = _value(summary, ("deceleration", "t_stop_mean"))
+        rows.append(f"| deceleration: mean velocity to 1 % of v0 [s] | - | {_fmt(v, e)} |  | after the switch, "
+                    f"device v(t) | {how} |")
+        v, e, how = _value(summary, ("deceleration", "stop", "t_stop_surface_interpolated"))
+        rows.append(f"| deceleration: surface bin stops [s] | - | {_fmt(v, e)} |  | |v| < 5 % of v_surface at the "
+                    f"switch, interpolated between profiles | {how} |")
+        v, e, how = _value(summary, ("deceleration", "predicted_t_stop", "stop_over_predicted"))
+        rows.append(f"| deceleration: stop time / first-order Eq. 11b | 1 | {_fmt(v, e)} |  | median over depths; "
+                    f"tan theta_r of the depth-averaged mu(I) fit | {how} |")
+        v, e, how = _value(summary, ("deceleration", "stop", "rank_corr"))
+        rows.append(f"| deceleration: rank corr(depth, stop time) | -1 (Sec. V iv: from the bottom upward) | "
+                    f"{_fmt(v, e)} |  | per depth bin | {how} |")
     for key, name, rk in (("theta_sr", "theta_sr [deg]", "theta_static"), ("theta_r", "theta_r [deg]",
                                                                             "theta_dynamic")):
         v, e, how = _value(repose or {}, (rk,))

@@ -533,17 +533,15 @@ def surface_velocity(profile) -> float:
     return an.surface_velocity(profile.depth, profile.velocity)
 
 
-V_STOP_FLOOR = 0.01  # [sqrt(g d)]: below this mean speed a layer counts as at rest (default_v_stop's floor)
+V_STOP_FLOOR = an.V_STOP_FLOOR  # [sqrt(g d)]: below this mean speed a layer counts as at rest
 
 
 def default_v_stop(profile, sim=None) -> float:
-    """Stop threshold [m/s]: 5% of the surface velocity of ``profile`` (the start of the deceleration),
-    at least 0.01 sqrt(g d). Softened grains ring elastically when the flow locks (velocity amplitude
-    ~ (tau h / G) * (c_s / h), ~0.1 m/s for E = 1e7 Pa, h = 12 d): a lower threshold times the ringing,
-    not the stop."""
-    floor = V_STOP_FLOOR * (math.sqrt(9.81 * profile.d) if sim is None else math.sqrt(
-        sim.scene.gravity.g * sim.scene.diameter))
-    return max(floor, 0.05 * abs(surface_velocity(profile)))
+    """Stop threshold [m/s] (:func:`warpgran.analysis.default_v_stop`): 5% of the surface velocity of ``profile``
+    (the start of the deceleration), at least 0.01 sqrt(g d); g and d of ``sim``'s scene where given."""
+    if sim is None:
+        return an.default_v_stop(profile.depth, profile.velocity, d=profile.d)
+    return an.default_v_stop(profile.depth, profile.velocity, d=sim.scene.diameter, g=sim.scene.gravity.g)
 
 
 def run_until_stopped(sim, *, v_stop: float | None = None, every: float = 0.05, max_time: float = 1e9,
@@ -576,22 +574,9 @@ def run_until_stopped(sim, *, v_stop: float | None = None, every: float = 0.05, 
 
 def stop_times(profiles, v_stop: float | None = None) -> np.ndarray:
     """Per depth bin, the first time [s] after which |v| < v_stop (default :func:`default_v_stop` of the
-    first profile) for the rest of the record (NaN: never stops, or no grains there). Times are the profiles'
-    sample-mean times (``Profile.sample_time``: a time-averaged profile dates from the middle of its interval)."""
-    v_stop = default_v_stop(profiles[0]) if v_stop is None else v_stop
-    t = np.array([p.sample_time for p in profiles])
-    v = np.stack([p.velocity for p in profiles])  # (T, B)
-    moving = ~(np.abs(v) < v_stop)  # NaN counts as not stopped
-    out = np.full(v.shape[1], np.nan)
-    for b in range(v.shape[1]):
-        if not np.isfinite(v[:, b]).any():
-            continue
-        idx = np.nonzero(moving[:, b])[0]
-        if len(idx) == 0:
-            out[b] = t[0]
-        elif idx[-1] < len(t) - 1:
-            out[b] = t[idx[-1] + 1]
-    return out
+    first profile) for the rest of the record (NaN: never stops, or no grains there); the profiles' sample-mean
+    times (:func:`warpgran.analysis.stop_times`)."""
+    return an.stop_times(profiles, default_v_stop(profiles[0]) if v_stop is None else v_stop)
 
 
 def stop_front(profiles, *, d: float, v_stop: float | None = None, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
