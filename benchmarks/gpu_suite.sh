@@ -151,19 +151,22 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
         --compare-rerun "$KEEP/trade"  # did the rerun reproduce the rows it replaced (bit for bit)?
       keep_tar trade "$KEEP/trade" ;;
     paper_flow)  # issue 14: the paper's flow at quartz stiffness, 4 seeds (17 -> 0 deg) + steady 18-20 deg, one batch
-      # PF_STEADY=none: the seeds alone (no steady slopes); PF_PRECISION=float64 for the float64 counterpart
+      # PF_STEADY=none: the seeds alone (no steady slopes); PF_PRECISION=float64 for the float64 counterpart;
+      # PF_TILT="0.1,0.2": the tilt protocol at those rates [deg/s] in the same batch (theta_sr, theta_r)
       # the batch's wall limit counts its whole call; 60 s for writing the profiles, 30 s for the summaries below
       local l; l=$(( $(left) - 90 )); (( l > ${PF_S:-500} )) && l=${PF_S:-500}
       (( l < 30 )) && { echo "== paper_flow: skipped (budget)" | tee -a "$OUT/summary.txt"; return; }
       part paper_flow $(( l + 60 )) python -m warpgran.studies.paper_flow batch --device cuda:0 --out "$KEEP/paper" \
         --seeds ${PF_SEEDS:-1,2,3,4} --steady "$( [ "${PF_STEADY:-}" = none ] || echo "${PF_STEADY:-18,19,20}" )" --precision ${PF_PRECISION:-mixed} \
-        --scheme ${PF_SCHEME:-fused} --wall-limit "$l" ${PF_ARGS:-}
+        --scheme ${PF_SCHEME:-fused} --wall-limit "$l" --tilt-rates "${PF_TILT:-}" ${PF_ARGS:-}
       local r; for r in "$KEEP"/paper/*/profiles.h5; do
         python -m warpgran.studies.paper_flow summarize "$r" --out "${r%/profiles.h5}.summary.json" \
           --label "$(basename "${r%/profiles.h5}")" >> "$OUT/paper_flow.txt" 2>&1; done
-      (cd "$KEEP/paper" && python -m warpgran.studies.paper_flow combine flow_*.summary.json --out combined.json \
-        && python -m warpgran.studies.paper_flow table combined.json --steady $(ls steady_*.summary.json 2>/dev/null) \
-        flow_*_s1_*.summary.json --out table.md; cat table.md) >> "$OUT/paper_flow.txt" 2>&1; keep_tar paper "$KEEP/paper"
+      (cd "$KEEP/paper" && { ls tilt*.summary.json >/dev/null 2>&1 && python -m warpgran.studies.paper_flow repose \
+        tilt*.summary.json --out repose.json; true; } && python -m warpgran.studies.paper_flow combine flow_*.summary.json \
+        --out combined.json && python -m warpgran.studies.paper_flow table combined.json --steady $(ls steady_*.summary.json \
+        2>/dev/null) flow_*_s1_*.summary.json $( [ -f repose.json ] && echo --repose repose.json ) --out table.md; cat table.md) \
+        >> "$OUT/paper_flow.txt" 2>&1; keep_tar paper "$KEEP/paper"
       tail -22 "$OUT/paper_flow.txt" >> "$OUT/summary.txt" ;;
     before_after)  # the same probes from an older tree (BEFORE, e.g. git archive cc06303 unpacked under .gpu/before)
       local tree=${BEFORE:-.gpu/before} k

@@ -8,13 +8,16 @@ the table of every paper number against the measured one (warpgran.analysis; CPU
     python -m warpgran.studies.paper_flow summarize RUN.h5 --out RUN.summary.json [--label seed1]
     # several seeds: mean +/- std over seeds
     python -m warpgran.studies.paper_flow combine S1.json S2.json S3.json S4.json --out combined.json
+    # the tilt runs (batch --tilt-rates 0.1,0.2): their summaries -> theta_sr, theta_r for the table
+    python -m warpgran.studies.paper_flow repose tiltup_*.summary.json tiltdown_*.summary.json --out repose.json
     # the table (markdown), with the steady flows at several slopes and the tilt protocol if measured
     python -m warpgran.studies.paper_flow table combined.json [--steady ST17.json ST18.json ST19.json ST20.json]
                                                       [--repose repose.json] --out table.md
 
 ``batch`` runs the paper's scene (``scenes/paper_fig2.toml``: h = 96 d, d = 0.1 m, E = 1.31e10 Pa, 17 deg for
 ``--t-accel`` s then 0 deg for ``--t-decel`` s) for each seed, and one run from rest at each ``--steady`` slope
-(seed 1, constant slope, ``--t-accel`` s), all in one ``warpgran.batch`` (one launch per step for every scene),
+(seed 1, constant slope, ``--t-accel`` s), per ``--tilt-rates`` rate the tilt protocol as two fixed ramps of the
+slope (``TILT_UP``: from rest; ``TILT_DOWN``: lowered after ``--tilt-hold`` s of flow), all in one ``warpgran.batch`` (one launch per step for every scene),
 profiles every ``--every`` s in bins of ``--dy`` d, each the time average of the samples taken every chunk of
 the interval (not a snapshot). It writes ``DIR/<name>/profiles.h5``, ``DIR/<name>/vbar.npz`` (times,
 vbar: the device's sum(m v_x)/sum(m) every ``--every`` s), ``DIR/<name>/profiles.json`` (the run's status, steps,
@@ -36,24 +39,47 @@ import sys
 from pathlib import Path
 
 
+# The tilt protocol as fixed slope schedules (``gravity.schedule = "ramp"``), batched with the flows: a layer at rest
+# raised from TILT_UP's first slope to its second (theta_sr: where it starts to flow), and a layer that flows at
+# TILT_DOWN's first slope for ``tilt_hold`` s (about 3.6 T1 at h = 96 d: near its steady state), then lowered to its
+# second (theta_r: where it stops). The paper's angles, 17 and 14 deg, lie inside both ranges.
+TILT_UP = (14.0, 20.0)  # [deg]
+TILT_DOWN = (17.0, 10.0)  # [deg]
+
+
 def batch_cases(*, seeds, steady, out, h: float = 96.0, t_accel: float = 160.0, t_decel: float = 15.0,
-                every: float = 1.0, precision: str = "mixed", youngs_modulus: float | None = None) -> list[dict]:
+                every: float = 1.0, precision: str = "mixed", youngs_modulus: float | None = None,
+                tilt_rates=(), tilt_hold: float = 120.0) -> list[dict]:
     """The cases of ``batch`` (``warpgran.batch.run_batch``): the paper's flow per seed (theta 17 deg for
-    ``t_accel`` [s], then 0 deg for ``t_decel`` [s]) and a constant-slope run per ``steady`` slope [deg]."""
+    ``t_accel`` [s], then 0 deg for ``t_decel`` [s]), a constant-slope run per ``steady`` slope [deg], and per
+    ``tilt_rates`` rate [deg/s] the two tilt runs (seed 1): ``tiltup`` from rest at TILT_UP[0] raised at that rate
+    to TILT_UP[1], ``tiltdown`` at TILT_DOWN[0] for ``tilt_hold`` [s], then lowered at that rate to TILT_DOWN[1]."""
     out = Path(out)
     base = dict(h=float(h), d=0.1, youngs_modulus=youngs_modulus, precision=precision, every=float(every))
+    seed1 = int(seeds[0]) if seeds else 1
     cases = []
     for sd in seeds:
-        c = dict(base, theta=17.0, seed=int(sd), duration=float(t_accel + t_decel),
+        c = dict(base, theta=17.0, seed=int(sd), duration=float(t_accel + t_decel), kind="flow",
                  overrides={"gravity": {"schedule": "step", "theta_end": 0.0, "t_switch": float(t_accel)}})
         cases.append(c)
     for th in steady:
-        cases.append(dict(base, theta=float(th), seed=int(seeds[0]) if seeds else 1, duration=float(t_accel)))
+        cases.append(dict(base, theta=float(th), seed=seed1, duration=float(t_accel), kind="steady"))
+    for r in tilt_rates:
+        r = float(r)
+        (u0, u1), (d0, d1) = TILT_UP, TILT_DOWN
+        cases.append(dict(base, theta=u0, seed=seed1, duration=abs(u1 - u0) / r, kind="tiltup", rate=r,
+                          overrides={"gravity": {"schedule": "ramp", "theta_end": u1, "t_switch": 0.0,
+                                                 "ramp_rate": r}}))
+        cases.append(dict(base, theta=d0, seed=seed1, duration=float(tilt_hold) + abs(d0 - d1) / r, kind="tiltdown",
+                          rate=r, overrides={"gravity": {"schedule": "ramp", "theta_end": d1,
+                                                         "t_switch": float(tilt_hold), "ramp_rate": r}}))
     from warpgran.batch import case_name
 
     for c in cases:
-        kind = "flow" if "overrides" in c else "steady"
-        c["name"] = f"{kind}_{case_name(c)}_{precision}"
+        kind = c.pop("kind")
+        rate = f"_r{c['rate']:g}" if "rate" in c else ""
+        c.pop("rate", None)
+        c["name"] = f"{kind}_{case_name(c)}{rate}_{precision}"
         c["run_dir"] = str(out / c["name"])
     return cases
 
@@ -67,8 +93,10 @@ def cmd_batch(a) -> int:
 
     seeds = [int(x) for x in a.seeds.split(",") if x]
     steady = [float(x) for x in a.steady.split(",") if x]
+    tilt = [float(x) for x in a.tilt_rates.split(",") if x]
     cases = batch_cases(seeds=seeds, steady=steady, out=a.out, h=a.h, t_accel=a.t_accel, t_decel=a.t_decel,
-                        every=a.every, precision=a.precision, youngs_modulus=a.youngs_modulus)
+                        every=a.every, precision=a.precision, youngs_modulus=a.youngs_modulus, tilt_rates=tilt,
+                        tilt_hold=a.tilt_hold)
     t0, last = time.perf_counter(), [0.0]
 
     def progress(b):
@@ -135,11 +163,33 @@ def cmd_summarize(a) -> int:
         info = vbar
     g = float(r["scene"].get("gravity", {}).get("g", 9.81))
     grav = r["scene"].get("gravity", {})
+    if grav.get("schedule") == "ramp":  # a tilt run: the angle at which it starts or stops, not a transient
+        from warpgran.scene import slope_at
+
+        if "times" not in kw:
+            raise SystemExit(f"paper_flow summarize: {a.run}: a tilt run needs its v(t) (vbar.npz beside it)")
+        t = np.asarray(kw["times"], float)
+        tilt = an.tilt_summary(t, kw["mean_velocity_series"], [slope_at(grav, x) for x in t],
+                               d=float(r["scene"]["grains"]["diameter"]), g=g, t_ramp=float(grav.get("t_switch", 0.0)))
+        an.write_summary(a.out, {"format": an.SUMMARY_FORMAT, "label": a.label or Path(a.run).stem, "tilt": tilt,
+                                 "source": {"mean_velocity": str(info)}})
+        print(f"paper_flow: wrote {a.out}")
+        return 0
     if grav.get("schedule") == "step" and grav.get("t_switch") is not None:
         kw["t_switch"] = float(grav["t_switch"])  # the slope is lowered then: the deceleration is summarised too
     sm = an.summarize_run(profiles, g=g, label=a.label or Path(a.run).stem, **kw)
     sm["source"] = {"profiles": str(a.run), "mean_velocity": str(info) if kw else "profiles (mass-weighted)"}
     an.write_summary(a.out, sm)
+    print(f"paper_flow: wrote {a.out}")
+    return 0
+
+
+def cmd_repose(a) -> int:
+    """The tilt runs' summaries -> the table's --repose file (the angles at the slowest rate, all rates listed)."""
+    from warpgran import analysis as an
+
+    tilts = [json.loads(Path(p).read_text()).get("tilt") for p in a.summaries]
+    an.write_summary(a.out, an.repose_from_tilts([t for t in tilts if t]))
     print(f"paper_flow: wrote {a.out}")
     return 0
 
@@ -179,6 +229,9 @@ def main(argv=None) -> int:
     b.add_argument("--h", type=float, default=96.0, help="layer thickness [d] (the paper: 96)")
     b.add_argument("--t-accel", type=float, default=160.0, help="[s] at 17 deg (the steady runs: their length)")
     b.add_argument("--t-decel", type=float, default=15.0, help="[s] at 0 deg after t-accel")
+    b.add_argument("--tilt-rates", default="", help="tilt protocol rates [deg/s], e.g. 0.1,0.2: per rate a layer "
+                                                    "raised from rest (theta_sr) and one lowered from a flow (theta_r)")
+    b.add_argument("--tilt-hold", type=float, default=120.0, help="[s] of flow at 17 deg before the lowering")
     b.add_argument("--every", type=float, default=1.0, help="profile and v(t) interval [s]")
     b.add_argument("--dy", type=float, default=2.0, help="profile bin height [d]")
     b.add_argument("--precision", choices=("float32", "mixed", "float64"), default="mixed")
@@ -197,6 +250,10 @@ def main(argv=None) -> int:
     c.add_argument("summaries", nargs="+")
     c.add_argument("--out", required=True)
     c.set_defaults(fn=cmd_combine)
+    rp = sub.add_parser("repose", help="tilt runs' summaries -> the table's --repose file (theta_sr, theta_r)")
+    rp.add_argument("summaries", nargs="+")
+    rp.add_argument("--out", required=True)
+    rp.set_defaults(fn=cmd_repose)
     t = sub.add_parser("table", help="markdown table of the paper's numbers against the measured ones")
     t.add_argument("summary")
     t.add_argument("--steady", nargs="*", default=[])

@@ -754,6 +754,71 @@ def deceleration_summary(profiles, *, t_switch: float, t1: float, tan_theta_r: f
                                  if both.any() else float("nan")}}
 
 
+V_FLOW = 0.1  # [sqrt(g d)]: a layer flows above this mean speed (the tilt protocol's threshold, chute.angle_of_repose)
+
+
+def _last_crossing(t, ok) -> int | None:
+    """Index k such that ``ok`` holds from sample k + 1 to the end and not at k (None: it does not hold at the end;
+    -1: it holds throughout)."""
+    ok = np.asarray(ok, bool)
+    if ok.size == 0 or not ok[-1]:
+        return None
+    bad = np.nonzero(~ok)[0]
+    return int(bad[-1]) if bad.size else -1
+
+
+def tilt_summary(times, mean_velocity_series, slopes, *, d: float, g: float = 9.81, t_ramp: float = 0.0) -> dict:
+    """The tilt protocol run as a fixed ramp of the slope (``gravity.schedule = "ramp"`` from ``t_ramp`` [s]), from
+    the mean velocity v(t) [m/s] and the slope theta(t) [deg] at the same times [s]:
+
+    * raised (the slopes rise after ``t_ramp``): ``theta_start`` [deg], the slope at which v rises through
+      ``V_FLOW`` sqrt(g d) for the last time (above it for the rest of the record): the static angle of repose
+      theta_sr;
+    * lowered: ``theta_stop`` [deg], the slope at which v falls through ``V_STOP_FLOOR`` sqrt(g d) for the last time
+      after ``t_ramp``: the dynamic angle theta_r;
+    the crossing time linear between the samples, the slope there linear between theirs. None where the record
+    never crosses for good (the layer never flowed, or never stopped: ``reached`` False). ``rate`` [deg/s]: the
+    ramp's. Both angles lag the material's by about the rate times the flow's response time (T1 near theta_r, the
+    stopping time near theta_sr): compare rates, or extrapolate to rate 0."""
+    t, v, th = (np.asarray(x, float) for x in (times, mean_velocity_series, slopes))
+    on = t >= t_ramp - 1e-9
+    t, v, th = t[on], v[on], th[on]
+    if t.size < 3:
+        raise ValueError(f"tilt_summary: {t.size} samples on the ramp; need at least 3")
+    rising = th[-1] > th[0]
+    rate = float(abs(th[-1] - th[0]) / (t[-1] - t[0])) if t[-1] > t[0] else float("nan")
+    level = (V_FLOW if rising else V_STOP_FLOOR) * math.sqrt(g * d)
+    k = _last_crossing(t, v > level if rising else np.abs(v) < level)
+    out = {"direction": "up" if rising else "down", "rate": rate, "threshold": float(level),
+           "estimator": ("slope where the mean velocity rises above 0.1 sqrt(g d) for good" if rising else
+                         "slope where the mean velocity falls below 0.01 sqrt(g d) for good"),
+           "reached": k is not None and k >= 0}
+    angle = None
+    if k is not None and k >= 0:
+        a, b = v[k], v[k + 1]
+        f = (a - level) / (a - b) if a != b else 0.0
+        tc = float(t[k] + f * (t[k + 1] - t[k]))
+        angle = float(th[k] + f * (th[k + 1] - th[k]))
+        out["t_cross"] = tc
+    out["theta_start" if rising else "theta_stop"] = angle
+    return out
+
+
+def repose_from_tilts(summaries) -> dict:
+    """``paper_table``'s repose entry from :func:`tilt_summary` results (each with ``rate``): per direction the
+    angle at every rate, and ``theta_static`` / ``theta_dynamic`` at the slowest rate run (the least lag)."""
+    out = {"theta_static": None, "theta_dynamic": None, "by_rate": {"up": {}, "down": {}}}
+    for key, direction, angle in (("theta_static", "up", "theta_start"), ("theta_dynamic", "down", "theta_stop")):
+        runs = sorted((s for s in summaries if s.get("direction") == direction), key=lambda s: s["rate"])
+        for s in runs:
+            out["by_rate"][direction][f"{s['rate']:g}"] = s.get(angle)
+        done = [s for s in runs if s.get(angle) is not None]
+        if done:
+            out[key] = done[0][angle]
+            out[key + "_rate"] = done[0]["rate"]
+    return out
+
+
 def steady_estimator(summaries) -> dict | None:
     """Mode "steady" over the summaries of steady runs at several slopes: (theta, steady I_inf) of each."""
     pts = [(s["theta"], s["steady"]["I_inf"]) for s in summaries if s.get("steady")]
