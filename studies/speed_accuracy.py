@@ -502,7 +502,9 @@ def errors_against_reference(summary: dict, *, reference: str = "reference", met
       shared seeds of (variant - reference)/|ref|; noise floor the sd of one paired difference pooled over the
       scene's paired variants (``pooled_paired_spread``, ``dof`` its degrees of freedom), uncertainty that sd /
       sqrt(n). The paired variants share the reference's runs: their errors are correlated (coefficient ~1/2), and
-      a common offset of all of them is a fluctuation of the reference until the replica (``REPLICA``) shows it."""
+      a common offset of all of them is a fluctuation of the reference until the replica (``REPLICA``) shows it;
+    * the replica itself is never ``resolved`` (``replica`` True): its difference is the trajectory noise, whatever
+      its size (on the card at 24 d its three T1 came out 8-25 % below the reference's)."""
     pooled = pooled_paired_spread(summary, reference=reference, metrics=metrics)
     out = []
     for (scene_key, variant), e in sorted(summary.items()):
@@ -527,8 +529,10 @@ def errors_against_reference(summary: dict, *, reference: str = "reference", met
                 unc = math.hypot(sd / math.sqrt(e["n"]) if np.isfinite(sd) else 0.0,
                                  sd0 / math.sqrt(ref["n"]) if np.isfinite(sd0) else 0.0) / abs(mu0)
                 floor = sd0 / abs(mu0) if np.isfinite(sd0) else float("nan")
+            replica = variant == REPLICA  # the reference again: its difference is chaos by construction
             row[m] = {"error": err, "uncertainty": unc, "noise_floor": floor, "paired": paired, "dof": dof,
-                      "resolved": bool(np.isfinite(floor) and abs(err) > floor), "at_rest": at_rest}
+                      "resolved": bool(np.isfinite(floor) and abs(err) > floor) and not replica,
+                      "at_rest": at_rest, "replica": replica}
         out.append(row)
     return out
 
@@ -589,7 +593,8 @@ def pareto_figure(errors: list[dict], path, *, metrics=("T1", "I_inf"), scene: s
 def _fmt_err(x: dict) -> str:
     if not np.isfinite(x["error"]):
         return "at rest" if x.get("at_rest") else "n/a"
-    mark = ("" if x["resolved"] else " (noise)") + (" (paired)" if x.get("paired") else "")
+    mark = (" (replica: chaos only)" if x.get("replica") else "" if x["resolved"] else " (noise)") + (
+        " (paired)" if x.get("paired") else "")
     return f"{100 * x['error']:+.1f} ± {100 * x['uncertainty']:.1f} %{mark}"
 
 
@@ -730,6 +735,9 @@ def analyze(out: Path, *, figure=None, table=None, runs=None, measured_before=No
     return errors
 
 
+ROUNDOFF = 1e-12  # rerun_agreement: |v - v_before| <= ROUNDOFF max|v| is "equal to round-off"
+
+
 def rerun_agreement(out: Path) -> list[dict]:
     """Per variant rerun with ``TRADE_RERUN`` (benchmarks/gpu_suite.sh sets the earlier rows aside as
     OUT/SCENE/VARIANT/rows_before_rerun.json): per seed whether the two records of v(t) are identical (a
@@ -748,8 +756,13 @@ def rerun_agreement(out: Path) -> list[dict]:
             a, b = np.asarray(o["vbar"], float), np.asarray(r["vbar"], float)
             n = min(a.size, b.size)
             diff = np.nonzero(a[:n] != b[:n])[0]
+            scale = float(np.max(np.abs(a[:n]))) if n else 0.0
             rows.append({"scene": before.parent.parent.name, "variant": before.parent.name, "seed": r["seed"],
                          "identical": bool(a.size == b.size and diff.size == 0),
+                         # a sum over the grains by atomics may change its order from run to run: the same
+                         # trajectories give v(t) equal to round-off, not bit for bit
+                         "equal_to_roundoff": bool(a.size == b.size and n and np.max(np.abs(a[:n] - b[:n]))
+                                                   <= ROUNDOFF * max(scale, 1e-300)),
                          "first_difference": None if diff.size == 0 else int(diff[0]),
                          "first_difference_t": None if diff.size == 0 else float(r["times"][diff[0]]),
                          "max_abs_difference": float(np.max(np.abs(a[:n] - b[:n]))) if n else float("nan"),
@@ -795,7 +808,8 @@ def main(argv=None):
         for r in rerun_agreement(a.compare_rerun):
             same = "identical" if r["identical"] else (f"differ from sample {r['first_difference']} (t = "
                                                        f"{r['first_difference_t']:.3g} s), max |dv| "
-                                                       f"{r['max_abs_difference']:.3g} m/s")
+                                                       f"{r['max_abs_difference']:.3g} m/s"
+                                                       + (" (round-off)" if r["equal_to_roundoff"] else ""))
             print(f"{r['scene']} {r['variant']} seed {r['seed']}: {same}; T1 {r['T1_before']:.4g} -> {r['T1_now']:.4g} s")
         return
     if a.analyze:

@@ -332,13 +332,15 @@ def test_a_rerun_reports_whether_it_reproduced_the_runs_it_replaced(study, tmp_p
     w = tmp_path / "h24_th20" / "reference"
     w.mkdir(parents=True)
     row = lambda seed, vb: {"status": "done", "seed": seed, "times": t.tolist(), "vbar": vb.tolist(), "d": 0.1}
-    w.joinpath("rows_before_rerun.json").write_text(json.dumps([row(1, v), row(2, v)]))
+    w.joinpath("rows_before_rerun.json").write_text(json.dumps([row(1, v), row(2, v), row(3, v)]))
     changed = v.copy()
     changed[7:] *= 1.01
-    w.joinpath("rows.json").write_text(json.dumps([row(1, v), row(2, changed)]))
+    atomics = v + 4e-15 * np.sign(np.sin(7 * t))  # a sum in another order: round-off, not bit for bit
+    w.joinpath("rows.json").write_text(json.dumps([row(1, v), row(2, changed), row(3, atomics)]))
     got = {r["seed"]: r for r in study.rerun_agreement(tmp_path)}
     assert got[1]["identical"] and got[1]["first_difference"] is None and got[1]["max_abs_difference"] == 0.0
-    assert not got[2]["identical"] and got[2]["first_difference"] == 7
+    assert not got[2]["identical"] and got[2]["first_difference"] == 7 and not got[2]["equal_to_roundoff"]
+    assert got[1]["equal_to_roundoff"] and got[3]["equal_to_roundoff"] and not got[3]["identical"]
     assert got[2]["first_difference_t"] == pytest.approx(t[7])
     study.main(["--compare-rerun", str(tmp_path)])
     out = capsys.readouterr().out
@@ -359,6 +361,14 @@ def test_the_replicas_whole_difference_is_noise_its_mean_included(study):
     assert replica["error"] == pytest.approx(np.mean(list(diffs.values())))
     assert not replica["resolved"]  # about its mean the spread is 0.13: -0.27 would have been "resolved"
     assert np.std(list(diffs.values()), ddof=1) < abs(replica["error"])
+    # beside variants whose differences are small, the pooled floor drops below the replica's mean (as on the
+    # card: -16 % against 13 %): still not a resolved error, and the table says why
+    rows = _paired_rows({1: 2.64, 2: 1.93, 3: 4.22, 4: 2.73},
+                        {study.REPLICA: diffs, **{f"v{k}": {1: 0.01, 2: -0.01, 3: 0.0, 4: 0.01} for k in range(4)}})
+    errs = study.errors_against_reference(study.summarize(rows, metrics=("T1",)), metrics=("T1",))
+    rep = next(e for e in errs if e["variant"] == study.REPLICA)["T1"]
+    assert abs(rep["error"]) > rep["noise_floor"] and not rep["resolved"] and rep["replica"]
+    assert "(replica: chaos only)" in study.markdown_table(errs, metrics=("T1",))
 
 
 def test_a_t1_fit_the_record_does_not_constrain_is_not_a_measurement(study):
