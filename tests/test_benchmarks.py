@@ -93,3 +93,29 @@ def test_every_mutation_of_the_mutation_check_applies_to_the_tree_once():
     spec.loader.exec_module(mod)
     counts = {name: (ROOT / rel).read_text().count(old) for name, rel, old, _, _ in mod.MUTATIONS}
     assert {k: n for k, n in counts.items() if n != 1} == {}
+
+
+def test_trade_archive_packs_the_finished_variants_with_the_later_folder_winning(tmp_path):
+    """benchmarks/trade_archive.py: a fresh GPU machine gets the committed rows (it skips those variants); a variant
+    rerun later replaces the earlier rows, one whose rows failed runs again, set-aside rows stay out."""
+    import tarfile
+
+    spec = importlib.util.spec_from_file_location("trade_archive", ROOT / "benchmarks" / "trade_archive.py")
+    ta = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ta)
+    old, new = tmp_path / "old", tmp_path / "new"
+    old.mkdir()
+    new.mkdir()
+    done = lambda tag: json.dumps([{"status": "done", "tag": tag}])  # noqa: E731
+    (old / "reference.json").write_text(done("old"))
+    (old / "dt0.3.json").write_text(done("old"))
+    (old / "viscous.json").write_text(json.dumps([{"status": "failed"}]))
+    (new / "reference.json").write_text(done("new"))
+    (new / "reference_before_rerun.json").write_text(done("old"))
+    (new / "dt0.3.json").write_text(json.dumps([{"status": "incomplete"}]))
+    out = tmp_path / "a.tgz"
+    assert ta.main([str(old), str(new), "--out", str(out)]) == 0
+    with tarfile.open(out) as tar:
+        names = sorted(tar.getnames())
+        ref = json.load(tar.extractfile("./h24_th20/reference/rows.json"))
+    assert names == ["./h24_th20/reference/rows.json"] and ref[0]["tag"] == "new"
