@@ -60,6 +60,9 @@ def test_the_tilt_protocol_reads_the_angles_where_the_layer_starts_and_stops_for
     rep = an.repose_from_tilts([dict(up, rate=0.2, theta_start=17.5), up, dn])
     assert rep["theta_static"] == up["theta_start"] and rep["theta_static_rate"] == pytest.approx(0.1)
     assert rep["theta_dynamic"] == pytest.approx(14.5, abs=0.01) and set(rep["by_rate"]["up"]) == {"0.1", "0.2"}
+    rows = [r for r in an.paper_table({}, repose=rep).splitlines() if r.startswith("| theta_")]
+    assert len(rows) == 2 and all("fixed ramp of the slope at 0.1 deg/s" in r for r in rows)
+    assert "| 14.5 " in rows[1] and "not measured" not in "".join(rows)
 
 
 def test_batch_runs_the_schedule_and_writes_what_summarize_reads(tmp_path):

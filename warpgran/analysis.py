@@ -786,7 +786,9 @@ def tilt_summary(times, mean_velocity_series, slopes, *, d: float, g: float = 9.
     if t.size < 3:
         raise ValueError(f"tilt_summary: {t.size} samples on the ramp; need at least 3")
     rising = th[-1] > th[0]
-    rate = float(abs(th[-1] - th[0]) / (t[-1] - t[0])) if t[-1] > t[0] else float("nan")
+    dth, dt = np.abs(np.diff(th)), np.diff(t)
+    moving = (dth > 1e-12) & (dt > 0)  # the ramp's own rate (the slope holds at its end value after the ramp)
+    rate = float(np.median(dth[moving] / dt[moving])) if moving.any() else float("nan")
     level = (V_FLOW if rising else V_STOP_FLOOR) * math.sqrt(g * d)
     k = _last_crossing(t, v > level if rising else np.abs(v) < level)
     out = {"direction": "up" if rising else "down", "rate": rate, "threshold": float(level),
@@ -994,7 +996,10 @@ def paper_table(summary: dict, *, steady: dict | None = None, repose: dict | Non
     for key, name, rk in (("theta_sr", "theta_sr [deg]", "theta_static"), ("theta_r", "theta_r [deg]",
                                                                             "theta_dynamic")):
         v, e, how = _value(repose or {}, (rk,))
-        add(name, key, v, e, how, "tilt protocol (chute.angle_of_repose)")
+        rate = (repose or {}).get(rk + "_rate")
+        add(name, key, v, e, how, "tilt protocol (chute.angle_of_repose)" if rate is None else
+            f"tilt as a fixed ramp of the slope at {rate:g} deg/s, the slowest run (analysis.tilt_summary; "
+            "lags the material's angle by about the rate times the response time)")
     v, e, how = _value(summary, ("bagnold", "alpha"), "alpha_err", "fit standard error")
     rows.append(f"| Bagnold exponent alpha | 1.5 (Eq. 11a) | {_fmt(v, e)} | "
                 f"{'' if v is None else f'{v - 1.5:+.3g}'} | fit of A (H^alpha - y^alpha), H and alpha free | {how} |")
