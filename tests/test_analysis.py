@@ -271,7 +271,8 @@ def test_a_flow_stopping_on_the_flat_gives_back_its_yield_friction_its_stop_time
     assert dec["predicted_t_stop"]["stop_over_predicted"] == pytest.approx(1.0, abs=0.03)
     surface_pred = dec["predicted_t_stop"]["t_stop"][int(np.argmax(np.asarray(dec["stop"]["depth"]) > 0))]
     assert dec["stop"]["t_stop_surface_interpolated"] == pytest.approx(surface_pred, rel=0.03)
-    assert dec["stop"]["rank_corr"] < -0.9  # the deeper bins stop first
+    assert dec["stop"]["rank_corr"] == pytest.approx(-1.0)  # the deeper bins stop first, in strict order
+    assert -1.0 < dec["stop"]["rank_corr_profiles"] < -0.9  # the 0.5 s profiles tie neighbouring bins
     from scipy.optimize import brentq
 
     vs0 = dec["v0_surface"]

@@ -658,9 +658,11 @@ def deceleration_summary(profiles, *, t_switch: float, t1: float, tan_theta_r: f
       at or before it); ``t_stop_mean`` [s after the switch]: when the mean velocity falls to 1 % of v0_mean
       (linear between samples);
     * ``stop``: per depth bin, the stop time [s after the switch] (:func:`stop_times`, |v| below
-      :func:`default_v_stop` of the profile at the switch for the rest of the record), the surface bin's
-      (``t_stop_surface``) and the rank correlation of depth and stop time (``rank_corr``: -1 when the deeper
-      bins stop first, "from the bottom upward", Sec. V (iv));
+      :func:`default_v_stop` of the profile at the switch for the rest of the record: a profile's time) and
+      ``t_stop_interpolated`` (where the bin's v first falls to it, linear between its samples), the surface bin's
+      of each, and the rank correlation of depth and stop time (``rank_corr``, of the interpolated times: -1 when
+      the deeper bins stop first, "from the bottom upward", Sec. V (iv); ``rank_corr_profiles`` of the profile
+      times, whose one-interval resolution ties neighbouring bins);
     * ``first_order``: Eq. 11b to first order, v(y, t) ~ v0(y) exp(-t/T1) - g cos(theta) (tan theta_r - tan theta)
       t (Sec. V): per depth bin still moving at ``min_points`` profiles or more, the deceleration a(y) [m/s^2]
       of a straight line through those profiles (and v0) and the tan theta_r it implies, tan theta +
@@ -700,11 +702,12 @@ def deceleration_summary(profiles, *, t_switch: float, t1: float, tan_theta_r: f
     ts_depth[ts_depth <= 0.0] = np.nan  # at rest already at the switch (the base, the bins above the surface)
     inside = (depth > 0) & (depth < p0.thickness - 0.5 * d)
     ok = inside & np.isfinite(ts_depth)
-    rank = float("nan")
-    if ok.sum() > 2:
-        rd = np.argsort(np.argsort(depth[ok]))
-        rt = np.argsort(np.argsort(ts_depth[ok]))
-        rank = float(np.corrcoef(rd, rt)[0, 1])
+
+    def rank_corr(times):  # Spearman's: -1 when the deeper bins stop first
+        sel = ok & np.isfinite(times)
+        if sel.sum() <= 2:
+            return float("nan")
+        return float(np.corrcoef(np.argsort(np.argsort(depth[sel])), np.argsort(np.argsort(times[sel])))[0, 1])
     ta = np.array([p.sample_time for p in after]) - t_switch
     V = np.stack([p.velocity for p in after])  # (T, B)
     a = np.full(depth.size, np.nan)
@@ -736,6 +739,7 @@ def deceleration_summary(profiles, *, t_switch: float, t1: float, tan_theta_r: f
     for b in np.nonzero(ok)[0]:
         t_cross[b] = _crossing_time(np.concatenate([[0.0], ta]), np.concatenate([[v0[b]], V[:, b]]), v_stop)
     both = ok & np.isfinite(pred) & (pred > 0) & np.isfinite(t_cross)
+    rank, rank_profiles = rank_corr(t_cross), rank_corr(ts_depth)
     return {"t_switch": float(t_switch), "theta": theta, "t1": float(t1), "v_stop": float(v_stop),
             "v0_mean": v0_mean, "v0_surface": surface_velocity(depth, v0),
             "t_stop_mean": t_stop_mean,
@@ -743,6 +747,7 @@ def deceleration_summary(profiles, *, t_switch: float, t1: float, tan_theta_r: f
                      "t_stop_interpolated": t_cross[inside].tolist(),
                      "t_stop_surface_interpolated": float(t_cross[int(np.argmax(depth > 0))]),
                      "t_stop_surface": float(ts_depth[int(np.argmax(depth > 0))]), "rank_corr": rank,
+                     "rank_corr_profiles": rank_profiles,
                      "resolution": float(np.median(np.diff(ta))) if ta.size > 1 else float("nan")},
             "first_order": {"depth": depth[fitted].tolist(), "deceleration": a[fitted].tolist(),
                             "tan_theta_r_per_depth": tan_r[fitted].tolist(), "tan_theta_r": tr_fo,
@@ -992,7 +997,7 @@ def paper_table(summary: dict, *, steady: dict | None = None, repose: dict | Non
                     f"tan theta_r of the depth-averaged mu(I) fit | {how} |")
         v, e, how = _value(summary, ("deceleration", "stop", "rank_corr"))
         rows.append(f"| deceleration: rank corr(depth, stop time) | -1 (Sec. V iv: from the bottom upward) | "
-                    f"{_fmt(v, e)} |  | per depth bin | {how} |")
+                    f"{_fmt(v, e)} |  | per depth bin, stop times interpolated between profiles | {how} |")
     for key, name, rk in (("theta_sr", "theta_sr [deg]", "theta_static"), ("theta_r", "theta_r [deg]",
                                                                             "theta_dynamic")):
         v, e, how = _value(repose or {}, (rk,))
