@@ -33,8 +33,10 @@ def main(argv=None) -> int:
                 chosen[f.stem] = f
             else:
                 chosen.pop(f.stem, None)
+    from warpgran.paths import atomic_file
+
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    with tarfile.open(a.out, "w:gz") as tar:
+    with atomic_file(a.out) as fh, tarfile.open(fileobj=fh, mode="w:gz") as tar:  # never half an archive
         for v, f in sorted(chosen.items()):
             data = f.read_bytes()
             info = tarfile.TarInfo(f"./{a.scene}/{v}/rows.json")

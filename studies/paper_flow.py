@@ -161,8 +161,8 @@ def cmd_summarize(a) -> int:
         with np.load(vbar) as z:
             kw = dict(times=z["times"].tolist(), mean_velocity_series=z["vbar"].tolist())
         info = vbar
-    g = float(r["scene"].get("gravity", {}).get("g", 9.81))
     grav = r["scene"].get("gravity", {})
+    g = float(grav.get("g", 9.81))
     if grav.get("schedule") == "ramp":  # a tilt run: the angle at which it starts or stops, not a transient
         from warpgran.scene import slope_at
 

@@ -756,16 +756,16 @@ def rerun_agreement(out: Path) -> list[dict]:
             a, b = np.asarray(o["vbar"], float), np.asarray(r["vbar"], float)
             n = min(a.size, b.size)
             diff = np.nonzero(a[:n] != b[:n])[0]
+            dmax = float(np.max(np.abs(a[:n] - b[:n]))) if n else float("nan")
             scale = float(np.max(np.abs(a[:n]))) if n else 0.0
             rows.append({"scene": before.parent.parent.name, "variant": before.parent.name, "seed": r["seed"],
                          "identical": bool(a.size == b.size and diff.size == 0),
                          # a sum over the grains by atomics may change its order from run to run: the same
                          # trajectories give v(t) equal to round-off, not bit for bit
-                         "equal_to_roundoff": bool(a.size == b.size and n and np.max(np.abs(a[:n] - b[:n]))
-                                                   <= ROUNDOFF * max(scale, 1e-300)),
+                         "equal_to_roundoff": bool(a.size == b.size and n and dmax <= ROUNDOFF * max(scale, 1e-300)),
                          "first_difference": None if diff.size == 0 else int(diff[0]),
                          "first_difference_t": None if diff.size == 0 else float(r["times"][diff[0]]),
-                         "max_abs_difference": float(np.max(np.abs(a[:n] - b[:n]))) if n else float("nan"),
+                         "max_abs_difference": dmax,
                          "T1_before": run_t1(o["times"], o["vbar"]), "T1_now": run_t1(r["times"], r["vbar"])})
     return rows
 

@@ -411,9 +411,7 @@ def _dem_v0(run: RunProfiles, t0: float, h: float):
     """DEM velocity profile at t0 as (depth, v) samples for theory.solve (None if at rest): the last profile
     dated at or before t0 (its sample-mean time), so that a time average whose interval reaches into the new phase
     (the first after the switch) is not taken as the state at the switch."""
-    i = run.index_after(t0)
-    if i > 0 and run.time[i] > t0 + 1e-12 * max(abs(t0), 1.0):
-        i -= 1
+    i = max(0, int(np.searchsorted(run.time, t0 + 1e-12 * max(abs(t0), 1.0), side="right")) - 1)
     v = run.field("velocity")[i]
     y = run.depth
     ok = np.isfinite(v) & (y >= 0) & (y < h * (1 - 1e-9))

@@ -634,14 +634,23 @@ def stop_times(profiles, v_stop: float) -> np.ndarray:
     return out
 
 
-def _crossing_time(t, v, level: float) -> float:
-    """First time [s] at which the series v(t) falls to ``level``, linearly interpolated between the samples
-    around it (NaN if it never does)."""
+def _crossing_time(t, v, level: float, *, rising: bool = False, for_good: bool = False) -> float:
+    """Time [s] at which the series v(t) falls to ``level`` (``rising``: rises above it), linearly interpolated
+    between the samples around it: the first such crossing, or with ``for_good`` the last one, after which it stays
+    past the level to the end of the record. NaN if it never crosses (for good); t[0] if it is past the level from
+    the start."""
     t, v = np.asarray(t, float), np.asarray(v, float)
-    below = np.nonzero(v <= level)[0]
-    if below.size == 0:
-        return float("nan")
-    k = int(below[0])
+    past = v > level if rising else v <= level
+    if for_good:
+        if past.size == 0 or not past[-1]:
+            return float("nan")
+        before = np.nonzero(~past)[0]
+        k = int(before[-1]) + 1 if before.size else 0
+    else:
+        hits = np.nonzero(past)[0]
+        if hits.size == 0:
+            return float("nan")
+        k = int(hits[0])
     if k == 0:
         return float(t[0])
     return float(t[k - 1] + (t[k] - t[k - 1]) * (v[k - 1] - level) / (v[k - 1] - v[k]))
@@ -693,7 +702,10 @@ def deceleration_summary(profiles, *, t_switch: float, t1: float, tan_theta_r: f
         vs = mean_velocity(profiles)
     else:
         ts, vs = np.asarray(times, float), np.asarray(mean_velocity_series, float)
-    k0 = int(np.nonzero(ts <= t_switch + 1e-9)[0][-1])
+    at_switch = np.nonzero(ts <= t_switch + tol)[0]
+    if at_switch.size == 0:
+        raise ValueError(f"deceleration_summary: no mean-velocity sample at or before the switch at {t_switch:g} s")
+    k0 = int(at_switch[-1])
     v0_mean = float(vs[k0])
     t_stop_mean = _crossing_time(ts[k0:], vs[k0:], 0.01 * v0_mean) - t_switch
     depth, v0 = p0.depth, np.asarray(p0.velocity, float)
@@ -762,16 +774,6 @@ def deceleration_summary(profiles, *, t_switch: float, t1: float, tan_theta_r: f
 V_FLOW = 0.1  # [sqrt(g d)]: a layer flows above this mean speed (the tilt protocol's threshold, chute.angle_of_repose)
 
 
-def _last_crossing(t, ok) -> int | None:
-    """Index k such that ``ok`` holds from sample k + 1 to the end and not at k (None: it does not hold at the end;
-    -1: it holds throughout)."""
-    ok = np.asarray(ok, bool)
-    if ok.size == 0 or not ok[-1]:
-        return None
-    bad = np.nonzero(~ok)[0]
-    return int(bad[-1]) if bad.size else -1
-
-
 def tilt_summary(times, mean_velocity_series, slopes, *, d: float, g: float = 9.81, t_ramp: float = 0.0) -> dict:
     """The tilt protocol run as a fixed ramp of the slope (``gravity.schedule = "ramp"`` from ``t_ramp`` [s]), from
     the mean velocity v(t) [m/s] and the slope theta(t) [deg] at the same times [s]:
@@ -795,19 +797,16 @@ def tilt_summary(times, mean_velocity_series, slopes, *, d: float, g: float = 9.
     moving = (dth > 1e-12) & (dt > 0)  # the ramp's own rate (the slope holds at its end value after the ramp)
     rate = float(np.median(dth[moving] / dt[moving])) if moving.any() else float("nan")
     level = (V_FLOW if rising else V_STOP_FLOOR) * math.sqrt(g * d)
-    k = _last_crossing(t, v > level if rising else np.abs(v) < level)
+    # crossed for good, not already past the level when the ramp starts
+    tc = _crossing_time(t, v if rising else np.abs(v), level, rising=rising, for_good=True)
+    reached = bool(np.isfinite(tc) and tc > t[0])
     out = {"direction": "up" if rising else "down", "rate": rate, "threshold": float(level),
            "estimator": ("slope where the mean velocity rises above 0.1 sqrt(g d) for good" if rising else
                          "slope where the mean velocity falls below 0.01 sqrt(g d) for good"),
-           "reached": k is not None and k >= 0}
-    angle = None
-    if k is not None and k >= 0:
-        a, b = v[k], v[k + 1]
-        f = (a - level) / (a - b) if a != b else 0.0
-        tc = float(t[k] + f * (t[k + 1] - t[k]))
-        angle = float(th[k] + f * (th[k + 1] - th[k]))
+           "reached": reached}
+    if reached:
         out["t_cross"] = tc
-    out["theta_start" if rising else "theta_stop"] = angle
+    out["theta_start" if rising else "theta_stop"] = float(np.interp(tc, t, th)) if reached else None
     return out
 
 
@@ -876,21 +875,13 @@ def combine_seeds(summaries) -> dict:
 
 
 def write_summary(path, summary: dict) -> Path:
-    """Write a summary (or combined summary) as indented JSON (NaN written as null)."""
-    def clean(x):
-        if isinstance(x, dict):
-            return {k: clean(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [clean(v) for v in x]
-        if isinstance(x, (float, np.floating)):
-            return float(x) if math.isfinite(x) else None
-        if isinstance(x, np.integer):
-            return int(x)
-        return x
+    """Write a summary (or combined summary) as indented JSON, NaN written as null, atomically
+    (:func:`warpgran.paths.write_json`: a reader never sees half a file)."""
+    from .paths import write_json
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(clean(summary), indent=1, allow_nan=False))
+    write_json(path, summary)
     return path
 
 

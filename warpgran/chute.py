@@ -683,7 +683,7 @@ def angle_of_repose(sim, *, theta_start: float = 10.0, theta_max: float = 30.0, 
     changes by rate * sample every ``sample`` s (default: 0.05 deg steps)."""
     g, d = sim.scene.gravity.g, sim.scene.diameter
     vg, tg = math.sqrt(g * d), math.sqrt(d / g)
-    v_flow = 0.1 * vg if v_flow is None else v_flow
+    v_flow = an.V_FLOW * vg if v_flow is None else v_flow
     v_stop = V_STOP_FLOOR * vg if v_stop is None else v_stop
     confirm = 10.0 * tg if confirm is None else confirm
     hold_time = 50.0 * tg if hold_time is None else hold_time
