@@ -10,6 +10,9 @@ the table of every paper number against the measured one (warpgran.analysis; CPU
     python -m warpgran.studies.paper_flow combine S1.json S2.json S3.json S4.json --out combined.json
     # the tilt runs (batch --tilt-rates 0.1,0.2): their summaries -> theta_sr, theta_r for the table
     python -m warpgran.studies.paper_flow repose tiltup_*.summary.json tiltdown_*.summary.json --out repose.json
+    # two sets of seeds (e.g. float64 against mixed): difference of the means in standard errors, per quantity
+    python -m warpgran.studies.paper_flow compare f64/combined.json mixed/combined.json --names float64,mixed \
+        --out compare.md
     # the table (markdown), with the steady flows at several slopes and the tilt protocol if measured
     python -m warpgran.studies.paper_flow table combined.json [--steady ST17.json ST18.json ST19.json ST20.json]
                                                       [--repose repose.json] --out table.md
@@ -203,6 +206,27 @@ def cmd_combine(a) -> int:
     return 0
 
 
+def cmd_compare(a) -> int:
+    """Two combined summaries (e.g. float64 and mixed precision, four seeds each) -> the difference table."""
+    from warpgran import analysis as an
+
+    sets = [json.loads(Path(p).read_text()) for p in (a.a, a.b)]
+    names = tuple(a.names.split(",")) if a.names else (Path(a.a).stem, Path(a.b).stem)
+    if len(names) != 2:
+        raise SystemExit(f"paper_flow compare: --names takes two names, got {a.names!r}")
+    rows = an.compare_seed_sets(*sets)
+    if not rows:
+        raise SystemExit(f"paper_flow compare: {a.a} and {a.b} share no quantity of analysis.COMPARE_KEYS")
+    table = an.compare_table(rows, names=names)
+    if a.out:
+        an.write_summary(Path(a.out).with_suffix(".json"), {"names": list(names), "rows": rows})
+        Path(a.out).write_text(table)
+        print(f"paper_flow: wrote {a.out}")
+    else:
+        print(table, end="")
+    return 0
+
+
 def cmd_table(a) -> int:
     from warpgran import analysis as an
 
@@ -254,6 +278,12 @@ def main(argv=None) -> int:
     rp.add_argument("summaries", nargs="+")
     rp.add_argument("--out", required=True)
     rp.set_defaults(fn=cmd_repose)
+    cp = sub.add_parser("compare", help="two combined summaries (e.g. float64, mixed) -> their difference table")
+    cp.add_argument("a", help="combined summary A (paper_flow combine)")
+    cp.add_argument("b", help="combined summary B")
+    cp.add_argument("--names", default=None, help="A,B as the table names them (default: the file names)")
+    cp.add_argument("--out", default=None, help="markdown table (and its rows as .json beside it)")
+    cp.set_defaults(fn=cmd_compare)
     t = sub.add_parser("table", help="markdown table of the paper's numbers against the measured ones")
     t.add_argument("summary")
     t.add_argument("--steady", nargs="*", default=[])

@@ -281,3 +281,20 @@ def test_a_flow_stopping_on_the_flat_gives_back_its_yield_friction_its_stop_time
     # the profile ending at 160.25 s averages 159.75-160.25 s: neither the flow at the switch nor the deceleration
     with pytest.raises(ValueError, match="wholly after"):
         an.deceleration_summary(out[:6], t_switch=160.0, t1=T1)
+
+
+def test_two_sets_of_seeds_differ_by_the_difference_of_their_means_in_welch_standard_errors():
+    """compare_seed_sets: float64 against mixed, say. A shift of T1 by 2 s between sets of 4 seeds with a seed
+    spread of 1 s is 2 / sqrt(1/4 + 1/4) = 2.83 standard errors; a quantity only one set has is left out."""
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=4)
+    base = (base - base.mean()) / base.std(ddof=1)  # mean 0, std 1 exactly
+    a = an.combine_seeds([{"t1": {"t1": 35.0 + x}, "steady": {"I_inf": 0.03}} for x in base])
+    b = an.combine_seeds([{"t1": {"t1": 33.0 + x}} for x in base[::-1]])
+    rows = an.compare_seed_sets(a, b)
+    assert [r["key"] for r in rows] == ["t1.t1"]
+    r = rows[0]
+    assert r["diff"] == pytest.approx(2.0) and r["diff_se"] == pytest.approx(math.sqrt(0.5))
+    assert r["z"] == pytest.approx(2.0 / math.sqrt(0.5)) and r["rel"] == pytest.approx(2.0 / 33.0)
+    table = an.compare_table(rows, names=("float64", "mixed"))
+    assert "| float64 - mixed |" in table and "+2 +/- 0.71" in table

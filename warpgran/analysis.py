@@ -885,6 +885,62 @@ def write_summary(path, summary: dict) -> Path:
     return path
 
 
+# What :func:`compare_seed_sets` compares by default: the numbers users publish, each by its key path in a
+# :func:`combine_seeds` summary, with the estimator named.
+COMPARE_KEYS = (
+    (("t1", "t1"), "T1 [s], v(t) fit with v_inf free"),
+    (("t1", "v_inf"), "v_inf [m/s] of that fit"),
+    (("steady", "I_inf"), "I_inf, steady window, depth-averaged"),
+    (("steady", "s"), "s = v_mean / v_surface, steady window"),
+    (("steady", "v_surface"), "v_surface [m/s], steady window"),
+    (("mu_of_I", "per_depth", "tan_theta_r"), "tan theta_r, mu(I) fit per depth (Fig. 3b)"),
+    (("mu_of_I", "per_depth", "beta"), "beta, mu(I) fit per depth (Fig. 3b)"),
+    (("mu_of_I", "depth_averaged", "tan_theta_r"), "tan theta_r, mu(I) fit of depth averages"),
+    (("mu_of_I", "depth_averaged", "beta"), "beta, mu(I) fit of depth averages"),
+    (("mu_of_I", "beta_from_t1", "beta"), "beta implied by T1 through Eq. 13"),
+    (("deceleration", "first_order", "tan_theta_r"), "tan theta_r, deceleration to first order (Eq. 11b)"),
+    (("deceleration", "stop", "t_stop_surface_interpolated"), "surface stop time [s] after the switch"),
+)
+
+
+def compare_seed_sets(a: dict, b: dict, *, keys=COMPARE_KEYS) -> list[dict]:
+    """The difference of two sets of seeds (``a`` - ``b``, both :func:`combine_seeds` summaries, e.g. float64
+    against mixed precision) for each ``keys`` entry present in both: means, standard deviations over seeds, the
+    difference of the means, its standard error sqrt(s_a^2/n_a + s_b^2/n_b) (Welch: the two sets' layers were
+    sedimented apart, so their seeds are not paired), the difference in those standard errors (``z``) and relative
+    to |b|. A key missing from either set is left out; ``z`` is NaN where both spreads are zero."""
+    rows = []
+    for path, what in keys:
+        ea, eb = a, b
+        for k in path:
+            ea = ea.get(k, {}) if isinstance(ea, dict) else {}
+            eb = eb.get(k, {}) if isinstance(eb, dict) else {}
+        if not all(isinstance(e, dict) and isinstance(e.get("mean"), (int, float)) for e in (ea, eb)):
+            continue
+        ma, mb = float(ea["mean"]), float(eb["mean"])
+        sa, sb = (float(e["std"]) if e.get("std") is not None else float("nan") for e in (ea, eb))
+        na, nb = int(ea.get("n", 1)), int(eb.get("n", 1))
+        se = math.sqrt(sa * sa / na + sb * sb / nb) if na and nb else float("nan")
+        diff = ma - mb
+        rows.append({"key": ".".join(path), "what": what, "a": ma, "a_std": sa, "n_a": na, "b": mb, "b_std": sb,
+                     "n_b": nb, "diff": diff, "diff_se": se,
+                     "z": diff / se if se > 0 else float("nan"),
+                     "rel": diff / abs(mb) if mb else float("nan")})
+    return rows
+
+
+def compare_table(rows: list[dict], *, names=("a", "b")) -> str:
+    """Markdown table of :func:`compare_seed_sets` rows (mean +/- std over seeds, the difference +/- its standard
+    error, z and the relative difference)."""
+    na, nb = names
+    out = [f"| quantity | {na} | {nb} | {na} - {nb} | z | relative |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['what']} | {r['a']:.4g} +/- {r['a_std']:.2g} ({r['n_a']}) | {r['b']:.4g} +/- "
+                   f"{r['b_std']:.2g} ({r['n_b']}) | {r['diff']:+.3g} +/- {r['diff_se']:.2g} | {r['z']:+.1f} | "
+                   f"{100 * r['rel']:+.2f} % |")
+    return "\n".join(out) + "\n"
+
+
 # ----------------------------------------------------------------------------- the paper's table
 
 
