@@ -45,18 +45,21 @@ from pathlib import Path
 # The tilt protocol as fixed slope schedules (``gravity.schedule = "ramp"``), batched with the flows: a layer at rest
 # raised from TILT_UP's first slope to its second (theta_sr: where it starts to flow), and a layer that flows at
 # TILT_DOWN's first slope for ``tilt_hold`` s (about 3.6 T1 at h = 96 d: near its steady state), then lowered to its
-# second (theta_r: where it stops). The paper's angles, 17 and 14 deg, lie inside both ranges.
-TILT_UP = (14.0, 20.0)  # [deg]
+# second (theta_r: where it stops). The paper's angles, 17 and 14 deg, lie inside both ranges. The raise starts at
+# 10 deg: a layer released at 14 deg (the first card run, float64, 2026-12-24) crept at 0.1-0.7 m/s from its first
+# second on, so a ramp from 14 deg only bounds theta_sr (analysis.tilt_summary ``at_start``); ``--tilt-up-start``
+# sets the start (14 to continue that run's checkpoint).
+TILT_UP = (10.0, 20.0)  # [deg]
 TILT_DOWN = (17.0, 10.0)  # [deg]
 
 
 def batch_cases(*, seeds, steady, out, h: float = 96.0, t_accel: float = 160.0, t_decel: float = 15.0,
                 every: float = 1.0, precision: str = "mixed", youngs_modulus: float | None = None,
-                tilt_rates=(), tilt_hold: float = 120.0) -> list[dict]:
+                tilt_rates=(), tilt_hold: float = 120.0, tilt_up_start: float = TILT_UP[0]) -> list[dict]:
     """The cases of ``batch`` (``warpgran.batch.run_batch``): the paper's flow per seed (theta 17 deg for
     ``t_accel`` [s], then 0 deg for ``t_decel`` [s]), a constant-slope run per ``steady`` slope [deg], and per
-    ``tilt_rates`` rate [deg/s] the two tilt runs (seed 1): ``tiltup`` from rest at TILT_UP[0] raised at that rate
-    to TILT_UP[1], ``tiltdown`` at TILT_DOWN[0] for ``tilt_hold`` [s], then lowered at that rate to TILT_DOWN[1]."""
+    ``tilt_rates`` rate [deg/s] the two tilt runs (seed 1): ``tiltup`` from rest at ``tilt_up_start`` [deg] raised
+    at that rate to TILT_UP[1], ``tiltdown`` at TILT_DOWN[0] for ``tilt_hold`` [s], then lowered at that rate to TILT_DOWN[1]."""
     out = Path(out)
     base = dict(h=float(h), d=0.1, youngs_modulus=youngs_modulus, precision=precision, every=float(every))
     seed1 = int(seeds[0]) if seeds else 1
@@ -69,7 +72,7 @@ def batch_cases(*, seeds, steady, out, h: float = 96.0, t_accel: float = 160.0, 
         cases.append(dict(base, theta=float(th), seed=seed1, duration=float(t_accel), kind="steady"))
     for r in tilt_rates:
         r = float(r)
-        (u0, u1), (d0, d1) = TILT_UP, TILT_DOWN
+        (u0, u1), (d0, d1) = (float(tilt_up_start), TILT_UP[1]), TILT_DOWN
         cases.append(dict(base, theta=u0, seed=seed1, duration=abs(u1 - u0) / r, kind="tiltup", rate=r,
                           overrides={"gravity": {"schedule": "ramp", "theta_end": u1, "t_switch": 0.0,
                                                  "ramp_rate": r}}))
@@ -99,7 +102,7 @@ def cmd_batch(a) -> int:
     tilt = [float(x) for x in a.tilt_rates.split(",") if x]
     cases = batch_cases(seeds=seeds, steady=steady, out=a.out, h=a.h, t_accel=a.t_accel, t_decel=a.t_decel,
                         every=a.every, precision=a.precision, youngs_modulus=a.youngs_modulus, tilt_rates=tilt,
-                        tilt_hold=a.tilt_hold)
+                        tilt_hold=a.tilt_hold, tilt_up_start=a.tilt_up_start)
     t0, last = time.perf_counter(), [0.0]
 
     def progress(b):
@@ -256,6 +259,8 @@ def main(argv=None) -> int:
     b.add_argument("--tilt-rates", default="", help="tilt protocol rates [deg/s], e.g. 0.1,0.2: per rate a layer "
                                                     "raised from rest (theta_sr) and one lowered from a flow (theta_r)")
     b.add_argument("--tilt-hold", type=float, default=120.0, help="[s] of flow at 17 deg before the lowering")
+    b.add_argument("--tilt-up-start", type=float, default=TILT_UP[0],
+                   help=f"[deg] where the raise starts (default {TILT_UP[0]:g}; 14 continues the checkpoint of 2026-12-24)")
     b.add_argument("--every", type=float, default=1.0, help="profile and v(t) interval [s]")
     b.add_argument("--dy", type=float, default=2.0, help="profile bin height [d]")
     b.add_argument("--precision", choices=("float32", "mixed", "float64"), default="mixed")

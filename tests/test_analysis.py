@@ -298,3 +298,22 @@ def test_two_sets_of_seeds_differ_by_the_difference_of_their_means_in_welch_stan
     assert r["z"] == pytest.approx(2.0 / math.sqrt(0.5)) and r["rel"] == pytest.approx(2.0 / 33.0)
     table = an.compare_table(rows, names=("float64", "mixed"))
     assert "| float64 - mixed |" in table and "+2 +/- 0.71" in table
+
+
+def test_a_layer_that_flows_as_its_ramp_begins_bounds_theta_sr_instead_of_locating_it():
+    """The layer of the card's float64 run of 2026-12-24 crept at 0.3 m/s within a second of being released at 14
+    deg: a ramp that starts past theta_sr does not measure it. tilt_summary says so (at_start, theta_bound), and
+    the table gives theta_sr <= 14, not 14; a later crossing still locates the angle."""
+    d, g = 0.1, 9.81
+    t = np.arange(0.0, 60.01, 1.0)
+    th = 14.0 + 0.1 * t
+    v = 0.3 + 0.2 * np.sin(t) + np.clip(th - 15.0, 0.0, None)  # above 0.1 sqrt(g d) = 0.099 m/s from t = 1 s
+    v[0] = 0.0  # released from rest
+    up = an.tilt_summary(t, v, th, d=d, g=g)
+    assert up["reached"] and up["at_start"] and up["theta_start"] is None and up["theta_bound"] == 14.0
+    rep = an.repose_from_tilts([up])
+    assert rep["theta_static"] is None and rep["theta_static_bound"] == 14.0
+    row = [r for r in an.paper_table({}, repose=rep).splitlines() if r.startswith("| theta_sr")][0]
+    assert "| <= 14 |" in row and "at_start" in row
+    late = an.tilt_summary(t, np.where(th > 17.0, 2.0 * (th - 17.0), 0.0), th, d=d, g=g)
+    assert not late["at_start"] and late["theta_start"] == pytest.approx(17.05, abs=0.01)

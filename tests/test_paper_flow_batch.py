@@ -26,14 +26,17 @@ def test_tilt_cases_raise_a_resting_layer_and_lower_a_flowing_one_through_the_pa
     up = [c for c in cases if c["name"].startswith("tiltup_")]
     down = [c for c in cases if c["name"].startswith("tiltdown_")]
     assert [c["overrides"]["gravity"]["ramp_rate"] for c in up] == [0.1, 0.2] and len(down) == 2
-    assert up[0]["duration"] == pytest.approx(60.0) and down[1]["duration"] == pytest.approx(120.0 + 35.0)
+    assert up[0]["duration"] == pytest.approx(100.0) and down[1]["duration"] == pytest.approx(120.0 + 35.0)
     from warpgran.scene import slope_at
 
-    for c in up + down:  # from 14 up to 20 deg, from 17 down to 10 deg: through theta_sr = 17 and theta_r = 14
+    for c in up + down:  # from 10 up to 20 deg, from 17 down to 10 deg: through theta_sr = 17 and theta_r = 14
         g = {"theta": c["theta"], **c["overrides"]["gravity"]}
         lo, hi = sorted((slope_at(g, 0.0), slope_at(g, c["duration"])))
         assert lo <= 14.0 and hi >= 17.0
     assert len({c["run_dir"] for c in cases}) == len(cases) == 5
+    # the checkpoint of 2026-12-24 (raised from 14 deg) continues under its own case names
+    old = paper_flow.batch_cases(seeds=[1], steady=[], out=tmp_path, tilt_rates=[0.1], tilt_up_start=14.0)
+    assert [c["name"] for c in old if c["name"].startswith("tiltup_")] == ["tiltup_h96_d0.1_th14_s1_r0.1_mixed"]
 
 
 def test_the_tilt_protocol_reads_the_angles_where_the_layer_starts_and_stops_for_good():

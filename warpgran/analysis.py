@@ -786,7 +786,12 @@ def tilt_summary(times, mean_velocity_series, slopes, *, d: float, g: float = 9.
     the crossing time linear between the samples, the slope there linear between theirs. None where the record
     never crosses for good (the layer never flowed, or never stopped: ``reached`` False). ``rate`` [deg/s]: the
     ramp's. Both angles lag the material's by about the rate times the flow's response time (T1 near theta_r, the
-    stopping time near theta_sr): compare rates, or extrapolate to rate 0."""
+    stopping time near theta_sr): compare rates, or extrapolate to rate 0.
+
+    A crossing within the first sample interval of the ramp (``at_start``: a layer that flows, or stops, as soon as
+    the ramp begins) does not locate the angle: the ramp began past it. Then ``theta_start`` / ``theta_stop`` is
+    None and ``theta_bound`` is the ramp's first slope, an upper bound of theta_sr (raised) or a lower bound of
+    theta_r (lowered); start the ramp further from the angle."""
     t, v, th = (np.asarray(x, float) for x in (times, mean_velocity_series, slopes))
     on = t >= t_ramp - 1e-9
     t, v, th = t[on], v[on], th[on]
@@ -800,13 +805,16 @@ def tilt_summary(times, mean_velocity_series, slopes, *, d: float, g: float = 9.
     # crossed for good, not already past the level when the ramp starts
     tc = _crossing_time(t, v if rising else np.abs(v), level, rising=rising, for_good=True)
     reached = bool(np.isfinite(tc) and tc > t[0])
+    at_start = bool(reached and tc <= t[1])
     out = {"direction": "up" if rising else "down", "rate": rate, "threshold": float(level),
            "estimator": ("slope where the mean velocity rises above 0.1 sqrt(g d) for good" if rising else
                          "slope where the mean velocity falls below 0.01 sqrt(g d) for good"),
-           "reached": reached}
+           "reached": reached, "at_start": at_start}
     if reached:
         out["t_cross"] = tc
-    out["theta_start" if rising else "theta_stop"] = float(np.interp(tc, t, th)) if reached else None
+    out["theta_start" if rising else "theta_stop"] = float(np.interp(tc, t, th)) if reached and not at_start else None
+    if at_start:
+        out["theta_bound"] = float(th[0])
     return out
 
 
@@ -822,6 +830,9 @@ def repose_from_tilts(summaries) -> dict:
         if done:
             out[key] = done[0][angle]
             out[key + "_rate"] = done[0]["rate"]
+        bounds = [s["theta_bound"] for s in runs if s.get("at_start")]
+        if bounds and not done:  # every run crossed as its ramp began: the angle is past the ramp's first slope
+            out[key + "_bound"] = min(bounds) if direction == "up" else max(bounds)
     return out
 
 
@@ -1049,6 +1060,14 @@ def paper_table(summary: dict, *, steady: dict | None = None, repose: dict | Non
                                                                             "theta_dynamic")):
         v, e, how = _value(repose or {}, (rk,))
         rate = (repose or {}).get(rk + "_rate")
+        bound = (repose or {}).get(rk + "_bound")
+        if v is None and bound is not None:  # every ramp began past the angle (tilt_summary's at_start)
+            sign = "<=" if rk == "theta_static" else ">="
+            pv, _, where = PAPER[key]
+            rows.append(f"| {name} | {pv:g} ({where}) | {sign} {bound:.3g} |  | tilt as a fixed ramp: the layer "
+                        f"crossed the threshold as the ramp began at {bound:.3g} deg, so the angle lies past the "
+                        "ramp's first slope (analysis.tilt_summary at_start) |  |")
+            continue
         add(name, key, v, e, how, "tilt protocol (chute.angle_of_repose)" if rate is None else
             f"tilt as a fixed ramp of the slope at {rate:g} deg/s, the slowest run (analysis.tilt_summary; "
             "lags the material's angle by about the rate times the response time)")
