@@ -362,3 +362,24 @@ def test_prepare_batch_that_runs_out_of_time_says_which_phase_failed_and_the_fix
         prepare_batch([a], device="cpu", max_time=20 * a.dt)
     msg = str(e.value)
     assert "with the drag on" in msg and "raise max_time" in msg and "\n" not in msg, msg
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_setting_one_scenes_slope_changes_its_rows_alone_to_the_gravity_vector_rounded_as_numpy_rounds(dtype):
+    """Control.set_scene_gravity fills the rows on the device (no host round trip per chunk of a ramp): scene 1's
+    rows become (g sin theta, -g cos theta) in the array's precision, bit for bit as numpy casts them; the rows of
+    scenes 0 and 2 keep their slope."""
+    import warp as wp
+
+    from warpgran.model import Control, gravity_vector
+
+    vec = {"float32": wp.vec2f, "float64": wp.vec2d}[dtype]
+    start = (0, 3, 7, 10)
+    g0 = np.repeat(gravity_vector(9.81, 17.0, 2)[None, :], 10, axis=0).astype(dtype)
+    c = Control(gravity=wp.array(g0, dtype=vec, device="cpu"), scene_start=start)
+    c.set_scene_gravity(1, 9.81, 14.123456789, 2)
+    got = c.gravity.numpy()
+    want = g0.copy()
+    want[3:7] = gravity_vector(9.81, 14.123456789, 2).astype(dtype)[None, :]
+    assert got.dtype == np.dtype(dtype) and np.array_equal(got, want)
+    assert not np.array_equal(got[3], g0[3])

@@ -141,11 +141,12 @@ class Control:
         self.gravity.assign(np.repeat(gravity_vector(g, theta_deg, dim)[None, :], rows, axis=0))
 
     def set_scene_gravity(self, scene: int, g: float, theta_deg: float, dim: int) -> None:
-        """Gravity [m/s^2] of one scene of a batch (its grains' rows)."""
+        """Gravity [m/s^2] of one scene of a batch (its grains' rows), filled on the device: no copy of the array
+        to the host and back, which synchronised every chunk of a ramped slope (the card's float64 batch of
+        2026-12-24 ran 39 us/step with two ramps in it, 28 with one)."""
         a, b = self.scene_start[scene], self.scene_start[scene + 1]
-        host = self.gravity.numpy()
-        host[a:b] = gravity_vector(g, theta_deg, dim)[None, :]
-        self.gravity.assign(host)
+        if b > a:
+            self.gravity[a:b].fill_(self.gravity.dtype(*gravity_vector(g, theta_deg, dim)))
 
 
 def make_model(scene, *, radius, fixed, device: str = "cpu", scene_index=None, scenes=None) -> Model:
