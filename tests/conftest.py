@@ -42,3 +42,17 @@ def device(request):
     """Tests that take this fixture run once per available device (CPU always, CUDA when present), or only on
     WARPGRAN_TEST_DEVICE when it is set."""
     return request.param
+
+
+@pytest.fixture(scope="session")
+def chute_small_rest(tmp_path_factory):
+    """scenes/chute_small.toml sedimented once per session (``chute.prepare``, ~4 s on the CPU): test_chute.py and
+    test_measure.py each sedimented this very layer (bit-identical on the CPU). Start runs from its file
+    (``chute.from_prepared``); read its ``.sim``, never step it (another module reads it after you)."""
+    from pathlib import Path
+
+    from warpgran import chute
+    from warpgran import scene as sc
+
+    scene = sc.load(Path(__file__).resolve().parents[1] / "warpgran" / "scenes" / "chute_small.toml")
+    return chute.prepare(scene, path=tmp_path_factory.mktemp("chute_small") / "rest.npz")

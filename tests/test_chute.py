@@ -20,8 +20,10 @@ def small_scene():
 
 
 @pytest.fixture(scope="module")
-def prepared(small_scene, tmp_path_factory):
-    return chute.prepare(small_scene, path=tmp_path_factory.mktemp("chute") / "rest.npz")
+def prepared(chute_small_rest, small_scene):
+    """small_scene at rest: sedimented once per session (conftest.chute_small_rest, shared with test_measure.py)."""
+    assert chute_small_rest.sim.scene.to_dict() == chute.rest_scene(small_scene).to_dict()
+    return chute_small_rest
 
 
 @pytest.fixture(scope="module")
@@ -88,8 +90,11 @@ def test_layer_below_repose_angle_stops_from_the_bottom_up(steady, small_scene):
 
 
 def test_tilted_layer_flows_above_static_angle_and_stops_below_it(prepared, small_scene):
+    """Tilted to 14 deg at 10 deg/s, raised and lowered at 1.5 deg/s (8 s simulated here; 20 s at 1 deg/s), held 2 s
+    at theta_sr + 1 deg. The thin 2D layer's angles scatter from one packing to the next (seeds 1-3, 2026-12-24:
+    theta_sr 17.35, 22.55, 20.05 deg, theta_r 13.55, 10.25, 12.65 deg; at 1 deg/s seed 3 held until 24.65 deg)."""
     sim = chute.from_prepared(prepared.path, small_scene.replace(gravity={"theta": 0.0}))
-    r = chute.angle_of_repose(sim, theta_start=14.0, rate=1.0, hold_time=2.0)
+    r = chute.angle_of_repose(sim, theta_start=14.0, rate=1.5, fast_rate=10.0, hold_time=2.0)
     assert r.theta_static is not None and r.theta_dynamic is not None
     # a thin layer (h = 12 d) holds a little above the paper's 17 / 14 degrees; hysteresis theta_r < theta_sr
     assert 15.0 < r.theta_static < 24.0

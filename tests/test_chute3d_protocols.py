@@ -116,13 +116,15 @@ def study3d(tmp_path_factory):
 
 
 def test_3d_layer_tilted_up_flows_at_a_static_angle_and_stops_lower_on_the_way_down(study3d):
-    """Tilt protocol in 3D (raise 2 deg/s from 15 deg, hold 1 s at theta_sr + 0.5 deg, lower 2 deg/s): the layer
-    holds until theta_sr, flows above it, and stops on the way down at theta_r below theta_sr (hysteresis). A thin
-    layer of frictional spheres (mu = 0.5, h = 6 d) holds steeper than a thick one (glass beads: tan 20.9 deg):
-    measured theta_sr 26.55, 25.70, 25.05 deg and theta_r 16.85, 17.60, 17.70 deg for seeds 1-3 (2026-12-19)."""
+    """Tilt protocol in 3D (tilt to 18 deg at 30 deg/s, raise 3 deg/s, hold 1 s at theta_sr + 0.5 deg, lower
+    3 deg/s): the layer holds until theta_sr, flows above it, and stops on the way down at theta_r below theta_sr
+    (hysteresis). A thin layer of frictional spheres (mu = 0.5, h = 6 d) holds steeper than a thick one (glass
+    beads: tan 20.9 deg): measured theta_sr 27.15, 25.75, 27.25 deg and theta_r 16.30, 16.85, 14.95 deg for seeds
+    1-3 (2026-12-24; 10.5 s simulated for seed 1; at 2 deg/s from 15 deg, 2026-12-19: theta_sr 26.55, 25.70,
+    25.05 deg, theta_r 16.85, 17.60, 17.70 deg)."""
     scene, prep = study3d
     sim = chute.from_prepared(prep.path, scene)
-    r = chute.angle_of_repose(sim, theta_start=15.0, rate=2.0, hold_time=1.0, overshoot=0.5, theta_max=40.0)
+    r = chute.angle_of_repose(sim, theta_start=18.0, rate=3.0, hold_time=1.0, overshoot=0.5, theta_max=40.0)
     assert r.theta_static is not None and r.theta_dynamic is not None
     assert 20.0 < r.theta_static < 32.0
     assert 12.0 < r.theta_dynamic < r.theta_static - 2.0

@@ -3,8 +3,6 @@
 import io
 import json
 import math
-import subprocess
-import sys
 from contextlib import redirect_stderr, redirect_stdout
 
 from hypothesis import HealthCheck, given, settings
@@ -91,15 +89,17 @@ def test_cli_answers_every_file_with_success_or_one_line_exit_2(tmp_path_factory
 }))
 def test_fuzzed_valid_scenes_run_and_write_their_steps(tmp_path_factory, data):
     """Every scene of this family is valid (each value in its documented range): it must run (exit 0) and write
-    its 20 steps; a refusal (exit 2) of a valid scene is a failure."""
+    its 20 steps; a refusal (exit 2) of a valid scene is a failure. In this process (``cli.main``, as the test
+    above; a fresh interpreter per example cost ~1.5 s of start-up each): an exception escapes to pytest."""
     sc.from_dict(data)  # valid by construction: the loader accepts it
     p = tmp_path_factory.mktemp("fzr") / "s.toml"
     p.write_text(to_toml(data))
     out = p.with_suffix(".h5")
-    r = subprocess.run([sys.executable, "-m", "warpgran.cli", "run", str(p), "--steps", "20", "--out", str(out),
-                        "--quiet"], capture_output=True, text=True)
-    assert "Traceback" not in r.stderr
-    assert r.returncode == 0, r.stderr
+    err = io.StringIO()
+    with redirect_stderr(err), redirect_stdout(io.StringIO()):
+        code = cli.main(["run", str(p), "--steps", "20", "--out", str(out), "--quiet"])
+    assert "Traceback" not in err.getvalue()
+    assert code == 0, err.getvalue()
     from warpgran.io import read_frames
 
     assert int(read_frames(out)["step"][-1]) == 20

@@ -22,8 +22,10 @@ def small_scene():
 
 
 @pytest.fixture(scope="module")
-def prepared(small_scene, tmp_path_factory):
-    return chute.prepare(small_scene, path=tmp_path_factory.mktemp("measure") / "rest.npz")
+def prepared(chute_small_rest, small_scene):
+    """small_scene at rest: sedimented once per session (conftest.chute_small_rest, shared with test_chute.py)."""
+    assert chute_small_rest.sim.scene.to_dict() == chute.rest_scene(small_scene).to_dict()
+    return chute_small_rest
 
 
 @pytest.fixture(scope="module")

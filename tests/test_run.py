@@ -90,16 +90,19 @@ def test_run_by_simulated_time_reaches_that_time_and_device_errors(tmp_path):
 
 def test_chunked_neighbour_updates_never_miss_a_contact_and_change_no_bit():
     """Two grains closing from beyond the list cutoff within one chunk still collide, and the trajectory
-    equals the step-by-step one (rebuilt whenever needed) bit for bit."""
+    equals the step-by-step one (rebuilt whenever needed) bit for bit. The gap (0.5 R) is wider than the skin
+    (0.4 R); at 10 m/s the grains touch after 500 steps of 1 us and the glass contact lasts ~40 us (~40 steps):
+    one chunk of 800 steps spans the approach, the impact and the rebound."""
     R = 0.01
-    scene = verify.impact_scene(verify.GLASS, radius=R, dt=2e-7).replace(time={"check_every": 5000})
+    scene = verify.impact_scene(verify.GLASS, radius=R, dt=1e-6).replace(time={"check_every": 5000})
     out = []
-    for chunk in (2000, 1):
+    for chunk in (800, 1):
         model, state = from_grains(scene, position=[[0, 0, 0], [2 * R + 0.5 * R, 0, 0]], radius=[R, R],
                                    velocity=[[5.0, 0, 0], [-5.0, 0, 0]])
         sim = Simulation(scene, model=model, state=state, keep_last_good=False)
+        assert 2 * R + sim.model.skin < 2.5 * R  # the pair starts outside the list cutoff
         sim.solver.segment = sim.solver.max_segment = chunk
-        sim.run(4000, output_every=4000)
+        sim.run(800, output_every=800)
         v = sim.numpy()["velocity"]
         assert v[0, 0] < 0 < v[1, 0], "the grains must have bounced"
         out.append((sim.numpy()["position"], v, sim.solver.redone_launches))

@@ -23,7 +23,8 @@ cloudpickle = pytest.importorskip("cloudpickle")
 from warpgran.studies import sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-SLEEP = 1.5  # [s] each batch's run time: long enough to kill a worker in the middle of one
+SLEEP = 0.5  # [s] each batch's run time: long enough to kill a worker in the middle of one (the kill lands ~10 ms
+# after the batch starts: the killer polls every 10 ms, and the two first batches start within ~10 ms of each other)
 
 
 def sleeping_runner(cases, *, device, workdir, progress=None, solver_options=None):

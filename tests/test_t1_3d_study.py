@@ -3,8 +3,10 @@ couple of hundred softened spheres (E = 3e6 Pa, h = 4 d, 8 d long, 4 and 5 d wid
 for one guessed T1 (a batch per width), stopped by the wall limit and resumed from the checkpoint, analysed
 (finite s, h, v_inf, mu(I), T1 measured and by Eq. 13), then summarised (lateral-size spread); and the power-law
 fit of the exponents on synthetic data; and the protocol groups at tiny size (repose_tiny, decel_tiny: h = 6 d,
-8 d x 4 d, E = 1e7 Pa, one seed): sedimented once for both, the tilt protocol and the deceleration on the flat run
-stage by stage across calls (wall limit, a failed stage kept failed until its file is deleted), and summarised."""
+8 d x 4 d, E = 1e7 Pa, one seed): sedimented once for both, the tilt protocol (raised from 18 deg at 3 deg/s, as
+test_chute3d_protocols: theta_sr 27.30, theta_r 15.90 deg on this layer, 2026-12-24; the group's 15 deg at 2 deg/s
+gave 26.65 and 18.80 deg in ~1.6x the time) and the deceleration on the flat run stage by stage across calls (wall
+limit, a failed stage kept failed until its file is deleted), and summarised."""
 
 import importlib
 import json
@@ -64,6 +66,7 @@ def test_power_law_fit_recovers_an_exponent_within_its_interval(study):
 
 
 PROTO = ["--youngs-modulus", "1e7", "--box-length", "8", "--seeds", "1"]
+REPOSE = ["--group", "repose_tiny", "--repose-start", "18", "--repose-rate", "3"] + PROTO
 DECEL = ["--group", "decel_tiny", "--t1-multiple", "3", "--bin-height", "0.5"] + PROTO
 
 
@@ -73,21 +76,22 @@ def test_protocol_groups_tilt_and_decelerate_stage_by_stage_and_summarise(study,
     out = tmp_path / "t1_3d"
     arg = ["--out", str(out)]
     # call 1 sediments the layer (the first stage of a call always runs) and stops at the wall limit
-    assert study.main(["--group", "repose_tiny"] + PROTO + arg + ["--wall", "0"]) == 0
+    assert study.main(REPOSE + arg + ["--wall", "0"]) == 0
     (row,) = json.loads((out / "repose_tiny" / "rows.json").read_text())
     assert row["status"] == "incomplete" and "stage repose" in row["message"]
     rest = sorted((out / "rest").glob("*.npz"))
     assert len(rest) == 1 and row["rest"] == str(rest[0])
-    assert study.main(["--group", "repose_tiny"] + PROTO + arg) == 0  # the tilt protocol
+    assert study.main(REPOSE + arg) == 0  # the tilt protocol
     (row,) = json.loads((out / "repose_tiny" / "rows.json").read_text())
     repose = row
     assert row["status"] == "done" and row["protocol"] == "repose" and row["at_rest_end"]
+    assert row["theta_start"] == 18.0 and row["rate"] == 3.0  # the command line's protocol reached the stage
     assert 20.0 < row["theta_static"] < 32.0 and 12.0 < row["theta_dynamic"] < row["theta_static"] - 2.0
     assert row["hysteresis"] == pytest.approx(row["theta_static"] - row["theta_dynamic"])
     assert "slopes" not in row and len(json.loads((out / "repose_tiny" / row["name"] / "repose.json").read_text())[
         "slopes"]) > 100  # the trace stays in the stage's file
     capsys.readouterr()
-    assert study.main(["--group", "repose_tiny", "--repose-rate", "1"] + PROTO + arg) == 2  # not mixed with 2 deg/s
+    assert study.main(REPOSE + ["--repose-rate", "1"] + arg) == 2  # not mixed with 3 deg/s
     assert "repose.json was written with" in capsys.readouterr().err
 
     # decel_tiny reuses the sedimented layer; a stage that fails stays failed (not redone) until its file is deleted
