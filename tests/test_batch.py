@@ -383,3 +383,26 @@ def test_setting_one_scenes_slope_changes_its_rows_alone_to_the_gravity_vector_r
     want[3:7] = gravity_vector(9.81, 14.123456789, 2).astype(dtype)[None, :]
     assert got.dtype == np.dtype(dtype) and np.array_equal(got, want)
     assert not np.array_equal(got[3], g0[3])
+
+
+def test_copies_of_one_layer_are_sedimented_once_and_get_the_arrays_they_would_get_in_the_batch(monkeypatch):
+    """prepare_batch([a, b, a tilted later]) sediments a and b only: the third scene differs from a in its slope
+    schedule alone (what follows the preparation), and its prepared arrays are a's, bit for bit, as in the batch
+    of the two distinct layers; a different seed is not merged."""
+    from warpgran.batch import prepare_batch
+
+    a = _scene(scene={"seed": 3})
+    b = _scene(scene={"seed": 4}, gravity={"theta": 17.0})
+    a_tilt = a.replace(gravity={"theta": 14.0, "schedule": "ramp", "theta_end": 20.0, "ramp_rate": 0.2})
+    sizes, made = [], Batch.from_scenes.__func__
+    monkeypatch.setattr(Batch, "from_scenes", classmethod(lambda cls, sc_, **kw: sizes.append(len(sc_))
+                                                          or made(cls, sc_, **kw)))
+    three = prepare_batch([a, b, a_tilt], device="cpu")
+    assert sizes == [2]  # one batch of the two distinct layers
+    two = prepare_batch([a, b], device="cpu")
+    for key in ("position", "velocity", "angular_velocity", "nbr_count", "nbr_index", "nbr_hist"):
+        np.testing.assert_array_equal(three[0][key], two[0][key])
+        np.testing.assert_array_equal(three[1][key], two[1][key])
+        np.testing.assert_array_equal(three[2][key], two[0][key])
+    assert three[2]["sediment_time"] == two[0]["sediment_time"] and three[2] is not three[0]
+    assert not np.array_equal(three[1]["position"], three[0]["position"])

@@ -76,12 +76,12 @@ def test_batch_runs_the_schedule_and_writes_what_summarize_reads(tmp_path):
     assert rc == 0
     table = json.loads((out / "batch.json").read_text())
     assert [t["status"] for t in table] == ["done"] * 4
-    # the tilt runs follow their ramps (30 deg/s: 14 -> 20 deg in 0.2 s; 17 deg for 0.1 s, then down to 10)
+    # the tilt runs follow their ramps (30 deg/s: 10 -> 20 deg in 0.33 s; 17 deg for 0.1 s, then down to 10)
     up = pf.read_profiles(out / table[2]["name"] / "profiles.h5")
     down = pf.read_profiles(out / table[3]["name"] / "profiles.h5")
     assert table[2]["name"].startswith("tiltup_") and table[3]["name"].startswith("tiltdown_")
     su, sd = np.asarray(up["slope"]), np.asarray(down["slope"])
-    assert su[0] == 14.0 and su[-1] > 17.0 and np.all(np.diff(su) > 0)
+    assert su[0] == paper_flow.TILT_UP[0] == 10.0 and su[-1] > 17.0 and np.all(np.diff(su) > 0)
     assert sd[0] == 17.0 and sd[-1] < 14.0 and np.all(np.diff(sd) <= 0)
     for k in (2, 3):
         assert paper_flow.main(["summarize", str(out / table[k]["name"] / "profiles.h5"),

@@ -616,6 +616,15 @@ class PreparationError(RuntimeError):
     sedimenting): a property of the scenes, not of the machine; one line."""
 
 
+def _rest_key(rest) -> str:
+    """What decides a sedimentation: the scene at rest (``chute.rest_scene``: vertical gravity, constant schedule)
+    without the keys of the schedule it no longer follows."""
+    d = rest.to_dict()
+    for k in ("theta_end", "t_switch", "ramp_rate"):
+        d["gravity"].pop(k, None)
+    return json.dumps(d, sort_keys=True)
+
+
 def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rate: float = 1.0,
                   relax_time: float | None = None, max_time: float | None = None, progress=None,
                   solver_options: SolverOptions | None = None) -> list[dict]:
@@ -623,9 +632,23 @@ def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rat
     every scene: a drag of rate ``drag_rate`` sqrt(g/d) on every grain until K = KE/(M g d) < ``ke_tol`` in
     every scene, then ``relax_time`` without drag, repeated until K < ``ke_tol`` after the relaxation).
     Returns per scene the grains dict of a prepared state (``Batch(grains=...)``) with ``ke_ratio`` and
-    ``sediment_time`` [s]."""
+    ``sediment_time`` [s].
+
+    Scenes whose sedimentation is the same (the same scene at rest: they differ only in what happens after it, such
+    as the slope or its schedule) are sedimented once and share the result: the same arrays, bit for bit, as each
+    would get in the batch (scenes of a batch do not interact, and copies of one reach rest together)."""
     from .chute import _chute_kernels, rest_scene
 
+    keys = [_rest_key(rest_scene(s)) for s in scenes]
+    first = {}
+    for i, k in enumerate(keys):
+        first.setdefault(k, i)
+    if len(first) < len(scenes):  # prepare each distinct layer once
+        unique = sorted(first.values())
+        done = dict(zip(unique, prepare_batch([scenes[i] for i in unique], device=device, ke_tol=ke_tol,
+                                              drag_rate=drag_rate, relax_time=relax_time, max_time=max_time,
+                                              progress=progress, solver_options=solver_options)))
+        return [dict(done[first[k]]) for k in keys]
     rest = [rest_scene(s) for s in scenes]
     b = Batch.from_scenes(rest, device=device, durations=[1e30] * len(rest), every=[1e30] * len(rest),
                           solver_options=solver_options)
