@@ -4,6 +4,9 @@
 # dictionary shrinks warp.so's machine code (62 MB; ~5 min on 2 cores). Then a single call stages and runs:
 #     run(carry=[".gpu/one"], command="mkdir -p /tmp/site && xz -d < .gpu/one/warp.tar.xz | tar x -C /tmp/site \
 #         && export PYTHONPATH=/tmp/site:$PWD && bash benchmarks/gpu_suite.sh 540 study")
+# The call carries the working tree too: .gpu/one (59.3 MiB) fits only while the tree is under 4.7 MiB, and on
+# 2026-12-24 it was 6.0 MiB (docs/ alone 4.9 MB), so the call was refused. Check first with
+# `bash benchmarks/carry_size.sh .gpu/one`; otherwise stage in two calls (.gpu/a, then .gpu/b).
 # Usage, from the project root:  bash benchmarks/gpu_bundle.sh [WARP_VERSION]   (as make-bundle.sh; default 1.19.0)
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
