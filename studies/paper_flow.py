@@ -175,8 +175,12 @@ def cmd_summarize(a) -> int:
         if "times" not in kw:
             raise SystemExit(f"paper_flow summarize: {a.run}: a tilt run needs its v(t) (vbar.npz beside it)")
         t = np.asarray(kw["times"], float)
+        # the layer's thickness and bulk solid fraction, medians over the profiles: the inertial-number thresholds
+        h = float(np.median([p.thickness for p in profiles]))
+        s = float(np.nanmedian([np.nanmean(np.asarray(p.solid_fraction, float)[5:-5]) for p in profiles]))
         tilt = an.tilt_summary(t, kw["mean_velocity_series"], [slope_at(grav, x) for x in t],
-                               d=float(r["scene"]["grains"]["diameter"]), g=g, t_ramp=float(grav.get("t_switch", 0.0)))
+                               d=float(r["scene"]["grains"]["diameter"]), g=g, t_ramp=float(grav.get("t_switch", 0.0)),
+                               h=h, s=s)
         an.write_summary(a.out, {"format": an.SUMMARY_FORMAT, "label": a.label or Path(a.run).stem, "tilt": tilt,
                                  "source": {"mean_velocity": str(info)}})
         print(f"paper_flow: wrote {a.out}")

@@ -317,3 +317,24 @@ def test_a_layer_that_flows_as_its_ramp_begins_bounds_theta_sr_instead_of_locati
     assert "| <= 14 |" in row and "at_start" in row
     late = an.tilt_summary(t, np.where(th > 17.0, 2.0 * (th - 17.0), 0.0), th, d=d, g=g)
     assert not late["at_start"] and late["theta_start"] == pytest.approx(17.05, abs=0.01)
+
+
+def test_tilt_thresholds_on_the_inertial_number_find_where_a_bagnold_flow_reaches_that_I():
+    """A thick layer (h = 9.6 m, s = 0.8) raised at 0.1 deg/s whose mean velocity is that of the Bagnold flow of
+    I = 2e-3 (theta - 15 deg) / deg past 15 deg: it crosses I = 1e-3 at 15.5 deg and I = 1e-2 at 20 deg, while
+    0.1 sqrt(g d) (I ~ 3e-4 here) is crossed at 15.15 deg. v-bar of Eq. 11a's steady term: (2/5) I sqrt(s g cos)
+    h^1.5 / d."""
+    d, g, h, s = 0.1, 9.81, 9.6, 0.8
+    assert an.bagnold_mean_velocity(1e-3, h=h, d=d, s=s, g=g, theta=14.0) == pytest.approx(
+        0.4 * 1e-3 * math.sqrt(s * g * math.cos(math.radians(14.0))) * h**1.5 / d)
+    t = np.arange(0.0, 80.01, 0.5)
+    th = 14.0 + 0.1 * t
+    i_of_t = np.clip(2e-3 * (th - 15.0), 0.0, None)
+    v = an.bagnold_mean_velocity(i_of_t, h=h, d=d, s=s, g=g, theta=th)
+    up = an.tilt_summary(t, v, th, d=d, g=g, h=h, s=s)
+    by = up["by_inertial_number"]
+    assert by["0.001"]["theta"] == pytest.approx(15.5, abs=1e-6) and not by["0.001"]["at_start"]
+    assert by["0.01"]["theta"] == pytest.approx(20.0, abs=1e-6)
+    i_v = an.V_FLOW * math.sqrt(g * d) / an.bagnold_mean_velocity(1.0, h=h, d=d, s=s, g=g, theta=15.15)
+    assert 2e-4 < i_v < 4e-4 and up["theta_start"] == pytest.approx(15.0 + i_v / 2e-3, abs=0.01)
+    assert "by_inertial_number" not in an.tilt_summary(t, v, th, d=d, g=g)  # without h and s: the velocity alone

@@ -774,7 +774,20 @@ def deceleration_summary(profiles, *, t_switch: float, t1: float, tan_theta_r: f
 V_FLOW = 0.1  # [sqrt(g d)]: a layer flows above this mean speed (the tilt protocol's threshold, chute.angle_of_repose)
 
 
-def tilt_summary(times, mean_velocity_series, slopes, *, d: float, g: float = 9.81, t_ramp: float = 0.0) -> dict:
+def bagnold_mean_velocity(inertial_number, *, h: float, d: float, s: float, g: float = 9.81,
+                          theta=0.0):
+    """Depth-averaged velocity [m/s] of the steady flow of uniform inertial number I (the first term of Eq. 11a,
+    v = 2/3 b* (h^1.5 - y^1.5), with b* of Eq. 12 written as I sqrt(s g cos theta) / d): (2/5) I sqrt(s g cos
+    theta) h^1.5 / d. ``h`` thickness [m], ``d`` grain diameter [m], ``s`` solid fraction, ``theta`` [deg]."""
+    c = np.cos(np.radians(np.asarray(theta, float)))
+    return 0.4 * np.asarray(inertial_number, float) * np.sqrt(s * g * c) * h**1.5 / d
+
+
+TILT_INERTIAL_LEVELS = (1e-3, 1e-2)  # the tilt's second set of thresholds: v-bar of a Bagnold flow at these I
+
+
+def tilt_summary(times, mean_velocity_series, slopes, *, d: float, g: float = 9.81, t_ramp: float = 0.0,
+                 h: float | None = None, s: float | None = None, inertial_levels=TILT_INERTIAL_LEVELS) -> dict:
     """The tilt protocol run as a fixed ramp of the slope (``gravity.schedule = "ramp"`` from ``t_ramp`` [s]), from
     the mean velocity v(t) [m/s] and the slope theta(t) [deg] at the same times [s]:
 
@@ -791,7 +804,13 @@ def tilt_summary(times, mean_velocity_series, slopes, *, d: float, g: float = 9.
     A crossing within the first sample interval of the ramp (``at_start``: a layer that flows, or stops, as soon as
     the ramp begins) does not locate the angle: the ramp began past it. Then ``theta_start`` / ``theta_stop`` is
     None and ``theta_bound`` is the ramp's first slope, an upper bound of theta_sr (raised) or a lower bound of
-    theta_r (lowered); start the ramp further from the angle."""
+    theta_r (lowered); start the ramp further from the angle.
+
+    The threshold 0.1 sqrt(g d) is ``chute.angle_of_repose``'s, set for layers of ~12 d; in a thick layer it is a
+    very slow flow (I ~ 3e-4 at h = 96 d, where mu exceeds tan theta_r by ~4e-4). With the thickness ``h`` [m] and
+    solid fraction ``s`` given, ``by_inertial_number`` also gives, per level I of ``inertial_levels``, the slope at
+    which v crosses (for good) the mean velocity of a Bagnold flow of that I at the current slope
+    (:func:`bagnold_mean_velocity`): {"I": {"theta", "t_cross", "at_start"}}."""
     t, v, th = (np.asarray(x, float) for x in (times, mean_velocity_series, slopes))
     on = t >= t_ramp - 1e-9
     t, v, th = t[on], v[on], th[on]
@@ -815,6 +834,16 @@ def tilt_summary(times, mean_velocity_series, slopes, *, d: float, g: float = 9.
     out["theta_start" if rising else "theta_stop"] = float(np.interp(tc, t, th)) if reached and not at_start else None
     if at_start:
         out["theta_bound"] = float(th[0])
+    if h is not None and s is not None:
+        out["h"], out["s"], out["by_inertial_number"] = float(h), float(s), {}
+        for level_i in inertial_levels:
+            ratio = (v if rising else np.abs(v)) / bagnold_mean_velocity(level_i, h=h, d=d, s=s, g=g, theta=th)
+            tci = _crossing_time(t, ratio, 1.0, rising=rising, for_good=True)
+            ok = bool(np.isfinite(tci) and tci > t[0])
+            first = bool(ok and tci <= t[1])
+            out["by_inertial_number"][f"{level_i:g}"] = {
+                "theta": float(np.interp(tci, t, th)) if ok and not first else None,
+                "t_cross": tci if ok else None, "at_start": first}
     return out
 
 
@@ -1089,4 +1118,5 @@ __all__ = ["PAPER", "MODES", "MuIFit", "line_fit", "fit_mu_of_I", "fit_mu_of_I_s
            "stack", "beta_from_t1", "bagnold_shape", "bagnold_fit", "surface_velocity", "fit_t1", "fit_t1_two_pass",
            "breathing_period", "whole_periods_window", "mean_velocity", "summarize_run", "steady_estimator",
            "combine_seeds", "write_summary", "paper_table", "SUMMARY_FORMAT", "MU_T_MIN", "STEADY_RISE",
-           "velocity_rise"]
+           "velocity_rise", "deceleration_summary", "tilt_summary", "repose_from_tilts", "bagnold_mean_velocity",
+           "TILT_INERTIAL_LEVELS", "COMPARE_KEYS", "compare_seed_sets", "compare_table"]
