@@ -152,21 +152,25 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       keep_tar trade "$KEEP/trade" ;;
     paper_flow)  # issue 14: the paper's flow at quartz stiffness, 4 seeds (17 -> 0 deg) + steady 18-20 deg, one batch
       # PF_STEADY=none: the seeds alone (no steady slopes); PF_PRECISION=float64 for the float64 counterpart;
-      # PF_TILT="0.1,0.2": the tilt protocol at those rates [deg/s] in the same batch (theta_sr, theta_r)
+      # PF_TILT="0.1,0.2": the tilt protocol at those rates [deg/s] in the same batch (theta_sr, theta_r);
+      # PF_SEEDS=none: no 17-deg seeds (e.g. the tilt runs alone); PF_DIR: the batch's folder under $KEEP and the
+      # name of its archive (default paper): a second batch on the same machine needs its own
+      local pd=${PF_DIR:-paper}
       # the batch's wall limit counts its whole call; 60 s for writing the profiles, 30 s for the summaries below
       local l; l=$(( $(left) - 90 )); (( l > ${PF_S:-500} )) && l=${PF_S:-500}
       (( l < 30 )) && { echo "== paper_flow: skipped (budget)" | tee -a "$OUT/summary.txt"; return; }
-      part paper_flow $(( l + 60 )) python -m warpgran.studies.paper_flow batch --device cuda:0 --out "$KEEP/paper" \
-        --seeds ${PF_SEEDS:-1,2,3,4} --steady "$( [ "${PF_STEADY:-}" = none ] || echo "${PF_STEADY:-18,19,20}" )" --precision ${PF_PRECISION:-mixed} \
+      part paper_flow $(( l + 60 )) python -m warpgran.studies.paper_flow batch --device cuda:0 --out "$KEEP/$pd" \
+        --seeds "$( [ "${PF_SEEDS:-}" = none ] || echo "${PF_SEEDS:-1,2,3,4}" )" --steady "$( [ "${PF_STEADY:-}" = none ] || echo "${PF_STEADY:-18,19,20}" )" --precision ${PF_PRECISION:-mixed} \
         --scheme ${PF_SCHEME:-fused} --wall-limit "$l" --tilt-rates "${PF_TILT:-}" ${PF_ARGS:-}
-      local r; for r in "$KEEP"/paper/*/profiles.h5; do
+      local r; for r in "$KEEP/$pd"/*/profiles.h5; do
         python -m warpgran.studies.paper_flow summarize "$r" --out "${r%/profiles.h5}.summary.json" \
           --label "$(basename "${r%/profiles.h5}")" >> "$OUT/paper_flow.txt" 2>&1; done
-      (cd "$KEEP/paper" && { ls tilt*.summary.json >/dev/null 2>&1 && python -m warpgran.studies.paper_flow repose \
-        tilt*.summary.json --out repose.json; true; } && python -m warpgran.studies.paper_flow combine flow_*.summary.json \
+      (cd "$KEEP/$pd" && { ls tilt*.summary.json >/dev/null 2>&1 && python -m warpgran.studies.paper_flow repose \
+        tilt*.summary.json --out repose.json; true; } && ls flow_*.summary.json >/dev/null 2>&1 \
+        && python -m warpgran.studies.paper_flow combine flow_*.summary.json \
         --out combined.json && python -m warpgran.studies.paper_flow table combined.json --steady $(ls steady_*.summary.json \
         2>/dev/null) flow_*_s1_*.summary.json $( [ -f repose.json ] && echo --repose repose.json ) --out table.md; cat table.md) \
-        >> "$OUT/paper_flow.txt" 2>&1; keep_tar paper "$KEEP/paper"
+        >> "$OUT/paper_flow.txt" 2>&1; keep_tar "$pd" "$KEEP/$pd"
       tail -22 "$OUT/paper_flow.txt" >> "$OUT/summary.txt" ;;
     before_after)  # the same probes from an older tree (BEFORE, e.g. git archive cc06303 unpacked under .gpu/before)
       local tree=${BEFORE:-.gpu/before} k
