@@ -177,7 +177,10 @@ def cmd_summarize(a) -> int:
         t = np.asarray(kw["times"], float)
         # the layer's thickness and bulk solid fraction, medians over the profiles: the inertial-number thresholds
         h = float(np.median([p.thickness for p in profiles]))
-        s = float(np.nanmedian([np.nanmean(np.asarray(p.solid_fraction, float)[5:-5]) for p in profiles]))
+        bulk = [np.asarray(p.solid_fraction, float) for p in profiles]
+        bulk = [b[5:-5] if b.size > 12 else b for b in bulk]  # 5 bins off each end where the layer has them
+        bulk = [float(np.mean(b[np.isfinite(b)])) for b in bulk if np.isfinite(b).any()]
+        s = float(np.median(bulk)) if bulk else None  # None: no solid fraction, the velocity threshold alone
         tilt = an.tilt_summary(t, kw["mean_velocity_series"], [slope_at(grav, x) for x in t],
                                d=float(r["scene"]["grains"]["diameter"]), g=g, t_ramp=float(grav.get("t_switch", 0.0)),
                                h=h, s=s)
