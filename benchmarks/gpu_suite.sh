@@ -159,18 +159,25 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       # the batch's wall limit counts its whole call; 60 s for writing the profiles, 30 s for the summaries below
       local l; l=$(( $(left) - 90 )); (( l > ${PF_S:-500} )) && l=${PF_S:-500}
       (( l < 30 )) && { echo "== paper_flow: skipped (budget)" | tee -a "$OUT/summary.txt"; return; }
+      local seeds=${PF_SEEDS:-1,2,3,4} steady=${PF_STEADY:-18,19,20}
+      [ "$seeds" = none ] && seeds=""
+      [ "$steady" = none ] && steady=""
       part paper_flow $(( l + 60 )) python -m warpgran.studies.paper_flow batch --device cuda:0 --out "$KEEP/$pd" \
-        --seeds "$( [ "${PF_SEEDS:-}" = none ] || echo "${PF_SEEDS:-1,2,3,4}" )" --steady "$( [ "${PF_STEADY:-}" = none ] || echo "${PF_STEADY:-18,19,20}" )" --precision ${PF_PRECISION:-mixed} \
-        --scheme ${PF_SCHEME:-fused} --wall-limit "$l" --tilt-rates "${PF_TILT:-}" ${PF_ARGS:-}
+        --seeds "$seeds" --steady "$steady" --tilt-rates "${PF_TILT:-}" --precision "${PF_PRECISION:-mixed}" \
+        --scheme "${PF_SCHEME:-fused}" --wall-limit "$l" ${PF_ARGS:-}
       local r; for r in "$KEEP/$pd"/*/profiles.h5; do
         python -m warpgran.studies.paper_flow summarize "$r" --out "${r%/profiles.h5}.summary.json" \
           --label "$(basename "${r%/profiles.h5}")" >> "$OUT/paper_flow.txt" 2>&1; done
-      (cd "$KEEP/$pd" && { ls tilt*.summary.json >/dev/null 2>&1 && python -m warpgran.studies.paper_flow repose \
-        tilt*.summary.json --out repose.json; true; } && ls flow_*.summary.json >/dev/null 2>&1 \
-        && python -m warpgran.studies.paper_flow combine flow_*.summary.json \
-        --out combined.json && python -m warpgran.studies.paper_flow table combined.json --steady $(ls steady_*.summary.json \
-        2>/dev/null) flow_*_s1_*.summary.json $( [ -f repose.json ] && echo --repose repose.json ) --out table.md; cat table.md) \
-        >> "$OUT/paper_flow.txt" 2>&1; keep_tar "$pd" "$KEEP/$pd"
+      (  # the tilt runs' angles; the seeds' mean +/- std and the paper's table (with the steady slopes and angles)
+        cd "$KEEP/$pd" || exit
+        PF="python -m warpgran.studies.paper_flow"
+        ls tilt*.summary.json >/dev/null 2>&1 && $PF repose tilt*.summary.json --out repose.json
+        ls flow_*.summary.json >/dev/null 2>&1 || exit 0
+        $PF combine flow_*.summary.json --out combined.json
+        $PF table combined.json --steady $(ls steady_*.summary.json 2>/dev/null) flow_*_s1_*.summary.json \
+          $( [ -f repose.json ] && echo --repose repose.json ) --out table.md && cat table.md
+      ) >> "$OUT/paper_flow.txt" 2>&1
+      keep_tar "$pd" "$KEEP/$pd"
       tail -22 "$OUT/paper_flow.txt" >> "$OUT/summary.txt" ;;
     before_after)  # the same probes from an older tree (BEFORE, e.g. git archive cc06303 unpacked under .gpu/before)
       local tree=${BEFORE:-.gpu/before} k
