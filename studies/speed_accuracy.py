@@ -684,7 +684,8 @@ RUN_KEYS = ("scene_key", "variant", "seed", "status", "message", "n_grains", "st
             "batch_size")
 
 
-PROFILE_METRICS = ("beta", "tan_theta_r", "I_inf", "v_surface", "s")  # what measure_run reads from profiles.h5
+VBAR_METRICS = ("T1",)  # of METRICS, what measure_run fits to the v(t) record (vbar.npz), not to profiles.h5
+PROFILE_METRICS = tuple(m for m in METRICS if m not in VBAR_METRICS)  # what measure_run reads from profiles.h5
 
 
 def profile_metrics_from(runs_file) -> dict:
