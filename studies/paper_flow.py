@@ -55,11 +55,16 @@ TILT_DOWN = (17.0, 10.0)  # [deg]
 
 def batch_cases(*, seeds, steady, out, h: float = 96.0, t_accel: float = 160.0, t_decel: float = 15.0,
                 every: float = 1.0, precision: str = "mixed", youngs_modulus: float | None = None,
-                tilt_rates=(), tilt_hold: float = 120.0, tilt_up_start: float = TILT_UP[0]) -> list[dict]:
+                tilt_rates=(), tilt_hold: float = 120.0, tilt_up_start: float = TILT_UP[0],
+                tilt_directions=("up", "down")) -> list[dict]:
     """The cases of ``batch`` (``warpgran.batch.run_batch``): the paper's flow per seed (theta 17 deg for
     ``t_accel`` [s], then 0 deg for ``t_decel`` [s]), a constant-slope run per ``steady`` slope [deg], and per
     ``tilt_rates`` rate [deg/s] the two tilt runs (seed 1): ``tiltup`` from rest at ``tilt_up_start`` [deg] raised
-    at that rate to TILT_UP[1], ``tiltdown`` at TILT_DOWN[0] for ``tilt_hold`` [s], then lowered at that rate to TILT_DOWN[1]."""
+    at that rate to TILT_UP[1], ``tiltdown`` at TILT_DOWN[0] for ``tilt_hold`` [s], then lowered at that rate to
+    TILT_DOWN[1]; ``tilt_directions`` ("up", "down" or both) says which of the two."""
+    bad = set(tilt_directions) - {"up", "down"}
+    if bad:
+        raise ValueError(f"batch_cases: tilt_directions {sorted(bad)}: the directions are 'up' and 'down'")
     out = Path(out)
     base = dict(h=float(h), d=0.1, youngs_modulus=youngs_modulus, precision=precision, every=float(every))
     seed1 = int(seeds[0]) if seeds else 1
@@ -73,12 +78,15 @@ def batch_cases(*, seeds, steady, out, h: float = 96.0, t_accel: float = 160.0, 
     for r in tilt_rates:
         r = float(r)
         (u0, u1), (d0, d1) = (float(tilt_up_start), TILT_UP[1]), TILT_DOWN
-        cases.append(dict(base, theta=u0, seed=seed1, duration=abs(u1 - u0) / r, kind="tiltup", rate=r,
-                          overrides={"gravity": {"schedule": "ramp", "theta_end": u1, "t_switch": 0.0,
-                                                 "ramp_rate": r}}))
-        cases.append(dict(base, theta=d0, seed=seed1, duration=float(tilt_hold) + abs(d0 - d1) / r, kind="tiltdown",
-                          rate=r, overrides={"gravity": {"schedule": "ramp", "theta_end": d1,
-                                                         "t_switch": float(tilt_hold), "ramp_rate": r}}))
+        if "up" in tilt_directions:
+            cases.append(dict(base, theta=u0, seed=seed1, duration=abs(u1 - u0) / r, kind="tiltup", rate=r,
+                              overrides={"gravity": {"schedule": "ramp", "theta_end": u1, "t_switch": 0.0,
+                                                     "ramp_rate": r}}))
+        if "down" in tilt_directions:
+            cases.append(dict(base, theta=d0, seed=seed1, duration=float(tilt_hold) + abs(d0 - d1) / r,
+                              kind="tiltdown", rate=r, overrides={"gravity": {"schedule": "ramp", "theta_end": d1,
+                                                                             "t_switch": float(tilt_hold),
+                                                                             "ramp_rate": r}}))
     from warpgran.batch import case_name
 
     for c in cases:
@@ -102,7 +110,8 @@ def cmd_batch(a) -> int:
     tilt = [float(x) for x in a.tilt_rates.split(",") if x]
     cases = batch_cases(seeds=seeds, steady=steady, out=a.out, h=a.h, t_accel=a.t_accel, t_decel=a.t_decel,
                         every=a.every, precision=a.precision, youngs_modulus=a.youngs_modulus, tilt_rates=tilt,
-                        tilt_hold=a.tilt_hold, tilt_up_start=a.tilt_up_start)
+                        tilt_hold=a.tilt_hold, tilt_up_start=a.tilt_up_start,
+                        tilt_directions=tuple(x for x in a.tilt_directions.split(",") if x))
     t0, last = time.perf_counter(), [0.0]
 
     def progress(b):
@@ -268,6 +277,8 @@ def main(argv=None) -> int:
     b.add_argument("--tilt-hold", type=float, default=120.0, help="[s] of flow at 17 deg before the lowering")
     b.add_argument("--tilt-up-start", type=float, default=TILT_UP[0],
                    help=f"[deg] where the raise starts (default {TILT_UP[0]:g}; 14 continues the checkpoint of 2026-12-24)")
+    b.add_argument("--tilt-directions", default="up,down",
+                   help="which tilt runs per rate: up (raised from rest), down (lowered from a flow), or both")
     b.add_argument("--every", type=float, default=1.0, help="profile and v(t) interval [s]")
     b.add_argument("--dy", type=float, default=2.0, help="profile bin height [d]")
     b.add_argument("--precision", choices=("float32", "mixed", "float64"), default="mixed")

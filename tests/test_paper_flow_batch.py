@@ -34,6 +34,11 @@ def test_tilt_cases_raise_a_resting_layer_and_lower_a_flowing_one_through_the_pa
         lo, hi = sorted((slope_at(g, 0.0), slope_at(g, c["duration"])))
         assert lo <= 14.0 and hi >= 17.0
     assert len({c["run_dir"] for c in cases}) == len(cases) == 5
+    only_up = paper_flow.batch_cases(seeds=[], steady=[14.0], out=tmp_path, tilt_rates=[0.1, 0.2],
+                                     tilt_directions=("up",))
+    assert [c["name"].split("_")[0] for c in only_up] == ["steady", "tiltup", "tiltup"]
+    with pytest.raises(ValueError, match="'up' and 'down'"):
+        paper_flow.batch_cases(seeds=[1], steady=[], out=tmp_path, tilt_rates=[0.1], tilt_directions=("sideways",))
     # the checkpoint of 2026-12-24 (raised from 14 deg) continues under its own case names
     old = paper_flow.batch_cases(seeds=[1], steady=[], out=tmp_path, tilt_rates=[0.1], tilt_up_start=14.0)
     assert [c["name"] for c in old if c["name"].startswith("tiltup_")] == ["tiltup_h96_d0.1_th14_s1_r0.1_mixed"]
