@@ -246,8 +246,11 @@ def test_solver_options_set_every_knob_and_change_no_bit_of_the_trajectory():
             assert sim.solver.options == opts
         sim.run(400, output_every=400)
         out.append(sim.numpy())
-    # the defaults resolved: two_pass, and the cell list for a small system
-    assert Simulation(scene, keep_last_good=False).solver.options == SolverOptions(scheme="two_pass", cell_list=True)
+    # the defaults resolved: two_pass, the cell list for a small system, one segment per launch on the CPU
+    from warpgran.solver import LAUNCH_STEPS
+
+    assert Simulation(scene, keep_last_good=False).solver.options == SolverOptions(
+        scheme="two_pass", cell_list=True, launch_steps=LAUNCH_STEPS["cpu"])
     for key in ("position", "velocity", "angular_velocity"):
         assert np.array_equal(out[0][key], out[1][key]), key
     for bad, match in (({"scheme": "threaded"}, "scheme"), ({"max_segment": 0}, "max_segment"),

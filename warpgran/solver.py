@@ -55,7 +55,10 @@ class SolverOptions:
     - ``shear_reference``: the rebuild test measures displacements from the mean flow (``Solver.step``).
     - ``backoff``: after an undo, hold segments at half its length for a while (``Solver.step``).
     - ``max_segment``: longest segment [steps] between rebuilds (an undo discards at most this many steps).
-    - ``launch_steps``: steps (whole segments) per graph launch, one host synchronisation each.
+    - ``launch_steps``: steps (whole segments) per graph launch, one host synchronisation each (None:
+      ``LAUNCH_STEPS`` by device: 256 on a GPU, 1 on the CPU, where a graph of one segment replayed again and
+      again runs faster than one of many segments: chute_small, 407 grains, 117-119 against 172-218 us/step,
+      2026-12-24, docs/benchmarks.md).
     - ``sort_every``: steps between spatial sorts of the grains (``warpgran.sorter``; 0: off, the default),
       counted from the first step the solver takes with it (a sort then, and every ``sort_every`` steps, a
       launch ending there). It changes the summation order of the forces, so a sorted run agrees with an
@@ -70,7 +73,7 @@ class SolverOptions:
     shear_reference: bool = True
     backoff: bool = True
     max_segment: int = 1024
-    launch_steps: int = 256
+    launch_steps: int | None = None
     sort_every: int = 0
     sort_key: str = "morton"
 
@@ -84,11 +87,20 @@ class SolverOptions:
                                  + (" (or None: by size)" if name == "cell_list" else ""))
         for name in ("max_segment", "launch_steps"):
             v = getattr(self, name)
+            if v is None and name == "launch_steps":
+                continue
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"SolverOptions.{name} = {v!r}: a whole number of steps >= 1")
         check_sort_every(self.sort_every, name="SolverOptions.sort_every")
         if self.sort_key not in SORT_KEYS:
             raise ValueError(f"SolverOptions.sort_key = {self.sort_key!r}: expected one of {', '.join(SORT_KEYS)}")
+
+
+# Steps per graph launch when SolverOptions.launch_steps is None. On the card, long launches keep the host out of
+# the way (one synchronisation each). On the CPU (Warp 1.19), a captured graph of many segments replays slower per
+# step than a graph of one segment replayed many times, and slower than direct launches; one segment per launch
+# is the fastest of the three (docs/benchmarks.md, CPU, 2026-12-24).
+LAUNCH_STEPS = {"cuda": 256, "cpu": 1}
 
 
 class Solver:
@@ -114,7 +126,9 @@ class Solver:
         # return to L risks another undo; docs/benchmarks.md, "Segment backoff")
         self.backoff = opts.backoff
         self._ceiling, self._quiet = self.max_segment, 0
-        self.launch_steps = opts.launch_steps  # whole segments per graph launch (one host synchronisation each)
+        # whole segments per graph launch (one host synchronisation each)
+        self.launch_steps = (opts.launch_steps if opts.launch_steps is not None
+                             else LAUNCH_STEPS["cuda" if wp.get_device(dev).is_cuda else "cpu"])
         self.max_graphs = 16  # captured graphs kept (least recently used dropped)
         self.redone_launches = 0  # launches undone because a grain moved past skin/2
         self.redone_steps = 0  # the steps of those launches (computed twice)
