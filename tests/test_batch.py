@@ -368,7 +368,7 @@ def test_prepare_batch_that_runs_out_of_time_says_which_phase_failed_and_the_fix
 def test_setting_one_scenes_slope_changes_its_rows_alone_to_the_gravity_vector_rounded_as_numpy_rounds(dtype):
     """Control.set_scene_gravity fills the rows on the device (no host round trip per chunk of a ramp): scene 1's
     rows become (g sin theta, -g cos theta) in the array's precision, bit for bit as numpy casts them; the rows of
-    scenes 0 and 2 keep their slope."""
+    scenes 0 and 2 keep their slope. set_gravity fills every row the same way."""
     import warp as wp
 
     from warpgran.model import Control, gravity_vector
@@ -383,6 +383,8 @@ def test_setting_one_scenes_slope_changes_its_rows_alone_to_the_gravity_vector_r
     want[3:7] = gravity_vector(9.81, 14.123456789, 2).astype(dtype)[None, :]
     assert got.dtype == np.dtype(dtype) and np.array_equal(got, want)
     assert not np.array_equal(got[3], g0[3])
+    c.set_gravity(9.81, 20.5, 2)  # every row (a single scene's ramp), also filled on the device
+    assert np.array_equal(c.gravity.numpy(), np.repeat(gravity_vector(9.81, 20.5, 2).astype(dtype)[None, :], 10, 0))
 
 
 def test_copies_of_one_layer_are_sedimented_once_and_get_the_arrays_they_would_get_in_the_batch(monkeypatch):

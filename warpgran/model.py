@@ -137,8 +137,9 @@ class Control:
     scene_start: tuple = ()  # a batch: first grain of each scene, and the grain count at the end
 
     def set_gravity(self, g: float, theta_deg: float, dim: int) -> None:
-        rows = self.gravity.shape[0]
-        self.gravity.assign(np.repeat(gravity_vector(g, theta_deg, dim)[None, :], rows, axis=0))
+        """Gravity [m/s^2] of every row, filled on the device (a copy from pageable host memory would wait for
+        the stream: a ramped slope sets it every chunk)."""
+        self.gravity.fill_(self.gravity.dtype(*gravity_vector(g, theta_deg, dim)))
 
     def set_scene_gravity(self, scene: int, g: float, theta_deg: float, dim: int) -> None:
         """Gravity [m/s^2] of one scene of a batch (its grains' rows), filled on the device: no copy of the array
