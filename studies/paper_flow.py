@@ -186,8 +186,7 @@ def cmd_summarize(a) -> int:
         t = np.asarray(kw["times"], float)
         # the layer's thickness and bulk solid fraction, medians over the profiles: the inertial-number thresholds
         h = float(np.median([p.thickness for p in profiles]))
-        bulk = [np.asarray(p.solid_fraction, float) for p in profiles]
-        bulk = [b[5:-5] if b.size > 12 else b for b in bulk]  # 5 bins off each end where the layer has them
+        bulk = [np.asarray(p.solid_fraction, float)[an.bulk_mask(p.depth, p.thickness, p.d)] for p in profiles]
         bulk = [float(np.mean(b[np.isfinite(b)])) for b in bulk if np.isfinite(b).any()]
         s = float(np.median(bulk)) if bulk else None  # None: no solid fraction, the velocity threshold alone
         tilt = an.tilt_summary(t, kw["mean_velocity_series"], [slope_at(grav, x) for x in t],
@@ -239,7 +238,7 @@ def cmd_compare(a) -> int:
     table = an.compare_table(rows, names=names)
     if a.out:
         an.write_summary(Path(a.out).with_suffix(".json"), {"names": list(names), "rows": rows})
-        Path(a.out).write_text(table)
+        _write_text(a.out, table)
         print(f"paper_flow: wrote {a.out}")
     else:
         print(table, end="")
@@ -254,11 +253,19 @@ def cmd_table(a) -> int:
     repose = json.loads(Path(a.repose).read_text()) if a.repose else None
     table = an.paper_table(summary, steady=steady, repose=repose)
     if a.out:
-        Path(a.out).write_text(table)
+        _write_text(a.out, table)
         print(f"paper_flow: wrote {a.out}")
     else:
         print(table, end="")
     return 0
+
+
+def _write_text(path, text: str) -> None:
+    """A table written atomically (``warpgran.paths.atomic_file``): a reader never sees half of it."""
+    from warpgran.paths import atomic_file
+
+    with atomic_file(path) as fh:
+        fh.write(text.encode())
 
 
 def main(argv=None) -> int:

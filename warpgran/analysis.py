@@ -951,10 +951,7 @@ def compare_seed_sets(a: dict, b: dict, *, keys=COMPARE_KEYS) -> list[dict]:
     to |b|. A key missing from either set is left out; ``z`` is NaN where both spreads are zero."""
     rows = []
     for path, what in keys:
-        ea, eb = a, b
-        for k in path:
-            ea = ea.get(k, {}) if isinstance(ea, dict) else {}
-            eb = eb.get(k, {}) if isinstance(eb, dict) else {}
+        ea, eb = _get(a, *path), _get(b, *path)
         if not all(isinstance(e, dict) and isinstance(e.get("mean"), (int, float)) for e in (ea, eb)):
             continue
         ma, mb = float(ea["mean"]), float(eb["mean"])

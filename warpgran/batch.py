@@ -639,7 +639,8 @@ def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rat
     would get in the batch (scenes of a batch do not interact, and copies of one reach rest together)."""
     from .chute import _chute_kernels, rest_scene
 
-    keys = [_rest_key(rest_scene(s)) for s in scenes]
+    rest = [rest_scene(s) for s in scenes]
+    keys = [_rest_key(r) for r in rest]
     first = {}
     for i, k in enumerate(keys):
         first.setdefault(k, i)
@@ -649,7 +650,6 @@ def prepare_batch(scenes, *, device: str = "cpu", ke_tol: float = 1e-6, drag_rat
                                               drag_rate=drag_rate, relax_time=relax_time, max_time=max_time,
                                               progress=progress, solver_options=solver_options)))
         return [dict(done[first[k]]) for k in keys]
-    rest = [rest_scene(s) for s in scenes]
     b = Batch.from_scenes(rest, device=device, durations=[1e30] * len(rest), every=[1e30] * len(rest),
                           solver_options=solver_options)
     s0 = scenes[0]

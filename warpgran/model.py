@@ -142,9 +142,9 @@ class Control:
         self.gravity.fill_(self.gravity.dtype(*gravity_vector(g, theta_deg, dim)))
 
     def set_scene_gravity(self, scene: int, g: float, theta_deg: float, dim: int) -> None:
-        """Gravity [m/s^2] of one scene of a batch (its grains' rows), filled on the device: no copy of the array
-        to the host and back, which synchronised every chunk of a ramped slope (the card's float64 batch of
-        2026-12-24 ran 39 us/step with two ramps in it, 28 with one)."""
+        """Gravity [m/s^2] of one scene of a batch (its grains' rows), filled on the device: a copy of the array
+        to the host and back would synchronise every chunk of a ramped slope (docs/results/paper_flow_quartz.md,
+        2026-12-24)."""
         a, b = self.scene_start[scene], self.scene_start[scene + 1]
         if b > a:
             self.gravity[a:b].fill_(self.gravity.dtype(*gravity_vector(g, theta_deg, dim)))

@@ -57,8 +57,7 @@ class SolverOptions:
     - ``max_segment``: longest segment [steps] between rebuilds (an undo discards at most this many steps).
     - ``launch_steps``: steps (whole segments) per graph launch, one host synchronisation each (None:
       ``LAUNCH_STEPS`` by device: 256 on a GPU, 1 on the CPU, where a graph of one segment replayed again and
-      again runs faster than one of many segments: chute_small, 407 grains, 117-119 against 172-218 us/step,
-      2026-12-24, docs/benchmarks.md).
+      again runs faster than one of many segments; docs/benchmarks.md, "Graph launches on the CPU").
     - ``sort_every``: steps between spatial sorts of the grains (``warpgran.sorter``; 0: off, the default),
       counted from the first step the solver takes with it (a sort then, and every ``sort_every`` steps, a
       launch ending there). It changes the summation order of the forces, so a sorted run agrees with an
@@ -140,6 +139,7 @@ class Solver:
         self._flag_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=pinned)
         self._status_host = wp.zeros(4, dtype=wp.int32, device="cpu", pinned=pinned)
         self._graphs: dict = {}
+        self._launched_once: set = set()  # CPU graph keys launched once without a capture (``_segments``)
         # the step loop is captured as a graph on every device (CUDA graphs; Warp's CPU graphs cut the
         # per-launch Python overhead); False launches kernels one by one (debugging)
         self.use_graph = bool(opts.use_graph)
@@ -414,6 +414,13 @@ class Solver:
             return
         key = (id(state), id(control), steps, count, self.scheme, self.cell_list)
         entry = self._graphs.pop(key, None)
+        if entry is None and not dev.is_cuda and key not in self._launched_once:
+            # on the CPU a graph pays only when replayed: its first use launches directly, its second captures it
+            # (a one-shot call, e.g. verify's impacts, never pays for a capture; docs/benchmarks.md)
+            self._launched_once.add(key)
+            self._backup.assign(state)
+            body()
+            return
         if entry is None:
             if not dev.is_cuda:
                 self._backup.assign(state)

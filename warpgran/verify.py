@@ -24,7 +24,7 @@ from . import contact as ct
 from . import scene as sc
 from .build import from_grains
 from .model import make_control
-from .solver import Solver, SolverOptions
+from .solver import Solver
 
 GLASS = dict(youngs_modulus=4.8e10, poisson_ratio=0.20, density=2800.0)  # Chung & Ooi test 1
 LIMESTONE = dict(youngs_modulus=2.0e10, poisson_ratio=0.25, density=2500.0)
@@ -76,10 +76,7 @@ def run_pair(scene, *, position, radius, velocity, fixed=None, angular_velocity=
     model, state = from_grains(scene, position=position, radius=radius, velocity=velocity, fixed=fixed,
                                angular_velocity=angular_velocity, device=device)
     control = make_control(model)
-    # on the CPU a graph captured for its one replay (``record`` False: one call of ``steps``) costs more than it
-    # saves (the restitution cases ran ~6x faster without; trajectories identical); replayed per step it pays
-    solver = Solver(model, height_hint=4.0 * float(np.max(radius)),
-                    options=SolverOptions(use_graph=record or not str(model.device).startswith("cpu")))
+    solver = Solver(model, height_hint=4.0 * float(np.max(radius)))
     solver.initialize(state, control)
     rec = {"overlap": [], "force": [], "v0": [], "w0": [], "x": [], "v": [], "w": []}
     r = np.asarray(radius, float)
