@@ -154,7 +154,8 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       # PF_STEADY=none: the seeds alone (no steady slopes); PF_PRECISION=float64 for the float64 counterpart;
       # PF_TILT="0.1,0.2": the tilt protocol at those rates [deg/s] in the same batch (theta_sr, theta_r);
       # PF_SEEDS=none: no 17-deg seeds (e.g. the tilt runs alone); PF_DIR: the batch's folder under $KEEP and the
-      # name of its archive (default paper): a second batch on the same machine needs its own
+      # name of its archive (default paper): a second batch on the same machine needs its own, and not the name
+      # of another part's archive (study, trade, ...)
       local pd=${PF_DIR:-paper}
       # the batch's wall limit counts its whole call; 60 s for writing the profiles, 30 s for the summaries below
       local l; l=$(( $(left) - 90 )); (( l > ${PF_S:-500} )) && l=${PF_S:-500}
