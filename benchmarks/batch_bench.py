@@ -11,7 +11,12 @@ and starts to flow; rebuilds included):
 3. ``--small`` scenes of h = 12 d in one batch against ``--serial`` of them run one after another (each its own
    Simulation), grain-steps/s and the ratio (``--small 0``: skipped);
 4. the batch of item 2 again with ``--materials`` frictions spread over its scenes (0.4 to 0.6: per-scene contact
-   coefficients, ``Features.scene_material``), the cost of the per-scene lookup (``--materials 0``: skipped).
+   coefficients, ``Features.scene_material``), the cost of the per-scene lookup (``--materials 0``: skipped);
+5. the cost of the time-averaged profiles the study records (a sample of every scene's slab sums after every
+   chunk of ``time.check_every`` steps): the batch of item 3 stepped chunk by chunk with no sample, with every
+   scene sampled in one launch per kernel (``measure.ProfilerGroup``, what ``Batch`` does), and with each scene's
+   own profiler (``SlabProfiler.accumulate``, a launch over the whole batch per scene: what ``Batch`` did before
+   2026-12-24) (``--profiles 0``: skipped).
 Prints a table last; ``--json PATH`` writes the numbers.
 """
 
@@ -36,6 +41,7 @@ def main(argv=None):
     ap.add_argument("--small", type=int, default=256)
     ap.add_argument("--serial", type=int, default=8)
     ap.add_argument("--materials", type=int, default=3)
+    ap.add_argument("--profiles", type=int, default=1)
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
     import warp as wp
@@ -100,6 +106,38 @@ def main(argv=None):
         out.update(small=a.small, small_grains=ns, small_batch_grain_steps_per_s=ns * a.steps / ss,
                    serial_runs=a.serial, serial_grain_steps_per_s=serial_n * a.steps / serial_t)
         out["small_speedup"] = out["small_batch_grain_steps_per_s"] / out["serial_grain_steps_per_s"]
+    if a.profiles and a.small > 0:
+        from warpgran import measure as ms
+
+        scenes = [scene(12, 1 + k) for k in range(a.small)]
+        dt = scenes[0].dt
+        b = Batch.from_scenes(scenes, device=a.device, durations=[1e9 * dt] * len(scenes),
+                              every=[1e8 * dt] * len(scenes))
+        chunk = scenes[0].time.check_every
+        own = [b.profiler(k) for k in range(len(scenes))]
+        group = ms.ProfilerGroup(own)
+        every = list(range(len(scenes)))
+
+        def chunks(sample):
+            def go(n):
+                for _ in range(max(1, n // chunk)):
+                    b.run(max_steps=chunk)
+                    sample()
+            return go
+
+        def by_group():
+            group.accumulate(b.state, step=b.step_count, groups=every)
+
+        def by_own():
+            for p in own:
+                p.accumulate(state=b.state, step=b.step_count)
+
+        t_none = timed(chunks(lambda: None))
+        t_group = timed(chunks(by_group))
+        t_own = timed(chunks(by_own))
+        out.update(profiles_scenes=len(scenes), profiles_chunk=chunk,
+                   profiles_none_us_per_step=1e6 * t_none / a.steps, profiles_group_us_per_step=1e6 * t_group / a.steps,
+                   profiles_own_us_per_step=1e6 * t_own / a.steps)
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps(out, indent=1))
@@ -116,6 +154,14 @@ def main(argv=None):
         print(f"| {a.small} x 12 d ({ns} grains) batched | {out['small_batch_grain_steps_per_s']:.3g} grain-steps/s |")
         print(f"| {a.serial} x 12 d one after another | {out['serial_grain_steps_per_s']:.3g} grain-steps/s |")
         print(f"| speed-up of the batch | {out['small_speedup']:.1f}x |")
+    if "profiles_own_us_per_step" in out:
+        n0 = out["profiles_none_us_per_step"]
+        print(f"| {a.small} x 12 d, no profile sample | {n0:.1f} us/step |")
+        for key, what in (("group", "all scenes sampled in one launch (ProfilerGroup)"),
+                          ("own", "each scene's own profiler (before)")):
+            v = out[f"profiles_{key}_us_per_step"]
+            print(f"| {a.small} x 12 d, a sample every {out['profiles_chunk']} steps, {what} | {v:.1f} us/step "
+                  f"(+{100 * (v / n0 - 1):.0f} %) |")
     print(f"{out.get('card', 'cpu')} {out['date']}")
 
 

@@ -408,3 +408,45 @@ def test_copies_of_one_layer_are_sedimented_once_and_get_the_arrays_they_would_g
         np.testing.assert_array_equal(three[2][key], two[0][key])
     assert three[2]["sediment_time"] == two[0]["sediment_time"] and three[2] is not three[0]
     assert not np.array_equal(three[1]["position"], three[0]["position"])
+
+
+def test_profiles_sampled_for_all_scenes_in_one_launch_equal_each_scenes_own_profiler_bit_for_bit():
+    """``measure.ProfilerGroup`` (one launch per kernel for every scene of a batch) against each member's own
+    ``SlabProfiler.accumulate``/``flush`` (a launch over the whole batch per member): three scenes of other heights
+    and slopes, an interval of three samples, then one in which scene 1 is not sampled (as a finished scene is not)
+    and must keep its rows untouched while the others go on."""
+    from warpgran import measure as ms
+
+    a = _scene(scene={"seed": 3}, gravity={"theta": 25.0})
+    b = _scene(scene={"seed": 4}, packing={"height": 8.0}, gravity={"theta": 18.0})
+    c = _scene(scene={"seed": 5}, packing={"height": 3.0}, gravity={"theta": 30.0})
+    dt = a.dt
+    batch = Batch.from_scenes([a, b, c], device="cpu", durations=[1e6 * dt] * 3, every=[1e5 * dt] * 3)
+    batch.run(max_steps=600)
+    own = [batch.profiler(k) for k in range(3)]
+    group = ms.ProfilerGroup(own)
+    assert list(group.row0) == [0, own[0].n_bins, own[0].n_bins + own[1].n_bins]
+
+    def sample(groups):
+        group.accumulate(batch.state, step=batch.step_count, groups=groups)
+        for k in groups:
+            own[k].accumulate(state=batch.state, step=batch.step_count)
+        batch.run(max_steps=200)
+
+    def same(k):
+        kw = dict(time=batch.time, step=batch.step_count, slope=batch.members[k].slope)
+        p, q = group.flush(k, **kw), own[k].flush(**kw)
+        assert (p.n_samples, p.sample_every, p.surface) == (q.n_samples, q.sample_every, q.surface)
+        for f in ("velocity", "solid_fraction", "normal_stress", "shear_stress", "normal_stress_kinetic", "mass"):
+            np.testing.assert_array_equal(getattr(p, f), getattr(q, f), err_msg=f"scene {k} {f}")
+        return p
+
+    for _ in range(3):
+        sample([0, 1, 2])
+    assert [same(k).n_samples for k in range(3)] == [3, 3, 3]
+    for _ in range(2):
+        sample([0, 2])
+    sample([0, 1, 2])
+    assert [same(k).n_samples for k in range(3)] == [3, 1, 3]
+    with pytest.raises(ValueError, match="measures grains of another profiler"):
+        ms.ProfilerGroup([own[0], own[0]])

@@ -225,6 +225,7 @@ class Batch:
         self.last_good = self.state.clone()
         self._dy = dy
         self.average_profiles = bool(average_profiles)
+        self._group = None  # profile_group()
         self.wall_s = 0.0
         self.check()
 
@@ -345,9 +346,9 @@ class Batch:
                 continue
             self.last_good.assign(self.state)
             if self.average_profiles:
-                for k in self.running:
-                    if self.members[k].profile_every:
-                        self.profiler(k).accumulate(state=self.state, step=self._step)
+                grp, index = self.profile_group()
+                grp.accumulate(self.state, step=self._step,
+                               groups=[index[k] for k in self.running if k in index])
             if any(self._step % self.members[k].every == 0 for k in self.running):
                 self._sample()
             for k in self.running:
@@ -439,6 +440,16 @@ class Batch:
             m.profiler = ms.SlabProfiler(_MemberView(self, m), dy=self._dy, grains=mask, n_bins=n_bins)
         return m.profiler
 
+    def profile_group(self):
+        """The members' profilers sampled together (``measure.ProfilerGroup``; made on first use, after
+        :meth:`restore` has made the profilers of a checkpoint) and the group index of each member with
+        ``profile_every`` (member index -> group index)."""
+        if self._group is None:
+            ks = [k for k, m in enumerate(self.members) if m.profile_every]
+            grp = ms.ProfilerGroup([self.profiler(k) for k in ks]) if ks else None
+            self._group = (grp, {k: g for g, k in enumerate(ks)})
+        return self._group
+
     def _sample(self) -> None:
         v = self.scene_velocity()
         for k in self.running:
@@ -448,11 +459,12 @@ class Batch:
             m.times.append(self.time)
             m.vbar.append(float(v[k]))
             if m.profile_every and (len(m.times) - 1) % m.profile_every == 0:
-                pr = self.profiler(k)
-                if self.average_profiles and pr.n_samples > 0:
-                    m.profiles.append(pr.flush(self.time, step=self._step, slope=m.slope))
+                grp, index = self.profile_group() if self.average_profiles else (None, {})
+                if grp is not None and grp.n_samples[index[k]] > 0:
+                    m.profiles.append(grp.flush(index[k], time=self.time, step=self._step, slope=m.slope))
                 else:
-                    m.profiles.append(pr.profile(self.state, time=self.time, step=self._step, slope=m.slope))
+                    m.profiles.append(self.profiler(k).profile(self.state, time=self.time, step=self._step,
+                                                               slope=m.slope))
 
     # -------------------------------------------------------------- checkpoints
     def identity(self) -> str:
@@ -577,6 +589,7 @@ class Batch:
         self.wall_s = float(meta.get("wall_s", 0.0))
         self.solver.set_segment_state(meta["segment"])
         self.last_good.assign(self.state)
+        self._group = None  # remade from the profilers above, with no sample of an interval in it
 
 
 __all__ = ["Batch", "Member", "PreparationError", "batch_key"]

@@ -129,6 +129,8 @@ class SlabProfiler:
         self.mass_np = np.where(md.fixed_np | ~mask, 0.0, md.mass_np)
         self._mass = wp.array(self.mass_np, dtype=wp.float64, device=dev)
         self._top_buf = wp.zeros(1, dtype=wp.float64, device=dev)
+        # one group (all grains): rows 0.. of the accumulator, the plane y_hi and row count set per launch
+        self._slabs = _slabs(np.zeros(md.n, np.int32), [0], [0], [0.0], dev)
         self._acc: dict[int, wp.array] = {}
         # slab "area" (2D: L * 1, for the area fraction) and stress volume per unit height
         L = float(md.box[0])
@@ -173,21 +175,15 @@ class SlabProfiler:
 
     def _launch_sums(self, state, y_hi: float, dy: float, acc, *, contacts: bool = True) -> None:
         """Add the per-slab sums of ``state`` into the device array ``acc`` (n_bins, NF) (no zeroing, no copy)."""
-        md = self.model
-        y_hi, dy = wp.float64(y_hi), wp.float64(dy)
-        wp.launch(self._grain, md.n, inputs=[state.position, state.position_lo, state.velocity, self._radius,
-                                             self._mass, y_hi, dy, acc], device=md.device)
-        if contacts:
-            sol = self.sim.solver
-            wp.launch(self._contact, md.n,
-                      inputs=[sol.grains(state), sol.lists(state), sol.box, sol.contact_params, self._mass, y_hi, dy,
-                              acc], device=md.device)
+        self._slabs.y_hi.fill_(float(y_hi))
+        self._slabs.n_rows.fill_(int(acc.shape[0]))
+        launch_sums(self, state, self._slabs, dy, acc, mass=self._mass, contacts=contacts)
 
     def top(self, state) -> float:
         """Highest top (y + r) of a mobile grain [m]."""
         self._top_buf.fill_(-1.0e30)
         wp.launch(self._top, self.model.n, inputs=[state.position, state.position_lo, self._radius, self._mass,
-                                                   self._top_buf], device=self.model.device)
+                                                   self._slabs.group, self._top_buf], device=self.model.device)
         return float(self._top_buf.numpy()[0])
 
     # --- free surface
@@ -275,6 +271,153 @@ class SlabProfiler:
                        normal_stress=N, shear_stress=tau, normal_stress_kinetic=N_kin, shear_stress_kinetic=tau_kin,
                        mass=M, d=self.d, rho=self.rho, n_samples=int(n_samples), sample_every=int(sample_every),
                        **der)
+
+
+def _slabs(group, row0, n_rows, y_hi, device) -> "measure_kernels.Slabs":
+    """A ``measure_kernels.Slabs`` on ``device`` (``group`` a device array to share, or per-grain ints)."""
+    sl = measure_kernels.Slabs()
+    sl.group = group if isinstance(group, wp.array) else wp.array(np.asarray(group, np.int32), dtype=wp.int32,
+                                                                   device=device)
+    sl.row0 = wp.array(np.asarray(row0, np.int32), dtype=wp.int32, device=device)
+    sl.n_rows = wp.array(np.asarray(n_rows, np.int32), dtype=wp.int32, device=device)
+    sl.y_hi = wp.array(np.asarray(y_hi, np.float64), dtype=wp.float64, device=device)
+    return sl
+
+
+def launch_sums(profiler: "SlabProfiler", state, slabs, dy: float, acc, *, mass, contacts: bool = True) -> None:
+    """Add the per-slab sums of ``state``'s grains with nonzero ``mass`` (a device array, per grain [kg]) into
+    ``acc`` (rows, NF) at the rows ``slabs`` gives their group (``measure_kernels.Slabs``; no zeroing, no copy):
+    the kernels of ``profiler`` (any profiler of the model), one launch each."""
+    md = profiler.model
+    dy = wp.float64(dy)
+    wp.launch(profiler._grain, md.n, inputs=[state.position, state.position_lo, state.velocity, profiler._radius,
+                                             mass, slabs, dy, acc], device=md.device)
+    if contacts:
+        sol = profiler.sim.solver
+        wp.launch(profiler._contact, md.n,
+                  inputs=[sol.grains(state), sol.lists(state), sol.box, sol.contact_params, mass, slabs, dy, acc],
+                  device=md.device)
+
+
+class ProfilerGroup:
+    """The time averages of several profilers of one model (the scenes of a batch: ``warpgran.batch``),
+    sampled together: each :meth:`accumulate` launches the slab kernels once for all of them, where each
+    profiler's own :meth:`SlabProfiler.accumulate` launches them over every grain of the model for its own. For
+    K scenes that is K times fewer launches and K times less work per sample; the sums, and so the profiles, are
+    those of the profilers' own accumulate and flush (bit for bit on the CPU, where atomic adds run in grain
+    order: ``tests/test_batch.py``).
+
+    ``profilers``: SlabProfilers of one model with disjoint measured grains and the same ``dy``, ``fine`` and
+    ``n_above``; group g's slabs are rows ``row0[g]`` .. of one device accumulator."""
+
+    def __init__(self, profilers):
+        self.profilers = ps = list(profilers)
+        if not ps:
+            raise ValueError("ProfilerGroup: no profiler")
+        p0 = ps[0]
+        md = p0.model
+        for p in ps[1:]:
+            if p.model is not md or (p.dy, p.fine, p.n_above) != (p0.dy, p0.fine, p0.n_above):
+                raise ValueError("ProfilerGroup: the profilers must share one model, dy, fine and n_above")
+        group = np.zeros(md.n, np.int32)
+        mass = np.zeros(md.n)
+        for g, p in enumerate(ps):
+            sel = p.mass_np > 0
+            if np.any(mass[sel] > 0):
+                raise ValueError(f"ProfilerGroup: profiler {g} measures grains of another profiler")
+            group[sel] = g
+            mass[sel] = p.mass_np[sel]
+        dev = md.device
+        self.model, self._p0 = md, p0
+        self.n_rows = np.array([p.n_bins for p in ps], np.int64)
+        self.row0 = np.concatenate([[0], np.cumsum(self.n_rows)[:-1]]).astype(np.int64)
+        rows = int(self.n_rows.sum())
+        self._mass = wp.array(mass, dtype=wp.float64, device=dev)
+        self._group = wp.array(group, dtype=wp.int32, device=dev)
+        self._slabs = _slabs(self._group, self.row0, self.n_rows, np.zeros(len(ps)), dev)
+        self._sampled = None  # (row0, y_hi) last given to the device
+        self._sample = wp.zeros((rows, NF), dtype=wp.float64, device=dev)
+        self._total = wp.zeros((rows, NF), dtype=wp.float64, device=dev)
+        self._top = wp.zeros(len(ps), dtype=wp.float64, device=dev)
+        self._host = None  # the running sums on the host, until the next accumulate
+        self.n_samples = np.zeros(len(ps), np.int64)
+        self.frame_surface = np.full(len(ps), np.nan)
+        self._steps: list[list[int]] = [[] for _ in ps]
+
+    def surfaces(self, state, groups) -> np.ndarray:
+        """The free surface [m] of each group in ``groups`` (:meth:`SlabProfiler.surface` for each, from one
+        launch of each kernel and two small readbacks)."""
+        p0, md = self._p0, self.model
+        fine = p0.fine
+        self._top.fill_(-1.0e30)
+        wp.launch(p0._top, md.n, inputs=[state.position, state.position_lo, p0._radius, self._mass, self._group,
+                                          self._top], device=md.device)
+        tops = self._top.numpy()
+        y_top = {g: float(tops[g]) + fine for g in groups}
+        nb = {g: min(int(math.ceil(max(y_top[g], fine) / fine)) + 1, 200000) for g in groups}
+        row0 = np.full(len(self.profilers), -1, np.int64)
+        n_rows = np.zeros(len(self.profilers), np.int64)
+        y_hi = np.zeros(len(self.profilers))
+        r = 0
+        for g in groups:
+            row0[g], n_rows[g], y_hi[g] = r, nb[g], y_top[g]
+            r += nb[g]
+        acc = wp.zeros((max(r, 1), NF), dtype=wp.float64, device=md.device)
+        launch_sums(p0, state, _slabs(self._group, row0, n_rows, y_hi, md.device), fine, acc, mass=self._mass,
+                    contacts=False)
+        a = acc.numpy()
+        out = np.full(len(groups), np.nan)
+        for i, g in enumerate(groups):
+            s = a[row0[g]:row0[g] + nb[g], C_MEASURE] / self.profilers[g]._slab_measure(fine)
+            out[i] = surface_from_fraction(s, y_top[g], fine)
+        return out
+
+    def accumulate(self, state, *, step: int, groups) -> None:
+        """One sample of ``state`` added to the running sums of each group in ``groups`` (the others unchanged):
+        :meth:`SlabProfiler.accumulate` for each, in one launch per kernel."""
+        groups = [int(g) for g in groups]
+        if not groups:
+            return
+        fresh = [g for g in groups if self.n_samples[g] == 0]
+        if fresh:  # an interval's first sample places its slabs below the free surface found now
+            for g, ys in zip(fresh, self.surfaces(state, fresh)):
+                self.frame_surface[g] = ys
+                self._steps[g] = []
+                a = int(self.row0[g])
+                self._total[a:a + int(self.n_rows[g])].zero_()
+        row0 = np.full(len(self.profilers), -1, np.int64)
+        y_hi = np.zeros(len(self.profilers))
+        for g in groups:
+            p = self.profilers[g]
+            row0[g] = self.row0[g]
+            y_hi[g] = self.frame_surface[g] + p.n_above * p.dy
+        key = (row0.tobytes(), y_hi.tobytes())
+        if key != self._sampled:  # a small copy to the device only when the sampled groups or frames change
+            self._slabs.row0.assign(row0.astype(np.int32))
+            self._slabs.y_hi.assign(y_hi)
+            self._sampled = key
+        self._sample.zero_()
+        launch_sums(self._p0, state, self._slabs, self._p0.dy, self._sample, mass=self._mass)
+        wp.launch(self._p0._fold, self._sample.shape[0], inputs=[self._sample, self._total], device=self.model.device)
+        self._host = None
+        for g in groups:
+            self.n_samples[g] += 1
+            self._steps[g].append(int(step))
+
+    def flush(self, g: int, *, time: float, step: int, slope: float) -> Profile:
+        """Group g's mean since its last flush (:meth:`SlabProfiler.flush`); resets its running sums."""
+        n = int(self.n_samples[g])
+        if n == 0:
+            raise ValueError(f"ProfilerGroup.flush: no sample of group {g} since its last flush")
+        if self._host is None:
+            self._host = self._total.numpy()
+        a = int(self.row0[g])
+        mean = self._host[a:a + int(self.n_rows[g])] / n
+        steps = self._steps[g]
+        every = int(round((steps[-1] - steps[0]) / (n - 1))) if n > 1 else 0
+        self.n_samples[g] = 0
+        return self.profilers[g]._profile_from_sums(mean, self.frame_surface[g], time=time, step=step, slope=slope,
+                                                    about_slab_velocity=True, n_samples=n, sample_every=every)
 
 
 def surface_from_fraction(s: np.ndarray, y_top: float, dy: float) -> float:

@@ -15,6 +15,20 @@ from .kernels import build_kernels, feature_module
 from .kernels.features import keyed_as_build
 
 
+@wp.struct
+class Slabs:
+    """Where each grain's slab sums go: grain i belongs to group ``group[i]`` (a scene of a batch; 0 for a lone
+    profiler), whose slabs are rows ``row0[g] .. row0[g] + n_rows[g] - 1`` of the accumulator, slab k spanning
+    heights [y_hi[g] - (k+1) dy, y_hi[g] - k dy] [m]; ``row0[g] < 0``: group g is not summed by this launch.
+    One launch of ``grain_slabs`` or ``contact_slabs`` thus samples every scene of a batch
+    (``warpgran.measure.ProfilerGroup``)."""
+
+    group: wp.array(dtype=wp.int32)
+    row0: wp.array(dtype=wp.int32)
+    n_rows: wp.array(dtype=wp.int32)
+    y_hi: wp.array(dtype=wp.float64)
+
+
 @functools.lru_cache(maxsize=None)
 def build(features) -> SimpleNamespace:
     """The measurement kernels of ``features`` (cached per feature set): ``grain_slabs``, ``contact_slabs``,
@@ -24,6 +38,7 @@ def build(features) -> SimpleNamespace:
     ns = SimpleNamespace(**vars(build_kernels(features)))
     ns.kernel, ns.func = (keyed_as_build(d) for d in feature_module("warpgran.measure", features))
     ns.f64 = wp.float64
+    ns.Slabs = Slabs
     _grain_slabs(features, ns)
     _contact_slabs(features, ns)
     _contact_stress(features, ns)
@@ -35,7 +50,7 @@ def _grain_slabs(features, ns) -> None:
     """``below`` (the part of a grain below a plane) and ``grain_slabs``: a grain's volume, mass and momentum by
     slab."""
     vec, vel, f64 = ns.vec, ns.vel, ns.f64
-    DIM = ns.DIM
+    DIM, Slabs = ns.DIM, ns.Slabs
     kernel, func = ns.kernel, ns.func
 
     @func
@@ -58,7 +73,7 @@ def _grain_slabs(features, ns) -> None:
         v: wp.array(dtype=vel),
         radius: wp.array(dtype=wp.float64),
         mass: wp.array(dtype=wp.float64),  # 0 for glued grains
-        y_hi: wp.float64,
+        slabs: Slabs,
         dy: wp.float64,
         acc: wp.array2d(dtype=wp.float64),
     ):
@@ -66,6 +81,12 @@ def _grain_slabs(features, ns) -> None:
         m = mass[i]
         if m == f64(0.0):
             return
+        g = slabs.group[i]
+        r0 = slabs.row0[g]
+        if r0 < 0:
+            return  # a group not sampled by this launch
+        y_hi = slabs.y_hi[g]
+        nb = slabs.n_rows[g]
         r = radius[i]
         y = f64(x[i][1]) + f64(x_lo[i][1])
         vi = v[i]
@@ -75,7 +96,6 @@ def _grain_slabs(features, ns) -> None:
         if wp.static(DIM == 3):
             vz = f64(vi[2])
         total = below(r, r)
-        nb = acc.shape[0]
         k0 = wp.max(int(wp.floor((y_hi - (y + r)) / dy)), 0)
         k1 = wp.min(int(wp.floor((y_hi - (y - r)) / dy)), nb - 1)
         for kk in range(k0, k1 + 1):
@@ -84,15 +104,15 @@ def _grain_slabs(features, ns) -> None:
             if part > f64(0.0):
                 w = part / total
                 mw = m * w
-                wp.atomic_add(acc, kk, 0, part)
-                wp.atomic_add(acc, kk, 1, mw)
-                wp.atomic_add(acc, kk, 2, mw * vx)
-                wp.atomic_add(acc, kk, 3, mw * vy)
-                wp.atomic_add(acc, kk, 4, mw * vz)
-                wp.atomic_add(acc, kk, 5, mw * vx * vx)
-                wp.atomic_add(acc, kk, 6, mw * vx * vy)
-                wp.atomic_add(acc, kk, 7, mw * vy * vy)
-                wp.atomic_add(acc, kk, 12, w)
+                wp.atomic_add(acc, r0 + kk, 0, part)
+                wp.atomic_add(acc, r0 + kk, 1, mw)
+                wp.atomic_add(acc, r0 + kk, 2, mw * vx)
+                wp.atomic_add(acc, r0 + kk, 3, mw * vy)
+                wp.atomic_add(acc, r0 + kk, 4, mw * vz)
+                wp.atomic_add(acc, r0 + kk, 5, mw * vx * vx)
+                wp.atomic_add(acc, r0 + kk, 6, mw * vx * vy)
+                wp.atomic_add(acc, r0 + kk, 7, mw * vy * vy)
+                wp.atomic_add(acc, r0 + kk, 12, w)
 
     vars(ns).update(below=below, grain_slabs=grain_slabs)
 
@@ -103,13 +123,13 @@ def _contact_slabs(features, ns) -> None:
     F, vec, f64 = ns.F, ns.vec, ns.f64
     kernel = ns.kernel
     contact_on, pair_scale = ns.contact_on, ns.pair_scale
-    Grains, Lists, ContactParams = ns.Grains, ns.Lists, ns.ContactParams
+    Grains, Lists, ContactParams, Slabs = ns.Grains, ns.Lists, ns.ContactParams, ns.Slabs
     coefficients = ns.coefficients
 
     @kernel
     def contact_slabs(grains: Grains, lists: Lists, box: vec, cp: ContactParams,
                       mass: wp.array(dtype=wp.float64),  # the profiler's: 0 for glued grains and grains not measured
-                      y_hi: wp.float64, dy: wp.float64, acc: wp.array2d(dtype=wp.float64)):
+                      slabs: Slabs, dy: wp.float64, acc: wp.array2d(dtype=wp.float64)):
         i = wp.tid()
         x = grains.x
         x_lo = grains.x_lo
@@ -124,10 +144,15 @@ def _contact_slabs(features, ns) -> None:
         imi = inv_mass[i]
         if imi == F(0.0) or mass[i] == f64(0.0):
             return  # glued grains have no list; their contacts are in the mobile partner's list
+        g = slabs.group[i]
+        r0 = slabs.row0[g]
+        if r0 < 0:
+            return
+        y_hi = slabs.y_hi[g]
+        nb = slabs.n_rows[g]
         xi_ = x[i]
         ri = radius[i]
         wi = w_half[i]
-        nb = acc.shape[0]
         for s in range(nbr_count[i]):
             j = nbr_index[s, i]
             imj = inv_mass[j]
@@ -154,10 +179,10 @@ def _contact_slabs(features, ns) -> None:
                 if span <= f64(1.0e-9) * dy:
                     kk = int(wp.floor((y_hi - yi) / dy))
                     if kk >= 0 and kk < nb:
-                        wp.atomic_add(acc, kk, 8, fx * lx)
-                        wp.atomic_add(acc, kk, 9, fx * ly)
-                        wp.atomic_add(acc, kk, 10, fy * lx)
-                        wp.atomic_add(acc, kk, 11, fy * ly)
+                        wp.atomic_add(acc, r0 + kk, 8, fx * lx)
+                        wp.atomic_add(acc, r0 + kk, 9, fx * ly)
+                        wp.atomic_add(acc, r0 + kk, 10, fy * lx)
+                        wp.atomic_add(acc, r0 + kk, 11, fy * ly)
                 else:
                     k0 = wp.max(int(wp.floor((y_hi - hi) / dy)), 0)
                     k1 = wp.min(int(wp.floor((y_hi - lo) / dy)), nb - 1)
@@ -166,17 +191,19 @@ def _contact_slabs(features, ns) -> None:
                         inside = wp.min(hi, top) - wp.max(lo, top - dy)
                         if inside > f64(0.0):
                             phi = inside / span
-                            wp.atomic_add(acc, kk, 8, phi * fx * lx)
-                            wp.atomic_add(acc, kk, 9, phi * fx * ly)
-                            wp.atomic_add(acc, kk, 10, phi * fy * lx)
-                            wp.atomic_add(acc, kk, 11, phi * fy * ly)
+                            wp.atomic_add(acc, r0 + kk, 8, phi * fx * lx)
+                            wp.atomic_add(acc, r0 + kk, 9, phi * fx * ly)
+                            wp.atomic_add(acc, r0 + kk, 10, phi * fy * lx)
+                            wp.atomic_add(acc, r0 + kk, 11, phi * fy * ly)
 
     @kernel
     def top_of_grains(x: wp.array(dtype=vec), x_lo: wp.array(dtype=vec), radius: wp.array(dtype=wp.float64),
-                      mass: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
+                      mass: wp.array(dtype=wp.float64), group: wp.array(dtype=wp.int32),
+                      out: wp.array(dtype=wp.float64)):
+        """out[g] = max(out[g], the top y + r of each measured grain of group g) [m]."""
         i = wp.tid()
         if mass[i] > f64(0.0):
-            wp.atomic_max(out, 0, f64(x[i][1]) + f64(x_lo[i][1]) + radius[i])
+            wp.atomic_max(out, group[i], f64(x[i][1]) + f64(x_lo[i][1]) + radius[i])
 
     @kernel
     def fold_sample(sample: wp.array2d(dtype=wp.float64), total: wp.array2d(dtype=wp.float64)):
