@@ -121,10 +121,11 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       part batch_bench 200 python benchmarks/batch_bench.py --device cuda:0 --steps 4000 --warm 1000 --copies 64 \
         --small 256 --serial ${BB_SERIAL:-16} --json "$OUT/batch_bench.json" ;;
     study)  # a study spec (default: the quartz set that one lease affords) within what is left; a rerun continues
-      local l; l=$(( $(left) - 30 )); (( l > ${STUDY_S:-540} )) && l=${STUDY_S:-540}
+      # STUDY_DIR: the folder under $KEEP and the archive's name (default study), one per spec on one machine
+      local l sd=${STUDY_DIR:-study}; l=$(( $(left) - 30 )); (( l > ${STUDY_S:-540} )) && l=${STUDY_S:-540}
       part study $(( l + 20 )) python -m warpgran.cli study ${STUDY_SPEC:-studies/specs/quartz_gpu.toml} --device cuda:0 \
-        --out "$KEEP/study" --wall-limit "$l" --quiet ${STUDY_FLAGS:-}
-      keep_tar study "$KEEP/study" ;;
+        --out "$KEEP/$sd" --wall-limit "$l" --quiet ${STUDY_FLAGS:-}
+      keep_tar "$sd" "$KEEP/$sd" ;;
     trade)  # issue 16: the flow-level trade study (one knob at a time against quartz float64), 24 d at 20 deg
       # an earlier call's runs: FROM="trade=ARCHIVE" (its finished batches are skipped); TRADE_RERUN: variants
       # whose rows are set aside (VARIANT/rows.json -> rows_before_rerun.json, for the comparison of the two) so

@@ -410,18 +410,27 @@ def test_copies_of_one_layer_are_sedimented_once_and_get_the_arrays_they_would_g
     assert not np.array_equal(three[1]["position"], three[0]["position"])
 
 
-def test_profiles_sampled_for_all_scenes_in_one_launch_equal_each_scenes_own_profiler_bit_for_bit():
+def test_profiles_sampled_for_all_scenes_in_one_launch_equal_each_scenes_own_profiler_bit_for_bit(device):
     """``measure.ProfilerGroup`` (one launch per kernel for every scene of a batch) against each member's own
     ``SlabProfiler.accumulate``/``flush`` (a launch over the whole batch per member): three scenes of other heights
     and slopes, an interval of three samples, then one in which scene 1 is not sampled (as a finished scene is not)
-    and must keep its rows untouched while the others go on."""
+    and must keep its rows untouched while the others go on. On a GPU, where float atomic adds run in no fixed
+    order, to round-off (and the group's sample is then a replayed CUDA graph: ``warpgran.graphs``)."""
     from warpgran import measure as ms
+
+    exact = device == "cpu"
+
+    def equal(p, q, msg):
+        if exact:
+            np.testing.assert_array_equal(p, q, err_msg=msg)
+        else:
+            np.testing.assert_allclose(p, q, rtol=1e-9, atol=1e-9 * np.nanmax(np.abs(q)), err_msg=msg)
 
     a = _scene(scene={"seed": 3}, gravity={"theta": 25.0})
     b = _scene(scene={"seed": 4}, packing={"height": 8.0}, gravity={"theta": 18.0})
     c = _scene(scene={"seed": 5}, packing={"height": 3.0}, gravity={"theta": 30.0})
     dt = a.dt
-    batch = Batch.from_scenes([a, b, c], device="cpu", durations=[1e6 * dt] * 3, every=[1e5 * dt] * 3)
+    batch = Batch.from_scenes([a, b, c], device=device, durations=[1e6 * dt] * 3, every=[1e5 * dt] * 3)
     batch.run(max_steps=600)
     own = [batch.profiler(k) for k in range(3)]
     group = ms.ProfilerGroup(own)
@@ -436,9 +445,10 @@ def test_profiles_sampled_for_all_scenes_in_one_launch_equal_each_scenes_own_pro
     def same(k):
         kw = dict(time=batch.time, step=batch.step_count, slope=batch.members[k].slope)
         p, q = group.flush(k, **kw), own[k].flush(**kw)
-        assert (p.n_samples, p.sample_every, p.surface) == (q.n_samples, q.sample_every, q.surface)
+        assert (p.n_samples, p.sample_every) == (q.n_samples, q.sample_every)
+        equal(p.surface, q.surface, f"scene {k} surface")
         for f in ("velocity", "solid_fraction", "normal_stress", "shear_stress", "normal_stress_kinetic", "mass"):
-            np.testing.assert_array_equal(getattr(p, f), getattr(q, f), err_msg=f"scene {k} {f}")
+            equal(getattr(p, f), getattr(q, f), f"scene {k} {f}")
         return p
 
     for _ in range(3):
@@ -450,3 +460,22 @@ def test_profiles_sampled_for_all_scenes_in_one_launch_equal_each_scenes_own_pro
     assert [same(k).n_samples for k in range(3)] == [3, 1, 3]
     with pytest.raises(ValueError, match="measures grains of another profiler"):
         ms.ProfilerGroup([own[0], own[0]])
+
+
+def test_the_last_good_copy_replayed_as_a_graph_copies_each_calls_values_not_those_of_its_capture(device):
+    """``graphs.state_copy`` (the copy a failed chunk restarts from, after every chunk of a Batch or Simulation):
+    on a GPU one CUDA graph captured on the first call; each replay must copy the state as it is then."""
+    from warpgran.build import build
+    from warpgran.graphs import state_copy
+
+    _, st = build(_scene(), device=device)
+    good = st.clone()
+    save = state_copy(good, st, device=device)
+    x0 = st.position.numpy().copy()  # on the CPU numpy() is a view of the array
+    for k in range(3):
+        st.position.assign(x0 + 0.25 * k)
+        st.step.assign(np.array([17 * k], dtype=st.step.numpy().dtype))
+        save()
+        np.testing.assert_array_equal(good.position.numpy(), x0 + 0.25 * k)
+        assert int(good.step.numpy()[0]) == 17 * k
+    assert save.replays == (3 if device.startswith("cuda") else 0)

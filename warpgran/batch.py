@@ -45,6 +45,7 @@ import warp as wp
 from . import measure as ms
 from . import profiles as _profiles
 from .build import build
+from .graphs import state_copy
 from .kernels import STATUS_OK, Features, feature_module
 from .model import Control, State, make_control, make_model, make_state
 from .solver import SimulationError, Solver, SolverOptions
@@ -223,6 +224,7 @@ class Batch:
         self._mom = wp.zeros((len(scenes), 2), dtype=wp.float64, device=device)
         self._momentum = _batch_kernels(md.features)
         self.last_good = self.state.clone()
+        self._save_good = state_copy(self.last_good, self.state, device=device)  # after every good chunk
         self._dy = dy
         self.average_profiles = bool(average_profiles)
         self._group = None  # profile_group()
@@ -344,7 +346,7 @@ class Batch:
             self._step += n
             if not self.check():
                 continue
-            self.last_good.assign(self.state)
+            self._save_good()
             if self.average_profiles:
                 grp, index = self.profile_group()
                 grp.accumulate(self.state, step=self._step,

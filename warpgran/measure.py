@@ -84,6 +84,7 @@ import warp as wp
 
 from . import profiles as _pf
 from . import measure_kernels
+from .graphs import Replay
 from .writers import Writer
 from .profiles import (DERIVED, FIELDS, FORMAT, PRIMARY, UNITS, Averaged, Profile, average, depth_average,  # noqa: F401
                        derived_fields, ensemble_average, lithostatic, load_profiles, read_profiles, time_average,
@@ -336,6 +337,7 @@ class ProfilerGroup:
         self._group = wp.array(group, dtype=wp.int32, device=dev)
         self._slabs = _slabs(self._group, self.row0, self.n_rows, np.zeros(len(ps)), dev)
         self._sampled = None  # (row0, y_hi) last given to the device
+        self._replay, self._replay_of = None, None  # the device part of accumulate, for one state
         self._sample = wp.zeros((rows, NF), dtype=wp.float64, device=dev)
         self._total = wp.zeros((rows, NF), dtype=wp.float64, device=dev)
         self._top = wp.zeros(len(ps), dtype=wp.float64, device=dev)
@@ -396,9 +398,14 @@ class ProfilerGroup:
             self._slabs.row0.assign(row0.astype(np.int32))
             self._slabs.y_hi.assign(y_hi)
             self._sampled = key
-        self._sample.zero_()
-        launch_sums(self._p0, state, self._slabs, self._p0.dy, self._sample, mass=self._mass)
-        wp.launch(self._p0._fold, self._sample.shape[0], inputs=[self._sample, self._total], device=self.model.device)
+        if self._replay is None or self._replay_of is not state:
+            def body():
+                self._sample.zero_()
+                launch_sums(self._p0, state, self._slabs, self._p0.dy, self._sample, mass=self._mass)
+                wp.launch(self._p0._fold, self._sample.shape[0], inputs=[self._sample, self._total],
+                          device=self.model.device)
+            self._replay, self._replay_of = Replay(body, device=self.model.device), state
+        self._replay()  # one graph launch on a GPU (warpgran.graphs)
         self._host = None
         for g in groups:
             self.n_samples[g] += 1

@@ -22,6 +22,7 @@ import warp as wp
 
 from .build import build
 from .escape import escape_kernel
+from .graphs import state_copy
 from .model import Control, Model, State, make_control
 from .solver import SimulationError, Solver, SolverOptions
 
@@ -58,6 +59,7 @@ class Simulation:
         self.stop_requested: str | None = None  # set (e.g. by a signal handler) to stop between chunks
         self._init_escape_check()
         self.last_good: State | None = state.clone() if keep_last_good else None
+        self._save_good = state_copy(self.last_good, state, device=model.device) if keep_last_good else None
         self._step = int(state.step.numpy()[0])
         self.last_good_step = self._step
         self._frame_cache = None
@@ -111,7 +113,7 @@ class Simulation:
                 for hook in self.chunk_hooks:
                     hook(self)
                 if self.last_good is not None:
-                    self.last_good.assign(self.state)
+                    self._save_good()
                     self.last_good_step = self._step
                 stop = self.stop_requested  # read once, before the writers: a stop that arrives while they
                 # write is handled after the next chunk, so the writers that see this stop all see it set
