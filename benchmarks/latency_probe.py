@@ -7,7 +7,7 @@
 Rows: one velocity-Verlet step of each kernel scheme (``Solver.scheme``) in a graph of 256, and its kernels; one
 neighbour rebuild (grid points, HashGrid.build, build_neighbors, copy_neighbors) in a graph of 64, and its parts; a
 host read-back of the two-integer flag; ``Solver.step`` with the segment length held fixed at 4 ... 1024 steps, for
-each scheme.
+each scheme of ``--schemes``.
 """
 
 from __future__ import annotations
@@ -53,6 +53,8 @@ def main(argv=None):
     p.add_argument("--precision", default="mixed")
     p.add_argument("--json", help="write the rows (name, us) with the card, date and size here")
     p.add_argument("--scene", help="another scene (file or packaged name) instead of the paper layer, e.g. chute_small")
+    p.add_argument("--schemes", default="per_contact,per_contact:cells,fused,two_pass,tiled",
+                   help="schemes of the Solver.step rows (NAME, or NAME:cells for the cell list)")
     p.add_argument("--small", type=int, help="calls per graph of the kernel rows (default 256 on a GPU, 16 on a CPU)")
     a = p.parse_args(argv)
     dev, card = start(a.device)
@@ -111,7 +113,8 @@ def main(argv=None):
     add("flag read-back (.numpy())", host_time(dev, lambda: sol.rebuild_flag.numpy(), 200))
     backup = st.clone()
     add("state copy (undo backup), host calls", host_time(dev, lambda: backup.assign(st), 50))
-    for scheme, cells in (("per_contact", False), ("per_contact", True), ("fused", False), ("two_pass", False)):
+    schemes = [s.split(":") for s in a.schemes.split(",")]  # NAME or NAME:cells
+    for scheme, cells in ((s[0], len(s) > 1 and s[1] == "cells") for s in schemes):
         if cells and not cells_ok:
             continue
         sol.scheme = scheme

@@ -33,7 +33,7 @@ from .sorter import SORT_KEYS, Sorter, check_sort_every
 wp.set_module_options({"enable_backward": False})  # nothing here is differentiated: no adjoint code
 
 
-SCHEMES = ("two_pass", "fused", "per_contact")
+SCHEMES = ("two_pass", "fused", "per_contact", "tiled")
 # quiet segments at the backoff ceiling before twice the length is tried again (Solver.backoff)
 PROBE_SEGMENTS = 256
 
@@ -181,6 +181,9 @@ class Solver:
           loads instead of one per neighbour. On an H100, 25 % faster than two_pass for the paper's 9328-grain
           layer (benchmarks/flow_latency.py and latency_probe.py, 2026-12-14; docs/benchmarks.md): choose it
           for small systems on GPUs.
+        - ``"tiled"``: fused's one launch per step, with a block of threads per grain (one per neighbour slot) and
+          the slot forces summed in list order from a tile (``kernels/tiled.py``; issue 19). Bit-identical to the
+          others on the CPU (tests/test_tiled.py); its speed on a card is in docs/benchmarks.md once measured.
 
         Not the default on GPUs: there nvcc contracts a*b + c into FMAs per kernel, so fused and per_contact
         differ from two_pass in the last bits, and as their segment ends run other kernels, a run is then not
@@ -342,6 +345,19 @@ class Solver:
                                               self.contact_params, b.kick, b.ref, k.F(nth * md.dt),
                                               self.grains(state, dst), b.flags], device=md.device)
 
+    def _tiled(self, state: State, control: Control, src, dst, nth: int) -> None:
+        """``_fused`` in the tiled scheme's kernel (``kernels/tiled.py``): a block of threads per few grains."""
+        from .kernels.tiled import tiled_kernels
+
+        k, md = self.k, self.model
+        tk = tiled_kernels(md.features)
+        per_block, block = tk.block_shape(md.max_neighbors)
+        b = self._bundles(state)
+        wp.launch_tiled(tk.step_tiled, dim=[(md.n + per_block - 1) // per_block],
+                        inputs=[self.grains(state, src), b.lists, control.gravity, self.step_params,
+                                self.contact_params, b.kick, b.ref, k.F(nth * md.dt), self.grains(state, dst),
+                                b.flags, per_block], block_dim=block, device=md.device)
+
     def _per_contact(self, state: State, control: Control, drift_nth: int) -> None:
         """Contact forces one thread per listed contact, then per grain: sum, kick and (``drift_nth`` > 0) the drift
         of the ``drift_nth`` step after the last rebuild."""
@@ -385,8 +401,9 @@ class Solver:
             self._pong, self._pong_of = tuple(wp.zeros_like(a) for a in own), state  # x_lo stays 0 unless "mixed"
         self._drift(state, control, 1)
         cur, nxt = own, self._pong
+        one = self._tiled if scheme == "tiled" else self._fused
         for nth in range(2, steps + 1):
-            self._fused(state, control, cur, nxt, nth)
+            one(state, control, cur, nxt, nth)
             cur, nxt = nxt, cur
         self._force_kick(state, control, self.step_params, buf=cur)
         if cur is not own:

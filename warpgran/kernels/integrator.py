@@ -299,14 +299,40 @@ def _split_scheme(features, ns) -> None:
 
 
 def _fused_scheme(features, ns) -> None:
-    """The kernel of the fused scheme: ``step_fused`` (force_kick of step n and drift of step n + 1)."""
-    F, vec = ns.F, ns.vec
+    """The kernel of the fused scheme: ``step_fused`` (force_kick of step n and drift of step n + 1), and the
+    per-grain ends it shares with the tiled scheme (``carry_glued``, ``finish_step``; ``kernels/tiled.py``)."""
+    F, vec, vel, ang = ns.F, ns.vec, ns.vel, ns.ang
     COMP, ROTATION, FIXED = ns.COMP, ns.ROTATION, ns.FIXED
     kernel = ns.kernel
     half_kick, store_kick, gravity_of, drift_grain = ns.half_kick, ns.store_kick, ns.gravity_of, ns.drift_grain
     force_sum = ns.force_sum
     Grains, Kicked, Lists, ContactParams = ns.Grains, ns.Kicked, ns.Lists, ns.ContactParams
     StepParams, Reference, Flags = ns.StepParams, ns.Reference, ns.Flags
+    func = ns.func
+
+    @func
+    def carry_glued(i: int, grains: Grains, out: Grains):
+        """A glued grain of a ping-pong step: its position and velocities copied unchanged into ``out``."""
+        out.x[i] = grains.x[i]
+        if wp.static(COMP):
+            out.x_lo[i] = grains.x_lo[i]
+        out.v_half[i] = grains.v_half[i]
+        if wp.static(ROTATION):
+            out.w_half[i] = grains.w_half[i]
+
+    @func
+    def finish_step(i: int, im: F, fsum: vec, tsum: ang, vi: vel, wi: ang, grains: Grains,
+                    gravity: wp.array(dtype=vec), sp: StepParams, kick: Kicked, ref: Reference, tau: F, out: Grains,
+                    flags: Flags):
+        """Grain i (mobile, inverse mass ``im``, half-step velocities vi, wi) once its contact sums are known: the
+        second half kick, then the next step's half kick and drift into ``out``."""
+        ii = F(0.0)
+        if wp.static(ROTATION):
+            ii = grains.inv_inertia[i]
+        g = gravity_of(gravity, i)
+        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, sp.dt)
+        drift_grain(i, vn, fsum, wn, tsum, grains, gravity, sp, ref, tau, out, flags)
+        store_kick(i, fsum, tsum, vn, wn, kick)
 
     @kernel
     def step_fused(grains: Grains, lists: Lists, gravity: wp.array(dtype=vec), sp: StepParams, cp: ContactParams,
@@ -320,23 +346,12 @@ def _fused_scheme(features, ns) -> None:
         im = grains.inv_mass[i]
         if wp.static(FIXED):
             if im == F(0.0):
-                out.x[i] = grains.x[i]
-                if wp.static(COMP):
-                    out.x_lo[i] = grains.x_lo[i]
-                out.v_half[i] = grains.v_half[i]
-                if wp.static(ROTATION):
-                    out.w_half[i] = grains.w_half[i]
+                carry_glued(i, grains, out)
                 return
-        ii = F(0.0)
-        if wp.static(ROTATION):
-            ii = grains.inv_inertia[i]
-        g = gravity_of(gravity, i)
         fsum, tsum, vi, wi = force_sum(i, grains, lists, sp, cp, flags)
-        vn, wn = half_kick(fsum, tsum, vi, wi, im, ii, g, sp.dt)
-        drift_grain(i, vn, fsum, wn, tsum, grains, gravity, sp, ref, tau, out, flags)
-        store_kick(i, fsum, tsum, vn, wn, kick)
+        finish_step(i, im, fsum, tsum, vi, wi, grains, gravity, sp, kick, ref, tau, out, flags)
 
-    vars(ns).update(step_fused=step_fused)
+    vars(ns).update(carry_glued=carry_glued, finish_step=finish_step, step_fused=step_fused)
 
 
 def _slot_scheme(features, ns) -> None:
