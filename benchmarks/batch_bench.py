@@ -6,7 +6,8 @@ On the paper's grains at quartz stiffness (scenes/paper_fig2.toml, mixed precisi
 each from its loose initial lattice, timed over the same ``--steps`` steps after ``--warm`` steps (the layer falls
 and starts to flow; rebuilds included):
 
-1. the 96 d layer alone (``Simulation``) and as a batch of one (``Batch``): us/step;
+1. the 96 d layer alone (``Simulation``) and as a batch of one (``Batch``): us/step (and again in each scheme of
+   ``--schemes``);
 2. ``--copies`` seeds of the 96 d layer in one batch: aggregate grain-steps/s;
 3. ``--small`` scenes of h = 12 d in one batch against ``--serial`` of them run one after another (each its own
    Simulation), grain-steps/s and the ratio (``--small 0``: skipped);
@@ -42,6 +43,8 @@ def main(argv=None):
     ap.add_argument("--serial", type=int, default=8)
     ap.add_argument("--materials", type=int, default=3)
     ap.add_argument("--profiles", type=int, default=1)
+    ap.add_argument("--schemes", default="", help="also time the 96 d layer alone and as a batch of one in these "
+                    "Solver.scheme values, e.g. fused,tiled,per_contact (item 1 per scheme)")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
     import warp as wp
@@ -50,6 +53,7 @@ def main(argv=None):
     from warpgran import scene as sc
     from warpgran.batch import Batch
     from warpgran.simulation import Simulation
+    from warpgran.solver import SolverOptions
 
     base = sc.load(ROOT / "warpgran/scenes/paper_fig2.toml").replace(
         scene={"precision": "mixed"}, gravity={"theta": 17.0, "schedule": "constant"})
@@ -66,17 +70,17 @@ def main(argv=None):
         wp.synchronize_device(a.device)
         return time.perf_counter() - t
 
-    def batch_rate(scenes, *, per_scene_material=False):
+    def batch_rate(scenes, *, per_scene_material=False, scheme=None):
         dt = scenes[0].dt
         b = Batch.from_scenes(scenes, device=a.device, durations=[1e9 * dt] * len(scenes),
-                              every=[1e8 * dt] * len(scenes))
+                              every=[1e8 * dt] * len(scenes), solver_options=SolverOptions(scheme=scheme))
         assert b.model.features.scene_material == per_scene_material
         s = timed(lambda n: b.run(max_steps=n))
         assert all(m.status == "running" for m in b.members), [m.message for m in b.members if m.message]
         return s, b.model.n
 
-    def alone(sc_):
-        sim = Simulation(sc_, device=a.device, keep_last_good=False)
+    def alone(sc_, scheme=None):
+        sim = Simulation(sc_, device=a.device, keep_last_good=False, solver_options=SolverOptions(scheme=scheme))
         return timed(lambda n: sim.run(n, output_every=n)), sim.model.n
 
     out = {"device": a.device, "steps": a.steps, "warm": a.warm, "date": time.strftime("%Y-%m-%d")}
@@ -87,6 +91,11 @@ def main(argv=None):
     out["single_us_per_step"] = 1e6 * s1 / a.steps
     out["batch_of_one_us_per_step"] = 1e6 * sb / a.steps
     out["grains_96d"] = n1
+    for scheme in [x for x in a.schemes.split(",") if x]:
+        s_alone, _ = alone(scene(96, 1), scheme)
+        s_one, _ = batch_rate([scene(96, 1)], scheme=scheme)
+        out[f"single_us_per_step_{scheme}"] = 1e6 * s_alone / a.steps
+        out[f"batch_of_one_us_per_step_{scheme}"] = 1e6 * s_one / a.steps
     sc_, nc = batch_rate([scene(96, 1 + k) for k in range(a.copies)])
     out.update(copies=a.copies, copies_grains=nc, copies_us_per_step=1e6 * sc_ / a.steps,
                copies_grain_steps_per_s=nc * a.steps / sc_)
@@ -144,6 +153,9 @@ def main(argv=None):
     print(f"| measure | value |\n|---|---|")
     print(f"| 96 d layer alone ({n1} grains) | {out['single_us_per_step']:.2f} us/step |")
     print(f"| 96 d layer as a batch of one | {out['batch_of_one_us_per_step']:.2f} us/step |")
+    for scheme in [x for x in a.schemes.split(",") if x]:
+        print(f"| 96 d layer alone / as a batch of one, scheme {scheme} | {out[f'single_us_per_step_{scheme}']:.2f} / "
+              f"{out[f'batch_of_one_us_per_step_{scheme}']:.2f} us/step |")
     print(f"| {a.copies} x 96 d ({nc} grains) | {out['copies_grain_steps_per_s']:.3g} grain-steps/s "
           f"({out['copies_us_per_step']:.1f} us/step) |")
     if "materials_cost" in out:
