@@ -92,6 +92,10 @@ print('graph step ok, segment', sim.solver.segment, 'rebuilds', sim.solver.rebui
     tests_cuda)  # every CUDA-capable test (tests/conftest.py: marker "device") on the card; -rA names each that passed
       part tests_cuda 540 env WARPGRAN_TEST_DEVICE=cuda:0 python -m pytest -q -p no:cacheprovider -m device -rA \
         --junitxml="$OUT/tests_cuda.xml" ;;
+    tests_new)  # the device tests of the newest engine pieces, before a science part relies on them (~2 min):
+      # the tiled scheme against fused, the replayed last-good copy, a batch's profiles sampled in one launch
+      part tests_new 150 env WARPGRAN_TEST_DEVICE=cuda:0 python -m pytest -q -x -p no:cacheprovider -rA \
+        tests/test_tiled.py tests/test_batch.py -k "device or replayed or one_launch" ;;
     schemes_cuda) part schemes_cuda 150 python -m pytest -q -x -p no:cacheprovider tests/test_run.py -k "schemes and cuda" ;;
     restart_cuda) part restart_cuda 100 env WARPGRAN_TEST_DEVICE=cuda:0 python -m pytest -q -x -p no:cacheprovider tests/test_restart.py -k sig ;;
     chute_prepare) part chute_prepare 200 $CT --verbose prepare ;;
@@ -118,8 +122,10 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
     headline) part headline 420 python benchmarks/headline.py --device cuda:0 --json "$OUT/headline.json" ${HL_ARGS:-} \
         $( [ -f /tmp/wg_probe_prepared.npz ] && echo --prepared /tmp/wg_probe_prepared.npz ) ;;
     batch_bench)  # issue 13's batching targets: 64 x 96 d, 256 x 12 d against serial, a batch of one
-      part batch_bench 200 python benchmarks/batch_bench.py --device cuda:0 --steps 4000 --warm 1000 --copies 64 \
-        --small 256 --serial ${BB_SERIAL:-16} --json "$OUT/batch_bench.json" ;;
+      # (BB_COPIES, BB_SERIAL, BB_SCHEMES: e.g. BB_SCHEMES=fused,tiled,per_contact times the 96 d layer per scheme)
+      part batch_bench 200 python benchmarks/batch_bench.py --device cuda:0 --steps 4000 --warm 1000 \
+        --copies ${BB_COPIES:-64} --small 256 --serial ${BB_SERIAL:-16} --schemes "${BB_SCHEMES:-}" \
+        --json "$OUT/batch_bench.json" ;;
     study)  # a study spec (default: the quartz set that one lease affords) within what is left; a rerun continues
       # STUDY_DIR: the folder under $KEEP and the archive's name (default study), one per spec on one machine
       local l sd=${STUDY_DIR:-study}; l=$(( $(left) - 30 )); (( l > ${STUDY_S:-540} )) && l=${STUDY_S:-540}
