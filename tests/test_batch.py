@@ -353,6 +353,14 @@ def test_time_averaged_batch_profiles_average_the_chunks_of_each_interval():
     assert np.nansum(pa[2].mass) == pytest.approx(np.nansum(ps[2].mass), rel=0.05)
 
 
+def test_a_batch_asked_for_averaged_profiles_of_no_member_runs_and_records_none():
+    a = _scene(gravity={"theta": 25.0})
+    b = Batch.from_scenes([a], device="cpu", durations=[400 * a.dt], every=[200 * a.dt], profile_every=0,
+                          average_profiles=True)
+    b.run()
+    assert b.members[0].status == "done" and b.members[0].profiles == [] and len(b.members[0].vbar) == 3
+
+
 def test_prepare_batch_that_runs_out_of_time_says_which_phase_failed_and_the_fix():
     """Its message once printed K = [0. 0. 0.] > 1e-06: the drag had converged, the relaxation after it had not."""
     from warpgran.batch import prepare_batch

@@ -349,8 +349,9 @@ class Batch:
             self._save_good()
             if self.average_profiles:
                 grp, index = self.profile_group()
-                grp.accumulate(self.state, step=self._step,
-                               groups=[index[k] for k in self.running if k in index])
+                if grp is not None:  # None: no member records profiles
+                    grp.accumulate(self.state, step=self._step,
+                                   groups=[index[k] for k in self.running if k in index])
             if any(self._step % self.members[k].every == 0 for k in self.running):
                 self._sample()
             for k in self.running:
