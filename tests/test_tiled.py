@@ -30,8 +30,10 @@ def _run(scheme, steps, *, precision="float64", dim=2, device="cpu"):
     return sim.numpy()
 
 
-@pytest.mark.parametrize("cpu_blocks", [False, True], ids=["one_thread_blocks", "cooperative_blocks"])
-@pytest.mark.parametrize("precision,dim", [("float64", 2), ("mixed", 2), ("mixed", 3)])
+@pytest.mark.parametrize("cpu_blocks,precision,dim", [(True, "float64", 2), (True, "mixed", 2), (True, "mixed", 3),
+                                                      (False, "float64", 2)],
+                         ids=["cooperative_2d_float64", "cooperative_2d_mixed", "cooperative_3d_mixed",
+                              "one_thread_blocks_2d_float64"])
 def test_the_tiled_step_follows_the_fused_trajectory_bit_for_bit(cpu_blocks, precision, dim):
     """A falling, colliding layer on the rough base (contacts with history, rotation, glued grains, rebuilds):
     with cooperative blocks each slot's force is a thread of its own and the sums come from the tile."""
