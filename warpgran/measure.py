@@ -159,6 +159,8 @@ class SlabProfiler:
         self.n_samples = 0  # samples in the running sum since the last flush
         self._frame_surface = float("nan")
         self._sample_steps: list[int] = []
+        self._frame_slabs = _slabs(self._slabs.group, [0], [self.n_bins], [0.0], dev)  # accumulate's slabs
+        self._replay, self._replay_of = None, None  # the device part of accumulate, for one state
 
     # --- raw sums
     def _buffer(self, n: int) -> wp.array:
@@ -224,9 +226,14 @@ class SlabProfiler:
             self._frame_surface = self.surface(state)
             self._total.zero_()
             self._sample_steps = []
-        self._sample.zero_()
-        self._launch_sums(state, self._frame_surface + self.n_above * self.dy, self.dy, self._sample)
-        wp.launch(self._fold, self.n_bins, inputs=[self._sample, self._total], device=self.model.device)
+            self._frame_slabs.y_hi.fill_(float(self._frame_surface + self.n_above * self.dy))
+        if self._replay is None or self._replay_of is not state:
+            def body():  # the slabs of the interval's frame (their own Slabs: profile() and surface() keep theirs)
+                self._sample.zero_()
+                launch_sums(self, state, self._frame_slabs, self.dy, self._sample, mass=self._mass)
+                wp.launch(self._fold, self.n_bins, inputs=[self._sample, self._total], device=self.model.device)
+            self._replay, self._replay_of = Replay(body, device=self.model.device), state
+        self._replay()  # one graph launch on a GPU (warpgran.graphs)
         self.n_samples += 1
         self._sample_steps.append(step)
 
