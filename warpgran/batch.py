@@ -455,6 +455,7 @@ class Batch:
 
     def _sample(self) -> None:
         v = self.scene_velocity()
+        grp, index = self.profile_group() if self.average_profiles else (None, {})
         for k in self.running:
             m = self.members[k]
             if self._step % m.every:
@@ -462,7 +463,6 @@ class Batch:
             m.times.append(self.time)
             m.vbar.append(float(v[k]))
             if m.profile_every and (len(m.times) - 1) % m.profile_every == 0:
-                grp, index = self.profile_group() if self.average_profiles else (None, {})
                 if grp is not None and grp.n_samples[index[k]] > 0:
                     m.profiles.append(grp.flush(index[k], time=self.time, step=self._step, slope=m.slope))
                 else:

@@ -153,14 +153,7 @@ class SlabProfiler:
             n_bins = self.n_above + int(math.ceil((ys + 2.0 * self.d) / self.dy))
         self.n_bins = int(n_bins)
         self.depth = (np.arange(self.n_bins) + 0.5 - self.n_above) * self.dy
-        # time averaging (accumulate / flush): one sample buffer and one running sum on the device
-        self._sample = wp.zeros((self.n_bins, NF), dtype=wp.float64, device=dev)
-        self._total = wp.zeros((self.n_bins, NF), dtype=wp.float64, device=dev)
-        self.n_samples = 0  # samples in the running sum since the last flush
-        self._frame_surface = float("nan")
-        self._sample_steps: list[int] = []
-        self._frame_slabs = _slabs(self._slabs.group, [0], [self.n_bins], [0.0], dev)  # accumulate's slabs
-        self._replay, self._replay_of = None, None  # the device part of accumulate, for one state
+        self._average: ProfilerGroup | None = None  # time averaging (accumulate / flush), made on first use
 
     # --- raw sums
     def _buffer(self, n: int) -> wp.array:
@@ -192,10 +185,8 @@ class SlabProfiler:
     # --- free surface
     def surface(self, state) -> float:
         """Free-surface height y_s [m] (half-bulk solid-fraction crossing, see the module docstring)."""
-        y_top = self.top(state) + self.fine
-        nb = min(int(math.ceil(max(y_top, self.fine) / self.fine)) + 1, 200000)
-        s = self.sums(state, y_top, self.fine, nb, contacts=False)[:, C_MEASURE] / self._slab_measure(self.fine)
-        return surface_from_fraction(s, y_top, self.fine)
+        return free_surfaces([self], state, group=self._slabs.group, mass=self._mass, tops=self._top_buf,
+                             groups=[0])[0]
 
     def _slab_measure(self, dy: float) -> float:
         return self.cross * dy  # m^2 (2D) or m^3 (3D)
@@ -213,29 +204,22 @@ class SlabProfiler:
                                        step=sim.step_count if step is None else step,
                                        slope=sim.slope if slope is None else slope)
 
-    # --- time averaging
+    # --- time averaging: a ProfilerGroup of this profiler alone
+    @property
+    def n_samples(self) -> int:
+        """Samples in the running sums since the last flush."""
+        return 0 if self._average is None else int(self._average.n_samples[0])
+
     def accumulate(self, sim=None, *, state=None, step: int | None = None) -> None:
         """Add one sample of the state to the running sums on the device (module docstring: time averaging).
         ``sim``: the Simulation (default: the profiler's); or give ``state`` (a State of the same model) and
         ``step``. The first sample after a flush places the interval's slabs below its free surface (one small
-        readback); later samples only launch kernels."""
+        readback); later samples are one graph launch on a GPU (:class:`ProfilerGroup`)."""
         src = sim if sim is not None else self.sim
         state = state if state is not None else src.state
-        step = int(src.step_count if step is None else step)
-        if self.n_samples == 0:
-            self._frame_surface = self.surface(state)
-            self._total.zero_()
-            self._sample_steps = []
-            self._frame_slabs.y_hi.fill_(float(self._frame_surface + self.n_above * self.dy))
-        if self._replay is None or self._replay_of is not state:
-            def body():  # the slabs of the interval's frame (their own Slabs: profile() and surface() keep theirs)
-                self._sample.zero_()
-                launch_sums(self, state, self._frame_slabs, self.dy, self._sample, mass=self._mass)
-                wp.launch(self._fold, self.n_bins, inputs=[self._sample, self._total], device=self.model.device)
-            self._replay, self._replay_of = Replay(body, device=self.model.device), state
-        self._replay()  # one graph launch on a GPU (warpgran.graphs)
-        self.n_samples += 1
-        self._sample_steps.append(step)
+        if self._average is None:
+            self._average = ProfilerGroup([self])
+        self._average.accumulate(state, step=int(src.step_count if step is None else step), groups=[0])
 
     def flush(self, time: float | None = None, *, step: int | None = None, slope: float | None = None) -> Profile:
         """The mean of the samples accumulated since the last flush, as a Profile (time, step, slope default to
@@ -243,15 +227,9 @@ class SlabProfiler:
         if self.n_samples == 0:
             raise ValueError("SlabProfiler.flush: no sample since the last flush (call accumulate(sim) first)")
         sim = self.sim
-        n = self.n_samples
-        mean = self._total.numpy() / n
-        steps = self._sample_steps
-        every = int(round((steps[-1] - steps[0]) / (n - 1))) if n > 1 else 0
-        self.n_samples = 0
-        return self._profile_from_sums(mean, self._frame_surface, time=sim.time if time is None else time,
-                                       step=sim.step_count if step is None else step,
-                                       slope=sim.slope if slope is None else slope, about_slab_velocity=True,
-                                       n_samples=n, sample_every=every)
+        return self._average.flush(0, time=sim.time if time is None else time,
+                                   step=sim.step_count if step is None else step,
+                                   slope=sim.slope if slope is None else slope)
 
     def _profile_from_sums(self, acc, ys, *, time, step, slope, about_slab_velocity: bool = False,
                            n_samples: int = 1, sample_every: int = 0) -> Profile:
@@ -307,6 +285,34 @@ def launch_sums(profiler: "SlabProfiler", state, slabs, dy: float, acc, *, mass,
                   device=md.device)
 
 
+def free_surfaces(profilers, state, *, group, mass, tops, groups) -> np.ndarray:
+    """Free-surface height y_s [m] (module docstring) of each group g in ``groups``: the grains with nonzero
+    ``mass`` (device, per grain [kg]) and ``group`` (device, per grain) g, measured as ``profilers[g]`` (their
+    kernels, fine bin height and slab measure are those of ``profilers[0]`` but the measure); ``tops`` a device
+    array of one float64 per profiler. One launch of the top and of the fine slab sums for all groups, and two
+    small readbacks."""
+    p0 = profilers[0]
+    md, fine = p0.model, p0.fine
+    tops.fill_(-1.0e30)
+    wp.launch(p0._top, md.n, inputs=[state.position, state.position_lo, p0._radius, mass, group, tops],
+              device=md.device)
+    top = tops.numpy()
+    y_top = {g: float(top[g]) + fine for g in groups}
+    nb = {g: min(int(math.ceil(max(y_top[g], fine) / fine)) + 1, 200000) for g in groups}
+    row0 = np.full(len(profilers), -1, np.int64)
+    n_rows = np.zeros(len(profilers), np.int64)
+    y_hi = np.zeros(len(profilers))
+    r = 0
+    for g in groups:
+        row0[g], n_rows[g], y_hi[g] = r, nb[g], y_top[g]
+        r += nb[g]
+    acc = wp.zeros((max(r, 1), NF), dtype=wp.float64, device=md.device)
+    launch_sums(p0, state, _slabs(group, row0, n_rows, y_hi, md.device), fine, acc, mass=mass, contacts=False)
+    a = acc.numpy()
+    return np.array([surface_from_fraction(a[row0[g]:row0[g] + nb[g], C_MEASURE] / profilers[g]._slab_measure(fine),
+                                           y_top[g], fine) for g in groups])
+
+
 class ProfilerGroup:
     """The time averages of several profilers of one model (the scenes of a batch: ``warpgran.batch``),
     sampled together: each :meth:`accumulate` launches the slab kernels once for all of them, where each
@@ -356,30 +362,8 @@ class ProfilerGroup:
     def surfaces(self, state, groups) -> np.ndarray:
         """The free surface [m] of each group in ``groups`` (:meth:`SlabProfiler.surface` for each, from one
         launch of each kernel and two small readbacks)."""
-        p0, md = self._p0, self.model
-        fine = p0.fine
-        self._top.fill_(-1.0e30)
-        wp.launch(p0._top, md.n, inputs=[state.position, state.position_lo, p0._radius, self._mass, self._group,
-                                          self._top], device=md.device)
-        tops = self._top.numpy()
-        y_top = {g: float(tops[g]) + fine for g in groups}
-        nb = {g: min(int(math.ceil(max(y_top[g], fine) / fine)) + 1, 200000) for g in groups}
-        row0 = np.full(len(self.profilers), -1, np.int64)
-        n_rows = np.zeros(len(self.profilers), np.int64)
-        y_hi = np.zeros(len(self.profilers))
-        r = 0
-        for g in groups:
-            row0[g], n_rows[g], y_hi[g] = r, nb[g], y_top[g]
-            r += nb[g]
-        acc = wp.zeros((max(r, 1), NF), dtype=wp.float64, device=md.device)
-        launch_sums(p0, state, _slabs(self._group, row0, n_rows, y_hi, md.device), fine, acc, mass=self._mass,
-                    contacts=False)
-        a = acc.numpy()
-        out = np.full(len(groups), np.nan)
-        for i, g in enumerate(groups):
-            s = a[row0[g]:row0[g] + nb[g], C_MEASURE] / self.profilers[g]._slab_measure(fine)
-            out[i] = surface_from_fraction(s, y_top[g], fine)
-        return out
+        return free_surfaces(self.profilers, state, group=self._group, mass=self._mass, tops=self._top,
+                             groups=groups)
 
     def accumulate(self, state, *, step: int, groups) -> None:
         """One sample of ``state`` added to the running sums of each group in ``groups`` (the others unchanged):

@@ -424,9 +424,9 @@ class Solver:
             for _ in range(count):
                 self._segment(state, control, steps)
 
+        if not dev.is_cuda:
+            self._backup.assign(state)  # on the CPU the undo copy is made outside any graph, before the launch
         if not self.use_graph:
-            if not dev.is_cuda:
-                self._backup.assign(state)
             body()
             return
         key = (id(state), id(control), steps, count, self.scheme, self.cell_list)
@@ -435,19 +435,14 @@ class Solver:
             # on the CPU a graph pays only when replayed: its first use launches directly, its second captures it
             # (a one-shot call, e.g. verify's impacts, never pays for a capture; docs/benchmarks.md)
             self._launched_once.add(key)
-            self._backup.assign(state)
             body()
             return
         if entry is None:
-            if not dev.is_cuda:
-                self._backup.assign(state)
             with wp.ScopedCapture(device=dev) as cap:
                 body()
             entry = (cap.graph, state, control)  # keep the arrays alive with the graph
             while len(self._graphs) >= self.max_graphs:
                 self._graphs.pop(next(iter(self._graphs)))  # least recently used
-        elif not dev.is_cuda:
-            self._backup.assign(state)
         self._graphs[key] = entry
         wp.capture_launch(entry[0])
 
