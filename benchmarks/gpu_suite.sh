@@ -54,6 +54,13 @@ keep_tar() {  # keep_tar NAME DIR: DIR's results into $OUT as NAME_key.tgz (JSON
      ! -path './work/*' | tar czf "$OUT/${name}_key.tgz" -T - \
    && tar czf "$OUT/$name.tgz" ${skip[@]+"${skip[@]}"} --exclude='*.lock' --exclude='*.tmp' .)
 }
+other_archive() {  # other_archive NAME PART: refuse (status 1) an archive NAME that another part writes into $OUT
+  local taken
+  case $2 in study) taken="${PF_DIR:-paper} trade" ;; paper_flow) taken="${STUDY_DIR:-study} trade" ;; esac
+  local t; for t in $taken; do if [ "$1" = "$t" ]; then
+    echo "== $2: skipped: its archive name $1 is another part's (set STUDY_DIR / PF_DIR apart)" | tee -a "$OUT/summary.txt"
+    return 1; fi; done
+}
 # FROM="paper=.gpu/paper.tgz trade=.gpu/trade.tgz": an earlier call's NAME.tgz (KEEP_CKPT=1 for checkpoints),
 # unpacked into an empty $KEEP/DIR before the parts run, so that a fresh machine continues where that call stopped
 for spec in ${FROM:-}; do
@@ -129,6 +136,7 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
     study)  # a study spec (default: the quartz set that one lease affords) within what is left; a rerun continues
       # STUDY_DIR: the folder under $KEEP and the archive's name (default study), one per spec on one machine
       local l sd=${STUDY_DIR:-study}; l=$(( $(left) - 30 )); (( l > ${STUDY_S:-540} )) && l=${STUDY_S:-540}
+      other_archive "$sd" study || return
       part study $(( l + 20 )) python -m warpgran.cli study ${STUDY_SPEC:-studies/specs/quartz_gpu.toml} --device cuda:0 \
         --out "$KEEP/$sd" --wall-limit "$l" --quiet ${STUDY_FLAGS:-}
       keep_tar "$sd" "$KEEP/$sd" ;;
@@ -164,6 +172,7 @@ print(f\"--scheme {r['scheme']} --cell-list {int(r['cell_list'])} --shear {int(r
       # name of its archive (default paper): a second batch on the same machine needs its own, and not the name
       # of another part's archive (study, trade, ...)
       local pd=${PF_DIR:-paper}
+      other_archive "$pd" paper_flow || return
       # the batch's wall limit counts its whole call; 60 s for writing the profiles, 30 s for the summaries below
       local l; l=$(( $(left) - 90 )); (( l > ${PF_S:-500} )) && l=${PF_S:-500}
       (( l < 30 )) && { echo "== paper_flow: skipped (budget)" | tee -a "$OUT/summary.txt"; return; }
